@@ -1,0 +1,1 @@
+"""Sub-commands of ``swarm-bridge``; each module has ``register(subparsers)``."""

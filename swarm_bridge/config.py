@@ -1,0 +1,346 @@
+"""Configuration: TOML files loaded into typed, validated, frozen dataclasses.
+
+Every section is a dataclass whose fields carry their unit in ``metadata["unit"]``. The
+loader rejects unknown sections and keys, wrong types and impossible values with a
+:class:`~swarm_bridge.errors.ConfigError` that names the file, the key and what was
+expected. Command-line flags are applied as dotted overrides (``{"flock.strategy":
+"spaced"}``) before validation, so a flag is checked exactly like a file value and wins.
+
+Frames: positions in the swarm frame are ENU metres around ``swarm.origin``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_bridge.errors import ConfigError
+
+Matrix = tuple[tuple[float, ...], ...]
+
+
+def _unit(unit: str, doc: str) -> dict[str, str]:
+    return {"unit": unit, "doc": doc}
+
+
+@dataclass(frozen=True)
+class SwarmConfig:
+    """Who is in the swarm and where its frame is."""
+
+    id: str = field(default="default", metadata=_unit("", "swarm name, the Zenoh key segment"))
+    n: int = field(default=10, metadata=_unit("", "number of vehicles"))
+    seed: int = field(default=0, metadata=_unit("", "random seed of the scenario"))
+    dim: int = field(default=2, metadata=_unit("", "flock dimension f: 2 (planar) or 3"))
+    altitude: float = field(
+        default=10.0, metadata=_unit("m", "flight altitude above the origin (planar flocks)")
+    )
+    origin: tuple[float, float, float] = field(
+        default=(48.8566, 2.3522, 35.0),
+        metadata=_unit("deg, deg, m", "swarm frame origin: latitude, longitude, WGS-84 altitude"),
+    )
+
+    def validate(self, source: str) -> None:
+        if not self.id or "/" in self.id or any(ch in self.id for ch in "*$?#"):
+            raise ConfigError(source, "swarm.id", "a non-empty name without / * $ ? #", self.id)
+        if self.n < 1:
+            raise ConfigError(source, "swarm.n", "an integer >= 1", self.n)
+        if self.dim not in (2, 3):
+            raise ConfigError(source, "swarm.dim", "2 or 3", self.dim)
+        lat, lon, _ = self.origin
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            raise ConfigError(source, "swarm.origin", "[lat in -90..90, lon in -180..180, alt]",
+                              list(self.origin))
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """How initial states are drawn when no ``--initial`` CSV is given."""
+
+    square: tuple[float, float] = field(
+        default=(-60.0, 60.0), metadata=_unit("m", "initial positions uniform in [lo, hi]^f")
+    )
+    min_spacing: float = field(
+        default=0.0, metadata=_unit("m", "smallest distance between two drawn initial positions")
+    )
+
+    def validate(self, source: str) -> None:
+        lo, hi = self.square
+        if not lo < hi:
+            raise ConfigError(source, "scenario.square", "[lo, hi] with lo < hi", list(self.square))
+        if self.min_spacing < 0.0:
+            raise ConfigError(source, "scenario.min_spacing", "a distance >= 0", self.min_spacing)
+
+
+@dataclass(frozen=True)
+class FlockConfig:
+    """The control law of DESIGN section 1 and its parameters."""
+
+    strategy: str = field(default="average", metadata=_unit("", "reference strategy by name"))
+    d: float = field(default=12.0, metadata=_unit("m", "desired spacing (security distance)"))
+    c: float = field(default=30.0, metadata=_unit("m", "neighbourhood range, eta_i"))
+    b: float = field(default=80.0, metadata=_unit("m", "range of sight, Gamma_i"))
+    aggregation: bool = field(
+        default=True, metadata=_unit("", "average over Gamma_i (true) or eta_i (false)")
+    )
+    max_accel: float = field(
+        default=5.0, metadata=_unit("m/s^2", "norm limit of the command; inf turns it off")
+    )
+    Q: Matrix | None = field(
+        default=None, metadata=_unit("", "state weight (2f x 2f); number, diagonal or matrix")
+    )
+    R: Matrix | None = field(
+        default=None, metadata=_unit("", "input weight (f x f); number, diagonal or matrix")
+    )
+    Q_g: Matrix | None = field(
+        default=None, metadata=_unit("", "navigation state weight; default Q")
+    )
+    destination: tuple[float, ...] | None = field(
+        default=None, metadata=_unit("m", "navigation destination p_g, ENU (f values)")
+    )
+    destination_velocity: tuple[float, ...] | None = field(
+        default=None, metadata=_unit("m/s", "navigation destination velocity v_g; default 0")
+    )
+
+    def validate(self, source: str, dim: int) -> None:
+        for key in ("d", "c", "b"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(source, f"flock.{key}", "a finite distance > 0", value)
+        if not self.d < self.c:
+            raise ConfigError(source, "flock.d", f"d < c (c = {self.c})", self.d)
+        if not self.c < self.b:
+            raise ConfigError(source, "flock.c", f"c < b (b = {self.b})", self.c)
+        if math.isnan(self.max_accel) or self.max_accel <= 0.0:
+            raise ConfigError(source, "flock.max_accel", "a limit > 0 (inf for none)",
+                              self.max_accel)
+        for key, size in (("Q", 2 * dim), ("R", dim), ("Q_g", 2 * dim)):
+            matrix = getattr(self, key)
+            if matrix is not None:
+                _check_weight(source, f"flock.{key}", np.array(matrix), size)
+        for key in ("destination", "destination_velocity"):
+            vec = getattr(self, key)
+            if vec is not None:
+                if len(vec) != dim:
+                    raise ConfigError(source, f"flock.{key}", f"{dim} numbers (swarm.dim)",
+                                      list(vec))
+                if not all(math.isfinite(v) for v in vec):
+                    raise ConfigError(source, f"flock.{key}", "finite numbers", list(vec))
+        if self.destination_velocity is not None and self.destination is None:
+            raise ConfigError(source, "flock.destination_velocity",
+                              "flock.destination to be set as well", list(self.destination_velocity))
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The numerical simulator and the run length shared by ``sim`` and ``sitl``."""
+
+    dt: float = field(default=0.01, metadata=_unit("s", "integration step (RK4), <= 0.01"))
+    duration: float = field(default=60.0, metadata=_unit("s", "length of a run"))
+    sample_rate: float = field(default=20.0, metadata=_unit("Hz", "trajectory samples, >= 10"))
+
+    def validate(self, source: str) -> None:
+        if not (math.isfinite(self.dt) and 0.0 < self.dt <= 0.01):
+            raise ConfigError(source, "sim.dt", "a step 0 < dt <= 0.01 s", self.dt)
+        if not (math.isfinite(self.duration) and self.duration > 0.0):
+            raise ConfigError(source, "sim.duration", "a duration > 0 s", self.duration)
+        if not (math.isfinite(self.sample_rate) and 10.0 <= self.sample_rate <= 1.0 / self.dt):
+            raise ConfigError(source, "sim.sample_rate",
+                              f"a rate between 10 Hz and 1/dt = {1.0 / self.dt:g} Hz",
+                              self.sample_rate)
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration; one attribute per TOML section."""
+
+    swarm: SwarmConfig = SwarmConfig()
+    scenario: ScenarioConfig = ScenarioConfig()
+    flock: FlockConfig = FlockConfig()
+    sim: SimConfig = SimConfig()
+    source: str = "defaults"
+
+    def validate(self) -> None:
+        """Check every section and the rules that cross sections."""
+        self.swarm.validate(self.source)
+        self.scenario.validate(self.source)
+        self.flock.validate(self.source, self.swarm.dim)
+        self.sim.validate(self.source)
+        from swarm_bridge.flock.strategies import strategy_names
+
+        if self.flock.strategy not in strategy_names():
+            raise ConfigError(self.source, "flock.strategy",
+                              "one of " + ", ".join(strategy_names()), self.flock.strategy)
+
+
+SECTIONS: dict[str, type] = {
+    name: hint for name, hint in typing.get_type_hints(Config).items() if name != "source"
+}
+
+
+def load_config(path: str | Path | None = None,
+                overrides: Mapping[str, Any] | None = None) -> Config:
+    """Load and validate a configuration.
+
+    Parameters
+    ----------
+    path:
+        A TOML file, or ``None`` for the defaults.
+    overrides:
+        Dotted keys (``"flock.strategy"``) to values, e.g. from command-line flags; they
+        win over the file and are validated like it. ``None`` values are ignored.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file (or ``command line``), the key and what was expected.
+    """
+    source = "defaults"
+    data: dict[str, Any] = {}
+    if path is not None:
+        source = str(path)
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ConfigError(source, "(file)", "an existing TOML file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(source, "(file)", f"valid TOML ({exc})") from None
+    override_keys: set[str] = set()
+    for dotted, value in (overrides or {}).items():
+        if value is None:
+            continue
+        section, _, key = dotted.partition(".")
+        data.setdefault(section, {})[key] = value
+        override_keys.add(dotted)
+
+    def where(key: str) -> str:
+        return "command line" if key in override_keys else source
+
+    sections: dict[str, Any] = {}
+    for name, table in data.items():
+        if name not in SECTIONS:
+            raise ConfigError(source, name, "a section among " + ", ".join(sorted(SECTIONS)))
+        if not isinstance(table, dict):
+            raise ConfigError(source, name, "a table [" + name + "]", table)
+        sections[name] = _build_section(SECTIONS[name], name, table, where)
+    config = Config(**sections, source=source)
+    config.validate()
+    return config
+
+
+def _build_section(cls: type, name: str, table: Mapping[str, Any], where: Any) -> Any:
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in dataclasses.fields(cls)}
+    values: dict[str, Any] = {}
+    for key, raw in table.items():
+        dotted = f"{name}.{key}"
+        if key not in known:
+            raise ConfigError(where(dotted), dotted, "a key among " + ", ".join(sorted(known)))
+        values[key] = _coerce(hints[key], raw, where(dotted), dotted)
+    return cls(**values)
+
+
+def _coerce(hint: Any, raw: Any, source: str, key: str) -> Any:
+    """Convert a TOML value to the field's type, or raise ConfigError."""
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if raw is None or (isinstance(raw, str) and raw == "none"):
+            if type(None) in args:
+                return None
+        inner = [a for a in args if a is not type(None)]
+        return _coerce(inner[0], raw, source, key)
+    if hint is Matrix:
+        return _coerce_matrix(raw, source, key)
+    if hint is bool:
+        if isinstance(raw, bool):
+            return raw
+        raise ConfigError(source, key, "true or false", raw)
+    if hint is int:
+        if isinstance(raw, int) and not isinstance(raw, bool):
+            return raw
+        raise ConfigError(source, key, "an integer", raw)
+    if hint is float:
+        return _coerce_float(raw, source, key)
+    if hint is str:
+        if isinstance(raw, str):
+            return raw
+        raise ConfigError(source, key, "a string", raw)
+    if origin is tuple:
+        if not isinstance(raw, list | tuple):
+            raise ConfigError(source, key, "a list", raw)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], item, source, key) for item in raw)
+        if len(raw) != len(args):
+            raise ConfigError(source, key, f"a list of {len(args)} values", raw)
+        return tuple(_coerce(a, item, source, key) for a, item in zip(args, raw, strict=True))
+    raise TypeError(f"config field {key} has an unsupported type {hint!r}")
+
+
+def _coerce_float(raw: Any, source: str, key: str) -> float:
+    if isinstance(raw, bool) or not isinstance(raw, int | float | str):
+        raise ConfigError(source, key, "a number", raw)
+    if isinstance(raw, str):
+        if raw.strip().lower() not in ("inf", "+inf", "infinity"):
+            raise ConfigError(source, key, "a number (or \"inf\")", raw)
+        return math.inf
+    value = float(raw)
+    if math.isnan(value):
+        raise ConfigError(source, key, "a number, not NaN", raw)
+    return value
+
+
+def _coerce_matrix(raw: Any, source: str, key: str) -> Matrix:
+    """A weight given as a number (times I), a diagonal list, or a full matrix.
+
+    A number or diagonal is stored as a 1x1 or 1xn row and expanded by :func:`weight_matrix`.
+    """
+    if isinstance(raw, int | float) and not isinstance(raw, bool):
+        return ((_coerce_float(raw, source, key),),)
+    if isinstance(raw, list) and raw and all(isinstance(r, list) for r in raw):
+        rows = tuple(tuple(_coerce_float(v, source, key) for v in row) for row in raw)
+        if len({len(r) for r in rows}) != 1 or len(rows) != len(rows[0]):
+            raise ConfigError(source, key, "a square matrix", raw)
+        return rows
+    if isinstance(raw, list) and raw:
+        return (tuple(_coerce_float(v, source, key) for v in raw),)
+    raise ConfigError(source, key, "a number, a diagonal list or a square matrix", raw)
+
+
+def weight_matrix(spec: Matrix | None, size: int) -> np.ndarray:
+    """Expand a weight spec (number, diagonal row, or full matrix) to a size x size array.
+
+    ``None`` gives the identity.
+    """
+    if spec is None:
+        return np.eye(size)
+    arr = np.array(spec, dtype=float)
+    if arr.shape == (1, 1):
+        return float(arr[0, 0]) * np.eye(size)
+    if arr.shape == (1, size):
+        return np.diag(arr[0])
+    return arr
+
+
+def _check_weight(source: str, key: str, arr: np.ndarray, size: int) -> None:
+    """A weight must be symmetric positive definite (paper, eq. 4)."""
+    shapes = {(1, 1), (1, size), (size, size)}
+    if arr.shape not in shapes:
+        raise ConfigError(source, key, f"a number, {size} diagonal values or a {size}x{size} matrix",
+                          arr.tolist())
+    full = weight_matrix(tuple(map(tuple, arr.tolist())), size)
+    if not np.all(np.isfinite(full)):
+        raise ConfigError(source, key, "finite values", arr.tolist())
+    if not np.allclose(full, full.T):
+        raise ConfigError(source, key, "a symmetric matrix", arr.tolist())
+    if not np.all(np.linalg.eigvalsh(full) > 0.0):
+        raise ConfigError(source, key, "a positive definite matrix", arr.tolist())

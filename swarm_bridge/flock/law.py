@@ -1,0 +1,94 @@
+"""The flock command: strategy, navigation and the command limit (DESIGN section 1)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_bridge.config import FlockConfig, weight_matrix
+from swarm_bridge.flock.lqr import lqr_gain
+from swarm_bridge.flock.strategies import get_strategy
+
+
+@dataclass(frozen=True, eq=False)
+class FlockLaw:
+    """Everything the flock command needs, with gains computed once.
+
+    Distances in metres, ``max_accel`` in m/s^2, ``goal`` the destination state
+    ``x_g = [p_g; v_g]`` (2f,) in the swarm ENU frame or ``None`` without navigation.
+    """
+
+    dim: int
+    strategy: str
+    K: np.ndarray
+    K_g: np.ndarray
+    goal: np.ndarray | None
+    d: float
+    c: float
+    b: float
+    aggregation: bool
+    max_accel: float
+
+    @classmethod
+    def from_config(cls, flock: FlockConfig, dim: int) -> FlockLaw:
+        """Build the law from a validated ``[flock]`` section and the flock dimension."""
+        get_strategy(flock.strategy)
+        Q = weight_matrix(flock.Q, 2 * dim)
+        R = weight_matrix(flock.R, dim)
+        Q_g = weight_matrix(flock.Q_g, 2 * dim) if flock.Q_g is not None else Q
+        goal = None
+        if flock.destination is not None:
+            velocity = flock.destination_velocity or (0.0,) * dim
+            goal = np.array([*flock.destination, *velocity], dtype=float)
+        return cls(
+            dim=dim,
+            strategy=flock.strategy,
+            K=lqr_gain(Q, R, dim),
+            K_g=lqr_gain(Q_g, R, dim),
+            goal=goal,
+            d=flock.d,
+            c=flock.c,
+            b=flock.b,
+            aggregation=flock.aggregation,
+            max_accel=flock.max_accel,
+        )
+
+
+def saturate(command: np.ndarray, limit: float) -> np.ndarray:
+    """Scale each row of ``command`` (M, f) down to norm ``limit`` where it is larger."""
+    if math.isinf(limit):
+        return command
+    norm = np.linalg.norm(command, axis=1)
+    scale = np.where(norm > limit, limit / np.maximum(norm, 1e-300), 1.0)
+    return command * scale[:, None]
+
+
+def flock_command(law: FlockLaw, own: np.ndarray, others: np.ndarray,
+                  valid: np.ndarray) -> np.ndarray:
+    """Limited acceleration commands of a batch of agents, m/s^2 in the swarm ENU frame.
+
+    Parameters
+    ----------
+    own : (M, 2f) agent states ``[p; v]``.
+    others : (M, Q, 2f) neighbour states, one row per slot.
+    valid : (M, Q) which slots hold a neighbour.
+    """
+    nominal = get_strategy(law.strategy)(law, own, others, valid)
+    return saturate(nominal, law.max_accel)
+
+
+def swarm_command(law: FlockLaw, states: np.ndarray) -> np.ndarray:
+    """Commands (N, f) of a whole swarm whose agents all see each other's states (N, 2f)."""
+    n = states.shape[0]
+    others = np.broadcast_to(states[None, :, :], (n, n, states.shape[1]))
+    valid = ~np.eye(n, dtype=bool)
+    return flock_command(law, states, others, valid)
+
+
+def agent_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """Command (f,) of one agent with state ``own`` (2f,) and neighbour states (q, 2f)."""
+    neighbours = np.asarray(neighbours, dtype=float).reshape(-1, own.shape[0])
+    valid = np.ones((1, neighbours.shape[0]), dtype=bool)
+    return flock_command(law, own[None, :], neighbours[None, :, :], valid)[0]

@@ -1,0 +1,44 @@
+"""LQR gains for the double-integrator vehicle model (paper, eqs. 2 and 4-7)."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+
+
+def double_integrator(dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """State-space matrices of one vehicle, ``x = [p; v]`` in R^(2 dim).
+
+    Returns ``A = [[0, I], [0, 0]]`` and ``B = [[0], [I]]`` (paper, eq. 2).
+    """
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    eye = np.eye(dim)
+    zero = np.zeros((dim, dim))
+    A = np.block([[zero, eye], [zero, zero]])
+    B = np.vstack([zero, eye])
+    return A, B
+
+
+def lqr_gain(Q: np.ndarray, R: np.ndarray, dim: int) -> np.ndarray:
+    """The LQR gain ``K = R^-1 B^T P`` of the double integrator (paper, eqs. 6-7).
+
+    Parameters
+    ----------
+    Q : (2 dim, 2 dim) symmetric positive definite state weight.
+    R : (dim, dim) symmetric positive definite input weight.
+    dim : flock dimension f.
+
+    Returns
+    -------
+    K : (dim, 2 dim) gain; ``u = -K x`` in m/s^2 for x in (m, m/s).
+    """
+    A, B = double_integrator(dim)
+    Q = np.array(Q, dtype=float, ndmin=2)
+    R = np.array(R, dtype=float, ndmin=2)
+    if Q.shape != (2 * dim, 2 * dim):
+        raise ValueError(f"Q must be {2 * dim}x{2 * dim}, got {Q.shape}")
+    if R.shape != (dim, dim):
+        raise ValueError(f"R must be {dim}x{dim}, got {R.shape}")
+    K, _, _ = control.lqr(A, B, Q, R)
+    return np.asarray(K, dtype=float)
