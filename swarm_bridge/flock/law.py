@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_bridge.config import FlockConfig, weight_matrix
+from swarm_bridge.config import Config, weight_matrix
 from swarm_bridge.flock.lqr import lqr_gain
 from swarm_bridge.flock.strategies import get_strategy
 
@@ -32,8 +32,9 @@ class FlockLaw:
     max_accel: float
 
     @classmethod
-    def from_config(cls, flock: FlockConfig, dim: int) -> FlockLaw:
-        """Build the law from a validated ``[flock]`` section and the flock dimension."""
+    def from_config(cls, config: Config) -> FlockLaw:
+        """Build the law from a validated configuration (``[flock]`` and ``swarm.dim``)."""
+        flock, dim = config.flock, config.swarm.dim
         get_strategy(flock.strategy)
         Q = weight_matrix(flock.Q, 2 * dim)
         R = weight_matrix(flock.R, dim)

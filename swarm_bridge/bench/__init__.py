@@ -1,0 +1,1 @@
+"""Benchmarks behind ``swarm-bridge bench``; one module per kind, each with ``register``."""
