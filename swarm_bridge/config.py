@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import types
 import typing
@@ -158,6 +159,71 @@ class SimConfig:
                               self.sample_rate)
 
 
+_ENDPOINT_IP = re.compile(
+    r"^(?P<proto>tcp|udp|tls|quic|ws)/(?P<host>\[[0-9A-Fa-f:.%]+\]|[A-Za-z0-9_.-]+)"
+    r":(?P<port>[0-9]{1,5})(?P<rest>[?#].*)?$"
+)
+_ENDPOINT_PATH = re.compile(r"^(unixsock-stream|unixpipe|serial|vsock)/.+$")
+ZENOH_MODES = ("peer", "client", "router")
+
+
+def check_endpoint(endpoint: str) -> str | None:
+    """Why ``endpoint`` is not a Zenoh endpoint (``tcp/host:port``, ...), or ``None`` if it is."""
+    match = _ENDPOINT_IP.match(endpoint)
+    if match:
+        if int(match["port"]) > 65535:
+            return f"port {match['port']} is above 65535"
+        return None
+    if _ENDPOINT_PATH.match(endpoint):
+        return None
+    return ("a Zenoh endpoint PROTO/HOST:PORT with PROTO in tcp, udp, tls, quic, ws "
+            "(e.g. tcp/192.168.1.10:7447), or unixsock-stream/PATH, serial/DEV")
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    """How the process joins the Zenoh network that carries the swarm's keys."""
+
+    mode: str = field(default="peer", metadata=_unit("", "Zenoh mode: peer, client or router"))
+    connect: tuple[str, ...] = field(
+        default=(), metadata=_unit("", "endpoints to connect to, e.g. tcp/192.168.1.10:7447")
+    )
+    listen: tuple[str, ...] = field(
+        default=(), metadata=_unit("", "endpoints to listen on, e.g. tcp/0.0.0.0:7447")
+    )
+    config: str = field(
+        default="", metadata=_unit("", "a Zenoh json5 config file as the base; \"\" for none")
+    )
+    prefix: str = field(
+        default="swarm", metadata=_unit("", "first key segment(s): PREFIX/<swarm>/...")
+    )
+    multicast_scouting: bool = field(
+        default=False,
+        metadata=_unit("", "discover peers by UDP multicast (off: explicit endpoints only)"),
+    )
+    lease: float = field(
+        default=10.0,
+        metadata=_unit("s", "link lease: a silent peer (no TCP close) is dropped after this"),
+    )
+
+    def validate(self, source: str) -> None:
+        if self.mode not in ZENOH_MODES:
+            raise ConfigError(source, "zenoh.mode", "one of " + ", ".join(ZENOH_MODES), self.mode)
+        for key in ("connect", "listen"):
+            for endpoint in getattr(self, key):
+                problem = check_endpoint(endpoint)
+                if problem is not None:
+                    raise ConfigError(source, f"zenoh.{key}", problem, endpoint)
+        if self.config and not Path(self.config).is_file():
+            raise ConfigError(source, "zenoh.config", "an existing Zenoh json5 file", self.config)
+        segments = self.prefix.split("/")
+        if not self.prefix or any(not s or any(ch in s for ch in "*$?#") for s in segments):
+            raise ConfigError(source, "zenoh.prefix",
+                              "key segments without * $ ? # and no empty segment", self.prefix)
+        if not (math.isfinite(self.lease) and 0.5 <= self.lease <= 3600.0):
+            raise ConfigError(source, "zenoh.lease", "a lease 0.5 s <= lease <= 3600 s", self.lease)
+
+
 @dataclass(frozen=True)
 class Config:
     """The whole configuration; one attribute per TOML section."""
@@ -166,6 +232,7 @@ class Config:
     scenario: ScenarioConfig = ScenarioConfig()
     flock: FlockConfig = FlockConfig()
     sim: SimConfig = SimConfig()
+    zenoh: ZenohConfig = ZenohConfig()
     source: str = "defaults"
 
     def validate(self) -> None:
@@ -174,6 +241,7 @@ class Config:
         self.scenario.validate(self.source)
         self.flock.validate(self.source, self.swarm.dim)
         self.sim.validate(self.source)
+        self.zenoh.validate(self.source)
         from swarm_bridge.flock.strategies import strategy_names
 
         if self.flock.strategy not in strategy_names():
