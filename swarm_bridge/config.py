@@ -137,7 +137,8 @@ class FlockConfig:
                     raise ConfigError(source, f"flock.{key}", "finite numbers", list(vec))
         if self.destination_velocity is not None and self.destination is None:
             raise ConfigError(source, "flock.destination_velocity",
-                              "flock.destination to be set as well", list(self.destination_velocity))
+                              "flock.destination to be set as well",
+                              list(self.destination_velocity))
 
 
 @dataclass(frozen=True)
@@ -322,9 +323,8 @@ def _coerce(hint: Any, raw: Any, source: str, key: str) -> Any:
     origin = typing.get_origin(hint)
     args = typing.get_args(hint)
     if origin in (typing.Union, types.UnionType):
-        if raw is None or (isinstance(raw, str) and raw == "none"):
-            if type(None) in args:
-                return None
+        if type(None) in args and (raw is None or raw == "none"):
+            return None
         inner = [a for a in args if a is not type(None)]
         return _coerce(inner[0], raw, source, key)
     if hint is Matrix:
@@ -403,7 +403,8 @@ def _check_weight(source: str, key: str, arr: np.ndarray, size: int) -> None:
     """A weight must be symmetric positive definite (paper, eq. 4)."""
     shapes = {(1, 1), (1, size), (size, size)}
     if arr.shape not in shapes:
-        raise ConfigError(source, key, f"a number, {size} diagonal values or a {size}x{size} matrix",
+        raise ConfigError(source, key,
+                          f"a number, {size} diagonal values or a {size}x{size} matrix",
                           arr.tolist())
     full = weight_matrix(tuple(map(tuple, arr.tolist())), size)
     if not np.all(np.isfinite(full)):

@@ -1,0 +1,144 @@
+"""Flock metrics, one definition for tests, benchmarks and reports (DESIGN section 4).
+
+Inputs are trajectories in the swarm ENU frame: ``times`` (T,) in seconds and ``states``
+(T, N, 2f) with rows ``[p; v]`` (m, m/s). Only the first f coordinates count as the
+flock's positions, so a planar flock's altitude does not enter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.sparse import csr_array
+from scipy.sparse.csgraph import connected_components
+
+from swarm_bridge.flock.geometry import pairwise_distances
+
+VELOCITY_TOLERANCE = 0.1
+"""m/s: velocity mismatch below which a flock counts as matched (convergence time)."""
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """The metrics of one run, as written to ``metrics.json`` (``None`` where not defined)."""
+
+    n: int
+    seed: int | None
+    strategy: str
+    duration: float
+    components: int
+    min_separation: float | None
+    spacing_mean: float | None
+    spacing_ratio: float | None
+    velocity_mismatch: float
+    convergence_time: float | None
+    navigation_error: float | None
+
+    def to_json(self) -> dict[str, object]:
+        """A JSON-ready dict; non-finite floats become ``None``."""
+        out = asdict(self)
+        for key, value in out.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                out[key] = None
+        return out
+
+
+def component_count(positions: np.ndarray, c: float) -> int:
+    """Connected components of the graph with an edge where distance < c (m); (N, f) input."""
+    n = positions.shape[0]
+    if n <= 1:
+        return n
+    adjacency = csr_array(pairwise_distances(positions) < c)
+    count, _ = connected_components(adjacency, directed=False)
+    return int(count)
+
+
+def min_separation(positions: np.ndarray) -> float:
+    """Smallest pairwise distance (m) of (N, f) positions; ``inf`` for fewer than two."""
+    if positions.shape[0] < 2:
+        return math.inf
+    dist = pairwise_distances(positions)
+    np.fill_diagonal(dist, np.inf)
+    return float(dist.min())
+
+
+def spacing_mean(positions: np.ndarray) -> float:
+    """Mean over agents of the distance (m) to the nearest neighbour; ``nan`` for one agent."""
+    if positions.shape[0] < 2:
+        return math.nan
+    dist = pairwise_distances(positions)
+    np.fill_diagonal(dist, np.inf)
+    return float(dist.min(axis=1).mean())
+
+
+def velocity_mismatch(velocities: np.ndarray) -> float:
+    """``max_i |v_i - mean(v)|`` in m/s of (N, f) velocities."""
+    return float(np.linalg.norm(velocities - velocities.mean(axis=0), axis=1).max())
+
+
+def convergence_time(times: np.ndarray, states: np.ndarray, dim: int, c: float,
+                     tolerance: float = VELOCITY_TOLERANCE) -> float | None:
+    """First time (s) after which components = 1 and velocity mismatch stays < tolerance.
+
+    ``None`` when the condition does not hold at the last sample.
+    """
+    ok = np.array([
+        component_count(s[:, :dim], c) == 1 and velocity_mismatch(s[:, dim:]) < tolerance
+        for s in states
+    ])
+    if not ok[-1]:
+        return None
+    failing = np.flatnonzero(~ok)
+    first = 0 if failing.size == 0 else failing[-1] + 1
+    return float(times[first])
+
+
+def run_series(states: np.ndarray, dim: int, c: float) -> dict[str, np.ndarray]:
+    """Per-sample components, min separation (m), spacing (m) and velocity mismatch (m/s)."""
+    return {
+        "components": np.array([component_count(s[:, :dim], c) for s in states]),
+        "min_separation": np.array([min_separation(s[:, :dim]) for s in states]),
+        "spacing": np.array([spacing_mean(s[:, :dim]) for s in states]),
+        "velocity_mismatch": np.array([velocity_mismatch(s[:, dim:]) for s in states]),
+    }
+
+
+def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float, c: float,
+                    destination: np.ndarray | None, strategy: str,
+                    seed: int | None) -> Metrics:
+    """All metrics of a run from its sampled trajectory (swarm ENU frame).
+
+    Parameters
+    ----------
+    times : (T,) sample times, s, from the start of the run.
+    states : (T, N, 2f) sampled states.
+    dim : flock dimension f; ``d`` and ``c`` are the desired spacing and neighbourhood (m).
+    destination : navigation destination (f,), m, or ``None`` without navigation.
+    """
+    times = np.asarray(times, dtype=float)
+    states = np.asarray(states, dtype=float)
+    if states.ndim != 3 or states.shape[0] != times.shape[0] or states.shape[0] == 0:
+        raise ValueError(f"states must be (T, N, 2f) with T = len(times); got {states.shape}")
+    final = states[-1]
+    n = final.shape[0]
+    sep = min(min_separation(s[:, :dim]) for s in states)
+    spacing = spacing_mean(final[:, :dim])
+    nav = None
+    if destination is not None:
+        centroid = final[:, :dim].mean(axis=0)
+        nav = float(np.linalg.norm(centroid - np.asarray(destination, dtype=float)[:dim]))
+    return Metrics(
+        n=n,
+        seed=seed,
+        strategy=strategy,
+        duration=float(times[-1] - times[0]),
+        components=component_count(final[:, :dim], c),
+        min_separation=None if math.isinf(sep) else sep,
+        spacing_mean=None if math.isnan(spacing) else spacing,
+        spacing_ratio=None if math.isnan(spacing) else spacing / d,
+        velocity_mismatch=velocity_mismatch(final[:, dim:]),
+        convergence_time=convergence_time(times, states, dim, c),
+        navigation_error=nav,
+    )

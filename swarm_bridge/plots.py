@@ -1,0 +1,85 @@
+"""Plots of a run: six snapshots like the paper's Figs. 4-5, and the metric time series.
+
+Inputs are in the swarm ENU frame (east x, north y), metres.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from swarm_bridge.flock.geometry import pairwise_distances
+from swarm_bridge.metrics import run_series
+
+SNAPSHOTS = 6
+
+
+def plot_snapshots(path: str | Path, times: np.ndarray, states: np.ndarray, *, c: float,
+                   destination: np.ndarray | None = None, title: str = "") -> None:
+    """Six snapshots (agents, neighbour graph edges where distance < c, trails) to a PNG.
+
+    ``states`` (T, N, 2f); only east/north are drawn.
+    """
+    positions = states[..., :2]
+    lo = positions.reshape(-1, 2).min(axis=0) - 5.0
+    hi = positions.reshape(-1, 2).max(axis=0) + 5.0
+    picks = np.linspace(0, len(times) - 1, SNAPSHOTS).round().astype(int)
+    fig, axes = plt.subplots(2, 3, figsize=(13, 8.5), sharex=True, sharey=True)
+    for ax, k in zip(axes.flat, picks, strict=True):
+        trail = positions[: k + 1]
+        for i in range(positions.shape[1]):
+            ax.plot(trail[:, i, 0], trail[:, i, 1], lw=0.6, color="0.7")
+        now = positions[k]
+        dist = pairwise_distances(now)
+        ii, jj = np.nonzero(np.triu(dist < c, k=1))
+        for i, j in zip(ii, jj, strict=True):
+            ax.plot(now[[i, j], 0], now[[i, j], 1], lw=0.7, color="tab:blue", alpha=0.6)
+        ax.scatter(now[:, 0], now[:, 1], s=18, color="tab:red", zorder=3)
+        if destination is not None:
+            ax.scatter([destination[0]], [destination[1]], marker="x", s=60, color="k", zorder=4)
+        ax.set_title(f"t = {times[k]:.1f} s")
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.grid(True, lw=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("east x (m)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("north y (m)")
+    fig.suptitle(title or "flock snapshots (edges: distance < c)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_series(path: str | Path, times: np.ndarray, states: np.ndarray, *, dim: int,
+                d: float, c: float, safety_distance: float | None = None) -> None:
+    """Components, min separation, spacing and velocity mismatch against time, to a PNG."""
+    series = run_series(states, dim, c)
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    axes[0].step(times, series["components"], where="post")
+    axes[0].set_ylabel("components")
+    axes[0].set_ylim(bottom=0)
+    axes[1].plot(times, series["min_separation"])
+    if safety_distance is not None:
+        axes[1].axhline(safety_distance, color="tab:red", ls="--", lw=0.8, label="safety")
+        axes[1].legend()
+    axes[1].set_ylabel("min separation (m)")
+    axes[2].plot(times, series["spacing"])
+    axes[2].axhline(d, color="k", ls="--", lw=0.8, label=f"d = {d:g} m")
+    axes[2].legend()
+    axes[2].set_ylabel("mean nearest spacing (m)")
+    axes[3].semilogy(times, np.maximum(series["velocity_mismatch"], 1e-6))
+    axes[3].axhline(0.1, color="k", ls="--", lw=0.8)
+    axes[3].set_ylabel("velocity mismatch (m/s)")
+    axes[3].set_xlabel("time (s)")
+    for ax in axes:
+        ax.grid(True, lw=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
