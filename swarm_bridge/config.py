@@ -302,7 +302,12 @@ def load_config(path: str | Path | None = None,
             raise ConfigError(source, name, "a table [" + name + "]", table)
         sections[name] = _build_section(SECTIONS[name], name, table, where)
     config = Config(**sections, source=source)
-    config.validate()
+    try:
+        config.validate()
+    except ConfigError as exc:
+        if exc.key in override_keys:
+            raise ConfigError("command line", exc.key, exc.expected, exc.got) from None
+        raise
     return config
 
 

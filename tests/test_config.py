@@ -1,0 +1,82 @@
+"""Configuration loading: defaults, shipped files, and every kind of bad value."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_bridge.config import load_config, weight_matrix
+from swarm_bridge.errors import ConfigError
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    return path
+
+
+def test_shipped_configs_load(configs_dir: Path) -> None:
+    agg = load_config(configs_dir / "aggregation.toml")
+    nav = load_config(configs_dir / "navigation.toml")
+    assert (agg.flock.d, agg.flock.c, agg.flock.b, agg.swarm.n) == (12.0, 30.0, 80.0, 10)
+    assert agg.flock.strategy == "average" and agg.flock.destination is None
+    assert nav.flock.destination == (40.0, 40.0)
+    assert agg.scenario.square == (-60.0, 60.0)
+
+
+def test_weights_accept_number_diagonal_and_matrix(tmp_path: Path) -> None:
+    cfg = load_config(write(tmp_path, "[flock]\nQ = [1, 2, 3, 4]\nR = [[2, 0], [0, 2]]\n"))
+    np.testing.assert_allclose(weight_matrix(cfg.flock.Q, 4), np.diag([1, 2, 3, 4]))
+    np.testing.assert_allclose(weight_matrix(cfg.flock.R, 2), 2 * np.eye(2))
+    assert load_config(write(tmp_path, '[flock]\nmax_accel = "inf"\n')).flock.max_accel == np.inf
+
+
+@pytest.mark.parametrize(("text", "key", "expected"), [
+    ("[flok]\nd = 1\n", "flok", "a section among"),
+    ("[flock]\nspacing = 12\n", "flock.spacing", "a key among"),
+    ('[flock]\nd = "twelve"\n', "flock.d", "a number"),
+    ("[swarm]\nn = 2.5\n", "swarm.n", "an integer"),
+    ("[flock]\naggregation = 1\n", "flock.aggregation", "true or false"),
+    ("[flock]\nd = 30\n", "flock.d", "d < c"),
+    ("[flock]\nd = 40\nc = 90\n", "flock.c", "c < b"),
+    ("[flock]\nd = -1\n", "flock.d", "a finite distance > 0"),
+    ("[flock]\nQ = [1, -1, 1, 1]\n", "flock.Q", "positive definite"),
+    ("[flock]\nQ = [[1, 2], [0, 1]]\n", "flock.Q", "4 diagonal values or a 4x4"),
+    ("[flock]\nR = [[1, 2], [0, 1]]\n", "flock.R", "symmetric"),
+    ("[flock]\nR = [[0, 0], [0, 0]]\n", "flock.R", "positive definite"),
+    ("[swarm]\nn = 0\n", "swarm.n", ">= 1"),
+    ("[swarm]\ndim = 4\n", "swarm.dim", "2 or 3"),
+    ("[sim]\ndt = 0\n", "sim.dt", "0 < dt <= 0.01"),
+    ("[sim]\ndt = 0.05\n", "sim.dt", "0 < dt <= 0.01"),
+    ("[sim]\nduration = -3\n", "sim.duration", "> 0"),
+    ("[flock]\ndestination = [1, 2, 3]\n", "flock.destination", "2 numbers"),
+    ('[flock]\nstrategy = "nope"\n', "flock.strategy", "one of"),
+    ("[flock]\nmax_accel = 0\n", "flock.max_accel", "> 0"),
+    ("[scenario]\nsquare = [5, -5]\n", "scenario.square", "lo < hi"),
+])
+def test_bad_values_name_file_key_and_expectation(tmp_path: Path, text: str, key: str,
+                                                  expected: str) -> None:
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    message = str(info.value)
+    assert message.startswith(str(path))
+    assert info.value.key == key
+    assert expected in message
+
+
+def test_bad_toml_and_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="valid TOML"):
+        load_config(write(tmp_path, "[flock\n"))
+    with pytest.raises(ConfigError, match="an existing TOML file"):
+        load_config(tmp_path / "absent.toml")
+
+
+def test_overrides_win_and_are_validated_as_command_line(configs_dir: Path) -> None:
+    cfg = load_config(configs_dir / "aggregation.toml", {"swarm.n": 3, "sim.duration": None})
+    assert cfg.swarm.n == 3 and cfg.sim.duration == 60.0
+    with pytest.raises(ConfigError) as info:
+        load_config(configs_dir / "aggregation.toml", {"swarm.n": 0})
+    assert str(info.value).startswith("command line: swarm.n")

@@ -1,0 +1,75 @@
+"""Metrics of DESIGN section 4 on hand-made configurations with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm_bridge.metrics import (
+    component_count,
+    compute_metrics,
+    convergence_time,
+    min_separation,
+    spacing_mean,
+    velocity_mismatch,
+)
+
+SQUARE = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0], [10.0, 10.0]])
+
+
+def test_square_of_side_ten() -> None:
+    assert min_separation(SQUARE) == pytest.approx(10.0)
+    assert spacing_mean(SQUARE) == pytest.approx(10.0)
+    assert component_count(SQUARE, 10.5) == 1
+    assert component_count(SQUARE, 10.0) == 4  # the edge needs distance strictly below c
+    assert component_count(SQUARE, 14.5) == 1
+
+
+def test_two_clusters_and_a_loner() -> None:
+    points = np.array([[0.0, 0.0], [3.0, 0.0], [100.0, 0.0], [104.0, 0.0], [50.0, 50.0]])
+    assert component_count(points, 5.0) == 3
+    assert spacing_mean(points) == pytest.approx((3 + 3 + 4 + 4 + np.hypot(47, 50)) / 5)
+
+
+def test_velocity_mismatch_is_the_largest_deviation_from_the_mean() -> None:
+    velocities = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 0.0]])
+    assert velocity_mismatch(velocities) == pytest.approx(1.0)
+
+
+def test_convergence_time_is_the_first_time_after_which_all_holds() -> None:
+    times = np.arange(5.0)
+    together = np.concatenate([SQUARE, np.zeros((4, 2))], axis=1)
+    apart = together.copy()
+    apart[0, :2] = [500.0, 500.0]
+    moving = together.copy()
+    moving[0, 2] = 1.0
+    states = np.stack([apart, together, moving, together, together])
+    assert convergence_time(times, states, 2, 15.0) == pytest.approx(3.0)
+    assert convergence_time(times, np.stack([together] * 4 + [apart]), 2, 15.0) is None
+    assert convergence_time(times, np.stack([together] * 5), 2, 15.0) == 0.0
+
+
+def test_compute_metrics_reports_every_field() -> None:
+    times = np.array([0.0, 1.0])
+    start = np.concatenate([SQUARE * 3.0, np.zeros((4, 2))], axis=1)
+    end = np.concatenate([SQUARE + 35.0, np.ones((4, 2))], axis=1)
+    m = compute_metrics(times, np.stack([start, end]), dim=2, d=10.0, c=15.0,
+                        destination=np.array([40.0, 40.0]), strategy="average", seed=7)
+    assert m.n == 4 and m.seed == 7 and m.duration == 1.0
+    assert m.components == 1
+    assert m.min_separation == pytest.approx(10.0)
+    assert m.spacing_ratio == pytest.approx(1.0)
+    assert m.velocity_mismatch == pytest.approx(0.0)
+    assert m.navigation_error == pytest.approx(0.0)
+    assert m.convergence_time == 1.0
+    assert set(m.to_json()) == {"n", "seed", "strategy", "duration", "components",
+                                "min_separation", "spacing_mean", "spacing_ratio",
+                                "velocity_mismatch", "convergence_time", "navigation_error"}
+
+
+def test_single_agent_has_no_separation_or_spacing() -> None:
+    states = np.zeros((2, 1, 4))
+    m = compute_metrics(np.array([0.0, 1.0]), states, dim=2, d=12, c=30, destination=None,
+                        strategy="average", seed=None)
+    assert m.min_separation is None and m.spacing_ratio is None and m.navigation_error is None
+    assert m.components == 1
