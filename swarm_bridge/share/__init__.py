@@ -1,0 +1,14 @@
+"""Share: the swarm's state, membership and commands over Zenoh (DESIGN section 3).
+
+- :mod:`.codec`: the fixed binary state record and its strict decoder.
+- :mod:`.keys`: key expressions ``PREFIX/<swarm>/state/<sysid>``, ``.../alive/<sysid>``,
+  ``.../command`` and their parsers.
+- :mod:`.command`: the swarm command record (start, hold, land, goto).
+- :mod:`.session`: a Zenoh session from the ``[zenoh]`` config section.
+- :mod:`.bus`: :class:`~.bus.SwarmBus`, one session's subscriptions shared by every agent
+  that a process hosts, and :class:`~.bus.Member`, one agent's token and publisher.
+- :mod:`.neighbours`: :class:`~.neighbours.NeighbourTable`, pure logic turning the bus's
+  latest states into the control law's neighbour array.
+
+All positions are ENU metres in the swarm frame, velocities ENU m/s, times UNIX seconds.
+"""

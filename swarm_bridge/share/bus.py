@@ -1,0 +1,374 @@
+"""The swarm bus: one Zenoh session's subscriptions, shared by every agent a process hosts.
+
+DESIGN section 3: N agents in one process that each held their own subscription would
+cost N^2 deliveries per tick; a :class:`SwarmBus` subscribes once to
+``PREFIX/<swarm>/state/*``, ``PREFIX/<swarm>/alive/*`` (with history, so members that
+joined earlier are known) and ``PREFIX/<swarm>/command``, and every hosted agent reads
+what it received. Agents still learn about each other only through Zenoh: a hosted
+agent's own publications come back through the same session like anyone else's.
+
+The Zenoh callbacks only decode and store under a lock (STYLE.md: no work, no Zenoh calls
+inside callbacks). Rejected state samples are counted by reason in :attr:`SwarmBus.stats`
+and never reach :meth:`SwarmBus.latest`.
+
+Membership is the liveliness token: a sysid is in :meth:`SwarmBus.latest` only while its
+token ``PREFIX/<swarm>/alive/<sysid>`` is alive, and it is removed the moment Zenoh
+reports the token gone (undeclared, session closed, process killed so the TCP link
+closes, or the link lease expired for a silent peer: ``zenoh.lease``). Zenoh aggregates
+tokens by key: the token is gone when the last session holding it is gone.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from types import TracebackType
+
+import zenoh
+
+from swarm_bridge.share.codec import StateDecodeError, StateRecord, decode_state, encode_state
+from swarm_bridge.share.command import (
+    CommandDecodeError,
+    SwarmCommand,
+    decode_command,
+    encode_command,
+)
+from swarm_bridge.share.keys import (
+    alive_key,
+    alive_wildcard,
+    command_key,
+    state_key,
+    state_wildcard,
+    sysid_from_key,
+)
+
+COMMAND_HISTORY = 1024
+"""Commands a bus keeps for :meth:`SwarmBus.commands_since`; older ones are forgotten."""
+
+
+@dataclass(frozen=True)
+class Received:
+    """A valid state record and when it arrived.
+
+    Attributes
+    ----------
+    record: the decoded :class:`~swarm_bridge.share.codec.StateRecord`.
+    received: s, UNIX epoch (``time.time()``) when the sample reached this process.
+    """
+
+    record: StateRecord
+    received: float
+
+
+@dataclass(frozen=True)
+class ShareStats:
+    """Counters of a :class:`SwarmBus` (a snapshot).
+
+    Attributes
+    ----------
+    received: state samples that arrived (accepted + every rejected one).
+    accepted: state samples stored as a member's latest state.
+    rejected: state samples refused, by reason: the decoder's ("length", "version",
+        "sysid", "non_finite", "implausible", "mode"), "key" (no numeric sysid in the key),
+        "stale" (not newer than the held state), "delete" (a DELETE sample on a state key),
+        "error" (an unexpected exception, a bug).
+    joins: liveliness tokens that appeared (including those reported by history).
+    leaves: liveliness tokens that disappeared.
+    commands: distinct commands received (repeats of one payload count once).
+    commands_rejected: command samples refused, by reason.
+    """
+
+    received: int = 0
+    accepted: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
+    joins: int = 0
+    leaves: int = 0
+    commands: int = 0
+    commands_rejected: dict[str, int] = field(default_factory=dict)
+
+
+class _Counters:
+    """Mutable counters, guarded by the bus lock."""
+
+    def __init__(self) -> None:
+        self.received = 0
+        self.accepted = 0
+        self.rejected: dict[str, int] = {}
+        self.joins = 0
+        self.leaves = 0
+        self.commands = 0
+        self.commands_rejected: dict[str, int] = {}
+
+    def snapshot(self) -> ShareStats:
+        return ShareStats(self.received, self.accepted, dict(self.rejected), self.joins,
+                          self.leaves, self.commands, dict(self.commands_rejected))
+
+
+def _is_newer(new: StateRecord, held: StateRecord) -> bool:
+    """Whether ``new`` supersedes ``held`` (same sysid).
+
+    Newer means a later sequence number (uint32 serial arithmetic, so the wrap is fine) or,
+    for a publisher that restarted from seq 0 while its old token was still alive, a later
+    measurement time. A repeat or a reordered older sample is neither.
+    """
+    diff = (new.seq - held.seq) & 0xFFFFFFFF
+    return (0 < diff < 0x80000000) or new.time > held.time
+
+
+class SwarmBus:
+    """One Zenoh session's subscriptions, shared by every agent a process hosts (DESIGN section 3).
+
+    Parameters
+    ----------
+    session:
+        An open Zenoh session; the bus does not close it.
+    swarm:
+        The swarm id (one key segment).
+    prefix:
+        First key segment(s), default ``swarm``.
+
+    Thread-safe: Zenoh callbacks store under a lock; every reader takes a copy.
+    """
+
+    def __init__(self, session: zenoh.Session, swarm: str, prefix: str = "swarm") -> None:
+        self.session = session
+        self.swarm = swarm
+        self.prefix = prefix
+        self._lock = threading.Lock()
+        self._states: dict[int, Received] = {}
+        self._alive: set[int] = set()
+        self._counters = _Counters()
+        self._key_sysid: dict[str, int] = {}
+        self._commands: list[SwarmCommand] = []
+        self._commands_offset = 0
+        self._seen_commands: deque[bytes] = deque(maxlen=COMMAND_HISTORY)
+        self._seen_set: set[bytes] = set()
+        self._members: dict[int, Member] = {}
+        self._command_seq = itertools.count(int(time.time() * 1000) & 0xFFFFFF)
+        self._closed = False
+        self._command_key = command_key(prefix, swarm)
+        # States and commands first: by the time the liveliness history has answered, the
+        # state subscription has (most likely) reached the other sessions as well.
+        self._subscribers = [
+            session.declare_subscriber(state_wildcard(prefix, swarm), self._on_state),
+            session.declare_subscriber(self._command_key, self._on_command),
+            session.liveliness().declare_subscriber(
+                alive_wildcard(prefix, swarm), self._on_alive, history=True),
+        ]
+        self._command_publisher = session.declare_publisher(self._command_key)
+
+    # ----------------------------------------------------------------- Zenoh callbacks
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        arrived = time.time()
+        try:
+            key = str(sample.key_expr)
+            sysid = self._key_sysid.get(key)
+            if sysid is None:
+                try:
+                    sysid = sysid_from_key(key)
+                except ValueError:
+                    self._reject("key")
+                    return
+                self._key_sysid[key] = sysid
+            if sample.kind != zenoh.SampleKind.PUT:
+                self._reject("delete")
+                return
+            try:
+                record = decode_state(sample.payload.to_bytes(), sysid, now=arrived)
+            except StateDecodeError as exc:
+                self._reject(exc.reason)
+                return
+            with self._lock:
+                self._counters.received += 1
+                held = self._states.get(sysid)
+                if held is not None and not _is_newer(record, held.record):
+                    self._counters.rejected["stale"] = self._counters.rejected.get("stale", 0) + 1
+                    return
+                self._states[sysid] = Received(record, arrived)
+                self._counters.accepted += 1
+        except Exception:  # a bug must not kill Zenoh's thread; it is counted
+            self._reject("error")
+
+    def _reject(self, reason: str) -> None:
+        with self._lock:
+            self._counters.received += 1
+            self._counters.rejected[reason] = self._counters.rejected.get(reason, 0) + 1
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        try:
+            sysid = sysid_from_key(str(sample.key_expr))
+        except ValueError:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                if sysid not in self._alive:
+                    self._alive.add(sysid)
+                    self._counters.joins += 1
+            elif sysid in self._alive:
+                self._alive.discard(sysid)
+                self._states.pop(sysid, None)
+                self._counters.leaves += 1
+
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        try:
+            payload = sample.payload.to_bytes()
+            cmd = decode_command(payload)
+        except CommandDecodeError as exc:
+            with self._lock:
+                rejected = self._counters.commands_rejected
+                rejected[exc.reason] = rejected.get(exc.reason, 0) + 1
+            return
+        with self._lock:
+            if payload in self._seen_set:
+                return
+            if len(self._seen_commands) == self._seen_commands.maxlen:
+                self._seen_set.discard(self._seen_commands[0])
+            self._seen_commands.append(payload)
+            self._seen_set.add(payload)
+            self._commands.append(cmd)
+            self._counters.commands += 1
+            if len(self._commands) > COMMAND_HISTORY:
+                drop = len(self._commands) - COMMAND_HISTORY
+                del self._commands[:drop]
+                self._commands_offset += drop
+
+    # ------------------------------------------------------------------------- readers
+    def latest(self) -> dict[int, Received]:
+        """The latest valid state per sysid among members whose liveliness token is alive.
+
+        A copy (cheap: one dict of references); thread-safe.
+        """
+        with self._lock:
+            return {s: r for s, r in self._states.items() if s in self._alive}
+
+    def members(self) -> set[int]:
+        """Sysids whose liveliness token is alive (with or without a state yet)."""
+        with self._lock:
+            return set(self._alive)
+
+    def commands_since(self, cursor: int) -> tuple[list[SwarmCommand], int]:
+        """Every command received after ``cursor``, and the new cursor.
+
+        Each hosted agent keeps its own cursor; start at 0 for every command this bus has
+        received (or :meth:`command_cursor` for only the ones to come). A cursor older than
+        the last :data:`COMMAND_HISTORY` commands gets the oldest still held.
+        """
+        with self._lock:
+            end = self._commands_offset + len(self._commands)
+            start = max(cursor, self._commands_offset) - self._commands_offset
+            return list(self._commands[start:]), end
+
+    def command_cursor(self) -> int:
+        """A cursor after every command received so far."""
+        with self._lock:
+            return self._commands_offset + len(self._commands)
+
+    @property
+    def stats(self) -> ShareStats:
+        """A snapshot of the counters."""
+        with self._lock:
+            return self._counters.snapshot()
+
+    # ------------------------------------------------------------------------- writers
+    def member(self, sysid: int) -> Member:
+        """Join the swarm as ``sysid``: declare its liveliness token and state publisher."""
+        if self._closed:
+            raise RuntimeError("SwarmBus is closed")
+        if sysid in self._members:
+            raise ValueError(f"sysid {sysid} is already a member on this bus")
+        member = Member(self, sysid)
+        self._members[sysid] = member
+        return member
+
+    def send_command(self, kind: str, target: tuple[float, float] | None = None, *,
+                     repeats: int = 1, interval: float = 0.05) -> SwarmCommand:
+        """Publish a swarm command on ``PREFIX/<swarm>/command``.
+
+        Parameters
+        ----------
+        kind:
+            "start", "hold", "land" or "goto".
+        target:
+            (x, y), m, swarm ENU frame, for "goto" only.
+        repeats:
+            Publish the same payload this many times (receivers de-duplicate it), so that a
+            subscriber on a lossy link or just joining still gets one.
+        interval:
+            s between repeats (this call blocks for ``(repeats - 1) * interval``).
+        """
+        if self._closed:
+            raise RuntimeError("SwarmBus is closed")
+        if repeats < 1:
+            raise ValueError(f"repeats must be >= 1, got {repeats}")
+        cmd = SwarmCommand(kind=kind, target=None if target is None else
+                           (float(target[0]), float(target[1])),
+                           seq=next(self._command_seq) & 0xFFFFFFFF, time=time.time())
+        payload = encode_command(cmd)
+        for i in range(repeats):
+            if i:
+                time.sleep(interval)
+            self._command_publisher.put(payload)
+        return cmd
+
+    def _forget(self, sysid: int) -> None:
+        self._members.pop(sysid, None)
+
+    def close(self) -> None:
+        """Close every member (tokens, publishers) and undeclare the subscriptions."""
+        if self._closed:
+            return
+        self._closed = True
+        for member in list(self._members.values()):
+            member.close()
+        for sub in self._subscribers:
+            sub.undeclare()
+        self._command_publisher.undeclare()
+
+    def __enter__(self) -> SwarmBus:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+class Member:
+    """One agent on a :class:`SwarmBus`: its liveliness token and its state publisher.
+
+    Created by :meth:`SwarmBus.member`.
+    """
+
+    def __init__(self, bus: SwarmBus, sysid: int) -> None:
+        self.sysid = sysid
+        self._bus = bus
+        session = bus.session
+        self._publisher = session.declare_publisher(state_key(bus.prefix, bus.swarm, sysid))
+        self._token = session.liveliness().declare_token(alive_key(bus.prefix, bus.swarm, sysid))
+        self._closed = False
+
+    def publish(self, record: StateRecord) -> None:
+        """Publish ``record`` on ``PREFIX/<swarm>/state/<sysid>``; its sysid must be ours."""
+        if self._closed:
+            raise RuntimeError(f"member {self.sysid} is closed")
+        if record.sysid != self.sysid:
+            raise ValueError(f"record sysid {record.sysid} on member {self.sysid}")
+        self._publisher.put(encode_state(record))
+
+    def close(self) -> None:
+        """Undeclare the liveliness token (the swarm sees us leave at once) and the publisher."""
+        if self._closed:
+            return
+        self._closed = True
+        self._token.undeclare()
+        self._publisher.undeclare()
+        self._bus._forget(self.sysid)
+
+    def __enter__(self) -> Member:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()

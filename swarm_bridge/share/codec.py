@@ -1,0 +1,181 @@
+"""The state record that every agent publishes on ``PREFIX/<swarm>/state/<sysid>``.
+
+Wire format (version 1), little-endian, 73 bytes::
+
+    offset size  field
+    0      1     version (uint8) = 1
+    1      1     sysid (uint8, 1..255)
+    2      1     flavour (uint8, Flavour)
+    3      2     flags (uint16, StatusFlags)
+    5      4     seq (uint32), per-publisher sequence number
+    9      8     time (float64), s, UNIX epoch of the measurement
+    17     24    position x, y, z (3 x float64), m, swarm ENU frame
+    41     24    velocity x, y, z (3 x float64), m/s, swarm ENU frame
+    65     8     mode (ASCII, NUL padded), autopilot mode name
+
+:func:`decode_state` refuses anything it cannot vouch for and says why in
+:attr:`StateDecodeError.reason`, so that the bus can count rejects by reason.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time as _time
+from dataclasses import dataclass
+from enum import IntEnum, IntFlag
+
+VERSION = 1
+_STRUCT = struct.Struct("<BBBHId3d3d8s")
+SIZE = _STRUCT.size
+
+MAX_POSITION = 1.0e6
+"""m: a component of |position| above this is implausible."""
+MAX_SPEED = 200.0
+"""m/s: a component of |velocity| above this is implausible."""
+MAX_FUTURE = 5.0
+"""s: a measurement time further than this ahead of the receiver's clock is implausible."""
+MIN_TIME = 946684800.0
+"""s: 2000-01-01T00:00:00Z; an earlier measurement time is implausible."""
+MODE_LENGTH = 8
+
+REASONS = ("length", "version", "sysid", "non_finite", "implausible", "mode")
+
+
+class Flavour(IntEnum):
+    """The autopilot behind an agent, as detected from its HEARTBEAT."""
+
+    UNKNOWN = 0
+    ARDUPILOT = 1
+    PX4 = 2
+
+
+class StatusFlags(IntFlag):
+    """What the vehicle and its agent are doing."""
+
+    ARMED = 1
+    AIRBORNE = 2
+    IN_CONTROL = 4
+    """The vehicle is in GUIDED/OFFBOARD and the agent is commanding it."""
+    FLOCKING = 8
+    PILOT_OVERRIDE = 16
+    LANDING = 32
+
+
+_KNOWN_FLAGS = int(
+    StatusFlags.ARMED | StatusFlags.AIRBORNE | StatusFlags.IN_CONTROL | StatusFlags.FLOCKING
+    | StatusFlags.PILOT_OVERRIDE | StatusFlags.LANDING
+)
+_FLAVOURS = frozenset(int(f) for f in Flavour)
+
+
+class StateDecodeError(ValueError):
+    """A state payload was refused; :attr:`reason` is one of :data:`REASONS`."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        super().__init__(f"state record rejected ({reason}): {detail}")
+
+
+@dataclass(frozen=True)
+class StateRecord:
+    """One agent's state at one instant.
+
+    Attributes
+    ----------
+    sysid: MAVLink system id of the vehicle, 1..255.
+    seq: per-publisher sequence number, uint32 (wraps).
+    time: s, UNIX epoch (``time.time()``) of the measurement.
+    position: m, swarm ENU frame (x east, y north, z up).
+    velocity: m/s, swarm ENU frame.
+    flags: :class:`StatusFlags`.
+    flavour: :class:`Flavour` of the autopilot.
+    mode: autopilot mode name, printable ASCII, at most 8 characters ("GUIDED", "OFFBOARD").
+    """
+
+    sysid: int
+    seq: int
+    time: float
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+    flags: StatusFlags
+    flavour: Flavour
+    mode: str
+
+
+def encode_state(record: StateRecord) -> bytes:
+    """The 73-byte wire form of ``record`` (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        If a field cannot be represented (sysid outside 1..255, seq outside uint32, a mode
+        longer than 8 characters or not printable ASCII, not three position/velocity values).
+    """
+    if not 1 <= record.sysid <= 255:
+        raise ValueError(f"sysid must be 1..255, got {record.sysid}")
+    if not 0 <= record.seq <= 0xFFFFFFFF:
+        raise ValueError(f"seq must be a uint32, got {record.seq}")
+    if len(record.position) != 3 or len(record.velocity) != 3:
+        raise ValueError("position and velocity must have three ENU components")
+    mode = record.mode.encode("ascii", errors="strict") if record.mode.isascii() else None
+    if mode is None or len(mode) > MODE_LENGTH or not _printable(mode):
+        raise ValueError(f"mode must be <= 8 printable ASCII characters, got {record.mode!r}")
+    return _STRUCT.pack(
+        VERSION, record.sysid, int(record.flavour), int(record.flags), record.seq,
+        float(record.time), *map(float, record.position), *map(float, record.velocity), mode,
+    )
+
+
+def _printable(raw: bytes) -> bool:
+    return all(0x20 <= ch <= 0x7E for ch in raw)
+
+
+def decode_state(payload: bytes, key_sysid: int | None, *, now: float | None = None) -> StateRecord:
+    """Decode and check a state payload.
+
+    Parameters
+    ----------
+    payload:
+        The sample's bytes.
+    key_sysid:
+        The sysid taken from the key the sample arrived on; the record must carry the same
+        one. ``None`` skips that check.
+    now:
+        s, UNIX epoch of the receiver's clock for the time plausibility check; default
+        ``time.time()``.
+
+    Raises
+    ------
+    StateDecodeError
+        With ``reason`` "length", "version", "sysid", "non_finite", "implausible" or "mode".
+    """
+    if len(payload) != SIZE:
+        raise StateDecodeError("length", f"{len(payload)} bytes, expected {SIZE}")
+    if payload[0] != VERSION:
+        raise StateDecodeError("version", f"version {payload[0]}, expected {VERSION}")
+    (_, sysid, flavour, flags, seq, stamp, px, py, pz, vx, vy, vz,
+     raw_mode) = _STRUCT.unpack(payload)
+    if sysid == 0 or (key_sysid is not None and sysid != key_sysid):
+        raise StateDecodeError("sysid", f"record sysid {sysid}, key sysid {key_sysid}")
+    values = (stamp, px, py, pz, vx, vy, vz)
+    if not all(math.isfinite(v) for v in values):
+        raise StateDecodeError("non_finite", f"time/position/velocity {values}")
+    if max(abs(px), abs(py), abs(pz)) > MAX_POSITION:
+        raise StateDecodeError("implausible", f"position {(px, py, pz)} beyond {MAX_POSITION} m")
+    if max(abs(vx), abs(vy), abs(vz)) > MAX_SPEED:
+        raise StateDecodeError("implausible", f"velocity {(vx, vy, vz)} beyond {MAX_SPEED} m/s")
+    clock = _time.time() if now is None else now
+    if stamp < MIN_TIME or stamp > clock + MAX_FUTURE:
+        raise StateDecodeError("implausible", f"time {stamp} (receiver clock {clock})")
+    if flavour not in _FLAVOURS:
+        raise StateDecodeError("implausible", f"flavour {flavour}")
+    if flags & ~_KNOWN_FLAGS:
+        raise StateDecodeError("implausible", f"unknown flag bits {flags:#x}")
+    mode = raw_mode.rstrip(b"\0")
+    if not _printable(mode):
+        raise StateDecodeError("mode", f"mode bytes {raw_mode!r}")
+    return StateRecord(
+        sysid=sysid, seq=seq, time=stamp, position=(px, py, pz), velocity=(vx, vy, vz),
+        flags=StatusFlags(flags), flavour=Flavour(flavour), mode=mode.decode("ascii"),
+    )
