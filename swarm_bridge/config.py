@@ -225,6 +225,127 @@ class ZenohConfig:
             raise ConfigError(source, "zenoh.lease", "a lease 0.5 s <= lease <= 3600 s", self.lease)
 
 
+AGENT_START = ("command", "immediately")
+AGENT_EXIT = ("hold", "land")
+AGENT_GUID_OPTIONS = ("set", "check", "ignore")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """The live flock agent: control loop, link timing, take-off and exit behaviour."""
+
+    rate: float = field(default=20.0, metadata=_unit("Hz", "control loop rate"))
+    max_age: float = field(
+        default=1.0, metadata=_unit("s", "neighbour states older than this are dropped")
+    )
+    max_extrapolation: float = field(
+        default=0.5, metadata=_unit("s", "neighbour positions advanced by v * min(age, this)")
+    )
+    start: str = field(
+        default="command",
+        metadata=_unit("", "flock on the swarm command start (command) or once airborne"),
+    )
+    exit_action: str = field(
+        default="hold", metadata=_unit("", "on exit leave the vehicle holding (hold) or land")
+    )
+    guid_options: str = field(
+        default="set",
+        metadata=_unit("", "ArduPilot GUID_OPTIONS bits 4+5 (raw accel): set, check or ignore"),
+    )
+    stream_rate: float = field(
+        default=50.0, metadata=_unit("Hz", "GLOBAL_POSITION_INT stream rate requested, >= 20")
+    )
+    connect_timeout: float = field(
+        default=30.0, metadata=_unit("s", "wait for the autopilot's first heartbeat")
+    )
+    heartbeat_timeout: float = field(
+        default=3.0, metadata=_unit("s", "autopilot heartbeat silence that counts as link lost")
+    )
+    command_timeout: float = field(
+        default=1.0, metadata=_unit("s", "wait for each COMMAND_ACK / PARAM_VALUE before a retry")
+    )
+    command_retries: int = field(
+        default=3, metadata=_unit("", "retries of a command or parameter request")
+    )
+    takeoff_timeout: float = field(
+        default=60.0, metadata=_unit("s", "from arming to reaching the flight altitude")
+    )
+    takeoff_tolerance: float = field(
+        default=0.5, metadata=_unit("m", "airborne once within this of the flight altitude")
+    )
+    offboard_prestream: float = field(
+        default=1.5, metadata=_unit("s", "PX4: setpoints streamed before OFFBOARD, > 1")
+    )
+    alt_kp: float = field(default=1.0, metadata=_unit("1/s^2", "altitude hold P gain"))
+    alt_kd: float = field(default=2.0, metadata=_unit("1/s", "altitude hold D gain"))
+    alt_max_accel: float = field(
+        default=3.0, metadata=_unit("m/s^2", "altitude hold vertical acceleration limit")
+    )
+    sysid: int = field(
+        default=0, metadata=_unit("", "vehicle sysid to fly (0 = the first autopilot heard)")
+    )
+
+    def validate(self, source: str) -> None:
+        positive = ("rate", "max_age", "stream_rate", "connect_timeout", "heartbeat_timeout",
+                    "command_timeout", "takeoff_timeout", "takeoff_tolerance", "alt_kp",
+                    "alt_kd", "alt_max_accel")
+        for key in positive:
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(source, f"agent.{key}", "a finite value > 0", value)
+        if not 1.0 <= self.rate <= 200.0:
+            raise ConfigError(source, "agent.rate", "a rate 1 Hz <= rate <= 200 Hz", self.rate)
+        if self.stream_rate < 20.0:
+            raise ConfigError(source, "agent.stream_rate", "a rate >= 20 Hz", self.stream_rate)
+        if not (math.isfinite(self.max_extrapolation) and self.max_extrapolation >= 0.0):
+            raise ConfigError(source, "agent.max_extrapolation", "a finite time >= 0 s",
+                              self.max_extrapolation)
+        if not (math.isfinite(self.offboard_prestream) and self.offboard_prestream > 1.0):
+            raise ConfigError(source, "agent.offboard_prestream", "a time > 1 s (PX4 rule)",
+                              self.offboard_prestream)
+        for key, allowed in (("start", AGENT_START), ("exit_action", AGENT_EXIT),
+                             ("guid_options", AGENT_GUID_OPTIONS)):
+            if getattr(self, key) not in allowed:
+                raise ConfigError(source, f"agent.{key}", "one of " + ", ".join(allowed),
+                                  getattr(self, key))
+        if self.command_retries < 0:
+            raise ConfigError(source, "agent.command_retries", "an integer >= 0",
+                              self.command_retries)
+        if not 0 <= self.sysid <= 255:
+            raise ConfigError(source, "agent.sysid", "a MAVLink sysid 1..255 (0 = any)",
+                              self.sysid)
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """``swarm-bridge sitl``: how the simulated swarm is wired on one machine."""
+
+    flavour: str = field(
+        default="ardupilot",
+        metadata=_unit("", "vehicle flavour: ardupilot, px4, or mixed (half each)"),
+    )
+    workers: int = field(
+        default=0, metadata=_unit("", "agent worker processes; 0 = one per CPU core")
+    )
+    takeoff_timeout: float = field(
+        default=90.0, metadata=_unit("s", "time for every vehicle to be airborne and ready")
+    )
+    tlogs: bool = field(default=True, metadata=_unit("", "write one tlog per vehicle"))
+
+    def validate(self, source: str) -> None:
+        if self.flavour not in SITL_FLAVOURS:
+            raise ConfigError(source, "sitl.flavour", "one of " + ", ".join(SITL_FLAVOURS),
+                              self.flavour)
+        if self.workers < 0:
+            raise ConfigError(source, "sitl.workers", "an integer >= 0", self.workers)
+        if not (math.isfinite(self.takeoff_timeout) and self.takeoff_timeout > 0.0):
+            raise ConfigError(source, "sitl.takeoff_timeout", "a time > 0 s",
+                              self.takeoff_timeout)
+
+
+SITL_FLAVOURS = ("ardupilot", "px4", "mixed")
+
+
 @dataclass(frozen=True)
 class Config:
     """The whole configuration; one attribute per TOML section."""
@@ -234,6 +355,7 @@ class Config:
     flock: FlockConfig = FlockConfig()
     sim: SimConfig = SimConfig()
     zenoh: ZenohConfig = ZenohConfig()
+    agent: AgentConfig = AgentConfig()
     source: str = "defaults"
 
     def validate(self) -> None:
@@ -243,6 +365,8 @@ class Config:
         self.flock.validate(self.source, self.swarm.dim)
         self.sim.validate(self.source)
         self.zenoh.validate(self.source)
+        self.sitl.validate(self.source)
+        self.agent.validate(self.source)
         from swarm_bridge.flock.strategies import strategy_names
 
         if self.flock.strategy not in strategy_names():
