@@ -356,6 +356,7 @@ class Config:
     sim: SimConfig = SimConfig()
     zenoh: ZenohConfig = ZenohConfig()
     agent: AgentConfig = AgentConfig()
+    sitl: SitlConfig = SitlConfig()
     source: str = "defaults"
 
     def validate(self) -> None:
