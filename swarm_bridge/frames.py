@@ -1,0 +1,112 @@
+"""Frames and units at the MAVLink edge (DESIGN section 2).
+
+- The swarm frame is ENU metres (x east, y north, z up) around ``swarm.origin``
+  (latitude, longitude in degrees, altitude in metres). Agents place themselves in it
+  from GLOBAL_POSITION_INT, never from LOCAL_POSITION_NED, whose origin is each
+  autopilot's own EKF origin.
+- MAVLink local frames are NED (x north, y east, z down). A vector goes from one to the
+  other by the rotation :data:`ENU_TO_NED` (no origin needed); it is its own inverse.
+- MAVLink's scaled integers (degE7, mm, cm/s) become SI only here, in
+  :func:`global_position_from_msg`.
+
+The altitude datum is the one the autopilot reports in GLOBAL_POSITION_INT.alt (AMSL on
+ArduPilot and PX4); ``swarm.origin``'s altitude must be given in the same datum, so the
+swarm frame's up axis is consistent between vehicles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pymap3d
+
+ENU_TO_NED: np.ndarray = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+"""Rotation taking an ENU vector (east, north, up) to NED (north, east, down)."""
+ENU_TO_NED.setflags(write=False)
+
+NED_TO_ENU: np.ndarray = ENU_TO_NED.T.copy()
+"""Rotation taking an NED vector to ENU (the transpose of :data:`ENU_TO_NED`, equal to it)."""
+NED_TO_ENU.setflags(write=False)
+
+
+def enu_to_ned(vector: np.ndarray) -> np.ndarray:
+    """An ENU vector (3,) (any unit) expressed in NED."""
+    return ENU_TO_NED @ np.asarray(vector, dtype=float)
+
+
+def ned_to_enu(vector: np.ndarray) -> np.ndarray:
+    """An NED vector (3,) (any unit) expressed in ENU."""
+    return NED_TO_ENU @ np.asarray(vector, dtype=float)
+
+
+@dataclass(frozen=True)
+class SwarmFrame:
+    """The swarm ENU frame around a geodetic origin (degrees, degrees, metres)."""
+
+    lat0: float
+    lon0: float
+    alt0: float
+
+    @classmethod
+    def from_origin(cls, origin: tuple[float, float, float]) -> SwarmFrame:
+        """The frame of ``swarm.origin`` = (latitude deg, longitude deg, altitude m)."""
+        lat, lon, alt = (float(v) for v in origin)
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(alt)):
+            raise ValueError(f"origin {origin!r} is not a valid (lat, lon, alt)")
+        return cls(lat, lon, alt)
+
+    def to_enu(self, lat: float, lon: float, alt: float) -> np.ndarray:
+        """Geodetic point (deg, deg, m) to swarm ENU position (3,) in metres."""
+        e, n, u = pymap3d.geodetic2enu(lat, lon, alt, self.lat0, self.lon0, self.alt0, deg=True)
+        return np.array([e, n, u], dtype=float)
+
+    def to_geodetic(self, enu: np.ndarray) -> tuple[float, float, float]:
+        """Swarm ENU position (3,) in metres to a geodetic point (deg, deg, m)."""
+        e, n, u = (float(v) for v in np.asarray(enu, dtype=float).reshape(3))
+        lat, lon, alt = pymap3d.enu2geodetic(e, n, u, self.lat0, self.lon0, self.alt0, deg=True)
+        return float(lat), float(lon), float(alt)
+
+
+@dataclass(frozen=True)
+class GlobalFix:
+    """GLOBAL_POSITION_INT in SI units.
+
+    ``lat``/``lon`` in degrees, ``alt`` AMSL in metres, ``relative_alt`` above home in
+    metres, ``velocity_ned`` (3,) in m/s (NED), ``time_boot`` in seconds since the
+    autopilot booted.
+    """
+
+    lat: float
+    lon: float
+    alt: float
+    relative_alt: float
+    velocity_ned: np.ndarray
+    time_boot: float
+
+
+def global_position_from_msg(msg: Any) -> GlobalFix | None:
+    """Convert a GLOBAL_POSITION_INT message to SI, or ``None`` when it holds no fix.
+
+    degE7 -> degrees, mm -> m, cm/s -> m/s. A message at exactly (0, 0) (what autopilots
+    send before a GPS fix) or outside the valid latitude/longitude range gives ``None``.
+    """
+    try:
+        lat = msg.lat * 1e-7
+        lon = msg.lon * 1e-7
+        alt = msg.alt * 1e-3
+        rel = msg.relative_alt * 1e-3
+        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float) * 1e-2
+        boot = msg.time_boot_ms * 1e-3
+    except (AttributeError, TypeError, ValueError):
+        return None
+    if msg.lat == 0 and msg.lon == 0:
+        return None
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        return None
+    if not (math.isfinite(alt) and math.isfinite(rel) and np.all(np.isfinite(vel))):
+        return None
+    return GlobalFix(lat=lat, lon=lon, alt=alt, relative_alt=rel, velocity_ned=vel,
+                     time_boot=boot)

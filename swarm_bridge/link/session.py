@@ -1,0 +1,607 @@
+"""A non-blocking MAVLink session with one autopilot.
+
+:class:`MavlinkLink` opens any pymavlink connection string (``udpout:HOST:PORT``,
+``udpin:HOST:PORT`` (cannot send until it hears a packet), ``tcp:HOST:PORT``,
+``tcpin:HOST:PORT``, a serial ``/dev/ttyACM0,921600``), sends a companion HEARTBEAT at
+1 Hz (MAV_TYPE_ONBOARD_CONTROLLER, component 191), locks onto the autopilot's heartbeat
+(component 1; GCS and companion heartbeats are ignored), detects the flavour, and keeps
+the latest telemetry.
+
+Everything is driven by :meth:`MavlinkLink.poll`, which never blocks: it drains the
+socket (``recv_match(blocking=False)``), matches COMMAND_ACK and PARAM_VALUE to the
+pending requests, and retries or times them out. Commands return a
+:class:`PendingCommand`; a refused ack becomes :class:`CommandRejected`. The blocking
+helpers (:meth:`MavlinkLink.wait`, :meth:`MavlinkLink.wait_heartbeat`) are for scripts
+and tests; the agent only polls.
+
+Frames: setpoints are accelerations in MAVLink's LOCAL_NED frame (m/s^2, x north,
+y east, z down); telemetry is converted to SI by :mod:`swarm_bridge.frames`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import struct
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from swarm_bridge.frames import GlobalFix, global_position_from_msg
+from swarm_bridge.link import modes
+from swarm_bridge.link.errors import (
+    CommandRejected,
+    CommandTimeout,
+    ConnectError,
+    LinkError,
+    ParamError,
+    command_name,
+)
+
+log = logging.getLogger("swarm_bridge.link")
+
+ACCEL_TYPE_MASK = 3135
+"""SET_POSITION_TARGET_*.type_mask that uses only afx, afy, afz (0x0C3F)."""
+MAV_FRAME_LOCAL_NED = 1
+COMPANION_COMPONENT = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+AUTOPILOT_COMPONENT = 1  # MAV_COMP_ID_AUTOPILOT1
+_NOT_VEHICLE_TYPES = frozenset({
+    mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL,
+    mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA, mavlink.MAV_TYPE_ANTENNA_TRACKER,
+})
+_FINAL_WAIT_IN_PROGRESS = 30.0  # s an IN_PROGRESS command may take before its final ack
+_MAX_MESSAGES_PER_POLL = 2000
+_CLOCK_DRIFT = 2e-4  # s/s by which the autopilot clock offset estimate may relax
+
+
+@dataclass
+class PendingCommand:
+    """A COMMAND_LONG waiting for its COMMAND_ACK.
+
+    ``done`` once an ACCEPTED ack arrived (``result`` = 0) or it failed (``error`` set:
+    :class:`CommandRejected` or :class:`CommandTimeout`).
+    """
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    timeout: float
+    retries: int
+    attempts: int = 0
+    deadline: float = 0.0
+    done: bool = False
+    result: int | None = None
+    progress: int | None = None
+    error: LinkError | None = None
+    queued: bool = True
+
+    @property
+    def name(self) -> str:
+        return command_name(self.command)
+
+    @property
+    def ok(self) -> bool:
+        """Accepted by the vehicle."""
+        return self.done and self.error is None
+
+    def check(self) -> None:
+        """Raise the command's error, if it failed."""
+        if self.error is not None:
+            raise self.error
+
+
+@dataclass
+class PendingParam:
+    """A PARAM_REQUEST_READ or PARAM_SET waiting for PARAM_VALUE.
+
+    ``value`` is the vehicle's value once ``done`` (``error`` set on failure).
+    """
+
+    name: str
+    set_value: float | None
+    param_type: int
+    timeout: float
+    retries: int
+    attempts: int = 0
+    deadline: float = 0.0
+    done: bool = False
+    value: float | None = None
+    error: LinkError | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.done and self.error is None
+
+    def check(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+
+@dataclass
+class LinkStats:
+    """Counters of one link."""
+
+    received: int = 0
+    bad_data: int = 0
+    foreign: int = 0
+    recv_errors: int = 0
+    sent_setpoints: int = 0
+    commands_sent: int = 0
+    commands_refused: int = 0
+    commands_timed_out: int = 0
+    bad_fixes: int = 0
+    mode_changes: int = 0
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+class MavlinkLink:
+    """One MAVLink session with one autopilot; see the module docstring.
+
+    Parameters
+    ----------
+    connection:
+        A pymavlink connection string.
+    sysid:
+        The autopilot's system id to lock onto; ``None`` takes the first autopilot
+        heartbeat heard.
+    command_timeout:
+        Seconds to wait for each COMMAND_ACK / PARAM_VALUE before a retry.
+    command_retries:
+        Retries after the first attempt (MAVLink ``confirmation`` counts them).
+    heartbeat_timeout:
+        Seconds without an autopilot heartbeat after which :attr:`connected` is false.
+    clock, wall:
+        Monotonic and UNIX-epoch clocks in seconds (tests may replace them).
+    """
+
+    def __init__(self, connection: str, *, sysid: int | None = None,
+                 command_timeout: float = 1.0, command_retries: int = 3,
+                 heartbeat_timeout: float = 3.0,
+                 clock: Callable[[], float] = time.monotonic,
+                 wall: Callable[[], float] = time.time) -> None:
+        self.connection = connection
+        self.command_timeout = float(command_timeout)
+        self.command_retries = int(command_retries)
+        self.heartbeat_timeout = float(heartbeat_timeout)
+        self._clock = clock
+        self._wall = wall
+        self.stats = LinkStats()
+        self.target_system: int | None = sysid if sysid else None
+        self.target_component = AUTOPILOT_COMPONENT
+        self.autopilot: int | None = None
+        self.flavour: str = modes.UNKNOWN
+        self.mav_type: int | None = None
+        self.base_mode = 0
+        self.custom_mode: int | None = None
+        self.system_status = 0
+        self.armed = False
+        self.landed_state = mavlink.MAV_LANDED_STATE_UNDEFINED
+        self.last_heartbeat: float | None = None
+        self.fix: GlobalFix | None = None
+        self.fix_received: float | None = None  # monotonic s
+        self.fix_time: float | None = None  # UNIX epoch s of the measurement
+        self._boot_offset: float | None = None  # epoch s - autopilot boot s
+        self._boot_offset_at = 0.0
+        self._last_boot = -1.0
+        self.statustext: deque[str] = deque(maxlen=20)
+        self._commands: list[PendingCommand] = []
+        self._params: list[PendingParam] = []
+        self._next_heartbeat = 0.0
+        self._t0 = clock()
+        self._last_error_log = -math.inf
+        self._closed = False
+        source = self.target_system if self.target_system else 255
+        os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2, as MAVProxy --mav20
+        try:
+            self.master = mavutil.mavlink_connection(
+                connection, source_system=source, source_component=COMPANION_COMPONENT,
+                robust_parsing=True, dialect="ardupilotmega")
+        except (OSError, ValueError, mavlink.MAVError) as exc:
+            raise ConnectError(f"cannot open MAVLink connection {connection!r}: {exc}") from exc
+        self.poll()
+
+    # -- state ---------------------------------------------------------------------
+
+    @property
+    def sysid(self) -> int | None:
+        """The autopilot's system id, once its heartbeat was heard."""
+        return self.target_system if self.last_heartbeat is not None else None
+
+    @property
+    def connected(self) -> bool:
+        """An autopilot heartbeat arrived within ``heartbeat_timeout``."""
+        return (self.last_heartbeat is not None
+                and self._clock() - self.last_heartbeat < self.heartbeat_timeout)
+
+    @property
+    def mode(self) -> str:
+        """The flight mode's name from the last heartbeat ('' before any)."""
+        if self.custom_mode is None:
+            return ""
+        return modes.mode_name(self.flavour, self.custom_mode)
+
+    @property
+    def in_control_mode(self) -> bool:
+        """The vehicle is in GUIDED (ArduPilot) / OFFBOARD (PX4) by its last heartbeat."""
+        return self.custom_mode is not None and modes.is_control_mode(self.flavour,
+                                                                     self.custom_mode)
+
+    @property
+    def airborne(self) -> bool:
+        """EXTENDED_SYS_STATE says in the air, taking off or landing (and armed)."""
+        return self.armed and self.landed_state in (
+            mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_TAKEOFF,
+            mavlink.MAV_LANDED_STATE_LANDING)
+
+    def fix_age(self) -> float:
+        """Seconds since the last valid GLOBAL_POSITION_INT (inf before any)."""
+        if self.fix_received is None:
+            return math.inf
+        return self._clock() - self.fix_received
+
+    # -- receive -------------------------------------------------------------------
+
+    def poll(self) -> int:
+        """Drain every received message, send a due heartbeat, run retries and timeouts.
+
+        Never blocks and never raises on bad input (malformed packets and socket errors
+        are counted and logged). Returns the number of messages handled.
+        """
+        if self._closed:
+            return 0
+        now = self._clock()
+        handled = 0
+        while handled < _MAX_MESSAGES_PER_POLL:
+            try:
+                msg = self.master.recv_match(blocking=False)
+            except (OSError, struct.error, ValueError, IndexError, TypeError,
+                    mavutil.mavlink.MAVError) as exc:
+                self.stats.recv_errors += 1
+                self._log_error("receive error on %s: %s", self.connection, exc)
+                break
+            if msg is None:
+                break
+            handled += 1
+            try:
+                self._handle(msg, now)
+            except (AttributeError, TypeError, ValueError, struct.error) as exc:
+                self.stats.recv_errors += 1
+                self._log_error("could not handle %s: %s", msg.get_type(), exc)
+        if now >= self._next_heartbeat:
+            self._send_heartbeat()
+            self._next_heartbeat = now + 1.0
+        self._service_requests(now)
+        return handled
+
+    def _log_error(self, fmt: str, *args: Any) -> None:
+        now = self._clock()
+        if now - self._last_error_log > 5.0:
+            self._last_error_log = now
+            log.warning(fmt, *args)
+
+    def _handle(self, msg: Any, now: float) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.stats.bad_data += 1
+            return
+        self.stats.received += 1
+        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if kind == "HEARTBEAT":
+            self._on_heartbeat(msg, src, comp, now)
+            return
+        if self.target_system is None or src != self.target_system:
+            self.stats.foreign += 1
+            return
+        self.stats.counts[kind] = self.stats.counts.get(kind, 0) + 1
+        if kind == "GLOBAL_POSITION_INT":
+            self._on_global_position(msg, now)
+        elif kind == "COMMAND_ACK":
+            self._on_command_ack(msg, now)
+        elif kind == "PARAM_VALUE":
+            self._on_param_value(msg)
+        elif kind == "EXTENDED_SYS_STATE":
+            self.landed_state = int(msg.landed_state)
+        elif kind == "STATUSTEXT":
+            text = str(msg.text).rstrip("\x00")
+            self.statustext.append(text)
+            log.info("vehicle %s says: %s", src, text)
+
+    def _on_heartbeat(self, msg: Any, src: int, comp: int, now: float) -> None:
+        if comp != AUTOPILOT_COMPONENT or msg.type in _NOT_VEHICLE_TYPES \
+                or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            self.stats.foreign += 1
+            return
+        if self.target_system is None:
+            self.target_system = src
+        if src != self.target_system:
+            self.stats.foreign += 1
+            return
+        if self.last_heartbeat is None:
+            self.master.target_system = src
+            self.master.target_component = comp
+            self.master.mav.srcSystem = src
+            self.autopilot = int(msg.autopilot)
+            self.flavour = modes.flavour_of(self.autopilot)
+            log.info("autopilot heartbeat from sysid %d on %s: autopilot %d (%s), type %d",
+                     src, self.connection, msg.autopilot, self.flavour, msg.type)
+        self.last_heartbeat = now
+        self.mav_type = int(msg.type)
+        self.base_mode = int(msg.base_mode)
+        self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.system_status = int(msg.system_status)
+        custom = int(msg.custom_mode)
+        if self.custom_mode is not None and custom != self.custom_mode:
+            self.stats.mode_changes += 1
+        self.custom_mode = custom
+
+    def _on_global_position(self, msg: Any, now: float) -> None:
+        fix = global_position_from_msg(msg)
+        if fix is None:
+            self.stats.bad_fixes += 1
+            return
+        self.fix = fix
+        self.fix_received = now
+        self.fix_time = self._measurement_time(fix.time_boot)
+
+    def _measurement_time(self, boot: float) -> float:
+        """UNIX time of a measurement stamped ``boot`` s after the autopilot booted.
+
+        The offset wall - boot is estimated as the smallest one seen (the sample with
+        the least transport delay), relaxed by a clock-drift allowance and reset on a
+        jump of more than 1 s (reboot or clock step).
+        """
+        wall = self._wall()
+        sample = wall - boot
+        if (self._boot_offset is None or boot < self._last_boot
+                or abs(sample - self._boot_offset) > 1.0):
+            self._boot_offset = sample
+        else:
+            relaxed = self._boot_offset + _CLOCK_DRIFT * max(0.0, wall - self._boot_offset_at)
+            self._boot_offset = min(relaxed, sample)
+        self._boot_offset_at = wall
+        self._last_boot = boot
+        return self._boot_offset + boot
+
+    def _on_command_ack(self, msg: Any, now: float) -> None:
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, self.master.mav.srcSystem):
+            return
+        for pending in self._commands:
+            if pending.queued or pending.done or pending.command != msg.command:
+                continue
+            result = int(msg.result)
+            if result == mavlink.MAV_RESULT_IN_PROGRESS:
+                pending.progress = int(getattr(msg, "progress", 0))
+                pending.deadline = now + _FINAL_WAIT_IN_PROGRESS
+                return
+            pending.done = True
+            pending.result = result
+            if result != mavlink.MAV_RESULT_ACCEPTED:
+                pending.error = CommandRejected(pending.command, result, self.target_system or 0)
+                self.stats.commands_refused += 1
+                log.warning("%s", pending.error)
+            return
+
+    def _on_param_value(self, msg: Any) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        name = name.rstrip("\x00")
+        for pending in self._params:
+            if pending.done or pending.attempts == 0 or pending.name != name:
+                continue
+            value = self._decode_param(float(msg.param_value), int(msg.param_type))
+            pending.done = True
+            pending.value = value
+            if pending.set_value is not None and not math.isclose(
+                    value, pending.set_value, rel_tol=1e-6, abs_tol=1e-6):
+                pending.error = ParamError(
+                    name, self.target_system or 0,
+                    f"set to {pending.set_value:g} but the vehicle kept {value:g}")
+                log.warning("%s", pending.error)
+            return
+
+    # -- requests ------------------------------------------------------------------
+
+    def _service_requests(self, now: float) -> None:
+        for pending in self._commands:
+            if pending.done:
+                continue
+            if pending.queued:
+                busy = any(p is not pending and not p.done and not p.queued
+                           and p.command == pending.command for p in self._commands)
+                if busy:
+                    continue
+                pending.queued = False
+                self._send_command(pending, now)
+            elif now >= pending.deadline:
+                if pending.attempts > pending.retries:
+                    pending.done = True
+                    pending.error = CommandTimeout(pending.command, self.target_system or 0,
+                                                   pending.attempts, pending.timeout)
+                    self.stats.commands_timed_out += 1
+                    log.warning("%s", pending.error)
+                else:
+                    self._send_command(pending, now)
+        self._commands = [p for p in self._commands if not p.done]
+        for pending in self._params:
+            if pending.done:
+                continue
+            if pending.attempts == 0 or now >= pending.deadline:
+                if pending.attempts > pending.retries:
+                    pending.done = True
+                    pending.error = ParamError(
+                        pending.name, self.target_system or 0,
+                        f"no PARAM_VALUE after {pending.attempts} attempt(s) "
+                        f"of {pending.timeout:g} s")
+                    log.warning("%s", pending.error)
+                else:
+                    self._send_param(pending, now)
+        self._params = [p for p in self._params if not p.done]
+
+    def _send_command(self, pending: PendingCommand, now: float) -> None:
+        if self.target_system is None:
+            pending.deadline = now + pending.timeout
+            return
+        self.master.mav.command_long_send(
+            self.target_system, self.target_component, pending.command,
+            min(pending.attempts, 255), *pending.params)
+        pending.attempts += 1
+        pending.deadline = now + pending.timeout
+        self.stats.commands_sent += 1
+
+    def _send_param(self, pending: PendingParam, now: float) -> None:
+        pending.attempts += 1
+        pending.deadline = now + pending.timeout
+        if self.target_system is None:
+            return
+        name = pending.name.encode("ascii")
+        if pending.set_value is None:
+            self.master.mav.param_request_read_send(
+                self.target_system, self.target_component, name, -1)
+        else:
+            self.master.mav.param_set_send(
+                self.target_system, self.target_component, name,
+                self._encode_param(pending.set_value, pending.param_type), pending.param_type)
+
+    def _bytewise(self) -> bool:
+        """PX4 encodes integer parameters bytewise in the float field; ArduPilot casts."""
+        return self.flavour == modes.PX4
+
+    def _encode_param(self, value: float, param_type: int) -> float:
+        if self._bytewise() and param_type in (mavlink.MAV_PARAM_TYPE_INT32,
+                                               mavlink.MAV_PARAM_TYPE_UINT32):
+            fmt = "<i" if param_type == mavlink.MAV_PARAM_TYPE_INT32 else "<I"
+            return struct.unpack("<f", struct.pack(fmt, int(value)))[0]
+        return float(value)
+
+    def _decode_param(self, raw: float, param_type: int) -> float:
+        if self._bytewise() and param_type in (mavlink.MAV_PARAM_TYPE_INT32,
+                                               mavlink.MAV_PARAM_TYPE_UINT32):
+            fmt = "<i" if param_type == mavlink.MAV_PARAM_TYPE_INT32 else "<I"
+            return float(struct.unpack(fmt, struct.pack("<f", raw))[0])
+        return raw
+
+    def command(self, command: int, *params: float, timeout: float | None = None,
+                retries: int | None = None) -> PendingCommand:
+        """Queue a COMMAND_LONG (up to 7 params, the rest 0); sent by the next :meth:`poll`.
+
+        Commands with the same id are sent one after the other (an ack names only the
+        command id, so two in flight could not be told apart).
+        """
+        values = [float(p) for p in params] + [0.0] * (7 - len(params))
+        if len(values) != 7:
+            raise ValueError(f"{command_name(command)}: at most 7 params, got {len(params)}")
+        pending = PendingCommand(
+            command=command, params=tuple(values),  # type: ignore[arg-type]
+            timeout=self.command_timeout if timeout is None else float(timeout),
+            retries=self.command_retries if retries is None else int(retries))
+        self._commands.append(pending)
+        self._service_requests(self._clock())
+        return pending
+
+    def set_mode(self, name: str) -> PendingCommand:
+        """MAV_CMD_DO_SET_MODE to a named mode of this flavour (GUIDED, OFFBOARD, HOLD, ...)."""
+        p1, p2, p3 = modes.set_mode_params(self.flavour, name)
+        return self.command(mavlink.MAV_CMD_DO_SET_MODE, p1, p2, p3)
+
+    def arm(self, arm: bool = True) -> PendingCommand:
+        """MAV_CMD_COMPONENT_ARM_DISARM (param1 = 1 arm, 0 disarm)."""
+        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
+
+    def takeoff(self, altitude: float) -> PendingCommand:
+        """MAV_CMD_NAV_TAKEOFF with param7 = altitude in metres above home."""
+        return self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0,
+                            float(altitude))
+
+    def land(self) -> PendingCommand:
+        """MAV_CMD_NAV_LAND at the current position."""
+        return self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, 0, 0, 0)
+
+    def request_interval(self, message_id: int, rate: float) -> PendingCommand:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: stream ``message_id`` at ``rate`` Hz."""
+        interval = 1e6 / rate if rate > 0 else -1.0
+        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(message_id), interval)
+
+    def param_read(self, name: str) -> PendingParam:
+        """PARAM_REQUEST_READ by name; the PARAM_VALUE gives ``value``."""
+        pending = PendingParam(name=name, set_value=None, param_type=0,
+                               timeout=self.command_timeout, retries=self.command_retries)
+        self._params.append(pending)
+        self._service_requests(self._clock())
+        return pending
+
+    def param_set(self, name: str, value: float,
+                  param_type: int = mavlink.MAV_PARAM_TYPE_REAL32) -> PendingParam:
+        """PARAM_SET; done when the vehicle echoes PARAM_VALUE (an error if it kept another)."""
+        pending = PendingParam(name=name, set_value=float(value), param_type=param_type,
+                               timeout=self.command_timeout, retries=self.command_retries)
+        self._params.append(pending)
+        self._service_requests(self._clock())
+        return pending
+
+    # -- send ----------------------------------------------------------------------
+
+    def send_accel_ned(self, accel_ned: np.ndarray) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type_mask 3135 (acceleration only).
+
+        ``accel_ned`` (3,) in m/s^2, NED. Raises ``ValueError`` if it is not finite (a
+        setpoint is never sent from bad data).
+        """
+        acc = np.asarray(accel_ned, dtype=float).reshape(3)
+        if not np.all(np.isfinite(acc)):
+            raise ValueError(f"non-finite acceleration setpoint {acc.tolist()}")
+        if self.target_system is None:
+            raise LinkError("no autopilot heartbeat yet: no target for a setpoint")
+        boot_ms = int((self._clock() - self._t0) * 1000.0) & 0xFFFFFFFF
+        self.master.mav.set_position_target_local_ned_send(
+            boot_ms, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED,
+            ACCEL_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            float(acc[0]), float(acc[1]), float(acc[2]), 0.0, 0.0)
+        self.stats.sent_setpoints += 1
+
+    def _send_heartbeat(self) -> None:
+        try:
+            self.master.mav.heartbeat_send(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink.MAV_STATE_ACTIVE)
+        except OSError as exc:
+            self._log_error("cannot send heartbeat on %s: %s", self.connection, exc)
+
+    # -- blocking helpers (scripts, tests) -----------------------------------------
+
+    def wait(self, pending: PendingCommand | PendingParam, timeout: float = 30.0) -> Any:
+        """Poll until ``pending`` is done; return its result/value or raise its error."""
+        end = self._clock() + timeout
+        while not pending.done:
+            if self._clock() > end:
+                raise LinkError(f"gave up waiting for {pending.name} after {timeout:g} s")
+            self.poll()
+            time.sleep(0.005)
+        pending.check()
+        return pending.value if isinstance(pending, PendingParam) else pending.result
+
+    def wait_heartbeat(self, timeout: float = 30.0) -> int:
+        """Poll until the autopilot's heartbeat arrives; return its sysid."""
+        end = self._clock() + timeout
+        while self.sysid is None:
+            if self._clock() > end:
+                raise ConnectError(f"no autopilot heartbeat on {self.connection} "
+                                   f"within {timeout:g} s")
+            self.poll()
+            time.sleep(0.005)
+        return int(self.sysid)
+
+    def close(self) -> None:
+        """Close the connection (idempotent, never raises)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.master.close()
+        except OSError as exc:
+            log.debug("closing %s: %s", self.connection, exc)
