@@ -347,6 +347,161 @@ SITL_FLAVOURS = ("ardupilot", "px4", "mixed")
 
 
 @dataclass(frozen=True)
+class SafetyConfig:
+    """The barrier-certificate safety filter applied after the command limit (issue 5).
+
+    Decentralised barrier certificates for double integrators (Wang, Ames and Egerstedt,
+    IEEE T-RO 2017): one small QP per agent per tick; see :mod:`swarm_bridge.flock.safety`.
+    """
+
+    enabled: bool = field(default=False, metadata=_unit("", "apply the safety filter"))
+    distance: float = field(
+        default=0.0, metadata=_unit("m", "safety distance Ds between agents; 0 means d / 2")
+    )
+    max_accel: float = field(
+        default=0.0,
+        metadata=_unit("m/s^2", "norm bound of the filtered command; 0 means flock.max_accel"),
+    )
+    speed_limit: float = field(
+        default=math.inf, metadata=_unit("m/s", "speed barrier |v| <= limit; inf turns it off")
+    )
+    gamma: float = field(
+        default=1.0, metadata=_unit("s/m^2", "gain of the pairwise and geofence barriers")
+    )
+    gamma_speed: float = field(
+        default=1.0, metadata=_unit("1/s", "gain of the speed barrier")
+    )
+    geofence_box: tuple[float, float, float, float] | None = field(
+        default=None, metadata=_unit("m", "ENU box [east_min, east_max, north_min, north_max]")
+    )
+    geofence_circle: tuple[float, float, float] | None = field(
+        default=None, metadata=_unit("m", "ENU circle [east, north, radius]")
+    )
+    sides: int = field(
+        default=16, metadata=_unit("", "polygon sides of the inscribed acceleration bound (>= 4)")
+    )
+    solver: str = field(
+        default="clarabel", metadata=_unit("", "QP solver: clarabel, or any qpsolvers name")
+    )
+
+    def validate(self, source: str, flock: FlockConfig) -> None:
+        if not (math.isfinite(self.distance) and 0.0 <= self.distance < flock.d):
+            raise ConfigError(source, "safety.distance", f"0 <= Ds < d (d = {flock.d})",
+                              self.distance)
+        if not (math.isfinite(self.max_accel) and self.max_accel >= 0.0):
+            raise ConfigError(source, "safety.max_accel",
+                              "a finite bound >= 0 (0: flock.max_accel)", self.max_accel)
+        if self.enabled and self.max_accel == 0.0 and math.isinf(flock.max_accel):
+            raise ConfigError(source, "safety.max_accel",
+                              "a finite bound when flock.max_accel is inf", self.max_accel)
+        if math.isnan(self.speed_limit) or self.speed_limit <= 0.0:
+            raise ConfigError(source, "safety.speed_limit", "a speed > 0 (inf for none)",
+                              self.speed_limit)
+        for key in ("gamma", "gamma_speed"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(source, f"safety.{key}", "a finite gain > 0", value)
+        if self.geofence_box is not None:
+            e0, e1, n0, n1 = self.geofence_box
+            if not (all(math.isfinite(v) for v in self.geofence_box) and e0 < e1 and n0 < n1):
+                raise ConfigError(source, "safety.geofence_box",
+                                  "[east_min < east_max, north_min < north_max]",
+                                  list(self.geofence_box))
+        if self.geofence_circle is not None and not (
+                all(math.isfinite(v) for v in self.geofence_circle)
+                and self.geofence_circle[2] > 0.0):
+            raise ConfigError(source, "safety.geofence_circle", "[east, north, radius > 0]",
+                              list(self.geofence_circle))
+        if self.sides < 4:
+            raise ConfigError(source, "safety.sides", "an integer >= 4", self.sides)
+        if self.solver != "clarabel":
+            import qpsolvers
+
+            if self.solver not in qpsolvers.available_solvers:
+                raise ConfigError(source, "safety.solver",
+                                  "one of " + ", ".join(["clarabel", *qpsolvers.available_solvers]),
+                                  self.solver)
+
+
+@dataclass(frozen=True)
+class OlfatiSaberConfig:
+    """Parameters of the ``olfati-saber`` strategy (Olfati-Saber, IEEE TAC 2006).
+
+    The lattice distance is ``flock.d`` and the interaction range ``r = r_ratio d``;
+    sigma-norm quantities (a, b) are in the paper's sigma-norm units.
+    """
+
+    epsilon: float = field(default=0.1, metadata=_unit("1/m", "sigma-norm parameter"))
+    a: float = field(default=5.0, metadata=_unit("m/s^2", "action function phi: a"))
+    b: float = field(default=5.0, metadata=_unit("m/s^2", "action function phi: b (0 < a <= b)"))
+    h: float = field(default=0.2, metadata=_unit("", "bump function parameter of phi_alpha"))
+    r_ratio: float = field(default=1.2, metadata=_unit("", "interaction range r / d (kappa)"))
+    gamma_agent: str = field(
+        default="destination",
+        metadata=_unit("", "destination: algorithm 2 when flock.destination is set; off: "
+                           "algorithm 1 always"),
+    )
+    c1: float = field(default=0.2, metadata=_unit("1/s^2", "gamma agent position gain"))
+    c2: float = field(default=0.894, metadata=_unit("1/s", "gamma agent velocity gain"))
+
+    def validate(self, source: str) -> None:
+        for key in ("epsilon", "a", "b", "c1", "c2"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(source, f"olfati_saber.{key}", "a finite value > 0", value)
+        if self.a > self.b:
+            raise ConfigError(source, "olfati_saber.a", f"0 < a <= b (b = {self.b})", self.a)
+        if not 0.0 <= self.h < 1.0:
+            raise ConfigError(source, "olfati_saber.h", "0 <= h < 1", self.h)
+        if not (math.isfinite(self.r_ratio) and self.r_ratio > 1.0):
+            raise ConfigError(source, "olfati_saber.r_ratio", "a ratio > 1", self.r_ratio)
+        if self.gamma_agent not in ("destination", "off"):
+            raise ConfigError(source, "olfati_saber.gamma_agent", "destination or off",
+                              self.gamma_agent)
+
+
+@dataclass(frozen=True)
+class SpacedConfig:
+    """Parameters of the ``spaced`` strategy (see :mod:`swarm_bridge.flock.spaced`).
+
+    Distances are multiples of ``flock.d``, angles in degrees.
+    """
+
+    shell_full: float = field(
+        default=1.15, metadata=_unit("d", "shell neighbours count fully below this distance")
+    )
+    shell: float = field(
+        default=1.4, metadata=_unit("d", "outer radius of the shell (weight fades to 0)")
+    )
+    pull: float = field(
+        default=1.0, metadata=_unit("d", "largest reference shift of the cohesion pull")
+    )
+    shadow_angle: float = field(
+        default=40.0, metadata=_unit("deg", "half-angle of the cone a shell neighbour shadows")
+    )
+    shadow_fade: float = field(
+        default=15.0, metadata=_unit("deg", "width of the smooth edge of that cone")
+    )
+    goal_radius: float = field(
+        default=1.0, metadata=_unit("d", "the destination stops pulling inside this radius")
+    )
+
+    def validate(self, source: str) -> None:
+        if not 1.0 <= self.shell_full < self.shell <= 1.7:
+            raise ConfigError(source, "spaced.shell", "1 <= shell_full < shell <= 1.7 (x d)",
+                              [self.shell_full, self.shell])
+        if not (math.isfinite(self.pull) and self.pull > 0.0):
+            raise ConfigError(source, "spaced.pull", "a ratio > 0", self.pull)
+        if not (self.shadow_angle > 0.0 and self.shadow_fade > 0.0
+                and self.shadow_angle + self.shadow_fade < 90.0):
+            raise ConfigError(source, "spaced.shadow_angle",
+                              "angle > 0, fade > 0, angle + fade < 90 deg",
+                              [self.shadow_angle, self.shadow_fade])
+        if not (math.isfinite(self.goal_radius) and self.goal_radius >= 0.0):
+            raise ConfigError(source, "spaced.goal_radius", "a ratio >= 0", self.goal_radius)
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole configuration; one attribute per TOML section."""
 
@@ -357,6 +512,9 @@ class Config:
     zenoh: ZenohConfig = ZenohConfig()
     agent: AgentConfig = AgentConfig()
     sitl: SitlConfig = SitlConfig()
+    safety: SafetyConfig = SafetyConfig()
+    olfati_saber: OlfatiSaberConfig = OlfatiSaberConfig()
+    spaced: SpacedConfig = SpacedConfig()
     source: str = "defaults"
 
     def validate(self) -> None:
@@ -368,6 +526,9 @@ class Config:
         self.zenoh.validate(self.source)
         self.sitl.validate(self.source)
         self.agent.validate(self.source)
+        self.safety.validate(self.source, self.flock)
+        self.olfati_saber.validate(self.source)
+        self.spaced.validate(self.source)
         from swarm_bridge.flock.strategies import strategy_names
 
         if self.flock.strategy not in strategy_names():
