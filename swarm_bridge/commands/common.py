@@ -12,6 +12,8 @@ is validated exactly like a file value and wins over it::
 from __future__ import annotations
 
 import argparse
+import signal
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -52,3 +54,43 @@ def swarm_overrides(args: argparse.Namespace) -> dict[str, Any]:
         "zenoh.listen": args.zenoh_listen,
         "zenoh.config": args.zenoh_config,
     }
+
+
+class StopSignal:
+    """Turn SIGINT and SIGTERM into a flag for the duration of a ``with`` block.
+
+    A long-running command (``monitor``, ``router``) polls :meth:`wait` and then closes
+    its Zenoh objects in order, instead of dying in a KeyboardInterrupt half-way through.
+    The previous handlers are restored on exit. Main thread only.
+    """
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+        self._previous: dict[int, Any] = {}
+        self.signum: int | None = None
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        self.signum = signum
+        self._event.set()
+
+    def __enter__(self) -> StopSignal:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+    @property
+    def stopped(self) -> bool:
+        """Whether a signal has arrived."""
+        return self._event.is_set()
+
+    def wait(self, timeout: float | None) -> bool:
+        """Sleep up to ``timeout`` s (``None``: forever); True once a signal has arrived."""
+        if timeout is not None:
+            return self._event.wait(timeout)
+        while not self._event.wait(0.2):  # short waits: the handler runs between them
+            pass
+        return True
