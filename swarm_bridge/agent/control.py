@@ -1,0 +1,54 @@
+"""The agent's per-tick command: flock, hold or climb, plus altitude hold for planar flocks.
+
+Every horizontal (or 3-D) command comes from the flocking core
+(:func:`swarm_bridge.flock.agent_command`), never a re-implementation of the law:
+
+- flocking: ``agent_command(law, own, neighbours)``;
+- holding (waiting for ``start``, ``hold``, the climb): the same call with no neighbours
+  and the navigation destination moved to the hold point, i.e. the law's brake plus its
+  navigation term towards the point, limited to ``max_accel`` like every command.
+
+For planar flocks (f = 2) the vertical acceleration comes from a PD altitude hold.
+Frames: swarm ENU (m, m/s, m/s^2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from swarm_bridge.flock import FlockLaw, agent_command
+
+
+def altitude_hold(z: float, vz: float, z_target: float, kp: float, kd: float,
+                  limit: float) -> float:
+    """Vertical acceleration (m/s^2, up) ``kp (z_t - z) - kd vz``, clipped to +-limit.
+
+    ``z``, ``z_target`` in m (ENU up), ``vz`` in m/s, ``kp`` in 1/s^2, ``kd`` in 1/s.
+    """
+    return float(np.clip(kp * (z_target - z) - kd * vz, -limit, limit))
+
+
+def law_with_goal(law: FlockLaw, point: np.ndarray) -> FlockLaw:
+    """``law`` with its navigation destination at ``point`` (f,) ENU m, velocity 0."""
+    goal = np.concatenate([np.asarray(point, dtype=float), np.zeros(law.dim)])
+    return dataclasses.replace(law, goal=goal)
+
+
+def horizontal_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """The flock command (f,) m/s^2 ENU of state ``own`` (2f,) among ``neighbours`` (q, 2f)."""
+    return np.asarray(agent_command(law, own, neighbours), dtype=float)
+
+
+def hold_command(hold_law: FlockLaw, own: np.ndarray) -> np.ndarray:
+    """Brake and return to ``hold_law``'s destination: the core with no neighbours (f,)."""
+    return horizontal_command(hold_law, own, np.empty((0, own.shape[0])))
+
+
+def full_accel(dim: int, command: np.ndarray, z: float, vz: float, z_target: float,
+               kp: float, kd: float, limit: float) -> np.ndarray:
+    """ENU acceleration (3,): the core's command, plus altitude hold when ``dim == 2``."""
+    if dim == 3:
+        return np.asarray(command, dtype=float).reshape(3)
+    return np.array([command[0], command[1], altitude_hold(z, vz, z_target, kp, kd, limit)])
