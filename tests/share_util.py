@@ -45,3 +45,54 @@ def record(sysid: int = 7, seq: int = 1, t: float | None = None, **kw: object) -
     }
     values.update(kw)
     return StateRecord(**values)  # type: ignore[arg-type]
+
+
+class Publishing:
+    """Publish a member's state at ``rate`` Hz from a thread, as an agent would (ENU m, m/s).
+
+    ``with Publishing(bus.member(3)):`` ...; the position moves at 1 m/s east.
+    """
+
+    def __init__(self, member: object, rate: float = 20.0, mode: str = "GUIDED") -> None:
+        import threading
+
+        self.member = member
+        self.period = 1.0 / rate
+        self.mode = mode
+        self.seq = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        t0 = time.time()
+        while not self._stop.is_set():
+            now = time.time()
+            self.member.publish(record(  # type: ignore[attr-defined]
+                sysid=self.member.sysid, seq=self.seq, t=now,  # type: ignore[attr-defined]
+                position=(now - t0, 2.0, 10.0), velocity=(1.0, 0.0, 0.0), mode=self.mode))
+            self.seq += 1
+            self._stop.wait(self.period)
+
+    def __enter__(self) -> Publishing:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+
+def swarm_bridge_cmd(*args: str) -> list[str]:
+    """``python -m swarm_bridge ARGS`` with this interpreter."""
+    import sys
+
+    return [sys.executable, "-m", "swarm_bridge", *args]
+
+
+def subprocess_env() -> dict[str, str]:
+    """The environment for a child ``python -m swarm_bridge``: this checkout first."""
+    import os
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[1])
+    return {**os.environ, "PYTHONPATH": root + os.pathsep + os.environ.get("PYTHONPATH", "")}
