@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -30,9 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def load_run_config(args: argparse.Namespace) -> Config:
-    """The config with the flags applied; ``--initial`` sets N when ``--n`` is not given."""
-    overrides = run_overrides(args)
+def load_run_config(args: argparse.Namespace, extra: dict[str, Any] | None = None) -> Config:
+    """The config with the flags (and ``extra`` overrides) applied; ``--initial`` sets N
+    when ``--n`` is not given."""
+    overrides = {**run_overrides(args), **(extra or {})}
     if args.initial is not None and args.n is None:
         probe = load_config(args.config, overrides)
         try:

@@ -1,0 +1,65 @@
+"""``swarm-bridge sitl``: a whole simulated swarm on this machine, over real MAVLink and Zenoh."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from types import FrameType
+
+from rich.console import Console
+
+from swarm_bridge.commands.run_options import add_run_options, initial_states, run_overrides
+from swarm_bridge.commands.sim import load_run_config
+from swarm_bridge.errors import ConfigError
+from swarm_bridge.report import print_summary
+from swarm_bridge.scenario import ScenarioError
+from swarm_bridge.sitl.processes import ChildFailedError
+from swarm_bridge.sitl.run import SitlRun
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("sitl", help="fly a simulated swarm: vehicles, router, agents",
+                            description=__doc__)
+    add_run_options(parser)
+    parser.add_argument("--flavour", choices=("ardupilot", "px4", "mixed"),
+                        help="vehicle flavour (sitl.flavour)")
+    parser.add_argument("--workers", type=int, help="agent worker processes (sitl.workers)")
+    parser.add_argument("--no-live", action="store_true", help="no live terminal view")
+    parser.set_defaults(func=run)
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_run_config(args, {"sitl.flavour": args.flavour, "sitl.workers": args.workers})
+    try:
+        sysids, initial = initial_states(config, args.initial)
+    except ScenarioError as exc:
+        raise ConfigError("command line", "--initial", "a valid initial-state CSV",
+                          str(exc)) from None
+    overrides = {**run_overrides(args), "swarm.n": config.swarm.n,
+                 "sitl.flavour": config.sitl.flavour, "sitl.workers": config.sitl.workers}
+    signal.signal(signal.SIGTERM, _terminate)
+    run = SitlRun(config, args.config, overrides, sysids, initial, args.out,
+                  seed=None if args.initial else config.swarm.seed,
+                  live=not args.no_live and sys.stderr.isatty())
+    try:
+        result = run.run()
+    except (ChildFailedError, TimeoutError, RuntimeError) as exc:
+        print(f"swarm-bridge sitl: {exc}", file=sys.stderr)
+        return 1
+    cap = result.capacity
+    console = Console()
+    print_summary(result.metrics, config.flock.d, "sitl", args.out, console)
+    on_time = cap["on_time_fraction"]
+    age50, age99 = cap["neighbour_age_p50_s"], cap["neighbour_age_p99_s"]
+    console.print(
+        f"control ticks on time: {'n/a' if on_time is None else f'{100 * on_time:.1f} %'}"
+        f" ({cap['late_ticks']} late of {cap['ticks']}); neighbour age p50/p99: "
+        f"{'n/a' if age50 is None else f'{1000 * age50:.0f}/{1000 * age99:.0f} ms'}; "
+        f"CPU per vehicle: agents {100 * cap['agent_cpu_per_vehicle']:.1f} %, "
+        f"vehicles {100 * cap['vehicle_cpu_per_vehicle']:.1f} % of a core")
+    return 0

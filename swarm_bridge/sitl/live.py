@@ -1,0 +1,67 @@
+"""The live terminal view of a SITL run (rich): elapsed time, members and flock metrics."""
+
+from __future__ import annotations
+
+import json
+import threading
+from typing import Any
+
+import numpy as np
+import zenoh
+from rich.table import Table
+
+from swarm_bridge.metrics import component_count, min_separation, spacing_mean
+
+
+class WorkerTelemetry:
+    """The latest statistics each worker published (JSON on ``.../sitl/worker/<k>``)."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self._lock = threading.Lock()
+        self._latest: dict[int, dict[str, Any]] = {}
+        self._subscriber = session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            data = json.loads(sample.payload.to_bytes())
+            index = int(data["worker"])
+        except (ValueError, KeyError, TypeError):
+            return
+        with self._lock:
+            self._latest[index] = data
+
+    def agents(self) -> list[dict[str, Any]]:
+        """Every agent's latest counters, over all workers."""
+        with self._lock:
+            return [a for w in self._latest.values() for a in w.get("agents", [])]
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
+def status_table(*, phase: str, elapsed: float, duration: float, expected: int, members: int,
+                 sample: np.ndarray | None, dim: int, d: float, c: float,
+                 agents: list[dict[str, Any]], rejected: int) -> Table:
+    """One screen of run status; ``sample`` is (N, 6) ENU or None before the first sample."""
+    table = Table(title=f"swarm-bridge sitl: {phase}", show_header=False, min_width=48)
+    table.add_column("what", style="bold")
+    table.add_column("value", justify="right")
+    table.add_row("elapsed", f"{elapsed:5.1f} / {duration:.0f} s")
+    table.add_row("members alive", f"{members} / {expected}")
+    if sample is not None and not np.isnan(sample).any():
+        positions = sample[:, :dim]
+        table.add_row(f"components (c = {c:g} m)", str(component_count(positions, c)))
+        sep = min_separation(positions)
+        table.add_row("min separation", "n/a" if not np.isfinite(sep) else f"{sep:.2f} m")
+        spacing = spacing_mean(positions)
+        table.add_row(f"spacing / d (d = {d:g} m)",
+                      "n/a" if not np.isfinite(spacing) else f"{spacing / d:.3f}")
+    ticks = sum(a.get("ticks", 0) for a in agents)
+    late = sum(a.get("late_ticks", 0) for a in agents)
+    table.add_row("late ticks", f"{late} / {ticks}")
+    phases: dict[str, int] = {}
+    for a in agents:
+        phases[a.get("phase", "?")] = phases.get(a.get("phase", "?"), 0) + 1
+    table.add_row("agent phases", ", ".join(f"{k} {v}" for k, v in sorted(phases.items())) or "-")
+    table.add_row("rejected samples", str(rejected))
+    return table

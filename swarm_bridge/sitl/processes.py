@@ -1,0 +1,122 @@
+"""Child processes of a SITL run: started in their own process group, always reaped.
+
+Every child gets SIGTERM first, then SIGKILL after a grace period, so a run leaves no
+orphans whether it ends normally, on Ctrl-C, or because one part crashed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from pathlib import Path
+
+TAIL_LINES = 40
+"""Lines of a child's output kept for error messages."""
+
+
+class ChildFailedError(RuntimeError):
+    """A child process exited or did not become ready; the message carries its output tail."""
+
+
+class Child:
+    """One child process whose combined output is drained by a thread (kept as a tail and
+    optionally written to a log file)."""
+
+    def __init__(self, name: str, argv: Sequence[str], log_path: Path | None = None,
+                 env: dict[str, str] | None = None) -> None:
+        self.name = name
+        self.argv = list(argv)
+        self.tail: deque[str] = deque(maxlen=TAIL_LINES)
+        self._ready_lines: deque[str] = deque()
+        self._ready = threading.Condition()
+        self._log = open(log_path, "w") if log_path is not None else None  # noqa: SIM115
+        self.proc = subprocess.Popen(
+            self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True,
+            env={**os.environ, **(env or {})},
+        )
+        self._reader = threading.Thread(target=self._drain, name=f"{name}-output", daemon=True)
+        self._reader.start()
+
+    def _drain(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.tail.append(line.rstrip())
+            if self._log is not None:
+                self._log.write(line)
+                self._log.flush()
+            with self._ready:
+                self._ready_lines.append(line)
+                self._ready.notify_all()
+        with self._ready:
+            self._ready.notify_all()
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def wait_for_line(self, prefix: str, timeout: float) -> str:
+        """Block until the child prints a line starting with ``prefix``.
+
+        Raises :class:`ChildFailedError` if it exits first or the timeout (s) passes.
+        """
+        deadline = time.monotonic() + timeout
+        with self._ready:
+            while True:
+                while self._ready_lines:
+                    line = self._ready_lines.popleft()
+                    if line.startswith(prefix):
+                        return line.rstrip()
+                if not self.running() and not self._reader.is_alive():
+                    code = self.proc.returncode
+                    raise ChildFailedError(self.describe(f"exited with code {code}"))
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise ChildFailedError(self.describe(f"printed no '{prefix}' in {timeout:g} s"))
+                self._ready.wait(min(left, 0.2))
+
+    def describe(self, what: str) -> str:
+        tail = "\n".join(f"    {line}" for line in self.tail)
+        return f"{self.name} {what}; last output:\n{tail}" if tail else f"{self.name} {what}"
+
+    def stop(self, grace: float = 10.0) -> int | None:
+        """SIGTERM the child's process group, SIGKILL it after ``grace`` seconds; reap it."""
+        if self.running():
+            _signal_group(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                _signal_group(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(timeout=5.0)
+        else:
+            # The leader is gone; make sure nothing it started lingers.
+            _signal_group(self.proc.pid, signal.SIGKILL)
+        self._reader.join(timeout=2.0)
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        return self.proc.returncode
+
+
+def _signal_group(pid: int, sig: signal.Signals) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pid, sig)
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time (s) used so far by process ``pid`` (Linux /proc), or None."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    ticks = os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / ticks

@@ -1,0 +1,119 @@
+"""The recorder: samples the swarm's shared states at a fixed rate, as the swarm sees itself.
+
+It reads what the agents publish on Zenoh (their own ENU estimate from
+GLOBAL_POSITION_INT), advances each state to the sample time by its velocity (bounded, as
+the agents' neighbour tables do) and keeps (T, N, 6) ENU samples for the run outputs.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_bridge.share.bus import Received, SwarmBus
+from swarm_bridge.share.codec import StatusFlags
+
+MAX_EXTRAPOLATION = 0.5
+"""s: a state is advanced by its velocity for at most this long."""
+
+
+@dataclass
+class Recording:
+    """Samples of a run: ``times`` (T,) s from the start, ``states`` (T, N, 6) ENU m, m/s."""
+
+    times: np.ndarray
+    states: np.ndarray
+    sysids: np.ndarray
+    missing: int
+    """Vehicle-samples for which no live state existed (the last known one was repeated)."""
+    ages: np.ndarray
+    """(T, N) age in s of the state each sample was built from."""
+
+
+def snapshot_states(latest: dict[int, Received], sysids: Sequence[int],
+                    now: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 6) ENU states advanced to ``now`` (UNIX s) and a (N,) mask of who was present."""
+    out = np.full((len(sysids), 6), np.nan)
+    present = np.zeros(len(sysids), dtype=bool)
+    for k, sysid in enumerate(sysids):
+        got = latest.get(int(sysid))
+        if got is None:
+            continue
+        rec = got.record
+        age = min(max(now - rec.time, 0.0), MAX_EXTRAPOLATION)
+        out[k, :3] = np.asarray(rec.position) + age * np.asarray(rec.velocity)
+        out[k, 3:] = rec.velocity
+        present[k] = True
+    return out, present
+
+
+def all_flagged(bus: SwarmBus, sysids: Sequence[int], flag: StatusFlags) -> bool:
+    """Whether every sysid has a live state carrying ``flag``."""
+    latest = bus.latest()
+    return all(s in latest and flag in latest[s].record.flags for s in sysids)
+
+
+class Recorder:
+    """Samples ``bus`` at ``rate`` Hz in a thread between :meth:`start` and :meth:`stop`."""
+
+    def __init__(self, bus: SwarmBus, sysids: Sequence[int], rate: float) -> None:
+        self.bus = bus
+        self.sysids = [int(s) for s in sysids]
+        self.period = 1.0 / rate
+        self._times: list[float] = []
+        self._states: list[np.ndarray] = []
+        self._ages: list[np.ndarray] = []
+        self._missing = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
+        self._start_wall = 0.0
+        self._lock = threading.Lock()
+
+    def start(self) -> None:
+        """Start sampling; t = 0 is now."""
+        self._start_wall = time.time()
+        self._thread.start()
+
+    def _run(self) -> None:
+        last = np.full((len(self.sysids), 6), np.nan)
+        next_at = time.monotonic()
+        while not self._stop.is_set():
+            now = time.time()
+            latest = self.bus.latest()
+            states, present = snapshot_states(latest, self.sysids, now)
+            ages = np.array([now - latest[s].record.time if s in latest else np.nan
+                             for s in self.sysids])
+            states[~present] = last[~present]
+            last = states
+            with self._lock:
+                self._missing += int((~present).sum())
+                self._times.append(now - self._start_wall)
+                self._states.append(states)
+                self._ages.append(ages)
+            next_at += self.period
+            delay = next_at - time.monotonic()
+            if delay < -self.period:  # fell far behind: skip ahead, never burst
+                next_at = time.monotonic()
+            self._stop.wait(max(delay, 0.0))
+
+    def latest_sample(self) -> np.ndarray | None:
+        """The newest (N, 6) sample, for the live view."""
+        with self._lock:
+            return self._states[-1] if self._states else None
+
+    def stop(self) -> Recording:
+        """Stop sampling and return what was recorded (samples before every vehicle was
+        seen once are dropped, so every row is a real state)."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        with self._lock:
+            times = np.array(self._times)
+            states = np.stack(self._states) if self._states else np.empty((0, len(self.sysids), 6))
+            ages = np.stack(self._ages) if self._ages else np.empty((0, len(self.sysids)))
+        complete = ~np.isnan(states).any(axis=(1, 2))
+        return Recording(times[complete], states[complete], np.array(self.sysids),
+                         self._missing, ages[complete])

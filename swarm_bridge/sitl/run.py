@@ -1,0 +1,329 @@
+"""The SITL orchestrator: vehicles, router, workers and recorder for one run.
+
+Order of a run: draw or read the initial states; start ``vehicle-sim`` (one process per
+flavour) with every vehicle's home at its initial position in the swarm frame; open the
+embedded Zenoh router on a free loopback port; start the workers (each hosts a slice of
+the agents, which take off and wait); when every agent is airborne send ``start`` and
+record for ``sim.duration`` seconds; send ``hold``; tear everything down (SIGTERM, then
+SIGKILL) whatever happened; write the outputs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+from rich.console import Console
+from rich.live import Live
+
+from swarm_bridge.config import Config
+from swarm_bridge.metrics import Metrics, compute_metrics
+from swarm_bridge.plots import plot_series, plot_snapshots
+from swarm_bridge.report import write_metrics_json, write_trajectory_csv
+from swarm_bridge.scenario import write_initial_csv
+from swarm_bridge.share.bus import SwarmBus
+from swarm_bridge.share.codec import StatusFlags
+from swarm_bridge.share.session import open_session
+from swarm_bridge.sitl.live import WorkerTelemetry, status_table
+from swarm_bridge.sitl.ports import free_tcp_port, free_udp_block
+from swarm_bridge.sitl.processes import Child, ChildFailedError, cpu_seconds
+from swarm_bridge.sitl.recorder import Recorder, Recording, all_flagged
+
+READY_TIMEOUT = 60.0
+"""s for vehicle-sim and the workers to print their ready lines."""
+LIVE_PERIOD = 0.5
+"""s between two refreshes of the live view."""
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """The vehicles of one ``vehicle-sim`` process: a flavour and consecutive sysids."""
+
+    flavour: str
+    sysids: list[int]
+    base_port: int
+
+
+@dataclass(frozen=True)
+class SitlResult:
+    """What a run produced: the recording, its metrics and the capacity statistics."""
+
+    recording: Recording
+    metrics: Metrics
+    capacity: dict[str, Any]
+
+
+def plan_fleets(sysids: np.ndarray, flavour: str) -> list[tuple[str, list[int]]]:
+    """Split the vehicles into per-flavour runs of consecutive sysids.
+
+    ``mixed`` gives the first half ArduPilot and the second half PX4.
+    """
+    ids = [int(s) for s in sysids]
+    if ids != list(range(ids[0], ids[0] + len(ids))):
+        raise ValueError(f"sitl needs consecutive sysids in the initial states, got {ids}")
+    if flavour != "mixed":
+        return [(flavour, ids)]
+    half = (len(ids) + 1) // 2
+    return [(f, part) for f, part in (("ardupilot", ids[:half]), ("px4", ids[half:])) if part]
+
+
+def worker_slices(count: int, workers: int) -> list[range]:
+    """Contiguous slices of ``count`` agents over at most ``workers`` processes."""
+    workers = max(1, min(workers, count))
+    bounds = np.linspace(0, count, workers + 1).round().astype(int)
+    return [range(bounds[k], bounds[k + 1]) for k in range(workers)]
+
+
+def write_positions_csv(path: Path, sysids: list[int], positions: np.ndarray) -> None:
+    """vehicle-sim's ``--positions`` file: ENU home offsets (m) from the swarm origin."""
+    with open(path, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["sysid", "x", "y"])
+        for sysid, p in zip(sysids, positions, strict=True):
+            writer.writerow([sysid, f"{p[0]:.3f}", f"{p[1]:.3f}"])
+
+
+def percentiles(samples: list[float], qs: tuple[float, ...] = (50.0, 99.0)) -> list[float | None]:
+    """Percentiles of a list of samples, ``None`` for an empty one."""
+    if not samples:
+        return [None for _ in qs]
+    return [float(v) for v in np.percentile(np.asarray(samples), qs)]
+
+
+class SitlRun:
+    """One SITL run; use :meth:`run` (it always tears down what it started)."""
+
+    def __init__(self, config: Config, config_path: Path, overrides: dict[str, Any],
+                 sysids: np.ndarray, initial: np.ndarray, out: Path, *, seed: int | None,
+                 console: Console | None = None, live: bool = True) -> None:
+        self.config = config
+        self.config_path = config_path
+        self.overrides = {k: v for k, v in overrides.items() if v is not None}
+        self.sysids = sysids
+        self.initial = initial
+        self.seed = seed
+        self.out = out
+        self.console = console or Console(stderr=True)
+        self.live = live
+        self.children: list[Child] = []
+        self.fleets: list[Fleet] = []
+        self.stats_paths: list[Path] = []
+
+    # ------------------------------------------------------------------ starting parts
+    def _start_vehicles(self) -> None:
+        origin = ",".join(f"{v:.9g}" for v in self.config.swarm.origin)
+        index = {int(s): k for k, s in enumerate(self.sysids)}
+        for flavour, ids in plan_fleets(self.sysids, self.config.sitl.flavour):
+            base = free_udp_block(len(ids))
+            positions = self.initial[[index[s] for s in ids], :2]
+            csv_path = self.out / f"vehicles-{flavour}.csv"
+            write_positions_csv(csv_path, ids, positions)
+            argv = [sys.executable, "-m", "vehicle_sim", "--count", str(len(ids)),
+                    "--base-port", str(base), "--sysid-base", str(ids[0]),
+                    "--flavour", flavour, "--home", origin, "--positions", str(csv_path),
+                    "--seed", str(self.config.swarm.seed)]
+            if self.config.sitl.tlogs:
+                argv += ["--tlog-dir", str(self.out / "tlogs")]
+            child = Child(f"vehicle-sim ({flavour})", argv, self.out / f"vehicle-sim-{flavour}.log")
+            self.children.append(child)
+            child.wait_for_line("vehicle-sim ready", READY_TIMEOUT)
+            self.fleets.append(Fleet(flavour, ids, base))
+
+    def _open_router(self) -> tuple[zenoh.Session, str]:
+        endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        zcfg = dataclasses.replace(self.config.zenoh, mode="router", listen=(endpoint,),
+                                   connect=(), multicast_scouting=False)
+        return open_session(zcfg), endpoint
+
+    def _start_workers(self, router: str) -> None:
+        vehicles = [{"sysid": s, "connection": f"udpout:127.0.0.1:{fleet.base_port + k}"}
+                    for fleet in self.fleets for k, s in enumerate(fleet.sysids)]
+        count = self.config.sitl.workers or os.cpu_count() or 1
+        workers_dir = self.out / "workers"
+        workers_dir.mkdir(exist_ok=True)
+        for k, part in enumerate(worker_slices(len(vehicles), count)):
+            stats = workers_dir / f"worker-{k}.json"
+            spec = {"index": k, "config": str(self.config_path), "overrides": self.overrides,
+                    "router": router, "vehicles": [vehicles[i] for i in part],
+                    "stats": str(stats)}
+            spec_path = workers_dir / f"worker-{k}.spec.json"
+            spec_path.write_text(json.dumps(spec, indent=2))
+            child = Child(f"worker {k}", [sys.executable, "-m", "swarm_bridge.sitl.worker",
+                                          str(spec_path)], workers_dir / f"worker-{k}.log")
+            self.children.append(child)
+            self.stats_paths.append(stats)
+        for child in self.children:
+            if child.name.startswith("worker"):
+                child.wait_for_line("worker", READY_TIMEOUT)
+
+    def _check_children(self) -> None:
+        for child in self.children:
+            if not child.running():
+                raise ChildFailedError(child.describe(f"exited with code {child.proc.returncode}"))
+
+    # ---------------------------------------------------------------------- the run
+    def run(self) -> SitlResult:
+        """Fly the run; raises :class:`ChildFailedError` or ``TimeoutError`` on failure."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        dim = self.config.swarm.dim
+        write_initial_csv(self.out / "initial.csv", self.sysids, self.initial, dim)
+        session = bus = telemetry = None
+        try:
+            session, router = self._open_router()
+            bus = SwarmBus(session, self.config.swarm.id, self.config.zenoh.prefix)
+            telemetry = WorkerTelemetry(
+                session, f"{self.config.zenoh.prefix}/{self.config.swarm.id}/sitl/worker/*")
+            self._start_vehicles()
+            self._start_workers(router)
+            recording, cpu = self._fly(bus, telemetry)
+        finally:
+            if bus is not None:
+                bus.send_command("hold")
+            self._teardown()
+            if telemetry is not None:
+                telemetry.close()
+            if bus is not None:
+                bus.close()
+            if session is not None:
+                session.close()
+        return self._results(recording, cpu)
+
+    def _fly(self, bus: SwarmBus, telemetry: WorkerTelemetry) -> tuple[Recording, dict]:
+        sysids = [int(s) for s in self.sysids]
+        cfg = self.config
+        recorder = Recorder(bus, sysids, cfg.sim.sample_rate)
+
+        def view(phase: str, elapsed: float) -> Any:
+            return status_table(
+                phase=phase, elapsed=elapsed, duration=cfg.sim.duration, expected=len(sysids),
+                members=len(bus.members() & set(sysids)), sample=recorder.latest_sample(),
+                dim=cfg.swarm.dim, d=cfg.flock.d, c=cfg.flock.c, agents=telemetry.agents(),
+                rejected=sum(bus.stats.rejected.values()))
+
+        live = (Live(view("taking off", 0.0), console=self.console, auto_refresh=False,
+                     redirect_stdout=False, redirect_stderr=False)
+                if self.live else contextlib.nullcontext())
+        with live:
+            refresh: Callable[[str, float], None] = (
+                (lambda phase, t: live.update(view(phase, t), refresh=True)) if self.live
+                else (lambda phase, t: None))
+            deadline = time.monotonic() + cfg.sitl.takeoff_timeout
+            while not all_flagged(bus, sysids, StatusFlags.AIRBORNE):
+                self._check_children()
+                if time.monotonic() > deadline:
+                    missing = [s for s in sysids if s not in bus.latest()
+                               or StatusFlags.AIRBORNE not in bus.latest()[s].record.flags]
+                    raise TimeoutError(f"vehicles {missing} not airborne after "
+                                       f"{cfg.sitl.takeoff_timeout:g} s (sitl.takeoff_timeout)")
+                refresh("taking off", 0.0)
+                time.sleep(LIVE_PERIOD)
+            cpu_start = self._cpu_sample()
+            recorder.start()
+            bus.send_command("start")
+            if not self.live:
+                self.console.print(f"sitl: {len(sysids)} vehicles airborne, start sent; "
+                                   f"flocking for {cfg.sim.duration:g} s")
+            started = time.monotonic()
+            while (elapsed := time.monotonic() - started) < cfg.sim.duration:
+                self._check_children()
+                refresh("flocking", elapsed)
+                time.sleep(min(LIVE_PERIOD, max(cfg.sim.duration - elapsed, 0.0)))
+            recording = recorder.stop()
+            cpu_end = self._cpu_sample()
+            refresh("done", cfg.sim.duration)
+        wall = time.monotonic() - started
+        cpu = {name: (cpu_end[name] - cpu_start[name]) / wall
+               for name in cpu_start if name in cpu_end}
+        return recording, cpu
+
+    def _cpu_sample(self) -> dict[str, float]:
+        out = {}
+        for child in self.children:
+            used = cpu_seconds(child.pid)
+            if used is not None:
+                out[child.name] = used
+        return out
+
+    def _teardown(self) -> None:
+        workers = [c for c in self.children if c.name.startswith("worker")]
+        others = [c for c in self.children if c not in workers]
+        for child in workers:  # agents first: they leave their vehicles in a safe mode
+            child.stop(grace=15.0)
+        for child in others:
+            child.stop(grace=5.0)
+
+    # ----------------------------------------------------------------------- outputs
+    def _results(self, recording: Recording, cpu: dict[str, float]) -> SitlResult:
+        cfg = self.config
+        dim = cfg.swarm.dim
+        if recording.times.size == 0:
+            raise RuntimeError("the recorder got no complete sample of the swarm")
+        states = recording.states
+        flock_states = (np.concatenate([states[..., :2], states[..., 3:5]], axis=-1)
+                        if dim == 2 else states)
+        destination = None if cfg.flock.destination is None else list(cfg.flock.destination)
+        metrics = compute_metrics(recording.times, flock_states, dim=dim, d=cfg.flock.d,
+                                  c=cfg.flock.c, destination=destination,
+                                  strategy=cfg.flock.strategy,
+                                  seed=self.seed)
+        write_trajectory_csv(self.out / "trajectory.csv", recording.times, recording.sysids,
+                             states)
+        write_metrics_json(self.out / "metrics.json", metrics)
+        plot_snapshots(self.out / "snapshots.png", recording.times, flock_states, c=cfg.flock.c,
+                       destination=destination,
+                       title=f"sitl {cfg.flock.strategy}: N = {metrics.n}, d = {cfg.flock.d:g} m")
+        plot_series(self.out / "series.png", recording.times, flock_states, dim=dim,
+                    d=cfg.flock.d, c=cfg.flock.c)
+        capacity = self._capacity(recording, cpu)
+        (self.out / "sitl.json").write_text(json.dumps(capacity, indent=2) + "\n")
+        return SitlResult(recording, metrics, capacity)
+
+    def _capacity(self, recording: Recording, cpu: dict[str, float]) -> dict[str, Any]:
+        agents: list[dict[str, Any]] = []
+        lateness: list[float] = []
+        ages: list[float] = []
+        for path in self.stats_paths:
+            try:
+                data = json.loads(path.read_text())
+            except (OSError, ValueError):
+                continue
+            agents.extend(data["agents"])
+            lateness.extend(data["lateness"])
+            ages.extend(data["neighbour_ages"])
+        ticks = sum(a["ticks"] for a in agents)
+        late = sum(a["late_ticks"] for a in agents)
+        n = len(self.sysids)
+        worker_cpu = sum(v for k, v in cpu.items() if k.startswith("worker"))
+        vehicle_cpu = sum(v for k, v in cpu.items() if k.startswith("vehicle-sim"))
+        age_p50, age_p99 = percentiles(ages)
+        late_p50, late_p99 = percentiles(lateness)
+        return {
+            "n": n,
+            "agents_reporting": len(agents),
+            "ticks": ticks,
+            "late_ticks": late,
+            "on_time_fraction": None if ticks == 0 else 1.0 - late / ticks,
+            "tick_lateness_p50_s": late_p50,
+            "tick_lateness_p99_s": late_p99,
+            "neighbour_age_p50_s": age_p50,
+            "neighbour_age_p99_s": age_p99,
+            "cpu_cores": cpu,
+            "agent_cpu_per_vehicle": worker_cpu / n,
+            "vehicle_cpu_per_vehicle": vehicle_cpu / n,
+            "recorder_missing_samples": recording.missing,
+            "samples": int(recording.times.size),
+            "sample_interval_max_s": (float(np.max(np.diff(recording.times)))
+                                      if recording.times.size > 1 else math.nan),
+        }

@@ -1,0 +1,107 @@
+"""A SITL worker process: hosts several flock agents that share one Zenoh session.
+
+``python -m swarm_bridge.sitl.worker SPEC.json``, where the spec (written by the
+orchestrator) names the config file and overrides, the router endpoint, the vehicles
+(sysid and pymavlink connection string) and where to write the agents' statistics.
+The agents are exactly the standalone agent's class; only the session is shared
+(DESIGN section 3). SIGTERM or SIGINT ends the run: every agent leaves its vehicle in a
+safe mode, then the statistics are written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from swarm_bridge.agent.agent import Agent, run_agents
+from swarm_bridge.config import Config, load_config
+from swarm_bridge.share.bus import SwarmBus
+from swarm_bridge.share.session import open_session
+
+TELEMETRY_PERIOD = 1.0
+"""s between two worker-statistics publications for the live view."""
+
+
+def worker_key(prefix: str, swarm: str, index: int) -> str:
+    """Zenoh key on which worker ``index`` publishes its statistics (JSON)."""
+    return f"{prefix}/{swarm}/sitl/worker/{index}"
+
+
+def agent_summary(agent: Agent) -> dict[str, Any]:
+    """Counters of one agent, JSON-ready."""
+    stats = agent.stats
+    return {
+        "sysid": agent.sysid,
+        "phase": agent.phase.name,
+        "ticks": stats.ticks,
+        "late_ticks": stats.late_ticks,
+        "setpoints": stats.setpoints_sent,
+    }
+
+
+def worker_summary(index: int, agents: list[Agent]) -> dict[str, Any]:
+    """Counters of every hosted agent (for the live view)."""
+    return {"worker": index, "agents": [agent_summary(a) for a in agents], "time": time.time()}
+
+
+def final_statistics(index: int, agents: list[Agent]) -> dict[str, Any]:
+    """Counters plus the raw lateness and neighbour-age samples (s) for p50/p99."""
+    out = worker_summary(index, agents)
+    out["lateness"] = [float(x) for a in agents for x in a.stats.lateness]
+    out["neighbour_ages"] = [float(x) for a in agents for x in a.stats.neighbour_ages]
+    return out
+
+
+def hosted_config(spec: dict[str, Any]) -> Config:
+    """The run's config, joined to the orchestrator's router as a Zenoh client."""
+    config = load_config(spec["config"], spec["overrides"])
+    zenoh = dataclasses.replace(config.zenoh, mode="client", connect=(spec["router"],),
+                                listen=(), multicast_scouting=False)
+    return dataclasses.replace(config, zenoh=zenoh)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the worker described by the spec file ``argv[0]``."""
+    args = sys.argv[1:] if argv is None else argv
+    spec = json.loads(Path(args[0]).read_text())
+    config = hosted_config(spec)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    index = int(spec["index"])
+    session = open_session(config.zenoh)
+    bus = SwarmBus(session, config.swarm.id, config.zenoh.prefix)
+    agents = [Agent(config, v["connection"], bus, sysid=int(v["sysid"]))
+              for v in spec["vehicles"]]
+    publisher = session.declare_publisher(worker_key(config.zenoh.prefix, config.swarm.id,
+                                                     index))
+
+    def publish_telemetry() -> None:
+        while not stop.wait(TELEMETRY_PERIOD):
+            publisher.put(json.dumps(worker_summary(index, agents)))
+
+    telemetry = threading.Thread(target=publish_telemetry, name="telemetry", daemon=True)
+    telemetry.start()
+    print(f"worker {index} hosting sysids {[a.sysid for a in agents]}", flush=True)
+    try:
+        run_agents(agents, stop)
+    finally:
+        stop.set()
+        for agent in agents:
+            agent.shutdown()
+        Path(spec["stats"]).write_text(json.dumps(final_statistics(index, agents)))
+        telemetry.join(timeout=2.0)
+        publisher.undeclare()
+        bus.close()
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
