@@ -1,0 +1,214 @@
+"""A 3-D point-mass multirotor, integrated at a fixed step.
+
+Frame: local NED (x north, y east, z down), metres, relative to the vehicle's home
+(the ground is z = 0). The flight controller gives an acceleration command; the airframe
+reaches it through a first-order lag (time constant ``tau``, s) after the tilt and
+vertical-thrust limits; air drag pulls the velocity toward the wind; the ground stops
+descent. Everything is plain floats: a step costs a few microseconds.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+
+GRAVITY = 9.80665  # m/s^2
+
+
+def clamp(x: float, lo: float, hi: float) -> float:
+    """``x`` limited to [lo, hi]."""
+    return lo if x < lo else hi if x > hi else x
+
+
+def limit_norm2(x: float, y: float, limit: float) -> tuple[float, float]:
+    """(x, y) scaled down to norm ``limit`` when it is longer."""
+    n = math.hypot(x, y)
+    if n > limit > 0.0:
+        s = limit / n
+        return x * s, y * s
+    return x, y
+
+
+@dataclass
+class Limits:
+    """Physical limits: ``tilt`` (rad), ``climb_accel`` (m/s^2 up), ``speed`` (m/s)."""
+
+    tilt: float = math.radians(30.0)
+    climb_accel: float = 6.0
+    speed: float = 25.0
+
+    @property
+    def horizontal_accel(self) -> float:
+        """Largest horizontal acceleration the tilt limit allows (m/s^2)."""
+        return GRAVITY * math.tan(self.tilt)
+
+
+@dataclass
+class Wind:
+    """Seeded wind: mean ``speed`` (m/s) from ``direction`` (deg, where it blows from),
+    plus first-order Gauss-Markov gusts of standard deviation ``gust`` (m/s) and
+    correlation time ``tau`` (s). ``velocity`` is the current wind (NED, m/s)."""
+
+    speed: float = 0.0
+    direction: float = 0.0
+    gust: float = 0.0
+    tau: float = 5.0
+    rng: random.Random = field(default_factory=random.Random)
+    _gn: float = 0.0
+    _ge: float = 0.0
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """(north, east) wind velocity, m/s, NED."""
+        d = math.radians(self.direction)
+        return (-self.speed * math.cos(d) + self._gn, -self.speed * math.sin(d) + self._ge)
+
+    def step(self, dt: float) -> None:
+        """Advance the gust process by ``dt`` seconds."""
+        if self.gust <= 0.0:
+            return
+        a = math.exp(-dt / self.tau)
+        s = self.gust * math.sqrt(1.0 - a * a)
+        self._gn = a * self._gn + s * self.rng.gauss(0.0, 1.0)
+        self._ge = a * self._ge + s * self.rng.gauss(0.0, 1.0)
+
+
+@dataclass
+class Battery:
+    """A 4S pack: ``capacity`` (mAh), state of charge ``soc`` in [0, 1], draw in A."""
+
+    capacity: float = 5000.0
+    cells: int = 4
+    soc: float = 1.0
+    current: float = 0.0
+    consumed_mah: float = 0.0
+
+    @property
+    def voltage(self) -> float:
+        """Pack voltage (V) from a linear cell curve 3.5 V (empty) .. 4.2 V (full)."""
+        return self.cells * (3.5 + 0.7 * self.soc) - 0.01 * self.current
+
+    def step(self, dt: float, current: float) -> None:
+        """Drain ``current`` amps for ``dt`` seconds."""
+        self.current = current
+        used = current * dt / 3.6  # mAh
+        self.consumed_mah += used
+        self.soc = max(0.0, self.soc - used / max(self.capacity, 1.0))
+
+
+class PointMass:
+    """State and integration of one airframe (NED, SI).
+
+    ``pos``/``vel``/``acc`` are lists [n, e, d]; ``acc`` is the achieved acceleration
+    excluding drag and gravity compensation. ``on_ground`` is true while resting on z = 0.
+    """
+
+    __slots__ = ("acc", "drag", "limits", "on_ground", "pos", "tau", "vel", "yaw", "yaw_rate")
+
+    def __init__(self, limits: Limits, tau: float = 0.15, drag: float = 0.25) -> None:
+        self.pos = [0.0, 0.0, 0.0]
+        self.vel = [0.0, 0.0, 0.0]
+        self.acc = [0.0, 0.0, 0.0]
+        self.yaw = 0.0
+        self.yaw_rate = 0.0
+        self.limits = limits
+        self.tau = tau
+        self.drag = drag
+        self.on_ground = True
+
+    def step(self, dt: float, cmd: tuple[float, float, float], thrust_on: bool,
+             wind: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Advance by ``dt`` s under acceleration command ``cmd`` (NED, m/s^2).
+
+        ``thrust_on`` false (disarmed) means no thrust: the vehicle falls or rests.
+        """
+        lim = self.limits
+        if thrust_on:
+            ax, ay = limit_norm2(cmd[0], cmd[1], lim.horizontal_accel)
+            az = clamp(cmd[2], -lim.climb_accel, GRAVITY)
+        else:
+            ax, ay, az = 0.0, 0.0, GRAVITY
+        k = dt / max(self.tau, dt) if thrust_on else 1.0
+        acc = self.acc
+        acc[0] += (ax - acc[0]) * k
+        acc[1] += (ay - acc[1]) * k
+        acc[2] += (az - acc[2]) * k
+        vel = self.vel
+        pos = self.pos
+        airborne = thrust_on and not self.on_ground
+        drag = self.drag if (airborne or pos[2] < -0.05) else 0.0
+        vel[0] += (acc[0] + drag * (wind[0] - vel[0])) * dt
+        vel[1] += (acc[1] + drag * (wind[1] - vel[1])) * dt
+        vel[2] += (acc[2] - drag * vel[2]) * dt
+        vh = math.hypot(vel[0], vel[1])
+        if vh > lim.speed:
+            s = lim.speed / vh
+            vel[0] *= s
+            vel[1] *= s
+        vel[2] = clamp(vel[2], -lim.speed, lim.speed * 2.0)
+        pos[0] += vel[0] * dt
+        pos[1] += vel[1] * dt
+        pos[2] += vel[2] * dt
+        if pos[2] >= 0.0 and vel[2] >= 0.0:
+            # ground contact: no penetration, friction stops horizontal motion
+            pos[2] = 0.0
+            vel[0] = vel[1] = vel[2] = 0.0
+            acc[0] = acc[1] = 0.0
+            acc[2] = min(acc[2], 0.0)
+            self.on_ground = True
+        elif pos[2] < -0.01 or vel[2] < 0.0:
+            self.on_ground = False
+        self.yaw = (self.yaw + self.yaw_rate * dt + math.pi) % (2.0 * math.pi) - math.pi
+
+    def attitude(self) -> tuple[float, float]:
+        """(roll, pitch) in rad that produce the current horizontal acceleration at ``yaw``."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        fwd = c * self.acc[0] + s * self.acc[1]
+        right = -s * self.acc[0] + c * self.acc[1]
+        thrust = max(GRAVITY - self.acc[2], 0.1)
+        return math.atan2(right, thrust), -math.atan2(fwd, thrust)
+
+
+def pos_vel_control(pos: list[float], vel: list[float],
+                    p_t: tuple[float, float, float] | None,
+                    v_t: tuple[float, float, float],
+                    a_ff: tuple[float, float, float],
+                    v_max_xy: float, v_up: float, v_dn: float,
+                    kp_xy: float = 1.0, kv_xy: float = 2.5,
+                    kp_z: float = 1.0, kv_z: float = 4.0) -> tuple[float, float, float]:
+    """Cascaded P position / P velocity controller, NED SI.
+
+    Position error gives a velocity demand (added to ``v_t``), limited to ``v_max_xy``
+    horizontally and ``v_up``/``v_dn`` vertically; the velocity error gives an
+    acceleration (added to ``a_ff``). ``p_t`` None means velocity control only.
+    """
+    vx, vy, vz = v_t
+    if p_t is not None:
+        vx += kp_xy * (p_t[0] - pos[0])
+        vy += kp_xy * (p_t[1] - pos[1])
+        vz += kp_z * (p_t[2] - pos[2])
+    vx, vy = limit_norm2(vx, vy, v_max_xy)
+    vz = clamp(vz, -v_up, v_dn)
+    return (a_ff[0] + kv_xy * (vx - vel[0]),
+            a_ff[1] + kv_xy * (vy - vel[1]),
+            a_ff[2] + kv_z * (vz - vel[2]))
+
+
+@dataclass
+class GpsNoise:
+    """Slowly varying position error (Gauss-Markov), ``sigma`` m horizontal (1.5x vertical)."""
+
+    sigma: float = 0.0
+    tau: float = 20.0
+    rng: random.Random = field(default_factory=random.Random)
+    offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    def step(self, dt: float) -> None:
+        """Advance the error process by ``dt`` seconds."""
+        if self.sigma <= 0.0:
+            return
+        a = math.exp(-dt / self.tau)
+        s = math.sqrt(1.0 - a * a)
+        for i, scale in enumerate((1.0, 1.0, 1.5)):
+            self.offset[i] = a * self.offset[i] + s * self.sigma * scale * self.rng.gauss(0.0, 1.0)
