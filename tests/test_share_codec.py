@@ -123,3 +123,8 @@ def test_encode_refuses_unrepresentable(kw):
 
 def test_decode_error_is_value_error():
     assert issubclass(StateDecodeError, ValueError)
+
+
+def test_huge_finite_values_are_implausible_not_non_finite():
+    payload = _patch(_patch(encode_state(record()), "<d", 17, 1e308), "<d", 25, 1e308)
+    assert _reason(payload) == "implausible"

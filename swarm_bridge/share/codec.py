@@ -66,7 +66,8 @@ _KNOWN_FLAGS = int(
     StatusFlags.ARMED | StatusFlags.AIRBORNE | StatusFlags.IN_CONTROL | StatusFlags.FLOCKING
     | StatusFlags.PILOT_OVERRIDE | StatusFlags.LANDING
 )
-_FLAVOURS = frozenset(int(f) for f in Flavour)
+_FLAVOURS = {int(f): f for f in Flavour}
+_FLAGS = {value: StatusFlags(value) for value in range(_KNOWN_FLAGS + 1)}
 
 
 class StateDecodeError(ValueError):
@@ -158,9 +159,12 @@ def decode_state(payload: bytes, key_sysid: int | None, *, now: float | None = N
      raw_mode) = _STRUCT.unpack(payload)
     if sysid == 0 or (key_sysid is not None and sysid != key_sysid):
         raise StateDecodeError("sysid", f"record sysid {sysid}, key sysid {key_sysid}")
-    values = (stamp, px, py, pz, vx, vy, vz)
-    if not all(math.isfinite(v) for v in values):
-        raise StateDecodeError("non_finite", f"time/position/velocity {values}")
+    # One sum is NaN or infinite if any term is (fast path); the full check tells an
+    # overflowing sum of huge finite values (implausible below) from a real NaN/inf.
+    if not math.isfinite(stamp + px + py + pz + vx + vy + vz):
+        values = (stamp, px, py, pz, vx, vy, vz)
+        if not all(math.isfinite(v) for v in values):
+            raise StateDecodeError("non_finite", f"time/position/velocity {values}")
     if max(abs(px), abs(py), abs(pz)) > MAX_POSITION:
         raise StateDecodeError("implausible", f"position {(px, py, pz)} beyond {MAX_POSITION} m")
     if max(abs(vx), abs(vy), abs(vz)) > MAX_SPEED:
@@ -168,14 +172,18 @@ def decode_state(payload: bytes, key_sysid: int | None, *, now: float | None = N
     clock = _time.time() if now is None else now
     if stamp < MIN_TIME or stamp > clock + MAX_FUTURE:
         raise StateDecodeError("implausible", f"time {stamp} (receiver clock {clock})")
-    if flavour not in _FLAVOURS:
+    flavour_enum = _FLAVOURS.get(flavour)
+    if flavour_enum is None:
         raise StateDecodeError("implausible", f"flavour {flavour}")
-    if flags & ~_KNOWN_FLAGS:
+    flags_enum = _FLAGS.get(flags)
+    if flags_enum is None:
         raise StateDecodeError("implausible", f"unknown flag bits {flags:#x}")
     mode = raw_mode.rstrip(b"\0")
-    if not _printable(mode):
+    try:
+        text = mode.decode("ascii")
+    except UnicodeDecodeError:
+        text = ""
+    if len(text) != len(mode) or not text.isprintable():
         raise StateDecodeError("mode", f"mode bytes {raw_mode!r}")
-    return StateRecord(
-        sysid=sysid, seq=seq, time=stamp, position=(px, py, pz), velocity=(vx, vy, vz),
-        flags=StatusFlags(flags), flavour=Flavour(flavour), mode=mode.decode("ascii"),
-    )
+    return StateRecord(sysid, seq, stamp, (px, py, pz), (vx, vy, vz), flags_enum,
+                       flavour_enum, text)

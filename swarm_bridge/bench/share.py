@@ -1,0 +1,172 @@
+"""``swarm-bridge bench share``: the cost and latency of the state path over Zenoh.
+
+A publisher subprocess hosts ``--members`` agents on one Zenoh session (as a SITL worker
+does) and publishes each one's state at ``--rate`` Hz over loopback TCP to this process,
+whose :class:`~swarm_bridge.share.bus.SwarmBus` receives them. Reported:
+
+- callback: wall time of the bus's state callback body (key lookup, decode, checks,
+  locked store), per sample, p50/p99 in microseconds;
+- cpu per sample: this process's CPU time (all threads, Zenoh's included) during the
+  run, less the idle rate measured before it, divided by the samples received;
+- latency: arrival time (``time.time()`` in the callback) minus the record's time,
+  stamped just before ``put`` in the publisher, p50/p99/max in milliseconds (same host
+  clock).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from swarm_bridge.config import ZenohConfig
+from swarm_bridge.share.bus import SwarmBus
+from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
+from swarm_bridge.share.session import open_session
+
+SWARM = "bench"
+
+
+class _TimedBus(SwarmBus):
+    """A SwarmBus whose state callback records its own cost and each sample's latency."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.costs_ns: list[int] = []
+        self.latencies: list[float] = []
+        super().__init__(session, SWARM)
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        t0 = time.perf_counter_ns()
+        super()._on_state(sample)
+        t1 = time.perf_counter_ns()
+        self.costs_ns.append(t1 - t0)
+        arrived = time.time()  # within a microsecond of the bus's own stamp
+        self.latencies.append(arrived - struct.unpack_from("<d", sample.payload.to_bytes(), 9)[0])
+
+
+def register(kinds: argparse._SubParsersAction) -> None:
+    parser = kinds.add_parser("share", help="SwarmBus callback cost and loopback latency",
+                              description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--members", type=int, nargs="+", default=[10, 50],
+                        help="publishing agents in the publisher process (one run each)")
+    parser.add_argument("--rate", type=float, default=20.0, help="Hz per agent")
+    parser.add_argument("--duration", type=float, default=10.0, help="s per run")
+    parser.add_argument("--out", type=Path, default=None, help="write the results as JSON")
+    parser.set_defaults(func=run)
+
+
+def _cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def bench_once(members: int, rate: float, duration: float) -> dict[str, float]:
+    """One run; returns the measured numbers (units in the key names)."""
+    port = _free_port()
+    zcfg = ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",))
+    with open_session(zcfg) as session, _TimedBus(session) as bus:
+        idle_window = 2.0
+        c0, t0 = _cpu(), time.monotonic()
+        time.sleep(idle_window)
+        idle_rate = (_cpu() - c0) / (time.monotonic() - t0)
+        env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "swarm_bridge.bench.share", "--publisher", str(port),
+             str(members), str(rate), str(duration)], env=env, stdout=subprocess.PIPE, text=True)
+        try:
+            assert proc.stdout is not None
+            proc.stdout.readline()                       # "ready": session open, members declared
+            deadline = time.monotonic() + 30.0
+            while len(bus.members()) < members and time.monotonic() < deadline:
+                time.sleep(0.01)
+            bus.costs_ns.clear()
+            bus.latencies.clear()
+            c1, t1 = _cpu(), time.monotonic()
+            proc.stdout.readline()                       # "done"
+            c2, t2 = _cpu(), time.monotonic()
+            samples = len(bus.costs_ns)
+            proc.wait(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            if proc.stdout is not None:
+                proc.stdout.close()
+    costs = np.array(bus.costs_ns, dtype=float) / 1000.0
+    lat = np.array(bus.latencies) * 1000.0
+    window = t2 - t1
+    busy = (c2 - c1) - idle_rate * window
+    return {
+        "members": members, "rate_hz": rate, "window_s": round(window, 3), "samples": samples,
+        "samples_per_s": round(samples / duration, 1),
+        "expected_per_s": members * rate,
+        "callback_us_p50": round(float(np.percentile(costs, 50)), 2),
+        "callback_us_p99": round(float(np.percentile(costs, 99)), 2),
+        "cpu_us_per_sample": round(busy / max(samples, 1) * 1e6, 2),
+        "cpu_fraction_of_core": round(busy / window, 4),
+        "latency_ms_p50": round(float(np.percentile(lat, 50)), 3),
+        "latency_ms_p99": round(float(np.percentile(lat, 99)), 3),
+        "latency_ms_max": round(float(lat.max()), 3),
+        "rejected": sum(bus.stats.rejected.values()) - bus.stats.rejected.get("stale", 0),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    results = []
+    for members in args.members:
+        result = bench_once(members, args.rate, args.duration)
+        results.append(result)
+        print(json.dumps(result), flush=True)
+    if args.out is not None:
+        args.out.write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+def _publisher(port: int, members: int, rate: float, duration: float) -> None:
+    """The publisher process: ``members`` agents on one session, each at ``rate`` Hz."""
+    zcfg = ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",))
+    with open_session(zcfg) as session, SwarmBus(session, SWARM) as bus:
+        hosted = [bus.member(sysid) for sysid in range(1, members + 1)]
+        time.sleep(1.0)
+        print("ready", flush=True)
+        period = 1.0 / rate
+        start = time.monotonic()
+        tick = 0
+        while True:
+            target = start + tick * period
+            if target - start >= duration:
+                break
+            delay = target - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            for member in hosted:
+                member.publish(StateRecord(member.sysid, tick, time.time(), (1.0, 2.0, 10.0),
+                                           (0.5, 0.0, 0.0), StatusFlags.ARMED, Flavour.PX4,
+                                           "OFFBOARD"))
+            tick += 1
+        time.sleep(0.5)
+        print("done", flush=True)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 6 and sys.argv[1] == "--publisher":
+        _publisher(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), float(sys.argv[5]))
+    else:
+        sys.exit("usage: swarm-bridge bench share ...")
