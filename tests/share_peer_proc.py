@@ -1,6 +1,6 @@
 """A swarm member in its own process, for the tests that kill or freeze it.
 
-Usage: python share_peer_proc.py PORT SYSID LEASE_S [SWARM]
+Usage: python share_peer_proc.py PORT SYSID LEASE_S [SWARM [MODE]]
 Connects to tcp/127.0.0.1:PORT, joins as SYSID, publishes its state at 20 Hz, and prints
 ``ready`` once the first state is out. Runs until killed.
 """
@@ -19,7 +19,8 @@ from swarm_bridge.share.session import open_session
 def main() -> None:
     port, sysid, lease = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
     swarm = sys.argv[4] if len(sys.argv) > 4 else "test"
-    zcfg = ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",), lease=lease)
+    mode = sys.argv[5] if len(sys.argv) > 5 else "peer"
+    zcfg = ZenohConfig(mode=mode, connect=(f"tcp/127.0.0.1:{port}",), lease=lease)
     with open_session(zcfg) as session, SwarmBus(session, swarm) as bus:
         member = bus.member(sysid)
         seq = 0

@@ -166,9 +166,11 @@ def test_commands_are_delivered_once_with_cursors(pair):
         assert bus_b.stats.commands == 2
 
 
-def _spawn_peer(port: int, sysid: int, lease: float) -> subprocess.Popen[str]:
+def _spawn_peer(port: int, sysid: int, lease: float,
+                mode: str = "peer") -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
-    proc = subprocess.Popen([sys.executable, str(PEER), str(port), str(sysid), str(lease)],
+    proc = subprocess.Popen([sys.executable, str(PEER), str(port), str(sysid), str(lease),
+                             SWARM, mode],
                             stdout=subprocess.PIPE, text=True, env=env)
     assert proc.stdout is not None
     line = proc.stdout.readline()
@@ -204,5 +206,25 @@ def test_dead_process_leaves(how):
                 assert elapsed < 1.0
             else:
                 assert elapsed > 0.5 * lease
+        finally:
+            _reap(proc)
+
+
+def test_killed_client_leaves_through_a_router():
+    """The SITL wiring: a router, agents' sessions as clients. The router sees the killed
+    client's link close and withdraws its token from the other clients."""
+    port = free_port()
+    with open_session(listen_config(port, mode="router")), \
+            open_session(connect_config(port, mode="client")) as session, \
+            SwarmBus(session, SWARM) as bus:
+        proc = _spawn_peer(port, 22, 10.0, mode="client")
+        try:
+            wait_until(lambda: 22 in bus.latest(), 10.0)
+            start = time.monotonic()
+            os.kill(proc.pid, signal.SIGKILL)
+            wait_until(lambda: 22 not in bus.latest(), 5.0)
+            elapsed = time.monotonic() - start
+            print(f"\nsigkill via router: member gone after {elapsed * 1000:.0f} ms")
+            assert elapsed < 1.0
         finally:
             _reap(proc)
