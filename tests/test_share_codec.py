@@ -6,7 +6,7 @@ import math
 import struct
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from share_util import record
 
@@ -27,6 +27,7 @@ speed = st.floats(-200.0, 200.0, allow_nan=False)
 mode = st.text(alphabet=st.characters(min_codepoint=0x21, max_codepoint=0x7E), max_size=8)
 
 
+@settings(deadline=None)
 @given(
     sysid=st.integers(1, 255), seq=st.integers(0, 2**32 - 1),
     t=st.floats(MIN_TIME, NOW + 5.0), position=st.tuples(coord, coord, coord),

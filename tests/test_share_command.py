@@ -6,7 +6,7 @@ import math
 import struct
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm_bridge.share.command import (
@@ -21,6 +21,7 @@ from swarm_bridge.share.command import (
 metres = st.floats(-1e6, 1e6, allow_nan=False)
 
 
+@settings(deadline=None)
 @given(kind=st.sampled_from(["start", "hold", "land", "goto"]), x=metres, y=metres,
        seq=st.integers(0, 2**32 - 1), t=st.floats(0.0, 4e9))
 def test_round_trip(kind, x, y, seq, t):

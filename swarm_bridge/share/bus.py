@@ -200,10 +200,14 @@ class SwarmBus:
     def _on_alive(self, sample: zenoh.Sample) -> None:
         try:
             sysid = sysid_from_key(str(sample.key_expr))
+            put = sample.kind == zenoh.SampleKind.PUT
         except ValueError:
             return
+        except Exception:  # a bug must not kill Zenoh's thread; it is counted
+            self._reject("error")
+            return
         with self._lock:
-            if sample.kind == zenoh.SampleKind.PUT:
+            if put:
                 if sysid not in self._alive:
                     self._alive.add(sysid)
                     self._counters.joins += 1
@@ -216,10 +220,11 @@ class SwarmBus:
         try:
             payload = sample.payload.to_bytes()
             cmd = decode_command(payload)
-        except CommandDecodeError as exc:
+        except Exception as exc:  # CommandDecodeError, or a bug: counted, never raised
+            reason = exc.reason if isinstance(exc, CommandDecodeError) else "error"
             with self._lock:
                 rejected = self._counters.commands_rejected
-                rejected[exc.reason] = rejected.get(exc.reason, 0) + 1
+                rejected[reason] = rejected.get(reason, 0) + 1
             return
         with self._lock:
             if payload in self._seen_set:
