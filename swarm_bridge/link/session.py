@@ -266,6 +266,7 @@ class MavlinkLink:
                 self._log_error("receive error on %s: %s", self.connection, exc)
                 break
             if msg is None:
+                self._drop_partial()
                 break
             handled += 1
             try:
@@ -278,6 +279,23 @@ class MavlinkLink:
             self._next_heartbeat = now + 1.0
         self._service_requests(now)
         return handled
+
+    def _drop_partial(self) -> None:
+        """On a datagram link, drop an incomplete message left over once the socket is empty.
+
+        MAVLink never splits a message across UDP datagrams, so leftover bytes are junk
+        (e.g. a stray 0xFD announcing 255 bytes), which would otherwise swallow the next
+        real packets until the parser resyncs.
+        """
+        if not isinstance(self.master, mavutil.mavudp):
+            return
+        mav = self.master.mav
+        if mav.buf_len() > 0:
+            self.stats.bad_data += 1
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            mav.have_prefix_error = False
 
     def _log_error(self, fmt: str, *args: Any) -> None:
         now = self._clock()

@@ -1,0 +1,94 @@
+"""Helpers for the link and agent tests: simulated vehicles in-process, free ports,
+loopback Zenoh sessions, a stepping loop."""
+
+from __future__ import annotations
+
+import contextlib
+import random
+import socket
+import time
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+from swarm_bridge.config import Config, ZenohConfig, load_config
+from vehicle_sim.fleet import DEFAULT_HOME, Fleet, FleetConfig
+
+ORIGIN = [DEFAULT_HOME.lat, DEFAULT_HOME.lon, DEFAULT_HOME.alt]
+
+
+def free_udp_base(count: int) -> int:
+    """A base port P such that UDP P..P+count-1 on 127.0.0.1 were free a moment ago."""
+    for _ in range(200):
+        base = random.randint(20000, 60000 - count)
+        socks: list[socket.socket] = []
+        try:
+            for k in range(count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free UDP port range")
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@contextlib.contextmanager
+def fleet(flavour: str = "ardupilot", count: int = 1, sysid_base: int = 1,
+          positions: dict[int, tuple[float, float, float]] | None = None,
+          **kw: Any) -> Iterator[Fleet]:
+    """Simulated vehicles in this process (vehicle_sim's Fleet), stopped on exit."""
+    base = free_udp_base(count)
+    sim = Fleet(FleetConfig(count=count, base_port=base, sysid_base=sysid_base,
+                            flavour=flavour, positions=positions or {}, **kw))
+    sim.start()
+    try:
+        yield sim
+    finally:
+        sim.stop()
+
+
+def agent_config(**overrides: Any) -> Config:
+    """Defaults with the swarm origin at the simulator's home and quick link timeouts."""
+    values: dict[str, Any] = {"swarm.origin": ORIGIN, "agent.command_timeout": 0.5,
+                              "agent.connect_timeout": 20.0, "agent.takeoff_timeout": 40.0}
+    values.update(overrides)
+    return load_config(None, values)
+
+
+def zenoh_pair() -> tuple[ZenohConfig, ZenohConfig]:
+    """Two loopback peer configs: one listens, the other connects to it."""
+    port = free_tcp_port()
+    return (ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",)),
+            ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)))
+
+
+def drive(agents: Sequence[Any], until: Callable[[], bool], timeout: float,
+          what: str = "condition") -> float:
+    """Step ``agents`` (every 10 ms) until ``until()``; return the seconds it took."""
+    start = time.monotonic()
+    while not until():
+        if time.monotonic() - start > timeout:
+            states = "; ".join(a.status() for a in agents)
+            raise AssertionError(f"{what} not reached within {timeout} s: {states}")
+        for agent in agents:
+            agent.step()
+        time.sleep(0.01)
+    return time.monotonic() - start
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float, what: str = "condition") -> float:
+    start = time.monotonic()
+    while not predicate():
+        if time.monotonic() - start > timeout:
+            raise AssertionError(f"{what} not reached within {timeout} s")
+        time.sleep(0.005)
+    return time.monotonic() - start
