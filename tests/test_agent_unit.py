@@ -85,6 +85,7 @@ def flying() -> Iterator[tuple[Agent, FakeBus, list[np.ndarray]]]:
     agent.table = NeighbourTable(5, 1.0, 0.5)
     agent.phase = AgentPhase.FLOCKING
     agent._commanding = agent._in_control = True
+    agent._phase_offset = 0.0  # tick on the first step
     try:
         yield agent, bus, sent
     finally:

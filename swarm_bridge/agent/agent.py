@@ -31,6 +31,7 @@ origin is each autopilot's own); setpoints rotated to NED. Times: UNIX epoch sec
 from __future__ import annotations
 
 import enum
+import itertools
 import logging
 import math
 import threading
@@ -68,6 +69,8 @@ _MAX_POSITION = 1.0e6  # m; a larger own position is implausible telemetry
 _MAX_SPEED = 200.0  # m/s
 _RETRYABLE = (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_FAILED)
 _SAMPLES = 200_000
+_GOLDEN = 0.6180339887498949  # spreads the tick phases of agents hosted in one process
+_instances = itertools.count()
 
 
 class AgentPhase(enum.Enum):
@@ -184,6 +187,7 @@ class Agent:
         self._cursor = bus.command_cursor()
         self._seq = 0
         self._next_tick: float | None = None
+        self._phase_offset = (next(_instances) * _GOLDEN) % 1.0 * self.period
         self._started = time.time()
         self._stage = ""
         self._stage_since = 0.0
@@ -252,8 +256,8 @@ class Agent:
             self.log.exception("unexpected error in step (phase %s)", self.phase.value)
 
     def _schedule(self, now: float) -> None:
-        if self._next_tick is None:
-            self._next_tick = now
+        if self._next_tick is None:  # hosted agents tick at spread phases, not in a burst
+            self._next_tick = now + self._phase_offset
         if self._next_tick - now > 2.0 * self.period:  # the clock stepped back
             self._next_tick = now
         if now < self._next_tick:
