@@ -170,24 +170,42 @@ class PointMass:
         return math.atan2(right, thrust), -math.atan2(fwd, thrust)
 
 
+def sqrt_controller(error: float, kp: float, accel: float) -> float:
+    """ArduPilot-style square-root controller: a velocity demand from a position error
+    (m -> m/s) that is linear (gain ``kp``) near zero and decelerates at ``accel`` far out."""
+    if accel <= 0.0 or kp <= 0.0:
+        return kp * error
+    linear = accel / (kp * kp)
+    e = abs(error)
+    if e <= linear:
+        return kp * error
+    return math.copysign(math.sqrt(2.0 * accel * (e - 0.5 * linear)), error)
+
+
 def pos_vel_control(pos: list[float], vel: list[float],
                     p_t: tuple[float, float, float] | None,
                     v_t: tuple[float, float, float],
                     a_ff: tuple[float, float, float],
                     v_max_xy: float, v_up: float, v_dn: float,
                     kp_xy: float = 1.0, kv_xy: float = 2.5,
-                    kp_z: float = 1.0, kv_z: float = 4.0) -> tuple[float, float, float]:
-    """Cascaded P position / P velocity controller, NED SI.
+                    kp_z: float = 2.0, kv_z: float = 4.0,
+                    accel_xy: float = 2.5, accel_z: float = 2.5) -> tuple[float, float, float]:
+    """Cascaded position / velocity controller, NED SI.
 
-    Position error gives a velocity demand (added to ``v_t``), limited to ``v_max_xy``
-    horizontally and ``v_up``/``v_dn`` vertically; the velocity error gives an
-    acceleration (added to ``a_ff``). ``p_t`` None means velocity control only.
+    The position error gives a velocity demand through :func:`sqrt_controller` (added to
+    ``v_t``), limited to ``v_max_xy`` horizontally and ``v_up``/``v_dn`` vertically; the
+    velocity error times ``kv`` gives an acceleration added to ``a_ff``. ``p_t`` None
+    means velocity control only.
     """
     vx, vy, vz = v_t
     if p_t is not None:
-        vx += kp_xy * (p_t[0] - pos[0])
-        vy += kp_xy * (p_t[1] - pos[1])
-        vz += kp_z * (p_t[2] - pos[2])
+        ex, ey = p_t[0] - pos[0], p_t[1] - pos[1]
+        eh = math.hypot(ex, ey)
+        if eh > 1e-9:
+            vh = sqrt_controller(eh, kp_xy, accel_xy)
+            vx += vh * ex / eh
+            vy += vh * ey / eh
+        vz += sqrt_controller(p_t[2] - pos[2], kp_z, accel_z)
     vx, vy = limit_norm2(vx, vy, v_max_xy)
     vz = clamp(vz, -v_up, v_dn)
     return (a_ff[0] + kv_xy * (vx - vel[0]),

@@ -273,6 +273,7 @@ class Vehicle:
         self.intervals: dict[int, float] = {}
         self.overrides: dict[int, float] = {}
         self.next_due: dict[int, float] = {}
+        self._old_intervals: dict[int, float] = {}
         self._next_any = 0.0
         self._param_queue: list[int] = []
         self._last_housekeeping = self.now
@@ -463,7 +464,12 @@ class Vehicle:
                     self.intervals[mid] = 1.0 / hz if hz > 0 else 0.0
         for mid, iv in self.overrides.items():
             self.intervals[mid] = iv
-        self.next_due = {mid: self.now for mid, iv in self.intervals.items() if iv > 0}
+        old = self.next_due
+        old_iv = self._old_intervals
+        # keep the phase of streams whose rate did not change
+        self.next_due = {mid: (old[mid] if mid in old and old_iv.get(mid) == iv else self.now)
+                         for mid, iv in self.intervals.items() if iv > 0}
+        self._old_intervals = dict(self.intervals)
         self._next_any = self.now
 
     def set_message_interval(self, msg_id: int, interval_us: float) -> bool:
@@ -1270,9 +1276,8 @@ class Vehicle:
             else:
                 self.target = _Target("pos", list(tgt), stamp=self.now, type_mask=0xDF8)
             return self._hold(tgt)
-        est = self._est_pos()
-        return pos_vel_control(list(est), self.pm.vel, (tgt[0], tgt[1], est[2]),
-                               (0.0, 0.0, -vup), (0.0, 0.0, 0.0), vxy, vup, vdn)
+        return pos_vel_control(list(self._est_pos()), self.pm.vel, (tgt[0], tgt[1], tgt[2]),
+                               (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), vxy, vup, vdn)
 
     def _land_control(self, xy: list[float]) -> tuple[float, float, float]:
         vxy, vup, vdn = self._speeds()

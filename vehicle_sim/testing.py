@@ -1,0 +1,202 @@
+"""Helpers for tests and benchmarks that talk to simulated vehicles over real UDP.
+
+:func:`free_udp_ports` finds a block of consecutive free UDP ports; :class:`Client` is a
+thin raw-pymavlink GCS (``udpout:`` connection, source system 255 by default) with
+waits that fail loudly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import random
+import socket
+import struct
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+_REPLIES = frozenset({"COMMAND_ACK", "STATUSTEXT", "PARAM_VALUE", "MISSION_COUNT", "MISSION_ACK",
+                      "AUTOPILOT_VERSION", "TIMESYNC", "MESSAGE_INTERVAL", "HOME_POSITION"})
+
+
+def free_udp_ports(n: int, host: str = "127.0.0.1", tries: int = 200) -> int:
+    """First port of ``n`` consecutive UDP ports that are free on ``host`` right now."""
+    rng = random.Random()
+    for _ in range(tries):
+        base = rng.randrange(20000, 60000 - n)
+        socks: list[socket.socket] = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind((host, base + k))
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+        return base
+    raise RuntimeError(f"no block of {n} free UDP ports found")
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that is free on ``host`` right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+class Client:
+    """A raw pymavlink GCS connected to one vehicle at ``udpout:host:port``."""
+
+    def __init__(self, port: int, host: str = "127.0.0.1", source_system: int = 255,
+                 source_component: int = 190, target_system: int = 1) -> None:
+        self.conn = mavutil.mavlink_connection(f"udpout:{host}:{port}",
+                                               source_system=source_system,
+                                               source_component=source_component)
+        self.mav = self.conn.mav
+        self.target_system = target_system
+        self._backlog: deque[Any] = deque(maxlen=500)
+        self.heartbeat()
+
+    def close(self) -> None:
+        """Close the socket."""
+        with contextlib.suppress(OSError):
+            self.conn.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def heartbeat(self) -> None:
+        """Send a GCS HEARTBEAT."""
+        self.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def send_raw(self, data: bytes) -> None:
+        """Send bytes as one datagram."""
+        self.conn.write(data)
+
+    def drain(self) -> None:
+        """Drop everything received so far."""
+        self._backlog.clear()
+        while self.conn.recv_match(blocking=False) is not None:
+            pass
+
+    def wait(self, mtype: str | list[str], timeout: float = 5.0,
+             cond: Callable[[Any], bool] | None = None) -> Any:
+        """Next message of ``mtype`` (satisfying ``cond``); AssertionError on timeout.
+
+        Replies (COMMAND_ACK, STATUSTEXT, PARAM_VALUE, ...) that arrived while waiting
+        for something else are kept and searched first; stream messages are always fresh.
+        """
+        types = {mtype} if isinstance(mtype, str) else set(mtype)
+        for i, msg in enumerate(self._backlog):
+            if msg.get_type() in types and (cond is None or cond(msg)):
+                del self._backlog[i]
+                return msg
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise AssertionError(f"no {mtype} within {timeout} s")
+            msg = self.conn.recv_match(blocking=True, timeout=min(left, 0.5))
+            if msg is None:
+                continue
+            t = msg.get_type()
+            if t in types and (cond is None or cond(msg)):
+                return msg
+            if t in _REPLIES:
+                self._backlog.append(msg)
+
+    def collect(self, seconds: float, mtype: str | list[str] | None = None) -> list[Any]:
+        """Every message (of ``mtype``) received during ``seconds``."""
+        out: list[Any] = []
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0:
+            msg = self.conn.recv_match(type=mtype, blocking=True, timeout=min(left, 0.2))
+            if msg is not None:
+                out.append(msg)
+        return out
+
+    def command(self, command: int, *params: float, timeout: float = 5.0) -> int:
+        """COMMAND_LONG with up to 7 params; returns the COMMAND_ACK result."""
+        p = [*params, *([0.0] * (7 - len(params)))]
+        self.mav.command_long_send(self.target_system, 1, command, 0, *p)
+        ack = self.wait("COMMAND_ACK", timeout, lambda m: m.command == command)
+        return int(ack.result)
+
+    def command_int(self, command: int, frame: int, params: tuple[float, float, float, float],
+                    x: int, y: int, z: float, timeout: float = 5.0) -> int:
+        """COMMAND_INT; returns the COMMAND_ACK result."""
+        self.mav.command_int_send(self.target_system, 1, frame, command, 0, 0, *params, x, y, z)
+        ack = self.wait("COMMAND_ACK", timeout, lambda m: m.command == command)
+        return int(ack.result)
+
+    def set_mode_ardupilot(self, custom_mode: int) -> int:
+        """MAV_CMD_DO_SET_MODE with a Copter mode number; returns the ACK result."""
+        return self.command(mavlink.MAV_CMD_DO_SET_MODE,
+                            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode)
+
+    def set_mode_px4(self, main: int, sub: int = 0) -> int:
+        """MAV_CMD_DO_SET_MODE with a PX4 main/sub mode; returns the ACK result."""
+        return self.command(mavlink.MAV_CMD_DO_SET_MODE,
+                            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+    def arm(self, force: bool = False) -> int:
+        """Arm (optionally forced); returns the ACK result."""
+        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989 if force else 0)
+
+    def disarm(self, force: bool = False) -> int:
+        """Disarm (optionally forced); returns the ACK result."""
+        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
+
+    def param_set(self, name: str, value: float, ptype: int = mavlink.MAV_PARAM_TYPE_REAL32,
+                  bytewise: bool = False, timeout: float = 5.0) -> Any:
+        """PARAM_SET; returns the PARAM_VALUE echo. ``bytewise`` encodes ints as PX4 does."""
+        wire = value
+        if bytewise and ptype != mavlink.MAV_PARAM_TYPE_REAL32:
+            wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        self.mav.param_set_send(self.target_system, 1, name.encode(), wire, ptype)
+        return self.wait("PARAM_VALUE", timeout, lambda m: m.param_id == name)
+
+    def param_get(self, name: str, timeout: float = 5.0) -> Any:
+        """PARAM_REQUEST_READ by name; returns the PARAM_VALUE."""
+        self.mav.param_request_read_send(self.target_system, 1, name.encode(), -1)
+        return self.wait("PARAM_VALUE", timeout, lambda m: m.param_id == name)
+
+    def set_interval(self, msg_id: int, hz: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL at ``hz`` (0 = off); returns the ACK result."""
+        interval = -1 if hz <= 0 else 1e6 / hz
+        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
+
+    def accel_setpoint(self, afx: float, afy: float, afz: float,
+                       frame: int = mavlink.MAV_FRAME_LOCAL_NED, type_mask: int = 3135) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED with an acceleration (m/s^2, NED)."""
+        self.mav.set_position_target_local_ned_send(0, self.target_system, 1, frame, type_mask,
+                                                    0, 0, 0, 0, 0, 0, afx, afy, afz, 0, 0)
+
+    def setpoint(self, type_mask: int, pos: tuple[float, float, float] = (0, 0, 0),
+                 vel: tuple[float, float, float] = (0, 0, 0),
+                 acc: tuple[float, float, float] = (0, 0, 0),
+                 frame: int = mavlink.MAV_FRAME_LOCAL_NED, yaw: float = 0.0,
+                 yaw_rate: float = 0.0) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED with every field (NED, SI)."""
+        self.mav.set_position_target_local_ned_send(0, self.target_system, 1, frame, type_mask,
+                                                    *pos, *vel, *acc, yaw, yaw_rate)
+
+    def relative_alt(self, timeout: float = 3.0) -> float:
+        """Altitude above home (m) from the next GLOBAL_POSITION_INT."""
+        return self.wait("GLOBAL_POSITION_INT", timeout).relative_alt / 1000.0
+
+    def wait_alt(self, alt: float, timeout: float = 15.0, tol: float = 0.3) -> float:
+        """Wait until GLOBAL_POSITION_INT.relative_alt is within ``tol`` of ``alt`` (m)."""
+        msg = self.wait("GLOBAL_POSITION_INT", timeout,
+                        lambda m: math.isclose(m.relative_alt / 1000.0, alt, abs_tol=tol))
+        return msg.relative_alt / 1000.0
