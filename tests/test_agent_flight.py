@@ -72,6 +72,8 @@ def test_two_agents_converge_over_zenoh() -> None:
             t0 = time.monotonic()
             drive(agents, lambda: time.monotonic() - t0 > 15.0, 30.0)
             gap = np.linalg.norm(agents[0].position[:2] - agents[1].position[:2])
+            print(f"pair: {start:.2f} m apart at start, {gap:.2f} m after 15 s (d = 12 m); "
+                  f"ages p50 {[a.stats.percentile('neighbour_ages', 50) for a in agents]} s")
             assert abs(gap - config.flock.d) < 3.0, f"distance {gap:.2f} m, d = 12 m"
             for agent in agents:
                 assert abs(agent.position[2] - ALT) < 1.0
@@ -112,6 +114,7 @@ def test_killed_agent_drops_out_within_one_second(tmp_path: Path) -> None:
             killed = time.monotonic()
             drive([agent], lambda: 2 not in bus.latest(), 5.0, "neighbour 2 dropped")
             gone = time.monotonic() - killed
+            print(f"killed neighbour dropped out after {gone * 1000:.0f} ms")
             assert gone < 1.0, f"killed neighbour still in the table after {gone:.2f} s"
             table = agent.table.states(bus.latest(), time.time(), 2)
             assert 2 not in table.sysids.tolist()
@@ -142,6 +145,7 @@ def test_gcs_mode_change_stops_commanding(flavour: str, gcs_mode: str) -> None:
             main, sub = {"LOITER": (5, 0), "HOLD": (4, 3)}[gcs_mode]
             gcs.mav.command_long_send(5, 1, 176, 0, 1, main, sub, 0, 0, 0, 0)
             took = drive([agent], lambda: agent.phase is AgentPhase.PILOT, 5.0, "pilot phase")
+            print(f"{flavour}: GCS {gcs_mode} noticed after {took * 1000:.0f} ms")
             assert took < 2.5  # the next heartbeat (1 Hz) tells the agent
             sent = agent.link.stats.sent_setpoints
             time.sleep(0.2)  # datagrams already in flight

@@ -40,8 +40,10 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         raise ConfigError("command line", "--initial", "a valid initial-state CSV",
                           str(exc)) from None
+    # The workers' agents wait for the recorder's ``start`` so that runs are repeatable.
     overrides = {**run_overrides(args), "swarm.n": config.swarm.n,
-                 "sitl.flavour": config.sitl.flavour, "sitl.workers": config.sitl.workers}
+                 "sitl.flavour": config.sitl.flavour, "sitl.workers": config.sitl.workers,
+                 "agent.start": "command"}
     signal.signal(signal.SIGTERM, _terminate)
     run = SitlRun(config, args.config, overrides, sysids, initial, args.out,
                   seed=None if args.initial else config.swarm.seed,

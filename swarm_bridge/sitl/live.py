@@ -35,6 +35,16 @@ class WorkerTelemetry:
         with self._lock:
             return [a for w in self._latest.values() for a in w.get("agents", [])]
 
+    def agent_phases(self) -> dict[int, str]:
+        """The latest reported phase of each agent, by sysid."""
+        return {int(a["sysid"]): str(a.get("phase")) for a in self.agents()
+                if a.get("sysid") is not None}
+
+    def phases(self, sysids: list[int]) -> set[str]:
+        """The set of phases the given agents are in (``"unreported"`` for silent ones)."""
+        reported = self.agent_phases()
+        return {reported.get(s, "unreported") for s in sysids}
+
     def close(self) -> None:
         self._subscriber.undeclare()
 

@@ -43,8 +43,12 @@ from swarm_bridge.sitl.recorder import Recorder, Recording, all_flagged
 
 READY_TIMEOUT = 60.0
 """s for vehicle-sim and the workers to print their ready lines."""
+READY_PHASE = "READY"
+"""The agent phase in which a vehicle is airborne at altitude and waits for ``start``."""
 LIVE_PERIOD = 0.5
 """s between two refreshes of the live view."""
+SETTLE = 1.5
+"""s the vehicles run on after the agents stopped, so every tlog ends with the final mode."""
 
 
 @dataclass(frozen=True)
@@ -220,13 +224,16 @@ class SitlRun:
                 (lambda phase, t: live.update(view(phase, t), refresh=True)) if self.live
                 else (lambda phase, t: None))
             deadline = time.monotonic() + cfg.sitl.takeoff_timeout
-            while not all_flagged(bus, sysids, StatusFlags.AIRBORNE):
+            while not (all_flagged(bus, sysids, StatusFlags.AIRBORNE)
+                       and telemetry.phases(sysids) == {READY_PHASE}):
                 self._check_children()
                 if time.monotonic() > deadline:
-                    missing = [s for s in sysids if s not in bus.latest()
-                               or StatusFlags.AIRBORNE not in bus.latest()[s].record.flags]
-                    raise TimeoutError(f"vehicles {missing} not airborne after "
-                                       f"{cfg.sitl.takeoff_timeout:g} s (sitl.takeoff_timeout)")
+                    phases = telemetry.agent_phases()
+                    waiting = {s: phases.get(s, "unreported") for s in sysids
+                               if phases.get(s) != READY_PHASE}
+                    raise TimeoutError(f"agents not airborne and ready after "
+                                       f"{cfg.sitl.takeoff_timeout:g} s (sitl.takeoff_timeout):"
+                                       f" {waiting}")
                 refresh("taking off", 0.0)
                 time.sleep(LIVE_PERIOD)
             cpu_start = self._cpu_sample()
@@ -261,6 +268,8 @@ class SitlRun:
         others = [c for c in self.children if c not in workers]
         for child in workers:  # agents first: they leave their vehicles in a safe mode
             child.stop(grace=15.0)
+        if workers and any(c.running() for c in others):
+            time.sleep(SETTLE)  # let the vehicles report (and log) the mode they were left in
         for child in others:
             child.stop(grace=5.0)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import signal
 import sys
 import threading
@@ -71,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     spec = json.loads(Path(args[0]).read_text())
     config = hosted_config(spec)
+    logging.basicConfig(level=logging.INFO, stream=sys.stdout,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -88,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
 
     telemetry = threading.Thread(target=publish_telemetry, name="telemetry", daemon=True)
     telemetry.start()
-    print(f"worker {index} hosting sysids {[a.sysid for a in agents]}", flush=True)
+    print(f"worker {index} hosting sysids {[v['sysid'] for v in spec['vehicles']]}", flush=True)
     try:
         run_agents(agents, stop)
     finally:

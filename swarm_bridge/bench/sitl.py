@@ -1,0 +1,145 @@
+"""``swarm-bridge bench sitl``: fidelity of the SITL swarm against the numerical simulator,
+and its capacity on this machine.
+
+- ``fidelity``: ``sitl`` and ``sim`` from the same initial states; the RMS difference of
+  the final horizontal positions (m, swarm ENU) and both runs' metrics.
+- ``capacity``: ``sitl`` at each N; the share of control ticks on time at the agents' rate,
+  p50/p99 age of neighbour states at decision time, CPU per vehicle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from swarm_bridge.config import Config, load_config
+from swarm_bridge.metrics import compute_metrics
+from swarm_bridge.numsim import simulate
+from swarm_bridge.scenario import draw_initial, write_initial_csv
+from swarm_bridge.sitl.run import SitlRun
+
+ON_TIME_GOAL = 0.95
+"""Share of control ticks on time that counts as keeping up."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("sitl", help="SITL fidelity against sim, and capacity by N")
+    parser.add_argument("mode", choices=("fidelity", "capacity"))
+    parser.add_argument("--config", type=Path, default=Path("configs/aggregation.toml"))
+    parser.add_argument("--n", type=int, nargs="+", default=None,
+                        help="swarm sizes (fidelity: the first; capacity: default 10 20 30 50)")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--duration", type=float, default=60.0, help="s of flocking per run")
+    parser.add_argument("--flavour", choices=("ardupilot", "px4", "mixed"), default="ardupilot")
+    parser.add_argument("--workers", type=int, default=0, help="worker processes (0 = cores)")
+    parser.add_argument("--out", type=Path, default=Path("runs/bench-sitl"))
+    parser.set_defaults(func=run)
+
+
+def _overrides(args: argparse.Namespace, n: int) -> dict[str, Any]:
+    return {"swarm.n": n, "swarm.seed": args.seed, "sim.duration": args.duration,
+            "sitl.flavour": args.flavour, "sitl.workers": args.workers,
+            "agent.start": "command"}
+
+
+def _sitl(args: argparse.Namespace, config: Config, overrides: dict[str, Any],
+          sysids: np.ndarray, initial: np.ndarray, out: Path, console: Console) -> Any:
+    return SitlRun(config, args.config, overrides, sysids, initial, out, seed=args.seed,
+                   console=console, live=False).run()
+
+
+def fidelity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
+    """RMS difference (m) of final horizontal positions, sitl against sim, same start."""
+    n = (args.n or [10])[0]
+    overrides = _overrides(args, n)
+    config = load_config(args.config, overrides)
+    sysids, initial = draw_initial(config)
+    out = args.out / f"fidelity-n{n}"
+    out.mkdir(parents=True, exist_ok=True)
+    write_initial_csv(out / "initial.csv", sysids, initial, config.swarm.dim)
+    dim, flock = config.swarm.dim, config.flock
+    sim = simulate(config, sysids, initial)
+    sim_metrics = compute_metrics(sim.times, sim.states, dim=dim, d=flock.d, c=flock.c,
+                                  destination=flock.destination, strategy=flock.strategy,
+                                  seed=args.seed)
+    sitl = _sitl(args, config, overrides, sysids, initial, out / "sitl", console)
+    sitl_final = sitl.recording.states[-1, :, :dim]
+    sim_final = sim.states[-1, :, :dim]
+    rms = float(np.sqrt(np.mean(np.sum((sitl_final - sim_final) ** 2, axis=1))))
+    result = {"n": n, "duration": args.duration, "flavour": args.flavour,
+              "rms_final_position_m": rms,
+              "max_final_position_m": float(np.max(np.linalg.norm(sitl_final - sim_final,
+                                                                  axis=1))),
+              "sim": sim_metrics.to_json(), "sitl": sitl.metrics.to_json(),
+              "sitl_capacity": sitl.capacity}
+    table = Table(title=f"fidelity: sitl vs sim, N = {n}, {args.duration:g} s")
+    table.add_column("metric")
+    table.add_column("sim", justify="right")
+    table.add_column("sitl", justify="right")
+    for key in ("components", "min_separation", "spacing_ratio", "velocity_mismatch",
+                "convergence_time", "navigation_error"):
+        table.add_row(key, _fmt(result["sim"][key]), _fmt(result["sitl"][key]))
+    console.print(table)
+    console.print(f"RMS difference of final positions: {rms:.3f} m "
+                  f"(max {result['max_final_position_m']:.3f} m)")
+    return result
+
+
+def capacity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
+    """On-time ticks, neighbour-state ages and CPU per vehicle for each N."""
+    rows = []
+    for n in args.n or [10, 20, 30, 50]:
+        overrides = _overrides(args, n)
+        config = load_config(args.config, overrides)
+        sysids, initial = draw_initial(config)
+        result = _sitl(args, config, overrides, sysids, initial, args.out / f"capacity-n{n}",
+                       console)
+        rows.append({**result.capacity, "metrics": result.metrics.to_json()})
+        console.print(f"N = {n}: on time {_pct(result.capacity['on_time_fraction'])}")
+    table = Table(title=f"sitl capacity ({args.flavour}, {args.duration:g} s per run)")
+    for col in ("N", "on time", "late / ticks", "nbr age p50", "nbr age p99",
+                "agent CPU/veh", "vehicle CPU/veh", "components"):
+        table.add_column(col, justify="right")
+    for row in rows:
+        table.add_row(str(row["n"]), _pct(row["on_time_fraction"]),
+                      f"{row['late_ticks']} / {row['ticks']}",
+                      _ms(row["neighbour_age_p50_s"]), _ms(row["neighbour_age_p99_s"]),
+                      _pct(row["agent_cpu_per_vehicle"]), _pct(row["vehicle_cpu_per_vehicle"]),
+                      str(row["metrics"]["components"]))
+    console.print(table)
+    keeping = [r["n"] for r in rows
+               if r["on_time_fraction"] is not None and r["on_time_fraction"] >= ON_TIME_GOAL]
+    console.print(f"largest N with >= {100 * ON_TIME_GOAL:.0f} % of ticks on time: "
+                  f"{max(keeping) if keeping else 'none'}")
+    return {"runs": rows, "largest_n_on_time": max(keeping) if keeping else None}
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "n/a"
+    return f"{value:.3f}" if isinstance(value, float) else str(value)
+
+
+def _pct(value: float | None) -> str:
+    return "n/a" if value is None or not math.isfinite(value) else f"{100 * value:.1f} %"
+
+
+def _ms(value: float | None) -> str:
+    return "n/a" if value is None else f"{1000 * value:.0f} ms"
+
+
+def run(args: argparse.Namespace) -> int:
+    console = Console()
+    args.out.mkdir(parents=True, exist_ok=True)
+    result = fidelity(args, console) if args.mode == "fidelity" else capacity(args, console)
+    path = args.out / f"{args.mode}.json"
+    path.write_text(json.dumps(result, indent=2) + "\n")
+    console.print(f"results in {path}")
+    return 0
