@@ -380,6 +380,10 @@ class SafetyConfig:
     sides: int = field(
         default=16, metadata=_unit("", "polygon sides of the inscribed acceleration bound (>= 4)")
     )
+    brake_ratio: float = field(
+        default=0.5,
+        metadata=_unit("", "braking the barriers assume, as a share of the bound (0 < r <= 1)"),
+    )
     solver: str = field(
         default="clarabel", metadata=_unit("", "QP solver: clarabel, or any qpsolvers name")
     )
@@ -414,6 +418,8 @@ class SafetyConfig:
                               list(self.geofence_circle))
         if self.sides < 4:
             raise ConfigError(source, "safety.sides", "an integer >= 4", self.sides)
+        if not 0.0 < self.brake_ratio <= 1.0:
+            raise ConfigError(source, "safety.brake_ratio", "0 < ratio <= 1", self.brake_ratio)
         if self.solver != "clarabel":
             import qpsolvers
 
@@ -468,10 +474,10 @@ class SpacedConfig:
     """
 
     shell_full: float = field(
-        default=1.15, metadata=_unit("d", "shell neighbours count fully below this distance")
+        default=1.1, metadata=_unit("d", "shell neighbours count fully below this distance")
     )
     shell: float = field(
-        default=1.4, metadata=_unit("d", "outer radius of the shell (weight fades to 0)")
+        default=1.3, metadata=_unit("d", "outer radius of the shell (weight fades to 0)")
     )
     pull: float = field(
         default=1.0, metadata=_unit("d", "largest reference shift of the cohesion pull")

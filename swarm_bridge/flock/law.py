@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarm_bridge.config import Config, weight_matrix
+from swarm_bridge.config import Config, OlfatiSaberConfig, SpacedConfig, weight_matrix
 from swarm_bridge.flock.lqr import lqr_gain
+from swarm_bridge.flock.safety import SafetyFilter
 from swarm_bridge.flock.strategies import get_strategy
 
 
@@ -18,6 +19,9 @@ class FlockLaw:
 
     Distances in metres, ``max_accel`` in m/s^2, ``goal`` the destination state
     ``x_g = [p_g; v_g]`` (2f,) in the swarm ENU frame or ``None`` without navigation.
+    ``safety`` is the barrier-certificate filter applied after the command limit, or
+    ``None`` when ``[safety] enabled`` is false; ``olfati_saber`` and ``spaced`` hold
+    those strategies' parameters.
     """
 
     dim: int
@@ -30,6 +34,9 @@ class FlockLaw:
     b: float
     aggregation: bool
     max_accel: float
+    safety: SafetyFilter | None = None
+    olfati_saber: OlfatiSaberConfig = field(default_factory=OlfatiSaberConfig)
+    spaced: SpacedConfig = field(default_factory=SpacedConfig)
 
     @classmethod
     def from_config(cls, config: Config) -> FlockLaw:
@@ -54,6 +61,9 @@ class FlockLaw:
             b=flock.b,
             aggregation=flock.aggregation,
             max_accel=flock.max_accel,
+            safety=SafetyFilter.from_config(config) if config.safety.enabled else None,
+            olfati_saber=config.olfati_saber,
+            spaced=config.spaced,
         )
 
 
@@ -68,7 +78,7 @@ def saturate(command: np.ndarray, limit: float) -> np.ndarray:
 
 def flock_command(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                   valid: np.ndarray) -> np.ndarray:
-    """Limited acceleration commands of a batch of agents, m/s^2 in the swarm ENU frame.
+    """Limited (and, with a safety filter, filtered) commands, m/s^2 in the swarm ENU frame.
 
     Parameters
     ----------
@@ -77,7 +87,10 @@ def flock_command(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     valid : (M, Q) which slots hold a neighbour.
     """
     nominal = get_strategy(law.strategy)(law, own, others, valid)
-    return saturate(nominal, law.max_accel)
+    command = saturate(nominal, law.max_accel)
+    if law.safety is not None:
+        command = law.safety(own, others, valid, command)
+    return command
 
 
 def swarm_command(law: FlockLaw, states: np.ndarray) -> np.ndarray:

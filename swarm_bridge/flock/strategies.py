@@ -84,3 +84,8 @@ def average(law: FlockLaw, own: np.ndarray, others: np.ndarray, valid: np.ndarra
     total = np.einsum("mq,mqs->ms", member.astype(float), np.where(member[..., None], shifted, 0.0))
     reference = total / np.maximum(count, 1)[:, None]
     return lqr_tracking(law, own, reference, count > 0)
+
+
+# The other strategies register themselves on import; kept last since they import ``register``.
+from swarm_bridge.flock import olfati_saber as _olfati_saber  # noqa: E402, F401
+from swarm_bridge.flock import spaced as _spaced  # noqa: E402, F401

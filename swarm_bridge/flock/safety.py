@@ -1,0 +1,407 @@
+"""The safety filter: decentralised barrier certificates for double integrators.
+
+Wang, Ames and Egerstedt, "Safety barrier certificates for collisions-free multirobot
+systems", IEEE T-RO 33(3), 2017. Every agent i solves its own small QP each tick::
+
+    min_u |u - u_nom|^2   s.t.   pairwise barriers (i's half),  speed barrier,
+                                 geofence barriers,  u inside a polygon of radius a
+
+and nothing else: its rows use only its own state and the states it measured of its
+neighbours, so the filter is exactly as decentralised as the strategies. Frame: swarm
+ENU, positions in m, velocities in m/s, commands in m/s^2.
+
+Pairwise barrier (their eq. 13), with ``dp = p_i - p_j``, ``dv = v_i - v_j``, the safety
+distance ``Ds`` and the braking acceleration ``alpha`` that every agent can apply in any
+direction::
+
+    h_ij = sqrt(2 (alpha_i + alpha_j) (|dp| - Ds)) + dp.dv / |dp|
+
+``h_ij >= 0`` means the pair can still stop before ``Ds`` by braking at full power. The
+certificate ``dh_ij/dt >= -gamma h_ij^3`` is linear in ``(u_i, u_j)``::
+
+    -dp.(u_i - u_j) / |dp| <= b_ij = gamma h^3 + (alpha_i + alpha_j) (dp.dv/|dp|) / sqrt(..)
+                                     + (|dv|^2 - (dp.dv/|dp|)^2) / |dp|
+
+and agent i takes the share ``alpha_i / (alpha_i + alpha_j) = 1/2`` of it (their eq. 15),
+``-n_ij^T u_i <= b_ij / 2`` with ``n_ij = dp / |dp|``; j takes the mirrored half, so
+both together certify the pair. Static barriers of the same form keep each agent inside
+the geofence (a box and/or a circle, horizontal); the speed barrier is the first-order
+``d/dt (V^2 - |v|^2) >= -gamma_v (V^2 - |v|^2)``.
+
+The acceleration bound is the regular polygon with ``sides`` vertices on the circle of
+radius ``a`` (for f = 3: that polygon scaled by 1/sqrt(2) horizontally and ``|u_z| <=
+a / sqrt(2)``), so the filtered command never exceeds ``a`` in norm; its inscribed
+radius is the acceleration available in every direction.
+
+Where the nominal command already satisfies every barrier and ``|u| <= a`` it is
+returned untouched (it is then the QP's unique optimum), so only agents near a
+constraint cost a solve. Those agents' QPs are independent; they are stacked into one
+block-diagonal problem for a single solver call (the same optimum, agent by agent, as
+solving them one at a time). An agent whose QP is infeasible (several barriers that no
+bounded command satisfies at once, e.g. squeezed between two neighbours, or a state
+already inside Ds) takes the defined fallback: the command inside the bound that
+violates its worst barrier least (an exact L-infinity relaxation, which equals the QP's
+optimum whenever that exists), counted in :class:`FilterStats` ``infeasible``.
+
+The barriers assume a braking acceleration ``alpha = brake_ratio x`` the polygon's
+inscribed radius; the rest of the bound is headroom, so that several barriers can be
+met at once and the sampled (zero-order-hold) command keeps ``h >= 0``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import scipy.sparse as sp
+
+if TYPE_CHECKING:
+    from swarm_bridge.config import Config
+
+MIN_GAP = 1e-3
+"""m: |dp| - Ds (and fence clearance) is clamped to at least this in the square root."""
+TOLERANCE = 1e-9
+"""m/s^2: slack with which the nominal command counts as satisfying a row."""
+
+
+@dataclass
+class FilterStats:
+    """Counters of one filter since it was built (mutable; one per process).
+
+    ``agent_ticks``: agent commands filtered; ``modified``: how many of those needed a QP
+    (a barrier or the bound was active); ``infeasible``: how many fell back to braking;
+    ``solves``: solver calls; ``seconds``: wall time spent in the filter (s).
+    """
+
+    agent_ticks: int = 0
+    modified: int = 0
+    infeasible: int = 0
+    solves: int = 0
+    seconds: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        """The counters as a JSON-ready dict."""
+        return {
+            "agent_ticks": self.agent_ticks,
+            "modified": self.modified,
+            "infeasible": self.infeasible,
+            "solves": self.solves,
+            "seconds": self.seconds,
+        }
+
+
+def polygon_bound(dim: int, accel: float, sides: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Half-spaces ``normals @ u <= offsets`` of the polytope inside the ball of radius accel.
+
+    Returns ``normals`` (S, dim), ``offsets`` (S,) in m/s^2, and the inscribed radius
+    ``alpha`` (m/s^2): the acceleration available in every direction.
+    """
+    angles = 2.0 * np.pi * np.arange(sides) / sides
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    inscribed = accel * math.cos(math.pi / sides)
+    if dim == 2:
+        return ring, np.full(sides, inscribed), inscribed
+    horizontal = accel / math.sqrt(2.0)
+    normals = np.concatenate([
+        np.concatenate([ring, np.zeros((sides, 1))], axis=1),
+        np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]),
+    ])
+    offsets = np.concatenate([np.full(sides, horizontal * math.cos(math.pi / sides)),
+                              np.full(2, horizontal)])
+    return normals, offsets, horizontal * math.cos(math.pi / sides)
+
+
+@dataclass(frozen=True, eq=False)
+class SafetyFilter:
+    """The per-agent barrier-certificate QP, for a batch of M agents (M = 1 live).
+
+    Attributes
+    ----------
+    dim : flock dimension f.
+    distance : safety distance Ds, m.
+    max_accel : norm bound a of the filtered command, m/s^2.
+    speed_limit : speed barrier V, m/s (inf: off).
+    gamma : pairwise and geofence barrier gain, s/m^2; ``gamma_speed`` 1/s.
+    box : ENU geofence box ``(east_min, east_max, north_min, north_max)``, m, or None.
+    circle : ENU geofence circle ``(east, north, radius)``, m, or None.
+    sides : polygon sides of the acceleration bound; ``brake_ratio`` the share of its
+        inscribed radius that the barriers assume for braking.
+    solver : ``"clarabel"`` (direct, batched) or any :mod:`qpsolvers` solver name.
+    """
+
+    dim: int
+    distance: float
+    max_accel: float
+    speed_limit: float = math.inf
+    gamma: float = 1.0
+    gamma_speed: float = 1.0
+    box: tuple[float, float, float, float] | None = None
+    circle: tuple[float, float, float] | None = None
+    sides: int = 16
+    brake_ratio: float = 0.5
+    solver: str = "clarabel"
+    stats: FilterStats = field(default_factory=FilterStats)
+
+    def __post_init__(self) -> None:
+        normals, offsets, alpha = polygon_bound(self.dim, self.max_accel, self.sides)
+        object.__setattr__(self, "_normals", normals)
+        object.__setattr__(self, "_offsets", offsets)
+        object.__setattr__(self, "_alpha", self.brake_ratio * alpha)
+
+    @property
+    def alpha(self) -> float:
+        """Braking acceleration (m/s^2) the barriers assume: brake_ratio x inscribed radius."""
+        return float(self._alpha)  # type: ignore[attr-defined]
+
+    @classmethod
+    def from_config(cls, config: Config) -> SafetyFilter:
+        """Build from ``[safety]`` (Ds = d/2 and a = flock.max_accel where given as 0)."""
+        safety, flock = config.safety, config.flock
+        return cls(
+            dim=config.swarm.dim,
+            distance=safety.distance or 0.5 * flock.d,
+            max_accel=safety.max_accel or flock.max_accel,
+            speed_limit=safety.speed_limit,
+            gamma=safety.gamma,
+            gamma_speed=safety.gamma_speed,
+            box=safety.geofence_box,
+            circle=safety.geofence_circle,
+            sides=safety.sides,
+            brake_ratio=safety.brake_ratio,
+            solver=safety.solver,
+        )
+
+    # ------------------------------------------------------------------ constraints
+    def constraints(self, own: np.ndarray, others: np.ndarray,
+                    valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The safety rows ``G[m] @ u_m <= h[m]`` of each agent (accel bound excluded).
+
+        Parameters
+        ----------
+        own : (M, 2f) agent states; others (M, Q, 2f) neighbour states; valid (M, Q).
+
+        Returns
+        -------
+        G : (M, C, f) row normals (unit vectors); h : (M, C) right-hand sides, m/s^2.
+            Rows implied by ``|u| <= a`` (``h >= a``) or not applicable are ``+inf``.
+        """
+        f = self.dim
+        alpha = self.alpha
+        p, v = own[:, :f], own[:, f:]
+        dp = p[:, None, :] - others[..., :f]
+        dv = v[:, None, :] - others[..., f:]
+        rho = np.sqrt(np.einsum("mqf,mqf->mq", dp, dp))
+        usable = valid & (rho > 0.0)
+        safe_rho = np.where(usable, rho, 1.0)
+        n = dp / safe_rho[..., None]
+        pv = np.einsum("mqf,mqf->mq", n, dv)
+        both = 2.0 * alpha
+        root = np.sqrt(2.0 * both * np.maximum(rho - self.distance, MIN_GAP))
+        h_pair = root + pv
+        dv2 = np.einsum("mqf,mqf->mq", dv, dv)
+        rhs = self.gamma * h_pair**3 + both * pv / root + np.maximum(dv2 - pv**2, 0.0) / safe_rho
+        rows_G = [-n]
+        rows_h = [np.where(usable, 0.5 * rhs, np.inf)]
+
+        speed = np.sqrt(np.einsum("mf,mf->m", v, v))
+        if math.isfinite(self.speed_limit):
+            moving = speed > 0.0
+            unit_v = v / np.where(moving, speed, 1.0)[:, None]
+            h_speed = self.gamma_speed * (self.speed_limit**2 - speed**2) / (
+                2.0 * np.where(moving, speed, 1.0))
+            rows_G.append(unit_v[:, None, :])
+            rows_h.append(np.where(moving, h_speed, np.inf)[:, None])
+
+        walls: list[tuple[np.ndarray, np.ndarray]] = []  # (outward unit e (M, f), clearance)
+        if self.box is not None:
+            e0, e1, n0, n1 = self.box
+            for axis, sign, bound in ((0, 1.0, e1), (0, -1.0, e0), (1, 1.0, n1), (1, -1.0, n0)):
+                e = np.zeros((own.shape[0], f))
+                e[:, axis] = sign
+                walls.append((e, sign * (bound - p[:, axis])))
+        for e, clearance in walls:
+            G_w, h_w = self._static_row(e, clearance, v, curvature=None)
+            rows_G.append(G_w[:, None, :])
+            rows_h.append(h_w[:, None])
+        if self.circle is not None:
+            ce, cn, radius = self.circle
+            rel = np.zeros_like(p)
+            rel[:, :2] = p[:, :2] - np.array([ce, cn])
+            r = np.sqrt(np.einsum("mf,mf->m", rel, rel))
+            inside = r > 0.0
+            e = rel / np.where(inside, r, 1.0)[:, None]
+            G_c, h_c = self._static_row(e, radius - r, v, curvature=np.where(inside, r, 1.0))
+            rows_G.append(G_c[:, None, :])
+            rows_h.append(np.where(inside, h_c, np.inf)[:, None])
+
+        G = np.concatenate(rows_G, axis=1)
+        h = np.concatenate(rows_h, axis=1)
+        h = np.where(h >= self.max_accel, np.inf, h)
+        return G, h
+
+    def _static_row(self, e: np.ndarray, clearance: np.ndarray, v: np.ndarray,
+                    curvature: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """``e @ u <= h`` keeping ``clearance`` (m, along -e) >= 0 with the braking alpha.
+
+        ``curvature`` is the circle's radius vector length (m) at the agent, or None for a
+        flat wall; it adds the centripetal term of the distance's second derivative.
+        """
+        alpha = self.alpha
+        rate = -np.einsum("mf,mf->m", e, v)
+        root = np.sqrt(2.0 * alpha * np.maximum(clearance, MIN_GAP))
+        barrier = root + rate
+        rhs = self.gamma * barrier**3 + alpha * rate / root
+        if curvature is not None:
+            tangential = np.einsum("mf,mf->m", v[:, :2], v[:, :2]) - rate**2
+            rhs = rhs - np.maximum(tangential, 0.0) / curvature
+        return e, rhs
+
+    # ------------------------------------------------------------------ filtering
+    def __call__(self, own: np.ndarray, others: np.ndarray, valid: np.ndarray,
+                 nominal: np.ndarray) -> np.ndarray:
+        """Filtered commands (M, f) in m/s^2, swarm ENU; rows untouched where nothing binds.
+
+        Parameters
+        ----------
+        own : (M, 2f) agent states ``[p; v]``.
+        others : (M, Q, 2f) neighbour states; valid (M, Q) which slots hold one.
+        nominal : (M, f) the limited command of the strategy.
+        """
+        started = time.perf_counter()
+        G, h = self.constraints(own, others, valid)
+        lhs = np.einsum("mcf,mf->mc", G, nominal)
+        norm = np.sqrt(np.einsum("mf,mf->m", nominal, nominal))
+        active = np.any(lhs > h + TOLERANCE, axis=1) | (norm > self.max_accel * (1 + 1e-12))
+        out = nominal.copy()
+        index = np.flatnonzero(active)
+        if index.size:
+            out[index] = self._solve(G[index], h[index], nominal[index])
+        stats = self.stats
+        stats.agent_ticks += own.shape[0]
+        stats.modified += int(index.size)
+        stats.seconds += time.perf_counter() - started
+        return out
+
+    def _solve(self, G: np.ndarray, h: np.ndarray, nominal: np.ndarray) -> np.ndarray:
+        """Solve the QPs of the active agents (K of them); count the infeasible ones."""
+        if self.solver == "clarabel":
+            u, violation = _solve_clarabel(G, h, self._normals, self._offsets,  # type: ignore[attr-defined]
+                                           nominal)
+            self.stats.solves += 1
+        else:
+            u = np.empty_like(nominal)
+            violation = np.zeros(nominal.shape[0])
+            for k in range(nominal.shape[0]):
+                u[k:k + 1], violation[k:k + 1] = _solve_qpsolvers(
+                    self.solver, G[k:k + 1], h[k:k + 1], self._normals,  # type: ignore[attr-defined]
+                    self._offsets, nominal[k:k + 1])  # type: ignore[attr-defined]
+                self.stats.solves += 1
+        self.stats.infeasible += int(np.count_nonzero(violation > INFEASIBLE))
+        return u
+
+
+RELAX_WEIGHT = 1e4
+"""s/m: weight of the L-infinity slack; exact penalty (the hard optimum) when feasible."""
+INFEASIBLE = 1e-6
+"""m/s^2: a slack above this means the hard QP was infeasible (the fallback acted)."""
+
+
+def _relaxed_qp(G: np.ndarray, h: np.ndarray, normals: np.ndarray, offsets: np.ndarray,
+                nominal: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix,
+                                              np.ndarray]:
+    """The stacked per-agent QPs in the form ``min 1/2 x'Px + q'x  s.t.  A x <= b``.
+
+    Variables: every agent's command u_k (f each), then one slack t_k >= 0 per agent.
+    Agent k's safety rows are ``G_k u_k - t_k <= h_k``, its bound rows ``normals u_k <=
+    offsets`` (hard). Minimising ``1/2 |u_k - u_nom_k|^2 + RELAX_WEIGHT t_k`` gives the
+    exact QP optimum when it is feasible (t_k = 0), and otherwise the command that
+    violates its worst barrier least, inside the bound: the defined fallback.
+    Blocks never share a variable, so this is K independent decentralised QPs.
+    """
+    K, f = nominal.shape
+    S = normals.shape[0]
+    ks, cs = np.nonzero(np.isfinite(h))
+    R = ks.size
+    # safety rows
+    r_rows = np.repeat(np.arange(R), f + 1)
+    r_cols = np.concatenate([ks[:, None] * f + np.arange(f)[None, :],
+                             (K * f + ks)[:, None]], axis=1).reshape(-1)
+    r_vals = np.concatenate([G[ks, cs], -np.ones((R, 1))], axis=1).reshape(-1)
+    # bound rows
+    kk = np.repeat(np.arange(K), S)
+    b_rows = R + np.repeat(np.arange(K * S), f)
+    b_cols = (kk[:, None] * f + np.arange(f)[None, :]).reshape(-1)
+    b_vals = np.tile(normals, (K, 1)).reshape(-1)
+    # slack >= 0
+    t_rows = R + K * S + np.arange(K)
+    t_cols = K * f + np.arange(K)
+    rows = np.concatenate([r_rows, b_rows, t_rows])
+    cols = np.concatenate([r_cols, b_cols, t_cols])
+    vals = np.concatenate([r_vals, b_vals, -np.ones(K)])
+    m = R + K * S + K
+    n = K * f + K
+    A = sp.csc_matrix((vals, (rows, cols)), shape=(m, n))
+    b = np.concatenate([h[ks, cs], np.tile(offsets, K), np.zeros(K)])
+    diag = np.concatenate([np.ones(K * f), np.zeros(K)])
+    P = sp.diags(diag, format="csc")
+    q = np.concatenate([-nominal.reshape(-1), np.full(K, RELAX_WEIGHT)])
+    return P, q, A, b
+
+
+def _solve_clarabel(G: np.ndarray, h: np.ndarray, normals: np.ndarray, offsets: np.ndarray,
+                    nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All K agents' QPs in one Clarabel call; returns commands (K, f) and slacks (K,)."""
+    import clarabel
+
+    K, f = nominal.shape
+    P, q, A, b = _relaxed_qp(G, h, normals, offsets, nominal)
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solver = clarabel.DefaultSolver(P, q, A, b, [clarabel.NonnegativeConeT(A.shape[0])],
+                                    settings)
+    solution = solver.solve()
+    if solution.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
+        raise RuntimeError(f"safety filter: Clarabel returned {solution.status} on a QP that "
+                           "is feasible by construction")
+    x = np.asarray(solution.x, dtype=float)
+    return x[:K * f].reshape(K, f), x[K * f:]
+
+
+def _solve_qpsolvers(name: str, G: np.ndarray, h: np.ndarray, normals: np.ndarray,
+                     offsets: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One agent's relaxed QP through :func:`qpsolvers.solve_qp` with the named solver."""
+    import qpsolvers
+
+    f = nominal.shape[1]
+    P, q, A, b = _relaxed_qp(G, h, normals, offsets, nominal)
+    x = qpsolvers.solve_qp(P, q, A, b, solver=name)
+    if x is None:
+        raise RuntimeError(f"safety filter: {name} found no solution of a feasible QP")
+    return np.asarray(x[:f], dtype=float).reshape(1, f), np.asarray(x[f:], dtype=float)
+
+
+def barrier_values(positions: np.ndarray, velocities: np.ndarray, distance: float,
+                   alpha: float) -> np.ndarray:
+    """Pairwise ``h_ij`` (N, N), m/s, of a swarm (diagonal ``inf``); >= 0 on the safe set.
+
+    ``alpha`` is each agent's braking acceleration (m/s^2), ``distance`` Ds (m).
+    """
+    dp = positions[:, None, :] - positions[None, :, :]
+    dv = velocities[:, None, :] - velocities[None, :, :]
+    rho = np.sqrt(np.einsum("ijf,ijf->ij", dp, dp))
+    np.fill_diagonal(rho, np.inf)
+    pv = np.einsum("ijf,ijf->ij", dp, dv) / rho
+    with np.errstate(invalid="ignore"):
+        h = np.sqrt(4.0 * alpha * np.maximum(rho - distance, 0.0)) + pv
+    h[rho < distance] = -np.inf
+    np.fill_diagonal(h, np.inf)
+    return h
+
+
+def stats_of(law: Any) -> dict[str, float] | None:
+    """The filter counters of a :class:`~swarm_bridge.flock.law.FlockLaw`, None without one."""
+    safety = getattr(law, "safety", None)
+    return None if safety is None else safety.stats.as_dict()
