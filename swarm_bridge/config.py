@@ -331,8 +331,22 @@ class SitlConfig:
         default=90.0, metadata=_unit("s", "time for every vehicle to be airborne and ready")
     )
     tlogs: bool = field(default=True, metadata=_unit("", "write one tlog per vehicle"))
+    vehicle_params: tuple[str, ...] = field(
+        default=(),
+        metadata=_unit("", "NAME=VALUE parameters set on every simulated vehicle at boot "
+                           "(vehicle-sim --param), e.g. \"SIM_DRAG=0\""),
+    )
 
     def validate(self, source: str) -> None:
+        for item in self.vehicle_params:
+            name, sep, value = item.partition("=")
+            try:
+                finite = math.isfinite(float(value))
+            except ValueError:
+                finite = False
+            if not (sep and name.strip() and finite):
+                raise ConfigError(source, "sitl.vehicle_params",
+                                  "a list of NAME=VALUE strings with finite values", item)
         if self.flavour not in SITL_FLAVOURS:
             raise ConfigError(source, "sitl.flavour", "one of " + ", ".join(SITL_FLAVOURS),
                               self.flavour)

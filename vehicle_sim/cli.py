@@ -5,7 +5,7 @@
     vehicle-sim --count N --base-port P [--sysid-base 1] [--flavour ardupilot|px4]
                 [--bind 127.0.0.1] [--home LAT,LON,ALT] [--out udp:HOST:PORT ...]
                 [--positions CSV] [--tlog-dir DIR] [--seed S] [--wind SPEED[,DIR[,GUST]]]
-                [--gps-noise M] [--physics-rate HZ] [--duration T]
+                [--gps-noise M] [--physics-rate HZ] [--param NAME=VALUE ...] [--duration T]
 
 Vehicle k (0-based) listens on UDP BIND:(P + k) with sysid (sysid-base + k). Once every
 socket is bound one line ``vehicle-sim ready: N vehicles on BIND:P..P+N-1`` goes to
@@ -70,6 +70,17 @@ def _wind(text: str) -> tuple[float, float, float]:
     direction = vals[1] if len(vals) > 1 else 0.0
     gust = vals[2] if len(vals) > 2 else 0.2 * speed
     return speed, direction, gust
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    if not sep or not name or not math.isfinite(number):
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with a finite number, got {text!r}")
+    return name.strip().upper(), number
 
 
 def _positive(kind: type, name: str, minimum: float = 0.0,
@@ -154,6 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="UDP peers answered per vehicle (default 8)")
     p.add_argument("--peer-timeout", type=_positive(float, "--peer-timeout"), default=10.0,
                    metavar="S", help="forget a peer silent this long (default 10 s)")
+    p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                   help="set a parameter on every vehicle at boot, e.g. SIM_DRAG=0 (repeatable)")
     p.add_argument("--duration", type=_positive(float, "--duration"), metavar="T",
                    help="exit after T seconds (default: run until signalled)")
     return p
@@ -167,7 +180,7 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
                       positions=positions, spacing=args.spacing, tlog_dir=args.tlog_dir,
                       seed=args.seed, wind=args.wind, gps_noise=args.gps_noise,
                       physics_rate=args.physics_rate, max_peers=args.max_peers,
-                      peer_timeout=args.peer_timeout)
+                      peer_timeout=args.peer_timeout, params=dict(args.param))
     cfg.validate()
     return cfg
 

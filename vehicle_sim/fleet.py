@@ -22,8 +22,9 @@ from typing import Any, TypeVar
 
 import pymap3d
 
+from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS
 from vehicle_sim.physics import GpsNoise, Wind
-from vehicle_sim.vehicle import FLAVOURS, Home, Vehicle
+from vehicle_sim.vehicle import FLAVOURS, PX4, Home, Vehicle
 
 T = TypeVar("T")
 
@@ -38,6 +39,7 @@ class FleetConfig:
     vehicle's home from ``home``; vehicles not listed are laid out on a grid of
     ``spacing`` metres (east, then north). ``physics_rate`` in Hz. ``wind`` =
     (speed m/s, from-direction deg, gust m/s). ``gps_noise`` in metres (1-sigma).
+    ``params`` are parameter values set on every vehicle at boot (as PARAM_SET would).
     """
 
     count: int = 1
@@ -57,6 +59,7 @@ class FleetConfig:
     physics_rate: float = 100.0
     max_peers: int = 8
     peer_timeout: float = 10.0
+    params: dict[str, float] = field(default_factory=dict)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first bad field."""
@@ -83,6 +86,13 @@ class FleetConfig:
                                  f"({self.sysid_base}..{last})")
         if self.gps_noise < 0 or any(not math.isfinite(w) for w in self.wind):
             raise ValueError("wind and gps noise must be finite and non-negative")
+        table = PX4_PARAMS if self.flavour == PX4 else ARDUPILOT_PARAMS
+        known = {spec.name for spec in table}
+        for name, value in self.params.items():
+            if name not in known:
+                raise ValueError(f"param {name}: not a parameter of the {self.flavour} flavour")
+            if not math.isfinite(value):
+                raise ValueError(f"param {name}: non-finite value {value!r}")
 
     def enu_offset(self, k: int) -> tuple[float, float, float]:
         """ENU offset (m) of vehicle k's home from the swarm origin."""
@@ -163,6 +173,8 @@ class Fleet:
                                          config.vehicle_home(k), dt=dt, wind=wind,
                                          gps_noise=gps, max_peers=config.max_peers,
                                          peer_timeout=config.peer_timeout))
+            for name, value in config.params.items():
+                self.vehicles[-1].set_param(name, value)
         self._transports: list[asyncio.DatagramTransport] = []
         self._tlogs: list[TlogWriter] = []
         self._loop: asyncio.AbstractEventLoop | None = None

@@ -736,6 +736,16 @@ class Vehicle:
         if name in self.params:
             self._send_param(self.params.index(name))
 
+    def set_param(self, name: str, value: float) -> float:
+        """Set a parameter as PARAM_SET would (limits and stream rates follow); returns
+        the stored value. Raises ``KeyError`` for names this flavour does not have and
+        ``ValueError`` for non-finite values."""
+        stored = self.params.set(name, value)
+        if name.startswith("SR0_"):
+            self._reset_streams()
+        self._apply_limits()
+        return stored
+
     def _on_param_set(self, msg: Any) -> None:
         name = self._param_name(msg.param_id)
         if name not in self.params:
@@ -745,13 +755,8 @@ class Vehicle:
         if not math.isfinite(value):
             self.statustext(f"{name}: invalid value", key="param", min_interval=0.5)
             return
-        self.params.set(name, value)
-        if name.startswith("SR0_"):
-            self._reset_streams()
-        if name in ("MAV_SYS_ID", "SYSID_THISMAV"):
-            # like the real ones, the id changes after a reboot: keep the running id
-            pass
-        self._apply_limits()
+        # like the real ones, a new MAV_SYS_ID/SYSID_THISMAV acts after a reboot only
+        self.set_param(name, value)
         self._send_param(self.params.index(name))
 
     # commands

@@ -140,6 +140,8 @@ class SitlRun:
                     "--seed", str(self.config.swarm.seed)]
             if self.config.sitl.tlogs:
                 argv += ["--tlog-dir", str(self.out / "tlogs")]
+            for param in self.config.sitl.vehicle_params:
+                argv += ["--param", param]
             child = Child(f"vehicle-sim ({flavour})", argv, self.out / f"vehicle-sim-{flavour}.log")
             self.children.append(child)
             child.wait_for_line("vehicle-sim ready", READY_TIMEOUT)
