@@ -1,5 +1,5 @@
 # The whole set-up is two commands (see README.md):
-#   make run    create .venv, install, run the main job
+#   make run    create .venv, install, fly a 10-vehicle SITL swarm (runs/sitl)
 #   make test   create .venv, install with the test extra, run ruff and the tests
 PYTHON ?= python3
 VENV   := .venv
@@ -16,7 +16,7 @@ venv: $(BIN)/activate
 
 run: venv
 	$(BIN)/pip install --quiet -e .
-	$(BIN)/swarm-bridge sim --config configs/aggregation.toml --out runs/aggregation $(RUN_ARGS)
+	$(BIN)/swarm-bridge sitl --config configs/aggregation.toml --n 10 --out runs/sitl $(RUN_ARGS)
 
 test: venv
 	$(BIN)/pip install --quiet -e '.[test]'

@@ -7,6 +7,7 @@ would have decoded straight into it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import socket
 import time
@@ -172,6 +173,19 @@ def test_swarm_commands_move_the_phase(flying: Any) -> None:
     assert agent.law.goal == pytest.approx([40.0, 40.0, 0.0, 0.0])
     # alone, the command points toward the destination (north-east): NED x and y > 0
     assert sent[-1][0] > 0 and sent[-1][1] > 0
+
+
+def test_late_joiner_follows_a_flock_already_flying(flying: Any) -> None:
+    agent, bus, _ = flying
+    agent.phase = AgentPhase.READY  # airborne and waiting for a start it never heard
+    bus.records[7] = neighbour(7, (20.0, 0.0, 10.0))  # airborne, waiting too
+    agent.step()
+    assert agent.phase is AgentPhase.READY
+    rec = bus.records[7].record
+    flags = StatusFlags.AIRBORNE | StatusFlags.FLOCKING
+    bus.records[7] = Received(dataclasses.replace(rec, flags=flags), time.time())
+    agent.step()
+    assert agent.phase is AgentPhase.FLOCKING
 
 
 def test_holding_brakes_toward_the_hold_point(flying: Any) -> None:

@@ -14,6 +14,10 @@ Lifecycle (:class:`AgentPhase`)::
     any commanding phase -- vehicle leaves GUIDED/OFFBOARD or is disarmed --> PILOT
     a refused or timed-out step of taking control --> FAILED
 
+``start`` is the swarm command, or ``agent.start = immediately``; an agent that becomes
+READY after the command was sent (a late joiner) starts when a fresh neighbour's state
+says it is flocking.
+
 Taking control, as each autopilot wants it (DESIGN section 5):
 
 - ArduPilot: GUID_OPTIONS bits 4+5 (raw acceleration) set/checked through the parameter
@@ -367,16 +371,27 @@ class Agent:
         elif phase is AgentPhase.TAKING_OFF:
             self._taking_off(now)
         elif phase is AgentPhase.READY:
+            flocking = self._flocking_neighbours(now)
             if self._start_requested:
                 self._start_requested = False
                 self._set_phase(AgentPhase.FLOCKING, "start (" + (
                     "agent.start = immediately" if self.acfg.start == "immediately"
                     else "swarm command received earlier") + ")")
+            elif flocking:
+                self._set_phase(AgentPhase.FLOCKING,
+                                f"joining a flock already flying (sysids {flocking} flocking)")
         elif phase is AgentPhase.LANDING:
             self._landing()
         if self._commanding and not self.link.connected:
             self._warn("link", "no autopilot heartbeat for %.1f s on %s",
                        self.acfg.heartbeat_timeout, self.connection)
+
+    def _flocking_neighbours(self, now: float) -> list[int]:
+        """Sysids of fresh neighbours that say they are flocking: a late joiner that missed
+        the ``start`` command joins them (the command is not repeated for it)."""
+        return sorted(sysid for sysid, got in self.bus.latest().items()
+                      if sysid != self.sysid and StatusFlags.FLOCKING in got.record.flags
+                      and now - got.record.time < self.acfg.max_age)
 
     def _connecting(self, now: float) -> None:
         link = self.link

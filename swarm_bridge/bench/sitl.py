@@ -2,7 +2,11 @@
 and its capacity on this machine.
 
 - ``fidelity``: ``sitl`` and ``sim`` from the same initial states; the RMS difference of
-  the final horizontal positions (m, swarm ENU) and both runs' metrics.
+  the final horizontal positions (m, swarm ENU), the same with each run's centroid
+  removed (the flock's shape: the law leaves the common drift of the flock undamped, so
+  any lag moves the whole flock without changing its shape), and both runs' metrics.
+  ``--vehicle-param NAME=VALUE`` sets simulated-vehicle parameters (``SIM_DRAG=0``,
+  ``SIM_ACC_TC=0.02`` make the vehicle close to the paper's double integrator).
 - ``capacity``: ``sitl`` at each N; the share of control ticks on time at the agents' rate,
   p50/p99 age of neighbour states at decision time, CPU per vehicle.
 """
@@ -39,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--duration", type=float, default=60.0, help="s of flocking per run")
     parser.add_argument("--flavour", choices=("ardupilot", "px4", "mixed"), default="ardupilot")
     parser.add_argument("--workers", type=int, default=0, help="worker processes (0 = cores)")
+    parser.add_argument("--rate", type=float, default=None, help="agent control rate, Hz")
+    parser.add_argument("--vehicle-param", action="append", default=None, metavar="NAME=VALUE",
+                        help="simulated-vehicle parameter (repeatable), e.g. SIM_DRAG=0")
     parser.add_argument("--out", type=Path, default=Path("runs/bench-sitl"))
     parser.set_defaults(func=run)
 
@@ -46,7 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _overrides(args: argparse.Namespace, n: int) -> dict[str, Any]:
     return {"swarm.n": n, "swarm.seed": args.seed, "sim.duration": args.duration,
             "sitl.flavour": args.flavour, "sitl.workers": args.workers,
-            "agent.start": "command"}
+            "agent.start": "command", "agent.rate": args.rate,
+            "sitl.vehicle_params": args.vehicle_param}
 
 
 def _sitl(args: argparse.Namespace, config: Config, overrides: dict[str, Any],
@@ -72,9 +80,13 @@ def fidelity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
     sitl = _sitl(args, config, overrides, sysids, initial, out / "sitl", console)
     sitl_final = sitl.recording.states[-1, :, :dim]
     sim_final = sim.states[-1, :, :dim]
-    rms = float(np.sqrt(np.mean(np.sum((sitl_final - sim_final) ** 2, axis=1))))
+    rms = _rms(sitl_final - sim_final)
+    shape = _rms((sitl_final - sitl_final.mean(axis=0)) - (sim_final - sim_final.mean(axis=0)))
+    drift = float(np.linalg.norm(sitl_final.mean(axis=0) - sim_final.mean(axis=0)))
     result = {"n": n, "duration": args.duration, "flavour": args.flavour,
-              "rms_final_position_m": rms,
+              "rate_hz": config.agent.rate, "vehicle_params": list(config.sitl.vehicle_params),
+              "rms_final_position_m": rms, "rms_final_shape_m": shape,
+              "centroid_difference_m": drift,
               "max_final_position_m": float(np.max(np.linalg.norm(sitl_final - sim_final,
                                                                   axis=1))),
               "sim": sim_metrics.to_json(), "sitl": sitl.metrics.to_json(),
@@ -88,7 +100,8 @@ def fidelity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
         table.add_row(key, _fmt(result["sim"][key]), _fmt(result["sitl"][key]))
     console.print(table)
     console.print(f"RMS difference of final positions: {rms:.3f} m "
-                  f"(max {result['max_final_position_m']:.3f} m)")
+                  f"(max {result['max_final_position_m']:.3f} m); of the shape (centroids "
+                  f"removed): {shape:.3f} m; centroids {drift:.3f} m apart")
     return result
 
 
@@ -119,6 +132,11 @@ def capacity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
     console.print(f"largest N with >= {100 * ON_TIME_GOAL:.0f} % of ticks on time: "
                   f"{max(keeping) if keeping else 'none'}")
     return {"runs": rows, "largest_n_on_time": max(keeping) if keeping else None}
+
+
+def _rms(diff: np.ndarray) -> float:
+    """RMS over agents of the norm of per-agent differences (N, f), m."""
+    return float(np.sqrt(np.mean(np.sum(diff ** 2, axis=1))))
 
 
 def _fmt(value: Any) -> str:
