@@ -244,8 +244,7 @@ class Vehicle:
         self.gps = gps_noise or GpsNoise()
         self.pm = PointMass(Limits(), tau=self.params["SIM_ACC_TC"],
                             drag=self.params["SIM_DRAG"])
-        cap = "BAT1_CAPACITY" if self.px4 else "BATT_CAPACITY"
-        self.battery = Battery(capacity=self.params[cap])
+        self.battery = Battery()
         # flight state
         self.armed = False
         self.armed_at = 0.0
@@ -450,6 +449,8 @@ class Vehicle:
         lim.speed = max(p["SIM_SPEED_MAX"], 0.1)
         self.pm.tau = max(p["SIM_ACC_TC"], 0.0)
         self.pm.drag = max(p["SIM_DRAG"], 0.0)
+        # a new capacity keeps the charge state: the pack is swapped for a full-size one
+        self.battery.capacity = max(p["BAT1_CAPACITY" if self.px4 else "BATT_CAPACITY"], 1.0)
 
     def _reset_streams(self) -> None:
         self.intervals = {}
@@ -798,7 +799,7 @@ class Vehicle:
                 return C.MAV_RESULT_FAILED
             iv = self.intervals.get(mid, 0.0)
             self._ack(msg, cmd, C.MAV_RESULT_ACCEPTED)
-            self.mav.message_interval_send(mid, int(iv * 1e6) if iv > 0 else -1)
+            self.mav.message_interval_send(mid, round(iv * 1e6) if iv > 0 else -1)
             return None
         if cmd == C.MAV_CMD_REQUEST_MESSAGE:
             mid = int(p[0]) if _finite(p[0]) else -1
