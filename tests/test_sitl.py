@@ -113,25 +113,44 @@ def test_mixed_swarm_aggregates_and_writes_every_output(tmp_path: Path,
             assert mode in ARDUPILOT_SAFE, mode
 
 
-def test_ctrl_c_tears_everything_down(tmp_path: Path, initial_csv: Path) -> None:
+def wait_for_start(proc: subprocess.Popen) -> None:
+    """Read the sitl's output until the swarm command ``start`` went out."""
+    deadline = time.monotonic() + 240.0
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if "start sent" in line:
+            return
+        assert time.monotonic() < deadline, "the swarm never started"
+    pytest.fail(f"sitl ended before starting (code {proc.wait()})")
+
+
+@pytest.mark.parametrize("interrupt", ["ctrl-c", "crashed vehicle process"])
+def test_interrupted_run_tears_everything_down_and_keeps_the_flight(
+        tmp_path: Path, initial_csv: Path, interrupt: str) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen(sitl_argv(out, initial_csv, 300.0, "ardupilot"), cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        deadline = time.monotonic() + 240.0
-        assert proc.stderr is not None
-        for line in proc.stderr:
-            if "start sent" in line:
-                break
-            assert time.monotonic() < deadline, "the swarm never started"
+        wait_for_start(proc)
+        time.sleep(3.0)
+        if interrupt == "ctrl-c":
+            proc.send_signal(signal.SIGINT)
         else:
-            pytest.fail(f"sitl ended before starting (code {proc.wait()})")
-        time.sleep(2.0)
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=90.0) != 0
+            vehicles = processes_mentioning("vehicle_sim")
+            vehicles = [p for p in vehicles if str(out) in Path(f"/proc/{p}/cmdline")
+                        .read_bytes().decode(errors="replace")]
+            assert len(vehicles) == 1
+            os.kill(vehicles[0], signal.SIGKILL)
+        code = proc.wait(timeout=90.0)
+        output = proc.stdout.read() if proc.stdout is not None else ""
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    assert code == (130 if interrupt == "ctrl-c" else 1), output[-3000:]
+    if interrupt != "ctrl-c":
+        assert "vehicle-sim" in output  # the error names the part that died
     time.sleep(0.5)
     assert processes_mentioning(str(out)) == []
+    times, sysids, _ = read_trajectory_csv(out / "trajectory.csv")
+    assert list(sysids) == [1, 2, 3, 4, 5] and times[-1] >= 1.0

@@ -73,6 +73,11 @@ class Recorder:
         self._start_wall = 0.0
         self._lock = threading.Lock()
 
+    @property
+    def started(self) -> bool:
+        """Whether :meth:`start` was called."""
+        return self._thread.ident is not None
+
     def start(self) -> None:
         """Start sampling; t = 0 is now."""
         self._start_wall = time.time()

@@ -124,6 +124,7 @@ class SitlRun:
         self.children: list[Child] = []
         self.fleets: list[Fleet] = []
         self.stats_paths: list[Path] = []
+        self._recorder: Recorder | None = None
 
     # ------------------------------------------------------------------ starting parts
     def _start_vehicles(self) -> None:
@@ -194,6 +195,9 @@ class SitlRun:
             self._start_vehicles()
             self._start_workers(router)
             recording, cpu = self._fly(bus, telemetry)
+        except BaseException:  # Ctrl-C or a crashed part: keep what was recorded, then fail
+            self._keep_partial()
+            raise
         finally:
             if bus is not None:
                 bus.send_command("hold")
@@ -209,7 +213,7 @@ class SitlRun:
     def _fly(self, bus: SwarmBus, telemetry: WorkerTelemetry) -> tuple[Recording, dict]:
         sysids = [int(s) for s in self.sysids]
         cfg = self.config
-        recorder = Recorder(bus, sysids, cfg.sim.sample_rate)
+        recorder = self._recorder = Recorder(bus, sysids, cfg.sim.sample_rate)
 
         def view(phase: str, elapsed: float) -> Any:
             return status_table(
@@ -256,6 +260,18 @@ class SitlRun:
         cpu = {name: (cpu_end[name] - cpu_start[name]) / wall
                for name in cpu_start if name in cpu_end}
         return recording, cpu
+
+    def _keep_partial(self) -> None:
+        """Write the flight recorded so far to ``trajectory.csv`` (a run cut short)."""
+        if self._recorder is None or not self._recorder.started:
+            return
+        recording = self._recorder.stop()
+        if recording.times.size == 0:
+            return
+        write_trajectory_csv(self.out / "trajectory.csv", recording.times, recording.sysids,
+                             recording.states)
+        self.console.print(f"sitl: stopped after {recording.times[-1]:.1f} s of flocking; "
+                           f"kept in {self.out / 'trajectory.csv'}")
 
     def _cpu_sample(self) -> dict[str, float]:
         out = {}
