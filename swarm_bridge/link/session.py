@@ -61,8 +61,25 @@ _MAX_MESSAGES_PER_POLL = 2000
 _CLOCK_DRIFT = 2e-4  # s/s by which the autopilot clock offset estimate may relax
 
 
+class _Outcome:
+    """The end of a pending request: ``done``, and ``error`` when it failed."""
+
+    done: bool
+    error: LinkError | None
+
+    @property
+    def ok(self) -> bool:
+        """Completed without an error (accepted by the vehicle)."""
+        return self.done and self.error is None
+
+    def check(self) -> None:
+        """Raise the request's error, if it failed."""
+        if self.error is not None:
+            raise self.error
+
+
 @dataclass
-class PendingCommand:
+class PendingCommand(_Outcome):
     """A COMMAND_LONG waiting for its COMMAND_ACK.
 
     ``done`` once an ACCEPTED ack arrived (``result`` = 0) or it failed (``error`` set:
@@ -85,19 +102,9 @@ class PendingCommand:
     def name(self) -> str:
         return command_name(self.command)
 
-    @property
-    def ok(self) -> bool:
-        """Accepted by the vehicle."""
-        return self.done and self.error is None
-
-    def check(self) -> None:
-        """Raise the command's error, if it failed."""
-        if self.error is not None:
-            raise self.error
-
 
 @dataclass
-class PendingParam:
+class PendingParam(_Outcome):
     """A PARAM_REQUEST_READ or PARAM_SET waiting for PARAM_VALUE.
 
     ``value`` is the vehicle's value once ``done`` (``error`` set on failure).
@@ -113,14 +120,6 @@ class PendingParam:
     done: bool = False
     value: float | None = None
     error: LinkError | None = None
-
-    @property
-    def ok(self) -> bool:
-        return self.done and self.error is None
-
-    def check(self) -> None:
-        if self.error is not None:
-            raise self.error
 
 
 @dataclass
