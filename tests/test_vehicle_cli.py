@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import socket
 import subprocess
@@ -43,7 +44,8 @@ def test_cli_ready_line_positions_params_tlogs_and_sigterm(tmp_path: Path) -> No
     cmd = [sys.executable, "-m", "vehicle_sim", "--count", "3", "--base-port", str(base),
            "--sysid-base", "20", "--flavour", "px4", "--home", ",".join(map(str, HOME)),
            "--positions", str(csv_path), "--spacing", "8", "--param", "SIM_DRAG=0",
-           "--param", "com_of_loss_t=2.5", "--tlog-dir", str(logs)]
+           "--param", "com_of_loss_t=2.5", "--tlog-dir", str(logs),
+           "--stats", str(tmp_path / "stats.json")]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert read_ready(proc) == f"vehicle-sim ready: 3 vehicles on 127.0.0.1:{base}..{base + 2}"
@@ -69,6 +71,10 @@ def test_cli_ready_line_positions_params_tlogs_and_sigterm(tmp_path: Path) -> No
         if proc.poll() is None:
             proc.kill()
             proc.wait(5)
+    stats = json.loads((tmp_path / "stats.json").read_text())
+    assert stats["vehicles"] == 3 and stats["steps"] > 50 and stats["run_s"] > 0.5
+    assert stats["rx_messages"] >= 3 * 4 and stats["rx_dropped"] == 0  # 4 requests each
+    assert stats["tx_messages"] > stats["rx_messages"]
     # the tlogs were flushed and closed: complete packets up to the end
     for sysid in (20, 21, 22):
         log = mavutil.mavlink_connection(str(logs / f"vehicle_{sysid}.tlog"))

@@ -6,6 +6,7 @@
                 [--bind 127.0.0.1] [--home LAT,LON,ALT] [--out udp:HOST:PORT ...]
                 [--positions CSV] [--tlog-dir DIR] [--seed S] [--wind SPEED[,DIR[,GUST]]]
                 [--gps-noise M] [--physics-rate HZ] [--param NAME=VALUE ...] [--duration T]
+                [--stats FILE]
 
 Vehicle k (0-based) listens on UDP BIND:(P + k) with sysid (sysid-base + k). Once every
 socket is bound one line ``vehicle-sim ready: N vehicles on BIND:P..P+N-1`` goes to
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import csv
+import json
 import math
 import signal
 import sys
@@ -169,6 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="set a parameter on every vehicle at boot, e.g. SIM_DRAG=0 (repeatable)")
     p.add_argument("--duration", type=_positive(float, "--duration"), metavar="T",
                    help="exit after T seconds (default: run until signalled)")
+    p.add_argument("--stats", type=Path, metavar="FILE",
+                   help="on exit, write scheduler and message counters as JSON to FILE")
     return p
 
 
@@ -212,7 +216,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"vehicle-sim: cannot bind {cfg.bind}:{cfg.base_port}..: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        return 0
+        pass
+    if args.stats is not None:
+        try:
+            args.stats.write_text(json.dumps(fleet.summary(), indent=2) + "\n")
+        except OSError as exc:
+            print(f"vehicle-sim: cannot write {args.stats}: {exc.strerror}", file=sys.stderr)
+            return 1
     return 0
 
 

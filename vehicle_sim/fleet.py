@@ -182,11 +182,27 @@ class Fleet:
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
         self._error: BaseException | None = None
+        self.run_seconds = 0.0
 
     # ---------------------------------------------------------------- accessors
     def vehicle(self, sysid: int) -> Vehicle:
         """The vehicle with system id ``sysid``."""
         return self.vehicles[sysid - self.config.sysid_base]
+
+    def summary(self) -> dict[str, Any]:
+        """Scheduler counters and every vehicle's receive/send counters summed (plain dict,
+        JSON-ready): what a benchmark needs to see that physics kept up and what got through.
+        """
+        totals: dict[str, int] = {}
+        for v in self.vehicles:
+            for name, value in vars(v.stats).items():
+                if isinstance(value, int):
+                    totals[name] = totals.get(name, 0) + value
+            totals["rx_dropped"] = totals.get("rx_dropped", 0) + v.stats.rx_dropped
+        s = self.stats
+        return {"vehicles": len(self.vehicles), "physics_rate_hz": self.config.physics_rate,
+                "ticks": s.ticks, "steps": s.steps, "skipped_steps": s.skipped_steps,
+                "run_s": round(self.run_seconds, 3), **totals}
 
     def port(self, k: int) -> int:
         """UDP port of vehicle k (0-based)."""
@@ -250,6 +266,7 @@ class Fleet:
         vehicles = self.vehicles
         while not stop.is_set():
             now = time.monotonic()
+            self.run_seconds = now - t0
             if duration is not None and now - t0 >= duration:
                 break
             n = 0
