@@ -380,7 +380,7 @@ class SafetyConfig:
         default=math.inf, metadata=_unit("m/s", "speed barrier |v| <= limit; inf turns it off")
     )
     gamma: float = field(
-        default=1.0, metadata=_unit("s/m^2", "gain of the pairwise and geofence barriers")
+        default=0.01, metadata=_unit("s/m^2", "gain of the pairwise and geofence barriers")
     )
     gamma_speed: float = field(
         default=1.0, metadata=_unit("1/s", "gain of the speed barrier")
@@ -401,6 +401,10 @@ class SafetyConfig:
     solver: str = field(
         default="clarabel", metadata=_unit("", "QP solver: clarabel, or any qpsolvers name")
     )
+
+    def safety_distance(self, flock: FlockConfig) -> float:
+        """The safety distance Ds in m: ``distance``, or d / 2 where it is 0."""
+        return self.distance or 0.5 * flock.d
 
     def validate(self, source: str, flock: FlockConfig) -> None:
         if not (math.isfinite(self.distance) and 0.0 <= self.distance < flock.d):
@@ -493,32 +497,38 @@ class SpacedConfig:
     shell: float = field(
         default=1.3, metadata=_unit("d", "outer radius of the shell (weight fades to 0)")
     )
-    pull: float = field(
-        default=1.0, metadata=_unit("d", "largest reference shift of the cohesion pull")
+    approach_speed: float = field(
+        default=6.0, metadata=_unit("m/s", "speed toward uncovered agents and the destination")
     )
-    shadow_angle: float = field(
-        default=40.0, metadata=_unit("deg", "half-angle of the cone a shell neighbour shadows")
+    approach_ramp: float = field(
+        default=3.0, metadata=_unit("d", "distance beyond the shell over which it ramps up")
     )
-    shadow_fade: float = field(
-        default=15.0, metadata=_unit("deg", "width of the smooth edge of that cone")
+    anchor: float = field(
+        default=0.5,
+        metadata=_unit("", "weight of the anchor velocity (rest, or navigation) against the "
+                           "shell's weights"),
     )
-    goal_radius: float = field(
-        default=1.0, metadata=_unit("d", "the destination stops pulling inside this radius")
+    goal_ramp: float = field(
+        default=2.0, metadata=_unit("d", "the navigation speed ramps down within this distance")
+    )
+    coordination: float = field(
+        default=3.0, metadata=_unit("", "the spring and consensus sums are divided by this")
+    )
+    shift_limit: float = field(
+        default=0.25, metadata=_unit("d", "largest norm of the spring's position shift")
     )
 
     def validate(self, source: str) -> None:
         if not 1.0 <= self.shell_full < self.shell <= 1.7:
             raise ConfigError(source, "spaced.shell", "1 <= shell_full < shell <= 1.7 (x d)",
                               [self.shell_full, self.shell])
-        if not (math.isfinite(self.pull) and self.pull > 0.0):
-            raise ConfigError(source, "spaced.pull", "a ratio > 0", self.pull)
-        if not (self.shadow_angle > 0.0 and self.shadow_fade > 0.0
-                and self.shadow_angle + self.shadow_fade < 90.0):
-            raise ConfigError(source, "spaced.shadow_angle",
-                              "angle > 0, fade > 0, angle + fade < 90 deg",
-                              [self.shadow_angle, self.shadow_fade])
-        if not (math.isfinite(self.goal_radius) and self.goal_radius >= 0.0):
-            raise ConfigError(source, "spaced.goal_radius", "a ratio >= 0", self.goal_radius)
+        for key in ("approach_speed", "approach_ramp", "goal_ramp", "shift_limit",
+                    "coordination"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(source, f"spaced.{key}", "a finite value > 0", value)
+        if not (math.isfinite(self.anchor) and self.anchor > 0.0):
+            raise ConfigError(source, "spaced.anchor", "a finite weight > 0", self.anchor)
 
 
 @dataclass(frozen=True)

@@ -1,12 +1,18 @@
 """The numerical simulator: the flock law on ideal double integrators, no network.
 
-RK4 at ``sim.dt`` (<= 0.01 s) of ``x' = [v; u(x)]`` with ``u = swarm_command(law, x)``
-evaluated at every stage (DESIGN section 6), sampled at ``sim.sample_rate``. With the
-safety filter on, the command (strategy, limit and per-agent QP) is computed once per
-step and held (zero-order hold, as the live agent holds it between ticks), and the
-double integrator is integrated exactly over the step: a QP is a sampled-data
-controller, not a smooth right-hand side for RK4 stages.
-Frame: swarm ENU; states (N, 2f) rows ``[p; v]`` in m and m/s.
+Two ways to apply the law, both with the same :func:`swarm_command`:
+
+- continuous (the default without a safety filter): RK4 at ``sim.dt`` (<= 0.01 s) of
+  ``x' = [v; u(x)]`` with ``u`` evaluated at every stage (DESIGN section 6);
+- sampled (the default with the safety filter, and what the benchmark uses for every
+  run): the command (strategy, limit and per-agent QP) is computed once per agent tick
+  ``1 / agent.rate`` (20 Hz by default) and held until the next one, exactly as the live
+  agent holds its setpoint, and the double integrator is integrated exactly under the
+  held command at ``sim.dt``. A QP is a sampled-data controller, not a smooth right-hand
+  side for RK4 stages.
+
+Trajectories are sampled at ``sim.sample_rate``. Frame: swarm ENU; states (N, 2f) rows
+``[p; v]`` in m and m/s.
 """
 
 from __future__ import annotations
@@ -43,37 +49,46 @@ def rk4_step(law: FlockLaw, states: np.ndarray, dt: float) -> np.ndarray:
     return states + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def zoh_step(law: FlockLaw, states: np.ndarray, dt: float) -> np.ndarray:
-    """One exact step of length dt (s) of the double integrator under a held command."""
-    f = law.dim
-    u = swarm_command(law, states)
+def hold_step(states: np.ndarray, command: np.ndarray, dt: float) -> np.ndarray:
+    """Exact step of length dt (s) of double integrators (N, 2f) under held commands (N, f)."""
+    f = command.shape[1]
     p, v = states[:, :f], states[:, f:]
-    return np.concatenate([p + dt * v + 0.5 * dt * dt * u, v + dt * u], axis=1)
+    return np.concatenate([p + dt * v + 0.5 * dt * dt * command, v + dt * command], axis=1)
 
 
 def simulate(config: Config, sysids: np.ndarray, initial: np.ndarray,
              progress: Callable[[float], None] | None = None,
-             law: FlockLaw | None = None) -> SimResult:
+             law: FlockLaw | None = None, sampled: bool | None = None) -> SimResult:
     """Integrate the swarm from ``initial`` (N, 2f) for ``sim.duration`` seconds.
 
     ``progress``, if given, is called with the simulated time (s) at every sample.
     ``law``, if given, is used instead of one built from the config (so that a caller
-    can read its safety filter's counters afterwards).
+    can read its safety filter's counters afterwards). ``sampled`` chooses the
+    agent-tick zero-order hold (True) or continuous RK4 (False); ``None`` samples
+    exactly when the law has a safety filter.
     """
     if law is None:
         law = FlockLaw.from_config(config)
     dim = config.swarm.dim
     if initial.ndim != 2 or initial.shape[1] != 2 * dim:
         raise ValueError(f"initial states must be (N, {2 * dim}); got {initial.shape}")
+    if sampled is None:
+        sampled = law.safety is not None
     dt = config.sim.dt
     steps = round(config.sim.duration / dt)
     every = max(1, round(1.0 / (config.sim.sample_rate * dt)))
+    tick = max(1, round(1.0 / (config.agent.rate * dt)))
     states = np.array(initial, dtype=float)
     times = [0.0]
     samples = [states.copy()]
-    step_fn = zoh_step if law.safety is not None else rk4_step
+    command = np.zeros((states.shape[0], dim))
     for step in range(1, steps + 1):
-        states = step_fn(law, states, dt)
+        if not sampled:
+            states = rk4_step(law, states, dt)
+        else:
+            if (step - 1) % tick == 0:
+                command = swarm_command(law, states)
+            states = hold_step(states, command, dt)
         if step % every == 0 or step == steps:
             times.append(step * dt)
             samples.append(states.copy())

@@ -27,12 +27,15 @@ class ScenarioError(ValueError):
 def draw_initial(config: Config, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Positions uniform in ``scenario.square``^f, zero velocity, sysids 1..N.
 
-    Positions closer than ``scenario.min_spacing`` (m) to an earlier one are redrawn.
+    A position closer than the safety distance Ds (``[safety]``, d / 2 by default,
+    whether or not the filter is on) or ``scenario.min_spacing`` (m), whichever is
+    larger, to an earlier one is redrawn, so that every run starts safe and the runs
+    with and without the filter start from the same states.
     Returns ``sysids`` (N,) and ``states`` (N, 2f), ENU.
     """
     n, dim = config.swarm.n, config.swarm.dim
     lo, hi = config.scenario.square
-    spacing = config.scenario.min_spacing
+    spacing = max(config.scenario.min_spacing, config.safety.safety_distance(config.flock))
     rng = np.random.default_rng(config.swarm.seed if seed is None else seed)
     positions = np.zeros((n, dim))
     for i in range(n):

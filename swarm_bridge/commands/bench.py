@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-BENCHMARKS: tuple[str, ...] = ("share", "sitl")
+BENCHMARKS: tuple[str, ...] = ("fleet", "flock", "share", "sitl")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

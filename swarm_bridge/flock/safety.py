@@ -50,6 +50,7 @@ met at once and the sampled (zero-order-hold) command keeps ``h >= 0``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -72,25 +73,26 @@ class FilterStats:
     """Counters of one filter since it was built (mutable; one per process).
 
     ``agent_ticks``: agent commands filtered; ``modified``: how many of those needed a QP
-    (a barrier or the bound was active); ``infeasible``: how many fell back to braking;
-    ``solves``: solver calls; ``seconds``: wall time spent in the filter (s).
+    (a barrier or the bound was active); ``infeasible``: how many of those QPs had no
+    solution, so that the agent took the fallback (the bounded command that violates its
+    worst barrier least); ``failed``: agents whose solver call failed and who braked
+    instead; ``invalid``: agents whose own state or nominal command was not finite;
+    ``solves``: solver calls; ``seconds``: wall time spent in the filter and
+    ``solve_seconds`` the part of it in building and solving QPs (s).
     """
 
     agent_ticks: int = 0
     modified: int = 0
     infeasible: int = 0
+    failed: int = 0
+    invalid: int = 0
     solves: int = 0
     seconds: float = 0.0
+    solve_seconds: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """The counters as a JSON-ready dict."""
-        return {
-            "agent_ticks": self.agent_ticks,
-            "modified": self.modified,
-            "infeasible": self.infeasible,
-            "solves": self.solves,
-            "seconds": self.seconds,
-        }
+        return dataclasses.asdict(self)
 
 
 def polygon_bound(dim: int, accel: float, sides: int) -> tuple[np.ndarray, np.ndarray, float]:
@@ -136,7 +138,7 @@ class SafetyFilter:
     distance: float
     max_accel: float
     speed_limit: float = math.inf
-    gamma: float = 1.0
+    gamma: float = 0.01
     gamma_speed: float = 1.0
     box: tuple[float, float, float, float] | None = None
     circle: tuple[float, float, float] | None = None
@@ -162,7 +164,7 @@ class SafetyFilter:
         safety, flock = config.safety, config.flock
         return cls(
             dim=config.swarm.dim,
-            distance=safety.distance or 0.5 * flock.d,
+            distance=safety.safety_distance(flock),
             max_accel=safety.max_accel or flock.max_accel,
             speed_limit=safety.speed_limit,
             gamma=safety.gamma,
@@ -269,8 +271,19 @@ class SafetyFilter:
         own : (M, 2f) agent states ``[p; v]``.
         others : (M, Q, 2f) neighbour states; valid (M, Q) which slots hold one.
         nominal : (M, f) the limited command of the strategy.
+
+        A neighbour slot with a non-finite value counts as empty; an agent whose own
+        state or nominal command is not finite gets a zero command (counted in
+        ``invalid``). The result is always finite and inside the bound.
         """
         started = time.perf_counter()
+        stats = self.stats
+        good = np.all(np.isfinite(own), axis=1) & np.all(np.isfinite(nominal), axis=1)
+        valid = valid & np.all(np.isfinite(others), axis=2)
+        if not np.all(good):
+            stats.invalid += int(np.count_nonzero(~good))
+            own = np.where(good[:, None], own, 0.0)
+            nominal = np.where(good[:, None], nominal, 0.0)
         G, h = self.constraints(own, others, valid)
         lhs = np.einsum("mcf,mf->mc", G, nominal)
         norm = np.sqrt(np.einsum("mf,mf->m", nominal, nominal))
@@ -278,109 +291,109 @@ class SafetyFilter:
         out = nominal.copy()
         index = np.flatnonzero(active)
         if index.size:
-            out[index] = self._solve(G[index], h[index], nominal[index])
-        stats = self.stats
+            solve_started = time.perf_counter()
+            out[index] = self._solve(G[index], h[index], nominal[index], own[index])
+            stats.solve_seconds += time.perf_counter() - solve_started
         stats.agent_ticks += own.shape[0]
         stats.modified += int(index.size)
         stats.seconds += time.perf_counter() - started
         return out
 
-    def _solve(self, G: np.ndarray, h: np.ndarray, nominal: np.ndarray) -> np.ndarray:
-        """Solve the QPs of the active agents (K of them); count the infeasible ones."""
-        if self.solver == "clarabel":
-            u, violation = _solve_clarabel(G, h, self._normals, self._offsets,  # type: ignore[attr-defined]
-                                           nominal)
-            self.stats.solves += 1
-        else:
-            u = np.empty_like(nominal)
-            violation = np.zeros(nominal.shape[0])
-            for k in range(nominal.shape[0]):
-                u[k:k + 1], violation[k:k + 1] = _solve_qpsolvers(
-                    self.solver, G[k:k + 1], h[k:k + 1], self._normals,  # type: ignore[attr-defined]
-                    self._offsets, nominal[k:k + 1])  # type: ignore[attr-defined]
-                self.stats.solves += 1
-        self.stats.infeasible += int(np.count_nonzero(violation > INFEASIBLE))
+    def _solve(self, G: np.ndarray, h: np.ndarray, nominal: np.ndarray,
+               own: np.ndarray) -> np.ndarray:
+        """Solve the QPs of the K active agents in one solver call; count the fallbacks."""
+        f = self.dim
+        P, q, A, b = stacked_qp(G, h, self._normals, self._offsets, nominal)  # type: ignore[attr-defined]
+        x = _solve_stacked(self.solver, P, q, A, b)
+        self.stats.solves += 1
+        K = nominal.shape[0]
+        if x is None or not np.all(np.isfinite(x)):
+            self.stats.failed += K
+            return self._brake(own[:, f:])
+        blocks = x.reshape(K, f + 1)
+        u, slack = blocks[:, :f], blocks[:, f]
+        self.stats.infeasible += int(np.count_nonzero(slack > INFEASIBLE))
         return u
+
+    def _brake(self, velocity: np.ndarray) -> np.ndarray:
+        """``-v`` (1/s) limited to the braking acceleration: the last-resort command (K, f)."""
+        speed = np.sqrt(np.einsum("kf,kf->k", velocity, velocity))
+        return -velocity * np.minimum(1.0, self.alpha / np.maximum(speed, 1e-12))[:, None]
 
 
 RELAX_WEIGHT = 1e4
 """s/m: weight of the L-infinity slack; exact penalty (the hard optimum) when feasible."""
 INFEASIBLE = 1e-6
 """m/s^2: a slack above this means the hard QP was infeasible (the fallback acted)."""
+UNUSED_RHS = 1.0
+"""m/s^2: right-hand side of a padding row (all-zero normal), trivially satisfied."""
 
 
-def _relaxed_qp(G: np.ndarray, h: np.ndarray, normals: np.ndarray, offsets: np.ndarray,
-                nominal: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix,
-                                              np.ndarray]:
-    """The stacked per-agent QPs in the form ``min 1/2 x'Px + q'x  s.t.  A x <= b``.
+def stacked_qp(G: np.ndarray, h: np.ndarray, normals: np.ndarray, offsets: np.ndarray,
+               nominal: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix,
+                                             np.ndarray]:
+    """K independent per-agent QPs as one ``min 1/2 x'Px + q'x  s.t.  A x <= b``.
 
-    Variables: every agent's command u_k (f each), then one slack t_k >= 0 per agent.
-    Agent k's safety rows are ``G_k u_k - t_k <= h_k``, its bound rows ``normals u_k <=
+    Variables, agent by agent: its command u_k (f, m/s^2) and one slack t_k >= 0. Agent
+    k's safety rows are ``G_k u_k - t_k <= h_k``, its bound rows ``normals u_k <=
     offsets`` (hard). Minimising ``1/2 |u_k - u_nom_k|^2 + RELAX_WEIGHT t_k`` gives the
-    exact QP optimum when it is feasible (t_k = 0), and otherwise the command that
-    violates its worst barrier least, inside the bound: the defined fallback.
-    Blocks never share a variable, so this is K independent decentralised QPs.
+    exact QP optimum when it is feasible (t_k = 0), and otherwise the bounded command
+    that violates its worst barrier least: the best braking command available (the
+    defined fallback). ``A`` is block diagonal (agents never share a variable), built
+    directly in CSC form; rows with ``h = inf`` are dropped, or padded with all-zero rows
+    where agents have different numbers of active rows.
     """
     K, f = nominal.shape
+    finite = np.isfinite(h)
+    rows = int(finite.sum(axis=1).max()) if finite.size else 0
+    order = np.argsort(~finite, axis=1, kind="stable")[:, :rows]
+    keep = np.take_along_axis(finite, order, axis=1)
+    G_k = np.where(keep[..., None], np.take_along_axis(G, order[..., None], axis=1), 0.0)
+    h_k = np.where(keep, np.take_along_axis(h, order, axis=1), UNUSED_RHS)
     S = normals.shape[0]
-    ks, cs = np.nonzero(np.isfinite(h))
-    R = ks.size
-    # safety rows
-    r_rows = np.repeat(np.arange(R), f + 1)
-    r_cols = np.concatenate([ks[:, None] * f + np.arange(f)[None, :],
-                             (K * f + ks)[:, None]], axis=1).reshape(-1)
-    r_vals = np.concatenate([G[ks, cs], -np.ones((R, 1))], axis=1).reshape(-1)
-    # bound rows
-    kk = np.repeat(np.arange(K), S)
-    b_rows = R + np.repeat(np.arange(K * S), f)
-    b_cols = (kk[:, None] * f + np.arange(f)[None, :]).reshape(-1)
-    b_vals = np.tile(normals, (K, 1)).reshape(-1)
-    # slack >= 0
-    t_rows = R + K * S + np.arange(K)
-    t_cols = K * f + np.arange(K)
-    rows = np.concatenate([r_rows, b_rows, t_rows])
-    cols = np.concatenate([r_cols, b_cols, t_cols])
-    vals = np.concatenate([r_vals, b_vals, -np.ones(K)])
-    m = R + K * S + K
-    n = K * f + K
-    A = sp.csc_matrix((vals, (rows, cols)), shape=(m, n))
-    b = np.concatenate([h[ks, cs], np.tile(offsets, K), np.zeros(K)])
-    diag = np.concatenate([np.ones(K * f), np.zeros(K)])
-    P = sp.diags(diag, format="csc")
-    q = np.concatenate([-nominal.reshape(-1), np.full(K, RELAX_WEIGHT)])
+    m = rows + S + 1
+    block = np.zeros((K, m, f + 1))
+    block[:, :rows, :f] = G_k
+    block[:, :rows, f] = -1.0
+    block[:, rows:rows + S, :f] = normals
+    block[:, m - 1, f] = -1.0
+    data = block.transpose(0, 2, 1).reshape(-1)
+    indices = (np.arange(m)[None, None, :] + (m * np.arange(K))[:, None, None]).repeat(
+        f + 1, axis=1).reshape(-1)
+    indptr = np.arange(K * (f + 1) + 1) * m
+    A = sp.csc_matrix((data, indices, indptr), shape=(K * m, K * (f + 1)))
+    b = np.concatenate([h_k, np.broadcast_to(offsets, (K, S)), np.zeros((K, 1))],
+                       axis=1).reshape(-1)
+    is_u = np.tile(np.arange(f + 1) < f, K)
+    p_indptr = np.concatenate([[0], np.cumsum(is_u)])
+    P = sp.csc_matrix((np.ones(K * f), np.flatnonzero(is_u), p_indptr),
+                      shape=(K * (f + 1), K * (f + 1)))
+    q = np.concatenate([-nominal, np.full((K, 1), RELAX_WEIGHT)], axis=1).reshape(-1)
     return P, q, A, b
 
 
-def _solve_clarabel(G: np.ndarray, h: np.ndarray, normals: np.ndarray, offsets: np.ndarray,
-                    nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """All K agents' QPs in one Clarabel call; returns commands (K, f) and slacks (K,)."""
-    import clarabel
+def _solve_stacked(solver: str, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix,
+                   b: np.ndarray) -> np.ndarray | None:
+    """The stacked QP's solution x, or None where the solver reports a failure.
 
-    K, f = nominal.shape
-    P, q, A, b = _relaxed_qp(G, h, normals, offsets, nominal)
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    solver = clarabel.DefaultSolver(P, q, A, b, [clarabel.NonnegativeConeT(A.shape[0])],
-                                    settings)
-    solution = solver.solve()
-    if solution.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
-        raise RuntimeError(f"safety filter: Clarabel returned {solution.status} on a QP that "
-                           "is feasible by construction")
-    x = np.asarray(solution.x, dtype=float)
-    return x[:K * f].reshape(K, f), x[K * f:]
+    ``clarabel`` is called directly (its Python API, no conversion layer); any other
+    name goes through :func:`qpsolvers.solve_qp`.
+    """
+    if solver == "clarabel":
+        import clarabel
 
-
-def _solve_qpsolvers(name: str, G: np.ndarray, h: np.ndarray, normals: np.ndarray,
-                     offsets: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One agent's relaxed QP through :func:`qpsolvers.solve_qp` with the named solver."""
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        solution = clarabel.DefaultSolver(P, q, A, b, [clarabel.NonnegativeConeT(A.shape[0])],
+                                          settings).solve()
+        if solution.status not in (clarabel.SolverStatus.Solved,
+                                   clarabel.SolverStatus.AlmostSolved):
+            return None
+        return np.asarray(solution.x, dtype=float)
     import qpsolvers
 
-    f = nominal.shape[1]
-    P, q, A, b = _relaxed_qp(G, h, normals, offsets, nominal)
-    x = qpsolvers.solve_qp(P, q, A, b, solver=name)
-    if x is None:
-        raise RuntimeError(f"safety filter: {name} found no solution of a feasible QP")
-    return np.asarray(x[:f], dtype=float).reshape(1, f), np.asarray(x[f:], dtype=float)
+    x = qpsolvers.solve_qp(P, q, A, b, solver=solver)
+    return None if x is None else np.asarray(x, dtype=float)
 
 
 def barrier_values(positions: np.ndarray, velocities: np.ndarray, distance: float,
