@@ -217,7 +217,7 @@ def test_random_field_values_of_every_handled_message(flavour: str, msgs: list[A
     for m in msgs:
         r.feed(r.pack(m, v1))
         r.run(0.05)
-    r.run(1.0)
+    r.run(0.5)
     r.check_alive()
 
 

@@ -283,7 +283,8 @@ def bench_rate(kind: str, rates: list[float], step: float, flavour: str,
 # ------------------------------------------------------------------ output
 def _fleet_table(results: list[dict[str, Any]]) -> Table:
     t = Table(title="vehicle-sim fleet: one process, one client per vehicle")
-    for col in ("flavour", "vehicles", "CPU % of a core", "delivered msg/s", "expected msg/s",
+    t.add_column("flavour", no_wrap=True)
+    for col in ("vehicles", "CPU % of a core", "delivered msg/s", "expected msg/s",
                 "delivered", "skipped steps"):
         t.add_column(col, justify="right")
     for r in results:
