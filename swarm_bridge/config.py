@@ -398,6 +398,11 @@ class SafetyConfig:
         default=0.5,
         metadata=_unit("", "braking the barriers assume, as a share of the bound (0 < r <= 1)"),
     )
+    margin: float = field(
+        default=0.25,
+        metadata=_unit("m", "extra distance the pairwise barriers keep beyond Ds (absorbs the "
+                            "control tick and squeezed ticks)"),
+    )
     solver: str = field(
         default="clarabel", metadata=_unit("", "QP solver: clarabel, or any qpsolvers name")
     )
@@ -436,6 +441,9 @@ class SafetyConfig:
                               list(self.geofence_circle))
         if self.sides < 4:
             raise ConfigError(source, "safety.sides", "an integer >= 4", self.sides)
+        if not (math.isfinite(self.margin) and self.margin >= 0.0
+                and self.safety_distance(flock) + self.margin < flock.d):
+            raise ConfigError(source, "safety.margin", "0 <= margin < d - Ds", self.margin)
         if not 0.0 < self.brake_ratio <= 1.0:
             raise ConfigError(source, "safety.brake_ratio", "0 < ratio <= 1", self.brake_ratio)
         if self.solver != "clarabel":

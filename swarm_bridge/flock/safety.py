@@ -3,49 +3,59 @@
 Wang, Ames and Egerstedt, "Safety barrier certificates for collisions-free multirobot
 systems", IEEE T-RO 33(3), 2017. Every agent i solves its own small QP each tick::
 
-    min_u |u - u_nom|^2   s.t.   pairwise barriers (i's half),  speed barrier,
+    min_u |u - u_nom|^2   s.t.   pairwise barriers (i's share),  speed barrier,
                                  geofence barriers,  u inside a polygon of radius a
 
 and nothing else: its rows use only its own state and the states it measured of its
 neighbours, so the filter is exactly as decentralised as the strategies. Frame: swarm
 ENU, positions in m, velocities in m/s, commands in m/s^2.
 
-Pairwise barrier (their eq. 13), with ``dp = p_i - p_j``, ``dv = v_i - v_j``, the safety
-distance ``Ds`` and the braking acceleration ``alpha`` that every agent can apply in any
-direction::
+Pairwise barrier (their eq. 13), with ``dp = p_i - p_j``, ``dv = v_i - v_j``, the
+distance kept ``D = Ds + margin`` and the braking acceleration ``alpha`` that every
+agent can apply in any direction::
 
-    h_ij = sqrt(2 (alpha_i + alpha_j) (|dp| - Ds)) + dp.dv / |dp|
+    h_ij = sqrt(2 (alpha_i + alpha_j) (|dp| - D)) + dp.dv / |dp|
 
-``h_ij >= 0`` means the pair can still stop before ``Ds`` by braking at full power. The
+``h_ij >= 0`` means the pair can still stop before D by braking together. The
 certificate ``dh_ij/dt >= -gamma h_ij^3`` is linear in ``(u_i, u_j)``::
 
     -dp.(u_i - u_j) / |dp| <= b_ij = gamma h^3 + (alpha_i + alpha_j) (dp.dv/|dp|) / sqrt(..)
                                      + (|dv|^2 - (dp.dv/|dp|)^2) / |dp|
 
-and agent i takes the share ``alpha_i / (alpha_i + alpha_j) = 1/2`` of it (their eq. 15),
-``-n_ij^T u_i <= b_ij / 2`` with ``n_ij = dp / |dp|``; j takes the mirrored half, so
-both together certify the pair. Static barriers of the same form keep each agent inside
-the geofence (a box and/or a circle, horizontal); the speed barrier is the first-order
-``d/dt (V^2 - |v|^2) >= -gamma_v (V^2 - |v|^2)``.
+Decentralised split: where ``b_ij >= 0`` (an allowance) agent i takes the share
+``alpha_i / (alpha_i + alpha_j) = 1/2`` of it (their eq. 15), ``-n_ij^T u_i <= b_ij / 2``
+with ``n_ij = dp / |dp|``, and j the mirrored half. Where ``b_ij < 0`` (a demand: the
+pair must push apart) each agent takes all of it, ``-n_ij^T u_i <= b_ij``: both rows
+together still certify the pair (their sum is ``2 b_ij <= b_ij``), and so does either
+one alone, so that a pair stays certified when one of its agents is squeezed between
+neighbours and cannot meet its own rows. Each agent can deliver the full demand at the
+boundary (``alpha_i + alpha_j = 2 alpha``) because the barriers assume ``alpha =
+brake_ratio x`` the bound's inscribed radius, 1/2 by default. The margin (0.25 m)
+absorbs what the 20 Hz zero-order hold and squeezed ticks lose.
 
-The acceleration bound is the regular polygon with ``sides`` vertices on the circle of
-radius ``a`` (for f = 3: that polygon scaled by 1/sqrt(2) horizontally and ``|u_z| <=
-a / sqrt(2)``), so the filtered command never exceeds ``a`` in norm; its inscribed
-radius is the acceleration available in every direction.
+Static barriers of the same form keep each agent inside the geofence (a box and/or a
+circle, horizontal); the speed barrier is the first-order ``d/dt (V^2 - |v|^2) >=
+-gamma_v (V^2 - |v|^2)``. The acceleration bound is the regular polygon with ``sides``
+vertices on the circle of radius ``a`` (for f = 3: that polygon scaled by 1/sqrt(2)
+horizontally and ``|u_z| <= a / sqrt(2)``), so the filtered command never exceeds ``a``
+in norm; its inscribed radius is the acceleration available in every direction.
 
-Where the nominal command already satisfies every barrier and ``|u| <= a`` it is
-returned untouched (it is then the QP's unique optimum), so only agents near a
-constraint cost a solve. Those agents' QPs are independent; they are stacked into one
-block-diagonal problem for a single solver call (the same optimum, agent by agent, as
-solving them one at a time). An agent whose QP is infeasible (several barriers that no
-bounded command satisfies at once, e.g. squeezed between two neighbours, or a state
-already inside Ds) takes the defined fallback: the command inside the bound that
-violates its worst barrier least (an exact L-infinity relaxation, which equals the QP's
-optimum whenever that exists), counted in :class:`FilterStats` ``infeasible``.
+Where the nominal command already satisfies every row and ``|u| <= a`` it is returned
+untouched (it is then the QP's unique optimum), so only agents near a constraint cost a
+solve. Those agents' QPs are independent; they are stacked into one block-diagonal
+problem for a single Clarabel call (the same optimum, agent by agent, as solving them
+one at a time; the live agent solves its own, M = 1). An agent whose QP is infeasible
+(barriers that no bounded command meets at once, e.g. squeezed between two approaching
+neighbours) takes the defined fallback, the best braking command it has: the command
+inside the bound that violates its worst row least (an exact L-infinity relaxation, which
+equals the QP's optimum whenever that exists), counted in :class:`FilterStats`
+``infeasible``. A solver failure gives the plain brake ``-v`` limited to alpha (counted
+in ``failed``); non-finite inputs never produce a non-finite command.
 
-The barriers assume a braking acceleration ``alpha = brake_ratio x`` the polygon's
-inscribed radius; the rest of the bound is headroom, so that several barriers can be
-met at once and the sampled (zero-order-hold) command keeps ``h >= 0``.
+Known limit, measured by ``swarm-bridge bench flock``: a decentralised filter cannot
+always save a strategy that drives a whole dense swarm into itself at speed (the paper's
+``average`` with N >= 20): many agents are squeezed at once and the fallback then only
+limits the damage.
 """
 
 from __future__ import annotations
@@ -144,6 +154,7 @@ class SafetyFilter:
     circle: tuple[float, float, float] | None = None
     sides: int = 16
     brake_ratio: float = 0.5
+    margin: float = 0.25
     solver: str = "clarabel"
     stats: FilterStats = field(default_factory=FilterStats)
 
@@ -173,6 +184,7 @@ class SafetyFilter:
             circle=safety.geofence_circle,
             sides=safety.sides,
             brake_ratio=safety.brake_ratio,
+            margin=safety.margin,
             solver=safety.solver,
         )
 
@@ -201,12 +213,12 @@ class SafetyFilter:
         n = dp / safe_rho[..., None]
         pv = np.einsum("mqf,mqf->mq", n, dv)
         both = 2.0 * alpha
-        root = np.sqrt(2.0 * both * np.maximum(rho - self.distance, MIN_GAP))
+        root = np.sqrt(2.0 * both * np.maximum(rho - self.distance - self.margin, MIN_GAP))
         h_pair = root + pv
         dv2 = np.einsum("mqf,mqf->mq", dv, dv)
-        rhs = self.gamma * h_pair**3 + both * pv / root + np.maximum(dv2 - pv**2, 0.0) / safe_rho
+        rhs = self._kappa(h_pair) + both * pv / root + np.maximum(dv2 - pv**2, 0.0) / safe_rho
         rows_G = [-n]
-        rows_h = [np.where(usable, 0.5 * rhs, np.inf)]
+        rows_h = [np.where(usable, np.where(rhs >= 0.0, 0.5 * rhs, rhs), np.inf)]
 
         speed = np.sqrt(np.einsum("mf,mf->m", v, v))
         if math.isfinite(self.speed_limit):
@@ -244,6 +256,10 @@ class SafetyFilter:
         h = np.where(h >= self.max_accel, np.inf, h)
         return G, h
 
+    def _kappa(self, h: np.ndarray) -> np.ndarray:
+        """The class-K function of the certificate ``dh/dt >= -gamma h^3``, m/s^2."""
+        return self.gamma * h**3
+
     def _static_row(self, e: np.ndarray, clearance: np.ndarray, v: np.ndarray,
                     curvature: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """``e @ u <= h`` keeping ``clearance`` (m, along -e) >= 0 with the braking alpha.
@@ -255,7 +271,7 @@ class SafetyFilter:
         rate = -np.einsum("mf,mf->m", e, v)
         root = np.sqrt(2.0 * alpha * np.maximum(clearance, MIN_GAP))
         barrier = root + rate
-        rhs = self.gamma * barrier**3 + alpha * rate / root
+        rhs = self._kappa(barrier) + alpha * rate / root
         if curvature is not None:
             tangential = np.einsum("mf,mf->m", v[:, :2], v[:, :2]) - rate**2
             rhs = rhs - np.maximum(tangential, 0.0) / curvature
