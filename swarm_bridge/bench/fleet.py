@@ -47,6 +47,7 @@ _CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
 def register(kinds: argparse._SubParsersAction) -> None:
+    """Add ``fleet`` to the ``swarm-bridge bench`` kinds."""
     parser = kinds.add_parser("fleet", help="vehicle-sim CPU at N vehicles, one vehicle's "
                               "sustained message rate", description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
