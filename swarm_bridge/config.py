@@ -509,7 +509,7 @@ class SpacedConfig:
         default=6.0, metadata=_unit("m/s", "speed toward uncovered agents and the destination")
     )
     approach_ramp: float = field(
-        default=3.0, metadata=_unit("d", "distance beyond the shell over which it ramps up")
+        default=1.0, metadata=_unit("d", "distance beyond the shell over which it ramps up")
     )
     anchor: float = field(
         default=0.5,

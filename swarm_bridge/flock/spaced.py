@@ -7,26 +7,32 @@ at spacing d moving together, not a compressed blob:
 
 1. Shell spring (position shift s_i). Neighbours in the shell (distance < ``shell`` d =
    1.3 d) count with a smooth weight w_j: 1 below ``shell_full`` d = 1.1 d, a cosine to 0
-   at the shell's edge. s_i is the w-weighted mean of the paper's shifted positions
-   relative to p_i, ``(p_j - d n_ij) - p_i = (|p_j - p_i| - d) n_ij``, divided by
-   ``max(sum w, 1)`` so that a neighbour entering the shell fades in; a compressed
-   neighbour (closer than d) counts in full, summed rather than averaged, so that
-   crowding is undone first. A triangular lattice at spacing d (next shell at sqrt(3) d,
-   outside the shell) has s_i = 0 everywhere, whatever N.
-2. Velocity consensus: the velocity reference is the w-weighted mean of the shell
-   neighbours' velocities (the paper's r_v restricted to the shell), blended with an
-   anchor velocity of weight ``anchor``: the destination velocity plus the navigation
-   velocity (item 4) when a destination is set, else rest, so that an aggregated flock
-   comes to rest (an agent alone, with nothing in its shell, brakes as in the paper).
+   at the shell's edge. s_i is the w-weighted sum of the paper's shifted positions
+   relative to p_i, ``(p_j - d n_ij) - p_i = (|p_j - p_i| - d) n_ij``, divided by the
+   constant ``coordination`` (3), with a compressed neighbour (closer than d) counted
+   in full, and limited to ``shift_limit`` d. Each pair's pull is the same function of
+   its distance seen from either side, so the springs derive from one pair potential
+   (minimum at d, zero beyond the shell): a triangular lattice at spacing d (next shell
+   at sqrt(3) d, outside the shell) has s_i = 0 everywhere, whatever N.
+2. Velocity consensus: ``w_i = v_i + (sum_j w_j (v_j - v_i) + anchor (v_a - v_i)) /
+   coordination``, the shell neighbours' velocities (the paper's r_v restricted to the
+   shell, with the same symmetric weights, so it only dissipates) and an anchor velocity
+   v_a: the destination velocity plus the navigation velocity (item 4) when a
+   destination is set, else rest, so that an aggregated flock comes to rest (an agent
+   with nothing in sight brakes, as in the paper).
 3. Approach only where the flock does not already reach (cohesion that vanishes in a
    connected flock). An agent j in sight (< b) but outside the shell draws agent i at
-   up to ``approach_speed`` (a velocity reference toward j, ramped from 0 at the shell's
-   edge to full speed ``approach_ramp`` d beyond it) unless j is *covered*: a shell
-   neighbour k of i is closer to j than i is (``cos angle(n_ik, n_ij) > |p_k - p_i| / (2
-   |p_j - p_i|)``, with a smooth margin), so that j is reached through k. In a connected
-   lattice every other agent is covered, so the approach term is exactly zero at the
-   equilibrium and nothing compresses the flock; an isolated agent, or the front of a
-   sub-flock facing another, is drawn in at a bounded speed and lands on the springs.
+   up to ``approach_speed`` (a velocity reference toward j that replaces the consensus
+   in proportion, ramped from 0 at the shell's edge to full speed ``approach_ramp`` d
+   beyond it) unless j is *covered*: one of i's nearest neighbours k (within 1.5 d,
+   fading out at 2 d), at least d/2 nearer to i than j, is also nearer to j than i is
+   (``cos angle(n_ik, n_ij) > |p_k - p_i| / (2 |p_j - p_i|)``, with a smooth margin), so
+   that j is reached through k. Coverage above one half silences j completely, and an
+   agent that has shell neighbours is drawn only toward agents beyond 0.7 c. In a
+   connected flock every other agent is covered, so the approach term is exactly zero
+   at the equilibrium and nothing compresses the flock; an isolated agent, or the front
+   of a sub-flock facing another, is drawn in at a bounded speed and lands on the
+   springs.
 4. Navigation through the velocity reference. Every agent estimates the flock's
    centroid as the mean position of the agents in its sight, itself included, and its
    anchor velocity is the destination velocity plus ``approach_speed`` toward the
@@ -124,13 +130,14 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
 
     def covered(directions: np.ndarray, distances: np.ndarray) -> np.ndarray:
         """(M, P) in [0, 1]: how far points at unit ``directions`` (M, P, f) and
-        ``distances`` (M, P) m are reached through a shell neighbour."""
+        ``distances`` (M, P) m are reached through a neighbour at least d / 2 nearer."""
         if k == 0:
             return np.zeros(distances.shape)
         cos = np.einsum("mpf,mkf->mpk", directions, n_near)
         threshold = r_near[:, None, :] / (2.0 * np.maximum(distances, 1e-9)[..., None])
         cone = smoothstep((cos - threshold) / COVER_MARGIN)
-        return (cone * w_near[:, None, :]).max(axis=2)
+        nearer = smoothstep((distances[..., None] - r_near[:, None, :]) / (0.5 * d))
+        return (cone * nearer * w_near[:, None, :]).max(axis=2)
 
     beyond = sight & (w < 1.0)
     gap = (geo.distance - cfg.shell * d) / (cfg.approach_ramp * d)
@@ -138,7 +145,8 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     reach = 1.0 - embedded + embedded * smoothstep((geo.distance - FAR * law.c)
                                                     / ((1.0 - FAR) * law.c))
     approach_weight = np.where(
-        beyond, (1.0 - w) * reach * (1.0 - covered(geo.unit, geo.distance)), 0.0)
+        beyond, (1.0 - w) * reach * smoothstep(1.0 - 2.0 * covered(geo.unit, geo.distance)),
+        0.0)
     pull = np.einsum("mq,mqf->mf", approach_weight * smoothstep(gap), geo.unit) / (
         np.maximum(approach_weight.sum(axis=1), 1.0)[:, None])
     pull = _clip_norm(pull, 1.0)
