@@ -1,0 +1,193 @@
+"""The strategy registry and each strategy's equilibria on small known configurations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm_bridge.config import load_config
+from swarm_bridge.errors import ConfigError
+from swarm_bridge.flock.law import FlockLaw, agent_command, swarm_command
+from swarm_bridge.flock.olfati_saber import bump, phi, phi_alpha, sigma_norm
+from swarm_bridge.flock.spaced import spaced_terms
+from swarm_bridge.flock.strategies import get_strategy, register, strategy_names
+from swarm_bridge.metrics import compute_metrics
+from swarm_bridge.numsim import simulate
+
+D = 12.0
+
+
+def law_for(strategy: str, **overrides: object) -> FlockLaw:
+    return FlockLaw.from_config(load_config(None, {"flock.strategy": strategy, **overrides}))
+
+
+def lattice(rings: int, spacing: float = D) -> np.ndarray:
+    """Positions (n, 2) of a triangular lattice patch: the centre and ``rings`` hex rings."""
+    points = []
+    for i in range(-rings, rings + 1):
+        for j in range(-rings, rings + 1):
+            if abs(i + j) <= rings:
+                points.append([spacing * (i + 0.5 * j), spacing * j * math.sqrt(3) / 2])
+    return np.array(points)
+
+
+def at_rest(positions: np.ndarray, velocity: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    return np.concatenate([positions, np.tile(velocity, (positions.shape[0], 1))], axis=1)
+
+
+def test_registry_holds_the_three_strategies() -> None:
+    assert {"average", "olfati-saber", "spaced"} <= set(strategy_names())
+    with pytest.raises(KeyError, match="known: average"):
+        get_strategy("nope")
+    with pytest.raises(ValueError, match="twice"):
+        register("average")(lambda *a: None)  # type: ignore[arg-type,return-value]
+
+
+@pytest.mark.parametrize("strategy", ["average", "olfati-saber", "spaced"])
+def test_two_agents_at_d_at_rest_get_zero_command(strategy: str) -> None:
+    law = law_for(strategy)
+    states = at_rest(np.array([[0.0, 0.0], [D, 0.0]]))
+    np.testing.assert_allclose(swarm_command(law, states), 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("strategy", ["average", "olfati-saber"])
+def test_two_agents_at_d_with_equal_velocity_get_zero_command(strategy: str) -> None:
+    law = law_for(strategy)
+    states = at_rest(np.array([[0.0, 0.0], [0.0, D]]), (1.5, -0.5))
+    np.testing.assert_allclose(swarm_command(law, states), 0.0, atol=1e-9)
+
+
+def test_spaced_pair_with_equal_velocity_brakes_together() -> None:
+    # spaced anchors an aggregating flock at rest: both get the same braking command,
+    # so the pair keeps its spacing while it stops.
+    law = law_for("spaced")
+    states = at_rest(np.array([[0.0, 0.0], [0.0, D]]), (1.5, -0.5))
+    command = swarm_command(law, states)
+    np.testing.assert_allclose(command[0], command[1], atol=1e-12)
+    assert command[0] @ np.array([1.5, -0.5]) < 0.0
+
+
+@pytest.mark.parametrize(("strategy", "rings"), [("spaced", 1), ("spaced", 3),
+                                                 ("olfati-saber", 1), ("olfati-saber", 2)])
+def test_triangular_lattice_at_d_is_an_equilibrium(strategy: str, rings: int) -> None:
+    law = law_for(strategy)
+    command = swarm_command(law, at_rest(lattice(rings)))
+    np.testing.assert_allclose(command, 0.0, atol=1e-9)
+
+
+def test_average_compresses_a_lattice_but_spaced_does_not() -> None:
+    states = at_rest(lattice(2))
+    pulled = swarm_command(law_for("average"), states)
+    assert np.max(np.linalg.norm(pulled, axis=1)) > 1.0  # the paper's known weakness
+    np.testing.assert_allclose(swarm_command(law_for("spaced"), states), 0.0, atol=1e-9)
+
+
+def test_spaced_pushes_apart_when_close_and_pulls_when_stretched() -> None:
+    law = law_for("spaced")
+    close = swarm_command(law, at_rest(np.array([[0.0, 0.0], [0.7 * D, 0.0]])))
+    stretched = swarm_command(law, at_rest(np.array([[0.0, 0.0], [1.2 * D, 0.0]])))
+    assert close[0, 0] < 0.0 < close[1, 0]
+    assert stretched[0, 0] > 0.0 > stretched[1, 0]
+    np.testing.assert_allclose(close[:, 1], 0.0, atol=1e-12)
+
+
+def test_spaced_approach_draws_the_lone_agent_and_the_front_only() -> None:
+    law = law_for("spaced")
+    # a lone agent 50 m east of a lattice patch is drawn toward it, and the patch's
+    # eastmost agent toward the lone one; every other agent reaches it through those
+    patch = lattice(1)
+    states = at_rest(np.vstack([patch, [[50.0, 0.0]]]))
+    n = states.shape[0]
+    terms = spaced_terms(law, states, np.broadcast_to(states[None], (n, n, 4)),
+                         ~np.eye(n, dtype=bool))
+    front = int(np.argmax(patch[:, 0]))
+    assert terms.approach[-1, 0] < -1.0
+    assert terms.approach[front, 0] > 1.0
+    others = [i for i in range(len(patch)) if i != front]
+    np.testing.assert_allclose(terms.approach[others], 0.0, atol=1e-12)
+
+
+def test_spaced_line_of_three_has_no_approach() -> None:
+    # the far end (2 d away) is reached through the middle agent: covered
+    law = law_for("spaced")
+    states = at_rest(np.array([[0.0, 0.0], [D, 0.0], [2 * D, 0.0]]))
+    terms = spaced_terms(law, states, np.broadcast_to(states[None], (3, 3, 4)),
+                         ~np.eye(3, dtype=bool))
+    np.testing.assert_allclose(terms.approach, 0.0, atol=1e-12)
+    np.testing.assert_allclose(swarm_command(law, states), 0.0, atol=1e-9)
+
+
+def test_spaced_lone_agent_brakes_and_navigates_to_the_destination() -> None:
+    law = law_for("spaced")
+    own = np.array([5.0, -3.0, 2.0, 1.0])
+    command = agent_command(law, own, np.empty((0, 4)))
+    assert command @ own[2:] < 0.0
+    nav = law_for("spaced", **{"flock.destination": [100.0, 0.0]})
+    assert agent_command(nav, np.zeros(4), np.empty((0, 4)))[0] > 1.0
+
+
+def test_spaced_pair_converges_to_d_with_the_filter() -> None:
+    config = load_config(None, {"swarm.n": 2, "flock.strategy": "spaced", "safety.enabled": True,
+                                "sim.duration": 40.0})
+    initial = np.array([[0.0, 0.0, 0.0, 0.0], [40.0, 10.0, 0.0, 0.0]])
+    result = simulate(config, np.array([1, 2]), initial)
+    final = result.states[-1]
+    assert np.linalg.norm(final[1, :2] - final[0, :2]) == pytest.approx(D, abs=0.1)
+    assert np.linalg.norm(final[:, 2:]) < 0.05
+
+
+def test_spaced_flock_navigates_with_its_spacing() -> None:
+    config = load_config(None, {"swarm.n": 7, "flock.strategy": "spaced", "sim.duration": 40.0,
+                                "flock.destination": [40.0, 40.0]})
+    initial = at_rest(lattice(1) + np.array([-10.0, 0.0]))
+    result = simulate(config, np.arange(1, 8), initial, sampled=True)
+    metrics = compute_metrics(result.times, result.states, dim=2, d=D, c=30.0,
+                              destination=np.array([40.0, 40.0]), strategy="spaced", seed=None)
+    assert metrics.navigation_error is not None and metrics.navigation_error < 1.0
+    assert metrics.spacing_ratio == pytest.approx(1.0, abs=0.05)
+    assert metrics.components == 1 and metrics.velocity_mismatch < 0.05
+
+
+def test_sigma_norm_bump_and_action_functions() -> None:
+    assert float(sigma_norm(0.0, 0.1)) == 0.0
+    assert float(sigma_norm(10.0, 0.1)) == pytest.approx((math.sqrt(11.0) - 1.0) / 0.1)
+    np.testing.assert_allclose(bump(np.array([0.0, 0.1, 0.2, 0.6, 1.0, 1.5]), 0.2),
+                               [1.0, 1.0, 1.0, 0.5, 0.0, 0.0], atol=1e-12)
+    assert float(phi(0.0, 5.0, 5.0)) == 0.0  # a = b: no action at the lattice distance
+    r_a, d_a = float(sigma_norm(1.2 * D, 0.1)), float(sigma_norm(D, 0.1))
+    kwargs = {"r_alpha": r_a, "d_alpha": d_a, "a": 5.0, "b": 5.0, "h": 0.2}
+    assert float(phi_alpha(d_a, **kwargs)) == pytest.approx(0.0, abs=1e-12)
+    assert float(phi_alpha(0.5 * d_a, **kwargs)) < 0.0 < float(phi_alpha(1.1 * d_a, **kwargs))
+    assert float(phi_alpha(1.01 * r_a, **kwargs)) == 0.0
+
+
+def test_olfati_saber_algorithm_2_only_with_a_destination() -> None:
+    own = np.array([[10.0, 0.0, 0.0, 0.0]])
+    empty = np.zeros((1, 0, 4))
+    none = np.zeros((1, 0), dtype=bool)
+    alg1 = law_for("olfati-saber")
+    alg2 = law_for("olfati-saber", **{"flock.destination": [0.0, 0.0]})
+    forced1 = law_for("olfati-saber", **{"flock.destination": [0.0, 0.0],
+                                         "olfati_saber.gamma_agent": "off"})
+    strategy = get_strategy("olfati-saber")
+    np.testing.assert_allclose(strategy(alg1, own, empty, none), 0.0)
+    np.testing.assert_allclose(strategy(forced1, own, empty, none), 0.0)
+    np.testing.assert_allclose(strategy(alg2, own, empty, none), [[-0.2 * 10.0, 0.0]])
+    at_goal = np.array([[0.0, 0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(strategy(alg2, at_goal, empty, none), 0.0)
+
+
+@pytest.mark.parametrize(("key", "value"), [
+    ("spaced.shell_full", 1.4), ("spaced.shell", 1.8), ("spaced.approach_speed", 0.0),
+    ("spaced.approach_ramp", -1.0), ("spaced.anchor", 0.0), ("spaced.goal_ramp", "inf"),
+    ("spaced.coordination", 0.0), ("spaced.shift_limit", -0.1), ("spaced.pull", 1.0),
+    ("olfati_saber.a", 6.0), ("olfati_saber.h", 1.0), ("olfati_saber.r_ratio", 1.0),
+    ("olfati_saber.epsilon", 0.0), ("olfati_saber.gamma_agent", "always"),
+    ("olfati_saber.c1", -1.0),
+])
+def test_bad_strategy_values_are_rejected(key: str, value: object) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_config(None, {key: value})
+    assert info.value.key.split(".")[0] == key.split(".")[0]
