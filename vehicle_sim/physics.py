@@ -136,6 +136,12 @@ class PointMass:
         acc[2] += (az - acc[2]) * k
         vel = self.vel
         pos = self.pos
+        if self.on_ground and acc[2] >= 0.0:
+            # resting: no lift, so ground friction holds it where it is
+            vel[0] = vel[1] = vel[2] = 0.0
+            acc[0] = acc[1] = 0.0
+            self.yaw = (self.yaw + self.yaw_rate * dt + math.pi) % (2.0 * math.pi) - math.pi
+            return
         airborne = thrust_on and not self.on_ground
         drag = self.drag if (airborne or pos[2] < -0.05) else 0.0
         vel[0] += (acc[0] + drag * (wind[0] - vel[0])) * dt
