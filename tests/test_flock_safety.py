@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ from hypothesis import strategies as st
 
 from swarm_bridge.config import load_config
 from swarm_bridge.errors import ConfigError
-from swarm_bridge.flock.law import FlockLaw, swarm_command
+from swarm_bridge.flock.law import FlockLaw, agent_command, swarm_command
 from swarm_bridge.flock.safety import SafetyFilter, barrier_values, stacked_qp
 from swarm_bridge.numsim import hold_step, simulate
 from swarm_bridge.scenario import draw_initial
@@ -248,3 +249,20 @@ def test_filter_needs_a_finite_bound() -> None:
     with pytest.raises(ConfigError) as info:
         load_config(None, {"safety.enabled": True, "flock.max_accel": "inf"})
     assert info.value.key == "safety.max_accel"
+
+
+def test_live_entry_point_filters_with_neighbour_velocities() -> None:
+    # agent_command is what the live agent calls: the filter must see the velocities.
+    # A destination far east makes the nominal command a full 5 m/s^2 east.
+    law = FlockLaw.from_config(load_config(None, {"safety.enabled": True,
+                                                  "flock.destination": [100.0, 0.0]}))
+    unfiltered = dataclasses.replace(law, safety=None)
+    own = np.zeros(4)
+    still = np.array([[20.0, 0.0, 0.0, 0.0]])
+    oncoming = np.array([[20.0, 0.0, -8.0, 0.0]])
+    np.testing.assert_array_equal(agent_command(law, own, still),
+                                  agent_command(unfiltered, own, still))
+    assert agent_command(unfiltered, own, oncoming)[0] == pytest.approx(5.0)
+    assert agent_command(law, own, oncoming)[0] < -2.0  # brakes for the closing speed
+    bad = np.array([[math.nan, 0.0, 0.0, 0.0], [20.0, 0.0, -8.0, 0.0]])
+    assert np.all(np.isfinite(agent_command(law, own, bad)))
