@@ -140,6 +140,7 @@ class PointMass:
             # resting: no lift, so ground friction holds it where it is
             vel[0] = vel[1] = vel[2] = 0.0
             acc[0] = acc[1] = 0.0
+            acc[2] = 0.0  # the ground carries the weight: a climb command lifts at once
             self.yaw = (self.yaw + self.yaw_rate * dt + math.pi) % (2.0 * math.pi) - math.pi
             return
         airborne = thrust_on and not self.on_ground
