@@ -1,10 +1,11 @@
 """``swarm-bridge bench sitl``: fidelity of the SITL swarm against the numerical simulator,
 and its capacity on this machine.
 
-- ``fidelity``: ``sitl`` and ``sim`` from the same initial states; the RMS difference of
-  the final horizontal positions (m, swarm ENU), the same with each run's centroid
-  removed (the flock's shape: the law leaves the common drift of the flock undamped, so
-  any lag moves the whole flock without changing its shape), and both runs' metrics.
+- ``fidelity``: ``sitl`` and ``sim`` from the same initial states: the RMS difference of
+  the final horizontal positions (m, swarm ENU) against the continuous simulator and
+  against the simulator that holds each command for one agent tick; the same with each
+  run's centroid removed (the flock's shape: the law leaves the common drift of the flock
+  undamped, so any lag moves the whole flock without changing its shape); all metrics.
   ``--vehicle-param NAME=VALUE`` sets simulated-vehicle parameters (``SIM_DRAG=0``,
   ``SIM_ACC_TC=0.02`` make the vehicle close to the paper's double integrator).
 - ``capacity``: ``sitl`` at each N; the share of control ticks on time at the agents' rate,
@@ -64,7 +65,11 @@ def _sitl(args: argparse.Namespace, config: Config, overrides: dict[str, Any],
 
 
 def fidelity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
-    """RMS difference (m) of final horizontal positions, sitl against sim, same start."""
+    """Differences (m) of final horizontal positions, sitl against sim, same start.
+
+    Two simulator runs: ``sim`` (continuous RK4, the contract of DESIGN section 6) and
+    ``sim_sampled`` (the command held for one agent tick, as the live agent holds it).
+    """
     n = (args.n or [10])[0]
     overrides = _overrides(args, n)
     config = load_config(args.config, overrides)
@@ -73,36 +78,47 @@ def fidelity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     write_initial_csv(out / "initial.csv", sysids, initial, config.swarm.dim)
     dim, flock = config.swarm.dim, config.flock
-    sim = simulate(config, sysids, initial)
-    sim_metrics = compute_metrics(sim.times, sim.states, dim=dim, d=flock.d, c=flock.c,
-                                  destination=flock.destination, strategy=flock.strategy,
-                                  seed=args.seed)
+    sims = {"sim": simulate(config, sysids, initial, sampled=False),
+            "sim_sampled": simulate(config, sysids, initial, sampled=True)}
+    metrics = {name: compute_metrics(run.times, run.states, dim=dim, d=flock.d, c=flock.c,
+                                     destination=flock.destination, strategy=flock.strategy,
+                                     seed=args.seed).to_json()
+               for name, run in sims.items()}
     sitl = _sitl(args, config, overrides, sysids, initial, out / "sitl", console)
-    sitl_final = sitl.recording.states[-1, :, :dim]
-    sim_final = sim.states[-1, :, :dim]
-    rms = _rms(sitl_final - sim_final)
-    shape = _rms((sitl_final - sitl_final.mean(axis=0)) - (sim_final - sim_final.mean(axis=0)))
-    drift = float(np.linalg.norm(sitl_final.mean(axis=0) - sim_final.mean(axis=0)))
+    metrics["sitl"] = sitl.metrics.to_json()
+    finals = {name: run.states[-1, :, :dim] for name, run in sims.items()}
+    finals["sitl"] = sitl.recording.states[-1, :, :dim]
+    pairs = {"sitl-sim": ("sitl", "sim"), "sitl-sim_sampled": ("sitl", "sim_sampled"),
+             "sim_sampled-sim": ("sim_sampled", "sim")}
+    differences = {key: _final_difference(finals[a], finals[b]) for key, (a, b) in pairs.items()}
     result = {"n": n, "duration": args.duration, "flavour": args.flavour,
               "rate_hz": config.agent.rate, "vehicle_params": list(config.sitl.vehicle_params),
-              "rms_final_position_m": rms, "rms_final_shape_m": shape,
-              "centroid_difference_m": drift,
-              "max_final_position_m": float(np.max(np.linalg.norm(sitl_final - sim_final,
-                                                                  axis=1))),
-              "sim": sim_metrics.to_json(), "sitl": sitl.metrics.to_json(),
-              "sitl_capacity": sitl.capacity}
+              "rms_final_position_m": differences["sitl-sim"]["rms_m"],
+              "differences": differences, "metrics": metrics, "sitl_capacity": sitl.capacity}
     table = Table(title=f"fidelity: sitl vs sim, N = {n}, {args.duration:g} s")
     table.add_column("metric")
-    table.add_column("sim", justify="right")
-    table.add_column("sitl", justify="right")
+    for name in metrics:
+        table.add_column(name, justify="right")
     for key in ("components", "min_separation", "spacing_ratio", "velocity_mismatch",
                 "convergence_time", "navigation_error"):
-        table.add_row(key, _fmt(result["sim"][key]), _fmt(result["sitl"][key]))
+        table.add_row(key, *(_fmt(m[key]) for m in metrics.values()))
     console.print(table)
-    console.print(f"RMS difference of final positions: {rms:.3f} m "
-                  f"(max {result['max_final_position_m']:.3f} m); of the shape (centroids "
-                  f"removed): {shape:.3f} m; centroids {drift:.3f} m apart")
+    diffs = Table(title="final horizontal positions")
+    for col in ("runs", "RMS", "max", "shape RMS (centroids removed)", "centroids apart"):
+        diffs.add_column(col, justify="right")
+    for key, d in differences.items():
+        diffs.add_row(key, *(f"{d[k]:.3f} m" for k in ("rms_m", "max_m", "shape_rms_m",
+                                                          "centroid_m")))
+    console.print(diffs)
     return result
+
+
+def _final_difference(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
+    """RMS, max, shape RMS (each run's centroid removed) and centroid distance, m."""
+    diff = a - b
+    return {"rms_m": _rms(diff), "max_m": float(np.max(np.linalg.norm(diff, axis=1))),
+            "shape_rms_m": _rms(diff - diff.mean(axis=0)),
+            "centroid_m": float(np.linalg.norm(diff.mean(axis=0)))}
 
 
 def capacity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
