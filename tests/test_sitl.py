@@ -129,7 +129,8 @@ def test_interrupted_run_tears_everything_down_and_keeps_the_flight(
         tmp_path: Path, initial_csv: Path, interrupt: str) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen(sitl_argv(out, initial_csv, 300.0, "ardupilot"), cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
     try:
         wait_for_start(proc)
         time.sleep(3.0)
@@ -144,8 +145,8 @@ def test_interrupted_run_tears_everything_down_and_keeps_the_flight(
         code = proc.wait(timeout=90.0)
         output = proc.stdout.read() if proc.stdout is not None else ""
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        if proc.poll() is None:  # the test failed: take the whole group down, not only sitl
+            os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert code == (130 if interrupt == "ctrl-c" else 1), output[-3000:]
     if interrupt != "ctrl-c":

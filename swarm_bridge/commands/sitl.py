@@ -44,7 +44,10 @@ def run(args: argparse.Namespace) -> int:
     overrides = {**run_overrides(args), "swarm.n": config.swarm.n,
                  "sitl.flavour": config.sitl.flavour, "sitl.workers": config.sitl.workers,
                  "agent.start": "command"}
-    signal.signal(signal.SIGTERM, _terminate)
+    # Explicit, also for SIGINT: a process started in the background by a shell inherits
+    # SIGINT ignored, and Python then never raises KeyboardInterrupt for it.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _terminate)
     run = SitlRun(config, args.config, overrides, sysids, initial, args.out,
                   seed=None if args.initial else config.swarm.seed,
                   live=not args.no_live and sys.stderr.isatty())
