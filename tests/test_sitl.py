@@ -81,9 +81,16 @@ def initial_csv(tmp_path: Path) -> Path:
 def test_mixed_swarm_aggregates_and_writes_every_output(tmp_path: Path,
                                                         initial_csv: Path) -> None:
     out = tmp_path / "run"
-    proc = subprocess.run(sitl_argv(out, initial_csv, 30.0, "mixed"), cwd=ROOT,
-                          capture_output=True, text=True, timeout=400)
-    assert proc.returncode == 0, proc.stderr[-4000:]
+    proc = subprocess.Popen(sitl_argv(out, initial_csv, 30.0, "mixed"), cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        _, stderr = proc.communicate(timeout=400)
+    finally:
+        if proc.poll() is None:  # timed out: take the whole group down, not only sitl
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 0, stderr[-4000:]
     assert processes_mentioning(str(out)) == []
 
     metrics = json.loads((out / "metrics.json").read_text())
