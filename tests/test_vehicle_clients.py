@@ -120,6 +120,8 @@ def test_mavproxy_guided_arm_takeoff_to_5m(ardupilot_fleet: Fleet, tmp_path: Pat
 
 
 async def _mavsdk_flight(port: int, fleet: Fleet) -> dict[str, float]:
+    """MAVSDK's own flow: discover, set takeoff altitude, arm, take off, offboard (NED)."""
+    # mavsdk >= 4: the native library and its asyncio wrapper (no mavsdk_server process)
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync
@@ -172,7 +174,6 @@ async def _mavsdk_flight(port: int, fleet: Fleet) -> dict[str, float]:
 
 
 def test_mavsdk_discovers_px4_arms_takes_off_and_flies_offboard_acceleration() -> None:
-    pytest.importorskip("mavsdk")
     with Fleet(FleetConfig(count=1, base_port=free_udp_ports(1), flavour="px4",
                            params={"MPC_TKO_SPEED": 3.0})) as fleet:
         v = fleet.vehicles[0]
