@@ -61,7 +61,8 @@ def register(kinds: argparse._SubParsersAction) -> None:
     parser.add_argument("--message", nargs="+", choices=("param", "timesync", "setpoint"),
                         default=["param", "setpoint"], help="inbound message(s) of the rate test")
     parser.add_argument("--rates", type=float, nargs="+",
-                        default=[500, 1000, 2000, 4000, 8000, 12000, 16000, 24000, 32000],
+                        default=[500, 1000, 2000, 4000, 8000, 16000, 24000, 32000, 48000,
+                                 64000],
                         help="offered msgs/s, in increasing order")
     parser.add_argument("--step", type=float, default=3.0, help="s per offered rate")
     parser.add_argument("--skip", nargs="*", choices=("fleet", "rate"), default=[],
