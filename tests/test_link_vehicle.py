@@ -79,7 +79,7 @@ def test_px4_offboard_without_setpoints_is_refused_then_accepted() -> None:
             with pytest.raises(CommandRejected, match=r"MAV_CMD_DO_SET_MODE refused by "
                                                       r"vehicle 9: MAV_RESULT_"):
                 link.wait(link.set_mode("OFFBOARD"))
-            end = time.monotonic() + 1.5  # PX4: setpoints > 2 Hz for > 1 s first
+            end = time.monotonic() + 1.5  # the agent's prestream (PX4 itself needs a live signal)
             while time.monotonic() < end:
                 link.send_accel_ned([0.0, 0.0, 0.0])
                 link.poll()

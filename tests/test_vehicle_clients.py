@@ -153,9 +153,9 @@ async def _mavsdk_flight(port: int, fleet: Fleet) -> dict[str, float]:
 
         await until(high, "climb to 4 m", 30)
         out["alt"] = (await telemetry.position()).relative_altitude_m
+        await asyncio.sleep(1.5)  # the takeoff ends and holds 4 m (zero acceleration keeps vz)
+        # MAVSDK's own sequence: one setpoint, then start (PX4 needs a live signal only)
         await offboard.set_acceleration_ned(AccelerationNed(0.0, 0.0, 0.0))
-        # MAVSDK now streams the setpoint at 20 Hz; the simulator wants > 1 s of it first
-        await asyncio.sleep(1.5)
         await offboard.start()
         await offboard.set_acceleration_ned(AccelerationNed(1.5, 0.0, 0.0))
 

@@ -100,13 +100,15 @@ def test_heartbeat_and_default_streams(px4: tuple[Client, Vehicle]) -> None:
         assert counts.get(name, 0) >= 1, (name, counts)
 
 
-def test_offboard_needs_a_setpoint_stream_first(px4: tuple[Client, Vehicle]) -> None:
+def test_offboard_needs_a_live_setpoint_signal(px4: tuple[Client, Vehicle]) -> None:
     c, _v = px4
     assert c.set_mode_px4(6) == REJECTED
     c.wait("STATUSTEXT", 3, lambda m: "Offboard" in m.text)
-    stream(c, 0.5)
-    assert c.set_mode_px4(6) == REJECTED  # not for long enough
-    stream(c, 0.8)
+    c.accel_setpoint(0.0, 0.0, 0.0)  # one setpoint is a signal for COM_OF_LOSS_T (1 s)
+    c.wait("HEARTBEAT", 3)
+    time.sleep(1.5)  # ...and then it is lost
+    assert c.set_mode_px4(6) == REJECTED
+    c.accel_setpoint(0.0, 0.0, 0.0)
     assert c.set_mode_px4(6) == ACCEPTED
     assert c.wait("HEARTBEAT", 3).custom_mode == OFFBOARD
 

@@ -261,7 +261,6 @@ class Vehicle:
         self.yaw_target = 0.0
         self.cmd_acc = (0.0, 0.0, GRAVITY)
         # PX4 offboard signal
-        self.sp_stream_start = -1.0
         self.sp_last = -1.0e9
         # GCS failsafe
         self.gcs_last_hb = -1.0
@@ -1019,9 +1018,10 @@ class Vehicle:
             self.target = _Target("takeoff", stamp=self.now)
 
     def _offboard_signal_ok(self) -> bool:
-        """PX4: a setpoint stream faster than 2 Hz that has lasted at least 1 s."""
-        return (self.now - self.sp_last <= 0.5 and self.sp_stream_start >= 0
-                and self.now - self.sp_stream_start >= 1.0)
+        """PX4: the offboard signal is present while the last setpoint is no older than
+        COM_OF_LOSS_T (commander's offboardCheck); one setpoint is enough to switch, as
+        MAVSDK's ``offboard.start()`` after a single ``set_*`` relies on."""
+        return self.now - self.sp_last <= self.params["COM_OF_LOSS_T"]
 
     # ------------------------------------------------------------------ setpoints
     def _refuse_setpoint(self, text: str) -> None:
@@ -1126,8 +1126,6 @@ class Vehicle:
                 "accel" if use_acc and not use_pos else "pos" if use_pos else "yaw")
         # PX4: every valid setpoint is offboard signal, whatever the mode
         if self.px4:
-            if self.now - self.sp_last > 0.5:
-                self.sp_stream_start = self.now
             self.sp_last = self.now
             if self.mode != fm.PX4_OFFBOARD:
                 self._store_target(kind, p, vel, acc, use_vel, use_acc, tm, frame, yaw,
