@@ -64,7 +64,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -141,7 +141,9 @@ class SafetyFilter:
     circle : ENU geofence circle ``(east, north, radius)``, m, or None.
     sides : polygon sides of the acceleration bound; ``brake_ratio`` the share of its
         inscribed radius that the barriers assume for braking.
+    margin : extra distance the pairwise barriers keep beyond Ds, m.
     solver : ``"clarabel"`` (direct, batched) or any :mod:`qpsolvers` solver name.
+    stats : the counters (:class:`FilterStats`), shared by every caller of this filter.
     """
 
     dim: int
@@ -428,9 +430,3 @@ def barrier_values(positions: np.ndarray, velocities: np.ndarray, distance: floa
     h[rho < distance] = -np.inf
     np.fill_diagonal(h, np.inf)
     return h
-
-
-def stats_of(law: Any) -> dict[str, float] | None:
-    """The filter counters of a :class:`~swarm_bridge.flock.law.FlockLaw`, None without one."""
-    safety = getattr(law, "safety", None)
-    return None if safety is None else safety.stats.as_dict()
