@@ -508,6 +508,10 @@ class SpacedConfig:
     approach_speed: float = field(
         default=6.0, metadata=_unit("m/s", "speed toward uncovered agents and the destination")
     )
+    embedded_approach_speed: float = field(
+        default=1.5,
+        metadata=_unit("m/s", "the same for an agent that has shell neighbours (sub-flocks)"),
+    )
     approach_ramp: float = field(
         default=1.0, metadata=_unit("d", "distance beyond the shell over which it ramps up")
     )
@@ -530,8 +534,8 @@ class SpacedConfig:
         if not 1.0 <= self.shell_full < self.shell <= 1.7:
             raise ConfigError(source, "spaced.shell", "1 <= shell_full < shell <= 1.7 (x d)",
                               [self.shell_full, self.shell])
-        for key in ("approach_speed", "approach_ramp", "goal_ramp", "shift_limit",
-                    "coordination"):
+        for key in ("approach_speed", "embedded_approach_speed", "approach_ramp", "goal_ramp",
+                    "shift_limit", "coordination"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(source, f"spaced.{key}", "a finite value > 0", value)

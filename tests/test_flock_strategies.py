@@ -181,6 +181,7 @@ def test_olfati_saber_algorithm_2_only_with_a_destination() -> None:
 
 @pytest.mark.parametrize(("key", "value"), [
     ("spaced.shell_full", 1.4), ("spaced.shell", 1.8), ("spaced.approach_speed", 0.0),
+    ("spaced.embedded_approach_speed", -1.0),
     ("spaced.approach_ramp", -1.0), ("spaced.anchor", 0.0), ("spaced.goal_ramp", "inf"),
     ("spaced.coordination", 0.0), ("spaced.shift_limit", -0.1), ("spaced.pull", 1.0),
     ("olfati_saber.a", 6.0), ("olfati_saber.h", 1.0), ("olfati_saber.r_ratio", 1.0),

@@ -28,7 +28,8 @@ at spacing d moving together, not a compressed blob:
    fading out at 2 d), at least d/2 nearer to i than j, is also nearer to j than i is
    (``cos angle(n_ik, n_ij) > |p_k - p_i| / (2 |p_j - p_i|)``, with a smooth margin), so
    that j is reached through k. Coverage above one half silences j completely, and an
-   agent that has shell neighbours is drawn only toward agents beyond 0.7 c. In a
+   agent that has shell neighbours is drawn only toward agents beyond 0.7 c, and only
+   at ``embedded_approach_speed`` (1.5 m/s: merging sub-flocks, not rushing). In a
    connected flock every other agent is covered, so the approach term is exactly zero
    at the equilibrium and nothing compresses the flock; an isolated agent, or the front
    of a sub-flock facing another, is drawn in at a bounded speed and lands on the
@@ -151,7 +152,8 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         np.maximum(approach_weight.sum(axis=1), 1.0)[:, None])
     pull = _clip_norm(pull, 1.0)
     drawn = np.sqrt(np.einsum("mf,mf->m", pull, pull))
-    approach = cfg.approach_speed * pull
+    approach = (cfg.approach_speed * (1.0 - embedded)
+                + cfg.embedded_approach_speed * embedded) * pull
 
     if law.goal is None:
         anchor = np.zeros((m_count, f))
