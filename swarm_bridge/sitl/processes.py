@@ -107,6 +107,20 @@ class Child:
         return self.proc.returncode
 
 
+def stop_all(children: Sequence[Child], grace: float) -> None:
+    """SIGTERM every child at once, SIGKILL those still running ``grace`` s later; reap all.
+
+    Children that take their time to stop (agents leaving their vehicles in a safe mode)
+    then stop in parallel instead of one after the other.
+    """
+    for child in children:
+        if child.running():
+            _signal_group(child.proc.pid, signal.SIGTERM)
+    deadline = time.monotonic() + grace
+    for child in children:
+        child.stop(grace=max(deadline - time.monotonic(), 0.0))
+
+
 def _signal_group(pid: int, sig: signal.Signals) -> None:
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(pid, sig)

@@ -38,7 +38,7 @@ from swarm_bridge.share.codec import StatusFlags
 from swarm_bridge.share.session import open_session
 from swarm_bridge.sitl.live import WorkerTelemetry, status_table
 from swarm_bridge.sitl.ports import free_tcp_port, free_udp_block
-from swarm_bridge.sitl.processes import Child, ChildFailedError, cpu_seconds
+from swarm_bridge.sitl.processes import Child, ChildFailedError, cpu_seconds, stop_all
 from swarm_bridge.sitl.recorder import Recorder, Recording, all_flagged
 
 READY_TIMEOUT = 60.0
@@ -284,12 +284,10 @@ class SitlRun:
     def _teardown(self) -> None:
         workers = [c for c in self.children if c.name.startswith("worker")]
         others = [c for c in self.children if c not in workers]
-        for child in workers:  # agents first: they leave their vehicles in a safe mode
-            child.stop(grace=15.0)
+        stop_all(workers, grace=15.0)  # agents first: they leave their vehicles in a safe mode
         if workers and any(c.running() for c in others):
             time.sleep(SETTLE)  # let the vehicles report (and log) the mode they were left in
-        for child in others:
-            child.stop(grace=5.0)
+        stop_all(others, grace=5.0)
 
     # ----------------------------------------------------------------------- outputs
     def _results(self, recording: Recording, cpu: dict[str, float]) -> SitlResult:
