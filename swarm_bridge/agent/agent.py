@@ -661,7 +661,9 @@ class Agent:
         else:
             if self._hold_law is None:
                 self._latch_hold(position)
-            command = hold_command(self._hold_law, own)  # type: ignore[arg-type]
+            others = self._neighbour_states(now) if self.law.safety is not None else None
+            command = hold_command(self._hold_law, own,  # type: ignore[arg-type]
+                                   np.empty((0, own.shape[0])) if others is None else others)
         accel = full_accel(self.dim, command, float(position[2]), float(self.velocity[2]),
                            self.altitude, self.acfg.alt_kp, self.acfg.alt_kd,
                            self.acfg.alt_max_accel)

@@ -6,7 +6,8 @@ Every horizontal (or 3-D) command comes from the flocking core
 - flocking: ``agent_command(law, own, neighbours)``;
 - holding (waiting for ``start``, ``hold``, the climb): the same call with no neighbours
   and the navigation destination moved to the hold point, i.e. the law's brake plus its
-  navigation term towards the point, limited to ``max_accel`` like every command.
+  navigation term towards the point, limited to ``max_accel`` like every command, and
+  with a safety filter filtered against the neighbours.
 
 For planar flocks (f = 2) the vertical acceleration comes from a PD altitude hold.
 Frames: swarm ENU (m, m/s, m/s^2).
@@ -41,9 +42,15 @@ def horizontal_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray) -
     return np.asarray(agent_command(law, own, neighbours), dtype=float)
 
 
-def hold_command(hold_law: FlockLaw, own: np.ndarray) -> np.ndarray:
-    """Brake and return to ``hold_law``'s destination: the core with no neighbours (f,)."""
-    return horizontal_command(hold_law, own, np.empty((0, own.shape[0])))
+def hold_command(hold_law: FlockLaw, own: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """Brake and return to ``hold_law``'s destination (f,): the core with no neighbours,
+    then, with a safety filter, filtered against ``neighbours`` (q, 2f) so that a
+    holding or climbing vehicle still keeps clear of the others."""
+    command = horizontal_command(hold_law, own, np.empty((0, own.shape[0])))
+    if hold_law.safety is None or len(neighbours) == 0:
+        return command
+    valid = np.ones((1, len(neighbours)), dtype=bool)
+    return hold_law.safety(own[None, :], neighbours[None, :, :], valid, command[None, :])[0]
 
 
 def full_accel(dim: int, command: np.ndarray, z: float, vz: float, z_target: float,
