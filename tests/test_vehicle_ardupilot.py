@@ -11,8 +11,8 @@ from collections.abc import Iterator
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from vehicle_sim import Fleet, FleetConfig, Vehicle
-from vehicle_sim.testing import Client, free_udp_ports
+from vehicle_sim import Vehicle
+from vehicle_sim.testing import Client, VehiclePool, running_fleet
 
 pytestmark = pytest.mark.protocol
 
@@ -23,29 +23,16 @@ FAILED = mavlink.MAV_RESULT_FAILED
 
 
 @pytest.fixture(scope="module")
-def fleet() -> Iterator[Fleet]:
-    base = free_udp_ports(N)
-    f = Fleet(FleetConfig(count=N, base_port=base, flavour="ardupilot"))
-    f.start()
-    f.next_index = 0  # type: ignore[attr-defined]
-    try:
-        yield f
-    finally:
-        f.stop()
+def pool() -> Iterator[VehiclePool]:
+    with running_fleet(N, "ardupilot") as fleet:
+        yield VehiclePool(fleet)
 
 
 @pytest.fixture
-def ap(fleet: Fleet) -> Iterator[tuple[Client, Vehicle]]:
+def ap(pool: VehiclePool) -> Iterator[tuple[Client, Vehicle]]:
     """A fresh vehicle of the module's fleet and a client connected to it."""
-    k = fleet.next_index  # type: ignore[attr-defined]
-    fleet.next_index = k + 1  # type: ignore[attr-defined]
-    assert k < N, "raise N: more tests than vehicles"
-    client = Client(fleet.port(k), target_system=fleet.vehicles[k].sysid)
-    try:
-        assert client.set_interval(33, 20) == ACCEPTED
-        yield client, fleet.vehicles[k]
-    finally:
-        client.close()
+    with pool.client() as rig:
+        yield rig
 
 
 def fly(c: Client, alt: float = 3.0) -> None:

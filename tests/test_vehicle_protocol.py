@@ -15,9 +15,9 @@ import pytest
 from pymavlink.dialects.v10 import ardupilotmega as mavlink1
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from vehicle_sim import Fleet, FleetConfig, Vehicle
+from vehicle_sim import Vehicle
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS
-from vehicle_sim.testing import Client, free_udp_ports
+from vehicle_sim.testing import Client, VehiclePool, running_fleet
 
 pytestmark = pytest.mark.protocol
 
@@ -43,29 +43,15 @@ class Rig:
 
 
 @pytest.fixture(scope="module", params=["ardupilot", "px4"])
-def fleet(request: pytest.FixtureRequest) -> Iterator[Fleet]:
-    base = free_udp_ports(N)
-    sysid_base = 40 if request.param == "ardupilot" else 60
-    f = Fleet(FleetConfig(count=N, base_port=base, flavour=request.param, sysid_base=sysid_base))
-    f.start()
-    f.next_index = 0  # type: ignore[attr-defined]
-    try:
-        yield f
-    finally:
-        f.stop()
+def pool(request: pytest.FixtureRequest) -> Iterator[VehiclePool]:
+    with running_fleet(N, request.param, 40 if request.param == "ardupilot" else 60) as fleet:
+        yield VehiclePool(fleet)
 
 
 @pytest.fixture
-def rig(fleet: Fleet) -> Iterator[Rig]:
-    k = fleet.next_index  # type: ignore[attr-defined]
-    fleet.next_index = k + 1  # type: ignore[attr-defined]
-    assert k < N, "raise N: more tests than vehicles"
-    v = fleet.vehicles[k]
-    client = Client(fleet.port(k), target_system=v.sysid)
-    try:
-        yield Rig(client, v, fleet.config.flavour)
-    finally:
-        client.close()
+def rig(pool: VehiclePool) -> Iterator[Rig]:
+    with pool.client(position_hz=None) as (client, vehicle):
+        yield Rig(client, vehicle, pool.fleet.config.flavour)
 
 
 def counts(c: Client, seconds: float) -> Counter[str]:

@@ -2,7 +2,8 @@
 
 :func:`free_udp_ports` finds a block of consecutive free UDP ports; :class:`Client` is a
 thin raw-pymavlink GCS (``udpout:`` connection, source system 255 by default) with
-waits that fail loudly.
+waits that fail loudly; :func:`running_fleet` and :class:`VehiclePool` give each test of
+a module a fresh vehicle of one shared fleet.
 """
 
 from __future__ import annotations
@@ -14,11 +15,14 @@ import socket
 import struct
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from vehicle_sim.fleet import Fleet, FleetConfig
+from vehicle_sim.vehicle import Vehicle
 
 _REPLIES = frozenset({"COMMAND_ACK", "STATUSTEXT", "PARAM_VALUE", "MISSION_COUNT", "MISSION_ACK",
                       "AUTOPILOT_VERSION", "TIMESYNC", "MESSAGE_INTERVAL", "HOME_POSITION"})
@@ -200,3 +204,43 @@ class Client:
         msg = self.wait("GLOBAL_POSITION_INT", timeout,
                         lambda m: math.isclose(m.relative_alt / 1000.0, alt, abs_tol=tol))
         return msg.relative_alt / 1000.0
+
+
+@contextlib.contextmanager
+def running_fleet(count: int, flavour: str, sysid_base: int = 1) -> Iterator[Fleet]:
+    """``count`` vehicles on free ports, running in a background thread, stopped on exit."""
+    fleet = Fleet(FleetConfig(count=count, base_port=free_udp_ports(count), flavour=flavour,
+                              sysid_base=sysid_base))
+    fleet.start()
+    try:
+        yield fleet
+    finally:
+        fleet.stop()
+
+
+class VehiclePool:
+    """Hands out the vehicles of a running fleet, a fresh one to each caller."""
+
+    def __init__(self, fleet: Fleet) -> None:
+        self.fleet = fleet
+        self._next = 0
+
+    @contextlib.contextmanager
+    def client(self, position_hz: float | None = 20.0) -> Iterator[tuple[Client, Vehicle]]:
+        """The next unused vehicle and a client connected to it, with GLOBAL_POSITION_INT at
+        ``position_hz`` (``None``: the flavour's default streams); closed on exit."""
+        k = self._next
+        self._next += 1
+        if k >= len(self.fleet.vehicles):
+            raise RuntimeError(f"only {len(self.fleet.vehicles)} vehicles in the pool")
+        vehicle = self.fleet.vehicles[k]
+        client = Client(self.fleet.port(k), target_system=vehicle.sysid)
+        try:
+            if position_hz is not None:
+                result = client.set_interval(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                             position_hz)
+                if result != mavlink.MAV_RESULT_ACCEPTED:
+                    raise RuntimeError(f"vehicle {vehicle.sysid} refused the stream: {result}")
+            yield client, vehicle
+        finally:
+            client.close()
