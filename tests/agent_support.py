@@ -4,41 +4,15 @@ loopback Zenoh sessions, a stepping loop."""
 from __future__ import annotations
 
 import contextlib
-import random
-import socket
 import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from swarm_bridge.config import Config, ZenohConfig, load_config
-from vehicle_sim.fleet import DEFAULT_HOME, Fleet, FleetConfig
+from vehicle_sim.fleet import DEFAULT_HOME, Fleet
+from vehicle_sim.testing import free_tcp_port, running_fleet
 
 ORIGIN = [DEFAULT_HOME.lat, DEFAULT_HOME.lon, DEFAULT_HOME.alt]
-
-
-def free_udp_base(count: int) -> int:
-    """A base port P such that UDP P..P+count-1 on 127.0.0.1 were free a moment ago."""
-    for _ in range(200):
-        base = random.randint(20000, 60000 - count)
-        socks: list[socket.socket] = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port range")
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 @contextlib.contextmanager
@@ -46,14 +20,8 @@ def fleet(flavour: str = "ardupilot", count: int = 1, sysid_base: int = 1,
           positions: dict[int, tuple[float, float, float]] | None = None,
           **kw: Any) -> Iterator[Fleet]:
     """Simulated vehicles in this process (vehicle_sim's Fleet), stopped on exit."""
-    base = free_udp_base(count)
-    sim = Fleet(FleetConfig(count=count, base_port=base, sysid_base=sysid_base,
-                            flavour=flavour, positions=positions or {}, **kw))
-    sim.start()
-    try:
+    with running_fleet(count, flavour, sysid_base, positions=positions or {}, **kw) as sim:
         yield sim
-    finally:
-        sim.stop()
 
 
 def agent_config(**overrides: Any) -> Config:

@@ -9,11 +9,11 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
-from agent_support import free_udp_base
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_bridge.link import CommandTimeout, MavlinkLink, modes
+from vehicle_sim.testing import free_udp_ports
 
 pytestmark = pytest.mark.protocol
 
@@ -23,7 +23,7 @@ class ScriptedPeer:
 
     def __init__(self, answer: Callable[[Any], list[tuple[int, int]]], sysid: int = 1,
                  autopilot: int = 3) -> None:
-        self.port = free_udp_base(1)
+        self.port = free_udp_ports(1)
         self.answer = answer
         self.seen: list[Any] = []
         self.sysid = sysid

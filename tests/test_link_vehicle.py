@@ -6,10 +6,11 @@ import socket
 import time
 
 import pytest
-from agent_support import fleet, free_udp_base, wait_until
+from agent_support import fleet, wait_until
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_bridge.link import CommandRejected, ConnectError, MavlinkLink
+from vehicle_sim.testing import free_udp_ports
 
 pytestmark = pytest.mark.protocol
 
@@ -98,7 +99,7 @@ def test_px4_offboard_without_setpoints_is_refused_then_accepted() -> None:
 
 
 def test_udpin_hears_a_vehicle_streaming_to_it() -> None:
-    port = free_udp_base(1)
+    port = free_udp_ports(1)
     with fleet("ardupilot", sysid_base=2, outs=[("127.0.0.1", port)]):
         link = MavlinkLink(f"udpin:127.0.0.1:{port}", command_timeout=0.5)
         try:

@@ -207,10 +207,12 @@ class Client:
 
 
 @contextlib.contextmanager
-def running_fleet(count: int, flavour: str, sysid_base: int = 1) -> Iterator[Fleet]:
-    """``count`` vehicles on free ports, running in a background thread, stopped on exit."""
+def running_fleet(count: int, flavour: str, sysid_base: int = 1,
+                  **config: Any) -> Iterator[Fleet]:
+    """``count`` vehicles on free ports, running in a background thread, stopped on exit;
+    ``config`` holds further :class:`FleetConfig` fields."""
     fleet = Fleet(FleetConfig(count=count, base_port=free_udp_ports(count), flavour=flavour,
-                              sysid_base=sysid_base))
+                              sysid_base=sysid_base, **config))
     fleet.start()
     try:
         yield fleet
