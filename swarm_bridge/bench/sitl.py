@@ -133,12 +133,12 @@ def capacity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
         rows.append({**result.capacity, "metrics": result.metrics.to_json()})
         console.print(f"N = {n}: on time {_pct(result.capacity['on_time_fraction'])}")
     table = Table(title=f"sitl capacity ({args.flavour}, {args.duration:g} s per run)")
-    for col in ("N", "on time", "late / ticks", "nbr age p50", "nbr age p99",
+    for col in ("N", "on time", "late + missed / ticks", "nbr age p50", "nbr age p99",
                 "agent CPU/veh", "vehicle CPU/veh", "components"):
         table.add_column(col, justify="right")
     for row in rows:
         table.add_row(str(row["n"]), _pct(row["on_time_fraction"]),
-                      f"{row['late_ticks']} / {row['ticks']}",
+                      f"{row['late_ticks']} + {row['missed_ticks']} / {row['ticks']}",
                       _ms(row["neighbour_age_p50_s"]), _ms(row["neighbour_age_p99_s"]),
                       _pct(row["agent_cpu_per_vehicle"]), _pct(row["vehicle_cpu_per_vehicle"]),
                       str(row["metrics"]["components"]))

@@ -63,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
     age50, age99 = cap["neighbour_age_p50_s"], cap["neighbour_age_p99_s"]
     console.print(
         f"control ticks on time: {'n/a' if on_time is None else f'{100 * on_time:.1f} %'}"
-        f" ({cap['late_ticks']} late of {cap['ticks']}); neighbour age p50/p99: "
+        f" ({cap['late_ticks']} late, {cap['missed_ticks']} missed, of {cap['ticks']});"
+        f" neighbour age p50/p99: "
         f"{'n/a' if age50 is None else f'{1000 * age50:.0f}/{1000 * age99:.0f} ms'}; "
         f"CPU per vehicle: agents {100 * cap['agent_cpu_per_vehicle']:.1f} %, "
         f"vehicles {100 * cap['vehicle_cpu_per_vehicle']:.1f} % of a core")

@@ -329,6 +329,7 @@ class SitlRun:
             ages.extend(data["neighbour_ages"])
         ticks = sum(a["ticks"] for a in agents)
         late = sum(a["late_ticks"] for a in agents)
+        missed = sum(a.get("missed_ticks", 0) for a in agents)
         n = len(self.sysids)
         worker_cpu = sum(v for k, v in cpu.items() if k.startswith("worker"))
         vehicle_cpu = sum(v for k, v in cpu.items() if k.startswith("vehicle-sim"))
@@ -339,7 +340,9 @@ class SitlRun:
             "agents_reporting": len(agents),
             "ticks": ticks,
             "late_ticks": late,
-            "on_time_fraction": None if ticks == 0 else 1.0 - late / ticks,
+            "missed_ticks": missed,
+            # a deadline the loop skipped altogether counts as a late tick
+            "on_time_fraction": None if ticks == 0 else 1.0 - (late + missed) / (ticks + missed),
             "tick_lateness_p50_s": late_p50,
             "tick_lateness_p99_s": late_p99,
             "neighbour_age_p50_s": age_p50,
