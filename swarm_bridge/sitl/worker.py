@@ -96,9 +96,11 @@ def main(argv: list[str] | None = None) -> int:
         run_agents(agents, stop)
     finally:
         stop.set()
+        # the flight's statistics first: leaving the vehicles safe may outlast the grace
+        # period after which sitl kills this process
+        Path(spec["stats"]).write_text(json.dumps(final_statistics(index, agents)))
         for agent in agents:
             agent.shutdown()
-        Path(spec["stats"]).write_text(json.dumps(final_statistics(index, agents)))
         telemetry.join(timeout=2.0)
         publisher.undeclare()
         bus.close()
