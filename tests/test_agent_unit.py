@@ -243,3 +243,16 @@ def test_holding_vehicle_keeps_clear_of_an_approaching_neighbour() -> None:
     assert np.all(np.isfinite(dodge)) and dodge[0] < -0.5  # backs away west
     unfiltered = law_with_goal(FlockLaw.from_config(load_config(None)), np.zeros(2))
     assert np.allclose(hold_command(unfiltered, own, incoming), 0.0)
+
+
+def test_another_agent_with_our_sysid_is_reported(flying: Any) -> None:
+    agent, bus, _ = flying
+    agent.step()
+    bus.records[5] = Received(bus.published[-1], time.time())  # our own state, echoed
+    agent._next_tick = None
+    agent.step()
+    assert agent.stats.impostor_states == 0
+    bus.records[5] = neighbour(5, (30.0, 0.0, 10.0))  # someone else flies as sysid 5
+    agent._next_tick = None
+    agent.step()
+    assert agent.stats.impostor_states == 1

@@ -115,6 +115,8 @@ class AgentStats:
     neighbours_dropped: int = 0
     published: int = 0
     stale_own: int = 0
+    impostor_states: int = 0
+    """States on this agent's own key that it did not publish (a duplicate sysid)."""
     commands: int = 0
     errors: int = 0
 
@@ -135,7 +137,8 @@ class AgentStats:
             "age_p99": self.percentile("neighbour_ages", 99),
             "setpoints_sent": self.setpoints_sent, "setpoints_skipped": self.setpoints_skipped,
             "neighbours_dropped": self.neighbours_dropped, "published": self.published,
-            "stale_own": self.stale_own, "commands": self.commands, "errors": self.errors,
+            "stale_own": self.stale_own, "impostor_states": self.impostor_states,
+            "commands": self.commands, "errors": self.errors,
         }
 
 
@@ -190,6 +193,7 @@ class Agent:
         self.sysid: int | None = None
         self._cursor = bus.command_cursor()
         self._seq = 0
+        self._published: deque[tuple[int, float]] = deque(maxlen=64)  # (seq, time) sent
         self._next_tick: float | None = None
         self._phase_offset = (next(_instances) * _GOLDEN) % 1.0 * self.period
         self._started = time.time()
@@ -720,12 +724,24 @@ class Agent:
             velocity=tuple(float(v) for v in self.velocity),  # type: ignore[arg-type]
             flags=self._flags(), flavour=flavour, mode=mode)
         self._seq = (self._seq + 1) & 0xFFFFFFFF
+        self._check_impostor()
         try:
             self.member.publish(record)
             self.stats.published += 1
+            self._published.append((record.seq, record.time))
         except (ValueError, RuntimeError) as exc:
             self.stats.errors += 1
             self._warn("publish", "state not published: %s", exc)
+
+    def _check_impostor(self) -> None:
+        """Warn when a state on our own key was not ours: two agents share a sysid."""
+        got = self.bus.latest().get(self.sysid) if self.sysid is not None else None
+        if got is None or (got.record.seq, got.record.time) in self._published:
+            return
+        self.stats.impostor_states += 1
+        self._warn("impostor", "another agent publishes as sysid %d (at %s): give every "
+                   "vehicle its own SYSID_THISMAV / MAV_SYS_ID", self.sysid,
+                   np.round(got.record.position, 1))
 
     # ---------------------------------------------------------------- exit
     def _begin_exit(self, why: str) -> None:
