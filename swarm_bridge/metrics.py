@@ -9,12 +9,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.sparse import csr_array
 from scipy.sparse.csgraph import connected_components
 
 from swarm_bridge.flock.geometry import pairwise_distances
+
+if TYPE_CHECKING:
+    from swarm_bridge.config import Config
 
 VELOCITY_TOLERANCE = 0.1
 """m/s: velocity mismatch below which a flock counts as matched (convergence time)."""
@@ -142,3 +146,14 @@ def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float
         convergence_time=convergence_time(times, states, dim, c),
         navigation_error=nav,
     )
+
+
+def config_metrics(config: Config, times: np.ndarray, states: np.ndarray,
+                   seed: int | None) -> Metrics:
+    """:func:`compute_metrics` with the flock dimension, d, c, destination and strategy of
+    ``config``; ``states`` (T, N, 2f) in the swarm ENU frame."""
+    flock = config.flock
+    return compute_metrics(times, states, dim=config.swarm.dim, d=flock.d, c=flock.c,
+                           destination=None if flock.destination is None
+                           else np.asarray(flock.destination, dtype=float),
+                           strategy=flock.strategy, seed=seed)

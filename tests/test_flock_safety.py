@@ -13,9 +13,29 @@ from hypothesis import strategies as st
 from swarm_bridge.config import load_config
 from swarm_bridge.errors import ConfigError
 from swarm_bridge.flock.law import FlockLaw, agent_command, swarm_command
-from swarm_bridge.flock.safety import SafetyFilter, barrier_values, stacked_qp
+from swarm_bridge.flock.safety import SafetyFilter, stacked_qp
 from swarm_bridge.numsim import hold_step, simulate
 from swarm_bridge.scenario import draw_initial
+
+
+def barrier_values(positions: np.ndarray, velocities: np.ndarray, distance: float,
+                   alpha: float) -> np.ndarray:
+    """Pairwise ``h_ij`` (N, N), m/s, of a swarm (diagonal ``inf``); >= 0 on the safe set.
+
+    An oracle written apart from :meth:`SafetyFilter.constraints` (no margin); ``alpha``
+    is each agent's braking acceleration (m/s^2), ``distance`` Ds (m).
+    """
+    dp = positions[:, None, :] - positions[None, :, :]
+    dv = velocities[:, None, :] - velocities[None, :, :]
+    rho = np.sqrt(np.einsum("ijf,ijf->ij", dp, dp))
+    np.fill_diagonal(rho, np.inf)
+    pv = np.einsum("ijf,ijf->ij", dp, dv) / rho
+    with np.errstate(invalid="ignore"):
+        h = np.sqrt(4.0 * alpha * np.maximum(rho - distance, 0.0)) + pv
+    h[rho < distance] = -np.inf
+    np.fill_diagonal(h, np.inf)
+    return h
+
 
 DS = 6.0
 TICK = 0.05  # s: the agent's 20 Hz control tick, command held in between

@@ -37,13 +37,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from rich.console import Console
 from rich.table import Table
 
+from swarm_bridge.sitl.processes import cpu_seconds
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS
 from vehicle_sim.testing import free_udp_ports
 from vehicle_sim.vehicle import AP_STREAM_GROUPS, PX4_DEFAULT_RATES
 
 GCS_SYSID, GCS_COMPID = 255, 190
 AP_REQUEST_HZ = 4  # MAVProxy's default --streamrate
-_CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
 def register(kinds: argparse._SubParsersAction) -> None:
@@ -90,8 +90,10 @@ class SimProcess:
 
     def cpu_seconds(self) -> float:
         """User + system CPU time of the process so far, s."""
-        fields = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / _CLK_TCK
+        used = cpu_seconds(self.proc.pid)
+        if used is None:
+            raise RuntimeError(f"vehicle-sim (pid {self.proc.pid}) is gone")
+        return used
 
     def close(self) -> dict[str, Any]:
         """SIGTERM, wait, and return the summary vehicle-sim wrote (empty if none)."""
@@ -113,6 +115,12 @@ class SimProcess:
 
 def _encoder() -> mavlink.MAVLink:
     return mavlink.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+
+
+def _gcs_heartbeat(enc: mavlink.MAVLink) -> bytes:
+    """A packed ground-station HEARTBEAT (keeps the client's peer slot alive)."""
+    return enc.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+                                0, 0, 0).pack(enc)
 
 
 def expected_rate(flavour: str) -> float:
@@ -139,8 +147,7 @@ def bench_fleet(count: int, flavour: str, duration: float, warmup: float,
             s.setblocking(False)
             sel.register(s, selectors.EVENT_READ)
             socks.append(s)
-        heartbeat = enc.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
-                                         0, 0, 0).pack(enc)
+        heartbeat = _gcs_heartbeat(enc)
         streams = [enc.request_data_stream_encode(1 + k, 1, mavlink.MAV_DATA_STREAM_ALL,
                                                   AP_REQUEST_HZ, 1).pack(enc)
                    for k in range(count)]
@@ -235,9 +242,7 @@ def bench_rate(kind: str, rates: list[float], step: float, flavour: str,
             s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
             s.connect(("127.0.0.1", sim.base))
             s.setblocking(False)
-            enc = _encoder()
-            s.send(enc.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
-                                        0, 0, 0).pack(enc))
+            s.send(_gcs_heartbeat(_encoder()))
             time.sleep(0.3)
             replies = 0
             sent = 0

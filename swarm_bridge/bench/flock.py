@@ -38,7 +38,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from swarm_bridge.config import load_config
 from swarm_bridge.flock.law import FlockLaw
 from swarm_bridge.flock.strategies import strategy_names
-from swarm_bridge.metrics import compute_metrics
+from swarm_bridge.metrics import config_metrics
 from swarm_bridge.numsim import simulate
 from swarm_bridge.scenario import draw_initial
 
@@ -106,9 +106,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     result = simulate(config, sysids, initial, law=law, sampled=True)
     wall = time.perf_counter() - started
     flock = config.flock
-    metrics = compute_metrics(result.times, result.states, dim=config.swarm.dim, d=flock.d,
-                              c=flock.c, destination=flock.destination,
-                              strategy=flock.strategy, seed=task["seed"])
+    metrics = config_metrics(config, result.times, result.states, task["seed"])
     row: dict[str, Any] = {"scenario": task["scenario"], "filter": task["filter"],
                            **metrics.to_json(),
                            "safety_distance": config.safety.safety_distance(flock),

@@ -25,7 +25,7 @@ from rich.console import Console
 from rich.table import Table
 
 from swarm_bridge.config import Config, load_config
-from swarm_bridge.metrics import compute_metrics
+from swarm_bridge.metrics import config_metrics
 from swarm_bridge.numsim import simulate
 from swarm_bridge.scenario import draw_initial, write_initial_csv
 from swarm_bridge.sitl.run import SitlRun
@@ -77,12 +77,10 @@ def fidelity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
     out = args.out / f"fidelity-n{n}"
     out.mkdir(parents=True, exist_ok=True)
     write_initial_csv(out / "initial.csv", sysids, initial, config.swarm.dim)
-    dim, flock = config.swarm.dim, config.flock
+    dim = config.swarm.dim
     sims = {"sim": simulate(config, sysids, initial, sampled=False),
             "sim_sampled": simulate(config, sysids, initial, sampled=True)}
-    metrics = {name: compute_metrics(run.times, run.states, dim=dim, d=flock.d, c=flock.c,
-                                     destination=flock.destination, strategy=flock.strategy,
-                                     seed=args.seed).to_json()
+    metrics = {name: config_metrics(config, run.times, run.states, args.seed).to_json()
                for name, run in sims.items()}
     sitl = _sitl(args, config, overrides, sysids, initial, out / "sitl", console)
     metrics["sitl"] = sitl.metrics.to_json()

@@ -412,21 +412,3 @@ def _solve_stacked(solver: str, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matri
 
     x = qpsolvers.solve_qp(P, q, A, b, solver=solver)
     return None if x is None else np.asarray(x, dtype=float)
-
-
-def barrier_values(positions: np.ndarray, velocities: np.ndarray, distance: float,
-                   alpha: float) -> np.ndarray:
-    """Pairwise ``h_ij`` (N, N), m/s, of a swarm (diagonal ``inf``); >= 0 on the safe set.
-
-    ``alpha`` is each agent's braking acceleration (m/s^2), ``distance`` Ds (m).
-    """
-    dp = positions[:, None, :] - positions[None, :, :]
-    dv = velocities[:, None, :] - velocities[None, :, :]
-    rho = np.sqrt(np.einsum("ijf,ijf->ij", dp, dp))
-    np.fill_diagonal(rho, np.inf)
-    pv = np.einsum("ijf,ijf->ij", dp, dv) / rho
-    with np.errstate(invalid="ignore"):
-        h = np.sqrt(4.0 * alpha * np.maximum(rho - distance, 0.0)) + pv
-    h[rho < distance] = -np.inf
-    np.fill_diagonal(h, np.inf)
-    return h

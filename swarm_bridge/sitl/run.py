@@ -29,7 +29,7 @@ from rich.console import Console
 from rich.live import Live
 
 from swarm_bridge.config import Config
-from swarm_bridge.metrics import Metrics, compute_metrics
+from swarm_bridge.metrics import Metrics, config_metrics
 from swarm_bridge.plots import plot_series, plot_snapshots
 from swarm_bridge.report import write_metrics_json, write_trajectory_csv
 from swarm_bridge.scenario import write_initial_csv
@@ -299,10 +299,7 @@ class SitlRun:
         flock_states = (np.concatenate([states[..., :2], states[..., 3:5]], axis=-1)
                         if dim == 2 else states)
         destination = None if cfg.flock.destination is None else list(cfg.flock.destination)
-        metrics = compute_metrics(recording.times, flock_states, dim=dim, d=cfg.flock.d,
-                                  c=cfg.flock.c, destination=destination,
-                                  strategy=cfg.flock.strategy,
-                                  seed=self.seed)
+        metrics = config_metrics(cfg, recording.times, flock_states, self.seed)
         write_trajectory_csv(self.out / "trajectory.csv", recording.times, recording.sysids,
                              states)
         write_metrics_json(self.out / "metrics.json", metrics)
