@@ -1,7 +1,9 @@
-"""Relative geometry between agents and their neighbour slots (swarm ENU frame)."""
+"""Relative geometry between agents and their neighbour slots (swarm ENU frame), and the
+small vector helpers the strategies share."""
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -40,3 +42,18 @@ def pairwise_distances(positions: np.ndarray) -> np.ndarray:
     """(N, N) Euclidean distances between the rows of ``positions`` (N, k), metres."""
     diff = positions[:, None, :] - positions[None, :, :]
     return np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+
+
+def saturate(vectors: np.ndarray, limit: float) -> np.ndarray:
+    """Scale each row of ``vectors`` (M, f) down to norm ``limit`` where it is larger."""
+    if math.isinf(limit):
+        return vectors
+    norm = np.linalg.norm(vectors, axis=1)
+    scale = np.where(norm > limit, limit / np.maximum(norm, 1e-300), 1.0)
+    return vectors * scale[:, None]
+
+
+def cosine_fade(x: np.ndarray | float) -> np.ndarray:
+    """1 for x <= 0, ``(1 + cos(pi x)) / 2`` on (0, 1), 0 for x >= 1 (a smooth cut-off)."""
+    x = np.asarray(x, dtype=float)
+    return np.where(x <= 0.0, 1.0, np.where(x < 1.0, 0.5 * (1.0 + np.cos(np.pi * x)), 0.0))

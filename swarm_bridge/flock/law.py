@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from swarm_bridge.config import Config, OlfatiSaberConfig, SpacedConfig, weight_matrix
+from swarm_bridge.flock.geometry import saturate
 from swarm_bridge.flock.lqr import lqr_gain
 from swarm_bridge.flock.safety import SafetyFilter
 from swarm_bridge.flock.strategies import get_strategy
@@ -65,15 +65,6 @@ class FlockLaw:
             olfati_saber=config.olfati_saber,
             spaced=config.spaced,
         )
-
-
-def saturate(command: np.ndarray, limit: float) -> np.ndarray:
-    """Scale each row of ``command`` (M, f) down to norm ``limit`` where it is larger."""
-    if math.isinf(limit):
-        return command
-    norm = np.linalg.norm(command, axis=1)
-    scale = np.where(norm > limit, limit / np.maximum(norm, 1e-300), 1.0)
-    return command * scale[:, None]
 
 
 def flock_command(law: FlockLaw, own: np.ndarray, others: np.ndarray,

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarm_bridge.flock.geometry import neighbour_geometry
+from swarm_bridge.flock.geometry import cosine_fade, neighbour_geometry
 from swarm_bridge.flock.strategies import register
 
 if TYPE_CHECKING:
@@ -50,8 +50,7 @@ def sigma_norm(z: np.ndarray | float, eps: float) -> np.ndarray:
 def bump(z: np.ndarray | float, h: float) -> np.ndarray:
     """The bump function ``rho_h``: 1 below h, a cosine down to 0 at 1, 0 beyond."""
     z = np.asarray(z, dtype=float)
-    ramp = 0.5 * (1.0 + np.cos(np.pi * (z - h) / (1.0 - h)))
-    return np.where(z < h, 1.0, np.where(z <= 1.0, ramp, 0.0)) * (z >= 0.0)
+    return cosine_fade((z - h) / (1.0 - h)) * (z >= 0.0)
 
 
 def sigma_1(z: np.ndarray | float) -> np.ndarray:

@@ -52,7 +52,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from swarm_bridge.flock.geometry import neighbour_geometry
+from swarm_bridge.flock.geometry import cosine_fade, neighbour_geometry, saturate
 from swarm_bridge.flock.strategies import register
 
 if TYPE_CHECKING:
@@ -77,8 +77,7 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
 
 def shell_weight(distance: np.ndarray, d: float, full: float, outer: float) -> np.ndarray:
     """1 below ``full`` d, a cosine down to 0 at ``outer`` d, 0 beyond (distance in m)."""
-    x = (distance / d - full) / (outer - full)
-    return np.where(x <= 0.0, 1.0, np.where(x < 1.0, 0.5 * (1.0 + np.cos(np.pi * x)), 0.0))
+    return cosine_fade((distance / d - full) / (outer - full))
 
 
 class SpacedTerms(NamedTuple):
@@ -116,7 +115,7 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     scale = cfg.coordination
     shift = (np.einsum("mq,mqf->mf", w * (stretch - squeeze), geo.unit) / scale
              + np.einsum("mq,mqf->mf", np.where(sight, squeeze, 0.0), geo.unit))
-    shift = _clip_norm(shift, cfg.shift_limit * d)
+    shift = saturate(shift, cfg.shift_limit * d)
 
     # coverage of the agents in sight by the nearest shell neighbours
     k = min(COVERERS, q_count)
@@ -150,7 +149,7 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         0.0)
     pull = np.einsum("mq,mqf->mf", approach_weight * smoothstep(gap), geo.unit) / (
         np.maximum(approach_weight.sum(axis=1), 1.0)[:, None])
-    pull = _clip_norm(pull, 1.0)
+    pull = saturate(pull, 1.0)
     drawn = np.sqrt(np.einsum("mf,mf->m", pull, pull))
     approach = (cfg.approach_speed * (1.0 - embedded)
                 + cfg.embedded_approach_speed * embedded) * pull
@@ -162,7 +161,7 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         centroid = (own[:, :f] + np.einsum("mq,mqf->mf", sight.astype(float),
                                            others[..., :f])) / (1.0 + in_sight)[:, None]
         to_goal = law.goal[None, :f] - centroid
-        anchor = law.goal[None, f:] + cfg.approach_speed * _clip_norm(
+        anchor = law.goal[None, f:] + cfg.approach_speed * saturate(
             to_goal / (cfg.goal_ramp * d), 1.0)
     v_own = own[:, f:]
     consensus = np.einsum("mq,mqf->mf", w, others[..., f:] - v_own[:, None, :]) / scale
@@ -170,9 +169,3 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     velocity = (1.0 - drawn)[:, None] * velocity + approach
     reference = np.concatenate([own[:, :f] + shift, velocity], axis=1)
     return SpacedTerms(shift, approach, reference, approach_weight)
-
-
-def _clip_norm(vectors: np.ndarray, limit: float) -> np.ndarray:
-    """Scale rows of (M, f) down to norm ``limit`` where longer."""
-    norm = np.sqrt(np.einsum("mf,mf->m", vectors, vectors))
-    return vectors * np.minimum(1.0, limit / np.maximum(norm, 1e-12))[:, None]
