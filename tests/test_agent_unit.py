@@ -54,6 +54,9 @@ class FakeBus:
     def latest(self) -> dict[int, Received]:
         return dict(self.records)
 
+    def state(self, sysid: int) -> Received | None:
+        return self.records.get(sysid)
+
     def member(self, sysid: int) -> FakeMember:
         return FakeMember(self, sysid)
 
@@ -184,7 +187,7 @@ def test_late_joiner_follows_a_flock_already_flying(flying: Any) -> None:
     rec = bus.records[7].record
     flags = StatusFlags.AIRBORNE | StatusFlags.FLOCKING
     bus.records[7] = Received(dataclasses.replace(rec, flags=flags), time.time())
-    agent.step()
+    agent.step(time.time() + agent.period)  # it looks once per control period
     assert agent.phase is AgentPhase.FLOCKING
 
 

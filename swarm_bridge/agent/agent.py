@@ -195,6 +195,7 @@ class Agent:
         self._seq = 0
         self._published: deque[tuple[int, float]] = deque(maxlen=64)  # (seq, time) sent
         self._next_tick: float | None = None
+        self._join_check = 0.0  # s (UNIX): when a READY agent next looks for a flying flock
         self._phase_offset = (next(_instances) * _GOLDEN) % 1.0 * self.period
         self._started = time.time()
         self._stage = ""
@@ -375,13 +376,12 @@ class Agent:
         elif phase is AgentPhase.TAKING_OFF:
             self._taking_off(now)
         elif phase is AgentPhase.READY:
-            flocking = self._flocking_neighbours(now)
             if self._start_requested:
                 self._start_requested = False
                 self._set_phase(AgentPhase.FLOCKING, "start (" + (
                     "agent.start = immediately" if self.acfg.start == "immediately"
                     else "swarm command received earlier") + ")")
-            elif flocking:
+            elif now >= self._join_check and (flocking := self._flocking_neighbours(now)):
                 self._set_phase(AgentPhase.FLOCKING,
                                 f"joining a flock already flying (sysids {flocking} flocking)")
         elif phase is AgentPhase.LANDING:
@@ -392,7 +392,9 @@ class Agent:
 
     def _flocking_neighbours(self, now: float) -> list[int]:
         """Sysids of fresh neighbours that say they are flocking: a late joiner that missed
-        the ``start`` command joins them (the command is not repeated for it)."""
+        the ``start`` command joins them (the command is not repeated for it). Looked at
+        once per control period, not at every step."""
+        self._join_check = now + self.period
         return sorted(sysid for sysid, got in self.bus.latest().items()
                       if sysid != self.sysid and StatusFlags.FLOCKING in got.record.flags
                       and now - got.record.time < self.acfg.max_age)
@@ -665,9 +667,9 @@ class Agent:
         else:
             if self._hold_law is None:
                 self._latch_hold(position)
-            others = self._neighbour_states(now) if self.law.safety is not None else None
-            command = hold_command(self._hold_law, own,  # type: ignore[arg-type]
-                                   np.empty((0, own.shape[0])) if others is None else others)
+            others = (self._neighbour_states(now) if self.law.safety is not None
+                      else np.empty((0, own.shape[0])))  # the filter alone uses them
+            command = hold_command(self._hold_law, own, others)  # type: ignore[arg-type]
         accel = full_accel(self.dim, command, float(position[2]), float(self.velocity[2]),
                            self.altitude, self.acfg.alt_kp, self.acfg.alt_kd,
                            self.acfg.alt_max_accel)
@@ -735,7 +737,7 @@ class Agent:
 
     def _check_impostor(self) -> None:
         """Warn when a state on our own key was not ours: two agents share a sysid."""
-        got = self.bus.latest().get(self.sysid) if self.sysid is not None else None
+        got = self.bus.state(self.sysid) if self.sysid is not None else None
         if got is None or (got.record.seq, got.record.time) in self._published:
             return
         self.stats.impostor_states += 1

@@ -249,6 +249,11 @@ class SwarmBus:
         with self._lock:
             return {s: r for s, r in self._states.items() if s in self._alive}
 
+    def state(self, sysid: int) -> Received | None:
+        """The latest valid state of one live member, or None (no copy of the table)."""
+        with self._lock:
+            return self._states.get(sysid) if sysid in self._alive else None
+
     def members(self) -> set[int]:
         """Sysids whose liveliness token is alive (with or without a state yet)."""
         with self._lock:
