@@ -54,8 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _overrides(args: argparse.Namespace, n: int) -> dict[str, Any]:
     return {"swarm.n": n, "swarm.seed": args.seed, "sim.duration": args.duration,
             "sitl.flavour": args.flavour, "sitl.workers": args.workers,
-            "agent.start": "command", "agent.rate": args.rate,
-            "sitl.vehicle_params": args.vehicle_param}
+            "agent.rate": args.rate, "sitl.vehicle_params": args.vehicle_param}
 
 
 def _sitl(args: argparse.Namespace, config: Config, overrides: dict[str, Any],

@@ -40,10 +40,8 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         raise ConfigError("command line", "--initial", "a valid initial-state CSV",
                           str(exc)) from None
-    # The workers' agents wait for the recorder's ``start`` so that runs are repeatable.
     overrides = {**run_overrides(args), "swarm.n": config.swarm.n,
-                 "sitl.flavour": config.sitl.flavour, "sitl.workers": config.sitl.workers,
-                 "agent.start": "command"}
+                 "sitl.flavour": config.sitl.flavour, "sitl.workers": config.sitl.workers}
     # Explicit, also for SIGINT: a process started in the background by a shell inherits
     # SIGINT ignored, and Python then never raises KeyboardInterrupt for it.
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -160,9 +160,11 @@ class SitlRun:
         count = self.config.sitl.workers or os.cpu_count() or 1
         workers_dir = self.out / "workers"
         workers_dir.mkdir(exist_ok=True)
+        # the agents wait for the recorder's ``start``, so that runs are repeatable
+        overrides = {**self.overrides, "agent.start": "command"}
         for k, part in enumerate(worker_slices(len(vehicles), count)):
             stats = workers_dir / f"worker-{k}.json"
-            spec = {"index": k, "config": str(self.config_path), "overrides": self.overrides,
+            spec = {"index": k, "config": str(self.config_path), "overrides": overrides,
                     "router": router, "vehicles": [vehicles[i] for i in part],
                     "stats": str(stats)}
             spec_path = workers_dir / f"worker-{k}.spec.json"
