@@ -9,16 +9,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.sparse import csr_array
 from scipy.sparse.csgraph import connected_components
 
 from swarm_bridge.flock.geometry import pairwise_distances
-
-if TYPE_CHECKING:
-    from swarm_bridge.config import Config
+from swarm_bridge.flock.params import FlockConfig
 
 VELOCITY_TOLERANCE = 0.1
 """m/s: velocity mismatch below which a flock counts as matched (convergence time)."""
@@ -148,12 +145,11 @@ def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float
     )
 
 
-def config_metrics(config: Config, times: np.ndarray, states: np.ndarray,
-                   seed: int | None) -> Metrics:
-    """:func:`compute_metrics` with the flock dimension, d, c, destination and strategy of
-    ``config``; ``states`` (T, N, 2f) in the swarm ENU frame."""
-    flock = config.flock
-    return compute_metrics(times, states, dim=config.swarm.dim, d=flock.d, c=flock.c,
+def flock_metrics(flock: FlockConfig, dim: int, times: np.ndarray, states: np.ndarray,
+                  seed: int | None) -> Metrics:
+    """:func:`compute_metrics` with d, c, destination and strategy of ``[flock]`` for a flock
+    of dimension ``dim``; ``states`` (T, N, 2f) in the swarm ENU frame."""
+    return compute_metrics(times, states, dim=dim, d=flock.d, c=flock.c,
                            destination=None if flock.destination is None
                            else np.asarray(flock.destination, dtype=float),
                            strategy=flock.strategy, seed=seed)

@@ -8,7 +8,8 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from swarm_bridge.config import Config, ZenohConfig, load_config
+from swarm_bridge.config import Config, load_config
+from swarm_bridge.share.params import ZenohConfig
 from vehicle_sim.fleet import DEFAULT_HOME, Fleet
 from vehicle_sim.testing import free_tcp_port, running_fleet
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 import sys
 import time
 
-from swarm_bridge.config import ZenohConfig
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
+from swarm_bridge.share.params import ZenohConfig
 from swarm_bridge.share.session import open_session
 
 

@@ -6,8 +6,8 @@ import socket
 import time
 from collections.abc import Callable
 
-from swarm_bridge.config import ZenohConfig
 from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
+from swarm_bridge.share.params import ZenohConfig
 
 
 def free_port() -> int:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from law_support import config_law
 
 from swarm_bridge.agent import Agent, AgentPhase
 from swarm_bridge.agent.control import altitude_hold
@@ -234,17 +235,16 @@ def test_altitude_hold_pd() -> None:
 
 def test_holding_vehicle_keeps_clear_of_an_approaching_neighbour() -> None:
     from swarm_bridge.agent.control import hold_command, law_with_goal
-    from swarm_bridge.flock import FlockLaw
 
     config = load_config(None, {"safety.enabled": True})
-    hold_law = law_with_goal(FlockLaw.from_config(config), np.zeros(2))
+    hold_law = law_with_goal(config_law(config), np.zeros(2))
     own = np.zeros(4)  # at the hold point, at rest
     alone = hold_command(hold_law, own, np.empty((0, 4)))
     assert np.allclose(alone, 0.0)
     incoming = np.array([[7.0, 0.0, -3.0, 0.0]])  # 7 m east, closing at 3 m/s
     dodge = hold_command(hold_law, own, incoming)
     assert np.all(np.isfinite(dodge)) and dodge[0] < -0.5  # backs away west
-    unfiltered = law_with_goal(FlockLaw.from_config(load_config(None)), np.zeros(2))
+    unfiltered = law_with_goal(config_law(load_config(None)), np.zeros(2))
     assert np.allclose(hold_command(unfiltered, own, incoming), 0.0)
 
 

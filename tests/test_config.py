@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_bridge.config import load_config, weight_matrix
+from swarm_bridge.config import load_config
 from swarm_bridge.errors import ConfigError
+from swarm_bridge.flock.params import weight_matrix
 
 
 def write(tmp_path: Path, text: str) -> Path:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from law_support import config_law
 
 from swarm_bridge.config import load_config
 from swarm_bridge.flock.law import FlockLaw, agent_command, saturate, swarm_command
@@ -12,7 +13,7 @@ from swarm_bridge.numsim import simulate
 
 
 def law_for(**overrides: object) -> FlockLaw:
-    return FlockLaw.from_config(load_config(None, overrides))
+    return config_law(load_config(None, overrides))
 
 
 def run(initial: np.ndarray, **overrides: object):

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from law_support import config_law
 
 from swarm_bridge.config import load_config
 from swarm_bridge.errors import ConfigError
-from swarm_bridge.flock.law import FlockLaw, agent_command, swarm_command
+from swarm_bridge.flock.law import agent_command, swarm_command
 from swarm_bridge.flock.safety import SafetyFilter, stacked_qp
 from swarm_bridge.numsim import hold_step, simulate
 from swarm_bridge.scenario import draw_initial
@@ -220,7 +221,7 @@ def test_filtered_swarm_from_drawn_states_keeps_its_distance() -> None:
                                 "safety.enabled": True, "sim.duration": 15.0,
                                 "scenario.square": [-25.0, 25.0]})
     sysids, initial = draw_initial(config)
-    law = FlockLaw.from_config(config)
+    law = config_law(config)
     result = simulate(config, sysids, initial, law=law)
     p = result.states[..., :2]
     dist = np.linalg.norm(p[:, :, None] - p[:, None], axis=3)
@@ -245,11 +246,11 @@ def test_drawn_initial_states_are_at_least_the_safety_distance_apart() -> None:
 
 def test_from_config_defaults_follow_the_flock() -> None:
     config = load_config(None, {"safety.enabled": True, "flock.d": 10.0, "flock.max_accel": 4.0})
-    safety = FlockLaw.from_config(config).safety
+    safety = config_law(config).safety
     assert safety is not None
     assert safety.distance == 5.0 and safety.max_accel == 4.0
     assert safety.alpha == pytest.approx(0.5 * 4.0 * math.cos(math.pi / 16))
-    assert FlockLaw.from_config(load_config(None)).safety is None
+    assert config_law(load_config(None)).safety is None
 
 
 @pytest.mark.parametrize(("key", "value"), [
@@ -274,7 +275,7 @@ def test_filter_needs_a_finite_bound() -> None:
 def test_live_entry_point_filters_with_neighbour_velocities() -> None:
     # agent_command is what the live agent calls: the filter must see the velocities.
     # A destination far east makes the nominal command a full 5 m/s^2 east.
-    law = FlockLaw.from_config(load_config(None, {"safety.enabled": True,
+    law = config_law(load_config(None, {"safety.enabled": True,
                                                   "flock.destination": [100.0, 0.0]}))
     unfiltered = dataclasses.replace(law, safety=None)
     own = np.zeros(4)

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from law_support import config_law
 
 from swarm_bridge.config import load_config
 from swarm_bridge.errors import ConfigError
@@ -20,7 +21,7 @@ D = 12.0
 
 
 def law_for(strategy: str, **overrides: object) -> FlockLaw:
-    return FlockLaw.from_config(load_config(None, {"flock.strategy": strategy, **overrides}))
+    return config_law(load_config(None, {"flock.strategy": strategy, **overrides}))
 
 
 def lattice(rings: int, spacing: float = D) -> np.ndarray:

@@ -10,9 +10,10 @@ import pytest
 from share_util import Publishing, connect_config, free_port, listen_config, wait_until
 
 from swarm_bridge.commands.common import add_swarm_options, swarm_overrides
-from swarm_bridge.config import ZenohConfig, load_config
+from swarm_bridge.config import load_config
 from swarm_bridge.errors import ConfigError
 from swarm_bridge.share.bus import SwarmBus
+from swarm_bridge.share.params import ZenohConfig
 from swarm_bridge.share.session import ZenohOpenError, open_session, zenoh_config
 
 

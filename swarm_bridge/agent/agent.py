@@ -43,13 +43,12 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_bridge.agent.control import full_accel, hold_command, horizontal_command, law_with_goal
-from swarm_bridge.config import Config
 from swarm_bridge.flock import FlockLaw
 from swarm_bridge.frames import ENU_TO_NED, NED_TO_ENU, SwarmFrame
 from swarm_bridge.link import LinkError, MavlinkLink, PendingCommand, PendingParam
@@ -57,6 +56,9 @@ from swarm_bridge.link import modes as link_modes
 from swarm_bridge.share.bus import Member, SwarmBus
 from swarm_bridge.share.codec import MODE_LENGTH, Flavour, StateRecord, StatusFlags
 from swarm_bridge.share.neighbours import Neighbours, NeighbourTable
+
+if TYPE_CHECKING:  # the agent reads the assembled Config; config imports this package's section
+    from swarm_bridge.config import Config
 
 log = logging.getLogger("swarm_bridge.agent")
 
@@ -185,7 +187,9 @@ class Agent:
                                 heartbeat_timeout=self.acfg.heartbeat_timeout)
         self.frame = SwarmFrame.from_origin(config.swarm.origin)
         self.dim = config.swarm.dim
-        self.law = FlockLaw.from_config(config)
+        self.law = FlockLaw.from_sections(config.flock, self.dim, safety=config.safety,
+                                          olfati_saber=config.olfati_saber,
+                                          spaced=config.spaced)
         self.period = 1.0 / self.acfg.rate
         self.altitude = config.swarm.altitude
         self.member: Member | None = None

@@ -38,7 +38,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from swarm_bridge.config import load_config
 from swarm_bridge.flock.law import FlockLaw
 from swarm_bridge.flock.strategies import strategy_names
-from swarm_bridge.metrics import config_metrics
+from swarm_bridge.metrics import flock_metrics
 from swarm_bridge.numsim import simulate
 from swarm_bridge.scenario import draw_initial
 
@@ -100,13 +100,14 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     config = load_config(task["config"], {
         "swarm.n": task["n"], "swarm.seed": task["seed"], "flock.strategy": task["strategy"],
         "safety.enabled": task["filter"], "sim.duration": task["duration"]})
-    law = FlockLaw.from_config(config)
+    law = FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
+                                 olfati_saber=config.olfati_saber, spaced=config.spaced)
     sysids, initial = draw_initial(config)
     started = time.perf_counter()
     result = simulate(config, sysids, initial, law=law, sampled=True)
     wall = time.perf_counter() - started
     flock = config.flock
-    metrics = config_metrics(config, result.times, result.states, task["seed"])
+    metrics = flock_metrics(flock, config.swarm.dim, result.times, result.states, task["seed"])
     row: dict[str, Any] = {"scenario": task["scenario"], "filter": task["filter"],
                            **metrics.to_json(),
                            "safety_distance": config.safety.safety_distance(flock),
@@ -130,7 +131,8 @@ def filter_cost(neighbours: int = COST_NEIGHBOURS, trials: int = 300,
     and p99 over the calls that needed the QP, and the median of those that did not.
     """
     config = load_config(None, {"safety.enabled": True})
-    law = FlockLaw.from_config(config)
+    law = FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
+                                 olfati_saber=config.olfati_saber, spaced=config.spaced)
     safety = law.safety
     assert safety is not None
     rng = np.random.default_rng(seed)

@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from swarm_bridge.config import ZenohConfig
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
+from swarm_bridge.share.params import ZenohConfig
 from swarm_bridge.share.session import open_session
 
 SWARM = "bench"

@@ -25,7 +25,7 @@ from rich.console import Console
 from rich.table import Table
 
 from swarm_bridge.config import Config, load_config
-from swarm_bridge.metrics import config_metrics
+from swarm_bridge.metrics import flock_metrics
 from swarm_bridge.numsim import simulate
 from swarm_bridge.scenario import draw_initial, write_initial_csv
 from swarm_bridge.sitl.run import SitlRun
@@ -79,7 +79,7 @@ def fidelity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
     dim = config.swarm.dim
     sims = {"sim": simulate(config, sysids, initial, sampled=False),
             "sim_sampled": simulate(config, sysids, initial, sampled=True)}
-    metrics = {name: config_metrics(config, run.times, run.states, args.seed).to_json()
+    metrics = {name: flock_metrics(config.flock, dim, run.times, run.states, args.seed).to_json()
                for name, run in sims.items()}
     sitl = _sitl(args, config, overrides, sysids, initial, out / "sitl", console)
     metrics["sitl"] = sitl.metrics.to_json()

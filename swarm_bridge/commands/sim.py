@@ -12,7 +12,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from swarm_bridge.commands.run_options import add_run_options, initial_states, run_overrides
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.errors import ConfigError
-from swarm_bridge.metrics import config_metrics
+from swarm_bridge.metrics import flock_metrics
 from swarm_bridge.numsim import simulate
 from swarm_bridge.plots import plot_series, plot_snapshots
 from swarm_bridge.report import (
@@ -70,8 +70,8 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - started
 
     destination = None if flock.destination is None else list(flock.destination)
-    metrics = config_metrics(config, result.times, result.states,
-                             None if args.initial else config.swarm.seed)
+    metrics = flock_metrics(flock, dim, result.times, result.states,
+                            None if args.initial else config.swarm.seed)
     write_trajectory_csv(out / "trajectory.csv", result.times, result.sysids,
                          spatial_states(result.states, dim, config.swarm.altitude))
     write_metrics_json(out / "metrics.json", metrics)

@@ -6,10 +6,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarm_bridge.config import Config, OlfatiSaberConfig, SpacedConfig, weight_matrix
 from swarm_bridge.flock.geometry import saturate
 from swarm_bridge.flock.lqr import lqr_gain
-from swarm_bridge.flock.safety import SafetyFilter
+from swarm_bridge.flock.olfati_saber import OlfatiSaberConfig
+from swarm_bridge.flock.params import FlockConfig, weight_matrix
+from swarm_bridge.flock.safety import SafetyConfig, SafetyFilter
+from swarm_bridge.flock.spaced import SpacedConfig
 from swarm_bridge.flock.strategies import get_strategy
 
 
@@ -39,9 +41,13 @@ class FlockLaw:
     spaced: SpacedConfig = field(default_factory=SpacedConfig)
 
     @classmethod
-    def from_config(cls, config: Config) -> FlockLaw:
-        """Build the law from a validated configuration (``[flock]`` and ``swarm.dim``)."""
-        flock, dim = config.flock, config.swarm.dim
+    def from_sections(cls, flock: FlockConfig, dim: int, *,
+                      safety: SafetyConfig | None = None,
+                      olfati_saber: OlfatiSaberConfig | None = None,
+                      spaced: SpacedConfig | None = None) -> FlockLaw:
+        """Build the law from validated sections: ``[flock]``, the flock dimension f
+        (``swarm.dim``), and optionally ``[safety]`` (the filter when it is enabled) and
+        the strategies' own sections (their defaults where not given)."""
         get_strategy(flock.strategy)
         Q = weight_matrix(flock.Q, 2 * dim)
         R = weight_matrix(flock.R, dim)
@@ -61,9 +67,10 @@ class FlockLaw:
             b=flock.b,
             aggregation=flock.aggregation,
             max_accel=flock.max_accel,
-            safety=SafetyFilter.from_config(config) if config.safety.enabled else None,
-            olfati_saber=config.olfati_saber,
-            spaced=config.spaced,
+            safety=SafetyFilter.from_sections(safety, flock, dim)
+            if safety is not None and safety.enabled else None,
+            olfati_saber=olfati_saber or OlfatiSaberConfig(),
+            spaced=spaced or SpacedConfig(),
         )
 
 

@@ -30,15 +30,39 @@ like every strategy.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 
 from swarm_bridge.flock.geometry import cosine_fade, neighbour_geometry
 from swarm_bridge.flock.strategies import register
+from swarm_bridge.section import FLOAT_MAX, Section, check, positive
 
 if TYPE_CHECKING:
     from swarm_bridge.flock.law import FlockLaw
+
+Positive = Annotated[float, positive()]
+
+
+class OlfatiSaberConfig(Section):
+    """The ``[olfati_saber]`` section: parameters of this strategy.
+
+    The lattice distance is ``flock.d`` and the interaction range ``r = r_ratio d``;
+    sigma-norm quantities (a, b) are in the paper's sigma-norm units. The rule a <= b is
+    checked by the loader.
+    """
+
+    epsilon: Positive = 0.1  # 1/m: sigma-norm parameter
+    a: Positive = 5.0  # m/s^2: action function phi: a
+    b: Positive = 5.0  # m/s^2: action function phi: b (0 < a <= b)
+    h: Annotated[float, check("0 <= h < 1", ge=0.0, lt=1.0)] = 0.2  # bump of phi_alpha
+    # interaction range r / d (kappa)
+    r_ratio: Annotated[float, check("a ratio > 1", gt=1.0, le=FLOAT_MAX)] = 1.2
+    # destination: algorithm 2 when flock.destination is set; off: algorithm 1 always
+    gamma_agent: Annotated[Literal["destination", "off"], check("destination or off")] \
+        = "destination"
+    c1: Positive = 0.2  # 1/s^2: gamma agent position gain
+    c2: Positive = 0.894  # 1/s: gamma agent velocity gain
 
 
 def sigma_norm(z: np.ndarray | float, eps: float) -> np.ndarray:

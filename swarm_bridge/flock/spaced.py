@@ -48,15 +48,38 @@ Frame: swarm ENU; shapes as in :mod:`swarm_bridge.flock.strategies`.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Annotated, NamedTuple
 
 import numpy as np
 
 from swarm_bridge.flock.geometry import cosine_fade, neighbour_geometry, saturate
 from swarm_bridge.flock.strategies import register
+from swarm_bridge.section import Section, check, positive
 
 if TYPE_CHECKING:
     from swarm_bridge.flock.law import FlockLaw
+
+Positive = Annotated[float, positive()]
+ShellRatio = Annotated[float, check("1 <= shell_full < shell <= 1.7 (x d)", ge=1.0, le=1.7)]
+
+
+class SpacedConfig(Section):
+    """The ``[spaced]`` section: parameters of this strategy.
+
+    Distances are multiples of ``flock.d``; the rule shell_full < shell is checked by the
+    loader.
+    """
+
+    shell_full: ShellRatio = 1.1  # d: shell neighbours count fully below this distance
+    shell: ShellRatio = 1.3  # d: outer radius of the shell (weight fades to 0)
+    approach_speed: Positive = 6.0  # m/s: toward uncovered agents and the destination
+    embedded_approach_speed: Positive = 1.5  # m/s: the same with shell neighbours
+    approach_ramp: Positive = 1.0  # d: beyond the shell, over which the approach ramps up
+    # weight of the anchor velocity (rest, or navigation) against the shell's weights
+    anchor: Annotated[float, positive("a finite weight > 0")] = 0.5
+    goal_ramp: Positive = 2.0  # d: the navigation speed ramps down within this distance
+    coordination: Positive = 3.0  # the spring and consensus sums are divided by this
+    shift_limit: Positive = 0.25  # d: largest norm of the spring's position shift
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""

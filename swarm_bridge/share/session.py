@@ -14,7 +14,7 @@ import json
 
 import zenoh
 
-from swarm_bridge.config import ZenohConfig
+from swarm_bridge.share.params import ZenohConfig
 
 
 class ZenohOpenError(RuntimeError):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import dataclasses
 import json
 import math
 import os
@@ -23,13 +22,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 import zenoh
 from rich.console import Console
 from rich.live import Live
 
 from swarm_bridge.config import Config
-from swarm_bridge.metrics import Metrics, config_metrics
+from swarm_bridge.metrics import Metrics, flock_metrics
 from swarm_bridge.plots import plot_series, plot_snapshots
 from swarm_bridge.report import write_metrics_json, write_trajectory_csv
 from swarm_bridge.scenario import write_initial_csv
@@ -150,8 +150,8 @@ class SitlRun:
 
     def _open_router(self) -> tuple[zenoh.Session, str]:
         endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-        zcfg = dataclasses.replace(self.config.zenoh, mode="router", listen=(endpoint,),
-                                   connect=(), multicast_scouting=False)
+        zcfg = msgspec.structs.replace(self.config.zenoh, mode="router", listen=(endpoint,),
+                                       connect=(), multicast_scouting=False)
         return open_session(zcfg), endpoint
 
     def _start_workers(self, router: str) -> None:
@@ -301,7 +301,7 @@ class SitlRun:
         flock_states = (np.concatenate([states[..., :2], states[..., 3:5]], axis=-1)
                         if dim == 2 else states)
         destination = None if cfg.flock.destination is None else list(cfg.flock.destination)
-        metrics = config_metrics(cfg, recording.times, flock_states, self.seed)
+        metrics = flock_metrics(cfg.flock, dim, recording.times, flock_states, self.seed)
         write_trajectory_csv(self.out / "trajectory.csv", recording.times, recording.sysids,
                              states)
         write_metrics_json(self.out / "metrics.json", metrics)

@@ -10,7 +10,6 @@ safe mode, then the statistics are written.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import signal
@@ -19,6 +18,8 @@ import threading
 import time
 from pathlib import Path
 from typing import Any
+
+import msgspec
 
 from swarm_bridge.agent.agent import Agent, run_agents
 from swarm_bridge.config import Config, load_config
@@ -62,9 +63,9 @@ def final_statistics(index: int, agents: list[Agent]) -> dict[str, Any]:
 def hosted_config(spec: dict[str, Any]) -> Config:
     """The run's config, joined to the orchestrator's router as a Zenoh client."""
     config = load_config(spec["config"], spec["overrides"])
-    zenoh = dataclasses.replace(config.zenoh, mode="client", connect=(spec["router"],),
-                                listen=(), multicast_scouting=False)
-    return dataclasses.replace(config, zenoh=zenoh)
+    zenoh = msgspec.structs.replace(config.zenoh, mode="client", connect=(spec["router"],),
+                                    listen=(), multicast_scouting=False)
+    return msgspec.structs.replace(config, zenoh=zenoh)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,42 @@
+"""The ``[agent]`` section: the live flock agent's control loop, link timing, take-off and
+exit behaviour."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from swarm_bridge.section import FLOAT_MAX, Section, check, non_negative, positive
+
+Positive = Annotated[float, positive()]
+
+
+class AgentConfig(Section):
+    """One vehicle's agent (see :mod:`swarm_bridge.agent.agent`)."""
+
+    rate: Annotated[float, check("a rate 1 Hz <= rate <= 200 Hz", ge=1.0, le=200.0)] \
+        = 20.0  # Hz: control loop rate
+    max_age: Positive = 1.0  # s: neighbour states older than this are dropped
+    # s: neighbour positions advanced by v * min(age, this)
+    max_extrapolation: Annotated[float, non_negative("a finite time >= 0 s")] = 0.5
+    # flock on the swarm command start (command) or once airborne (immediately)
+    start: Literal["command", "immediately"] = "command"
+    exit_action: Literal["hold", "land"] = "hold"  # on exit leave the vehicle holding or land
+    # ArduPilot GUID_OPTIONS bits 4+5 (raw accel): set, check or ignore
+    guid_options: Literal["set", "check", "ignore"] = "set"
+    # Hz: GLOBAL_POSITION_INT stream rate requested
+    stream_rate: Annotated[float, check("a rate >= 20 Hz", ge=20.0, le=FLOAT_MAX)] = 50.0
+    connect_timeout: Positive = 30.0  # s: wait for the autopilot's first heartbeat
+    heartbeat_timeout: Positive = 3.0  # s: autopilot heartbeat silence = link lost
+    command_timeout: Positive = 1.0  # s: wait for each COMMAND_ACK / PARAM_VALUE
+    # retries of a command or parameter request
+    command_retries: Annotated[int, check("an integer >= 0", ge=0)] = 3
+    takeoff_timeout: Positive = 60.0  # s: from arming to reaching the flight altitude
+    takeoff_tolerance: Positive = 0.5  # m: airborne once within this of the altitude
+    # s: PX4: setpoints streamed before OFFBOARD
+    offboard_prestream: Annotated[float, check("a time > 1 s (PX4 rule)", gt=1.0,
+                                               le=FLOAT_MAX)] = 1.5
+    alt_kp: Positive = 1.0  # 1/s^2: altitude hold P gain
+    alt_kd: Positive = 2.0  # 1/s: altitude hold D gain
+    alt_max_accel: Positive = 3.0  # m/s^2: altitude hold vertical acceleration limit
+    # vehicle sysid to fly (0 = the first autopilot heard)
+    sysid: Annotated[int, check("a MAVLink sysid 1..255 (0 = any)", ge=0, le=255)] = 0

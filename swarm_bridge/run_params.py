@@ -1,0 +1,49 @@
+"""The run's own sections: ``[swarm]`` (who flies and where the frame is), ``[scenario]``
+(how initial states are drawn) and ``[sim]`` (the numerical simulator and run length).
+
+Frames: positions in the swarm frame are ENU metres around ``swarm.origin``. The rule
+``sim.sample_rate <= 1 / sim.dt`` and ``scenario.square``'s order are checked by the loader.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from swarm_bridge.section import FLOAT_MAX, Finite, Section, check, non_negative, positive
+
+ORIGIN = "[lat in -90..90, lon in -180..180, finite alt]"
+
+
+class SwarmConfig(Section):
+    """Who is in the swarm and where its frame is."""
+
+    # swarm name, the Zenoh key segment
+    id: Annotated[str, check("a non-empty name without / * $ ? #", pattern=r"^[^/*$?#]+$")] \
+        = "default"
+    n: Annotated[int, check("an integer >= 1", ge=1)] = 10  # number of vehicles
+    seed: Annotated[int, check("an integer >= 0", ge=0)] = 0  # random seed of the scenario
+    dim: Annotated[int, check("2 or 3", ge=2, le=3)] = 2  # flock dimension f: 2 (planar) or 3
+    # m: flight altitude above the origin (planar flocks), above the ground
+    altitude: Annotated[float, positive("an altitude > 0 m")] = 10.0
+    # deg, deg, m: swarm frame origin: latitude, longitude, WGS-84 altitude
+    origin: tuple[Annotated[float, check(ORIGIN, ge=-90.0, le=90.0)],
+                  Annotated[float, check(ORIGIN, ge=-180.0, le=180.0)],
+                  Annotated[float, check(ORIGIN, ge=-FLOAT_MAX, le=FLOAT_MAX)]] \
+        = (48.8566, 2.3522, 35.0)
+
+
+class ScenarioConfig(Section):
+    """How initial states are drawn when no ``--initial`` CSV is given."""
+
+    square: tuple[Finite, Finite] = (-60.0, 60.0)  # m: initial positions uniform in [lo, hi]^f
+    # m: smallest distance between two drawn initial positions
+    min_spacing: Annotated[float, non_negative("a distance >= 0")] = 0.0
+
+
+class SimConfig(Section):
+    """The numerical simulator and the run length shared by ``sim`` and ``sitl``."""
+
+    dt: Annotated[float, check("a step 0 < dt <= 0.01 s", gt=0.0, le=0.01)] = 0.01  # s: RK4
+    duration: Annotated[float, positive("a duration > 0 s")] = 60.0  # s: length of a run
+    # Hz: trajectory samples, 10 Hz .. 1 / dt
+    sample_rate: Annotated[float, check("a rate >= 10 Hz", ge=10.0, le=FLOAT_MAX)] = 20.0

@@ -1,0 +1,32 @@
+"""The ``[sitl]`` section: how ``swarm-bridge sitl`` wires a simulated swarm on one machine.
+
+``vehicle_params`` are checked for their NAME=VALUE form here; whether each NAME is a
+parameter of the simulated vehicle is asked of ``vehicle-sim`` itself at launch
+(:func:`swarm_bridge.sitl.vehicles.check_vehicle_params`), since swarm_bridge never
+imports vehicle_sim.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from swarm_bridge.section import Section, check, positive
+
+VEHICLE_PARAM = r"^\s*[A-Za-z][A-Za-z0-9_]*\s*=\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d{1,2})?\s*$"
+"""NAME=VALUE with a finite decimal VALUE (vehicle-sim --param)."""
+
+SitlFlavour = Literal["ardupilot", "px4", "mixed"]
+
+
+class SitlConfig(Section):
+    """Vehicle flavour, worker processes, take-off deadline, tlogs and vehicle parameters."""
+
+    flavour: SitlFlavour = "ardupilot"  # vehicle flavour: ardupilot, px4, or mixed (half each)
+    # agent worker processes; 0 = one per CPU core
+    workers: Annotated[int, check("an integer >= 0", ge=0)] = 0
+    # s: time for every vehicle to be airborne and ready
+    takeoff_timeout: Annotated[float, positive("a time > 0 s")] = 90.0
+    tlogs: bool = True  # write one tlog per vehicle
+    # NAME=VALUE parameters set on every simulated vehicle at boot, e.g. "SIM_DRAG=0"
+    vehicle_params: tuple[Annotated[str, check(
+        "a list of NAME=VALUE strings with finite values", pattern=VEHICLE_PARAM)], ...] = ()
