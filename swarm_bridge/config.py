@@ -11,7 +11,8 @@ loads a file:
 1. read the TOML and apply the dotted overrides (``{"flock.strategy": "spaced"}``, from
    command-line flags), so that a flag is checked exactly like a file value and wins;
 2. convert with msgspec (strict: a key, type or constraint it refuses comes back with its
-   path, ``$.flock.d``), accepting the string ``"inf"`` where a number is expected;
+   path, ``$.flock.d``), accepting an integer or the string ``"inf"`` where a float is
+   expected;
 3. check the rules that need more than one key (d < c < b, Ds below d, weights sized by
    ``swarm.dim``, ...);
 
@@ -69,7 +70,7 @@ class Config(Section):
 SECTIONS: tuple[str, ...] = tuple(f.name for f in msgspec.structs.fields(Config)
                                   if f.name != "source")
 INFINITY = ("inf", "+inf", "infinity")
-"""Spellings of infinity accepted as a string where a number is expected."""
+"""Spellings of infinity accepted as a string where a float is expected."""
 
 
 def load_config(path: str | Path | None = None,
@@ -114,10 +115,10 @@ def load_config(path: str | Path | None = None,
             raise ConfigError(source, name, "a section among " + ", ".join(sorted(SECTIONS)))
         if not isinstance(table, dict):
             raise ConfigError(source, name, "a table [" + name + "]", table)
+    data = _numbers(data, _CONFIG_TYPE)
     try:
         try:
-            config = msgspec.convert({**_infinities(data, _CONFIG_TYPE), "source": source},
-                                     Config)
+            config = msgspec.convert({**data, "source": source}, Config)
         except msgspec.ValidationError as exc:
             raise _translate(exc, data, source) from None
         check_rules(config)
@@ -154,16 +155,20 @@ def _translate(exc: msgspec.ValidationError, data: Mapping[str, Any],
         return ConfigError(source, f"{section}.{unknown['name']}",
                            "a key among " + ", ".join(known))
     key = ".".join(str(p) for p in path[:2])
-    got = _raw(data, path)
+    phrase, leaf, given = _walk(path)
+    got = _raw(data, path[:given])
     wrong_type = _WRONG_TYPE.match(what)
     if wrong_type:
+        if phrase is not None and isinstance(leaf, mi.UnionType):
+            return ConfigError(source, key, phrase, got)
         words = [_TYPE_WORDS[t] for t in wrong_type["types"].split(" | ") if t in _TYPE_WORDS]
-        return ConfigError(source, key, " or ".join(words), got)
+        return ConfigError(source, key, " or ".join(words), _raw(data, path))
     length = _LENGTH.match(what)
     if length:
         return ConfigError(source, key, f"a list of {length['n']} values", got)
-    return ConfigError(source, key, _expected(_CONFIG_TYPE, path) or what.removeprefix(
-        "Expected "), got)
+    if phrase is None and isinstance(leaf, mi.LiteralType):
+        phrase = "one of " + ", ".join(str(v) for v in leaf.values)
+    return ConfigError(source, key, phrase or what.removeprefix("Expected "), got)
 
 
 def _section_type(name: str) -> type:
@@ -180,29 +185,34 @@ def _raw(data: Any, path: list[str | int]) -> Any:
     return data
 
 
-def _expected(info: mi.Type, path: list[str | int]) -> str | None:
-    """The ``expected`` phrase of the innermost constraint along ``path``, or for a choice
-    ("one of a, b")."""
+def _walk(path: list[str | int]) -> tuple[str | None, mi.Type, int]:
+    """Along ``path`` in :class:`Config`: the innermost ``expected`` phrase, the type at the
+    end, and how many steps of the path name the value to report (the key, plus the index
+    of an item in a list of items; a fixed-size vector such as ``origin`` is reported
+    whole)."""
+    info: mi.Type = _CONFIG_TYPE
     phrase = None
+    given = 0
     steps = list(path)
     while True:
-        if isinstance(info, mi.Metadata):
-            phrase = (info.extra or {}).get("expected", phrase)
-            info = info.type
-            continue
-        if isinstance(info, mi.UnionType):
-            wanted = mi.StructType if steps and isinstance(steps[0], str) else (
-                mi.TupleType, mi.VarTupleType) if steps else mi.LiteralType
-            members = [t for t in info.types if isinstance(_bare(t), wanted)]
-            if not members:
-                return phrase
+        while isinstance(info, mi.Metadata | mi.UnionType):
+            if isinstance(info, mi.Metadata):
+                phrase = (info.extra or {}).get("expected", phrase)
+                info = info.type
+                continue
+            wanted = (mi.StructType if isinstance(steps[0], str) else mi.TupleType | mi.VarTupleType
+                      ) if steps else mi.Type
+            members = [t for t in info.types
+                       if not isinstance(t, mi.NoneType) and isinstance(_bare(t), wanted)]
+            if len(members) != 1:
+                break
             info = members[0]
-            continue
-        if isinstance(info, mi.LiteralType) and not steps:
-            return phrase or "one of " + ", ".join(str(v) for v in info.values)
         if not steps:
-            return phrase
+            return phrase, info, given
         step = steps.pop(0)
+        depth = len(path) - len(steps)  # steps taken, this one included
+        if depth <= 2 or (isinstance(info, mi.VarTupleType) and given == depth - 1):
+            given = depth
         if isinstance(info, mi.StructType) and isinstance(step, str):
             info = next(f.type for f in info.fields if f.name == step)
         elif isinstance(info, mi.TupleType) and isinstance(step, int):
@@ -210,7 +220,7 @@ def _expected(info: mi.Type, path: list[str | int]) -> str | None:
         elif isinstance(info, mi.VarTupleType) and isinstance(step, int):
             info = info.item_type
         else:
-            return phrase
+            return phrase, info, given
 
 
 def _bare(info: mi.Type) -> mi.Type:
@@ -219,28 +229,31 @@ def _bare(info: mi.Type) -> mi.Type:
     return info
 
 
-def _infinities(raw: Any, info: mi.Type) -> Any:
-    """``raw`` with ``"inf"`` strings turned into ``math.inf`` where ``info`` takes a number
-    (TOML's own ``inf`` needs no help)."""
+def _numbers(raw: Any, info: mi.Type) -> Any:
+    """``raw`` with every number where ``info`` takes a float made a float: an integer
+    (``1`` -> ``1.0``), and the strings ``"inf"``, ``"+inf"``, ``"infinity"`` (TOML's own
+    ``inf`` needs no help)."""
     info = _bare(info)
     if isinstance(info, mi.UnionType):
         for member in info.types:
-            converted = _infinities(raw, member)
+            converted = _numbers(raw, member)
             if converted is not raw:
                 return converted
         return raw
     if isinstance(info, mi.FloatType):
         if isinstance(raw, str) and raw.strip().lower() in INFINITY:
             return math.inf
+        if isinstance(raw, int) and not isinstance(raw, bool):
+            return float(raw)
         return raw
     if isinstance(info, mi.StructType) and isinstance(raw, dict):
         fields = {f.name: f.type for f in info.fields}
-        return {k: _infinities(v, fields[k]) if k in fields else v for k, v in raw.items()}
+        return {k: _numbers(v, fields[k]) if k in fields else v for k, v in raw.items()}
     if isinstance(info, mi.TupleType) and isinstance(raw, list) \
             and len(raw) == len(info.item_types):
-        return [_infinities(v, t) for v, t in zip(raw, info.item_types, strict=True)]
+        return [_numbers(v, t) for v, t in zip(raw, info.item_types, strict=True)]
     if isinstance(info, mi.VarTupleType) and isinstance(raw, list):
-        return [_infinities(v, info.item_type) for v in raw]
+        return [_numbers(v, info.item_type) for v in raw]
     return raw
 
 
@@ -263,14 +276,14 @@ def _broken_rules(cfg: Config) -> Iterator[tuple[str, str, Any]]:
         yield "scenario.square", "[lo, hi] with lo < hi", list(cfg.scenario.square)
     yield from _flock_rules(cfg.flock, cfg.swarm.dim)
     sim = cfg.sim
-    if sim.sample_rate > 1.0 / sim.dt:
+    if not 10.0 <= sim.sample_rate <= 1.0 / sim.dt:
         yield ("sim.sample_rate", f"a rate between 10 Hz and 1/dt = {1.0 / sim.dt:g} Hz",
                sim.sample_rate)
     yield from _zenoh_rules(cfg.zenoh)
     yield from _safety_rules(cfg.safety, cfg.flock)
     if cfg.olfati_saber.a > cfg.olfati_saber.b:
         yield ("olfati_saber.a", f"0 < a <= b (b = {cfg.olfati_saber.b})", cfg.olfati_saber.a)
-    if not cfg.spaced.shell_full < cfg.spaced.shell:
+    if not 1.0 <= cfg.spaced.shell_full < cfg.spaced.shell <= 1.7:
         yield ("spaced.shell", "1 <= shell_full < shell <= 1.7 (x d)",
                [cfg.spaced.shell_full, cfg.spaced.shell])
     if cfg.flock.strategy not in strategy_names():
@@ -334,7 +347,7 @@ def _zenoh_rules(zenoh: ZenohConfig) -> Iterator[tuple[str, str, Any]]:
 
 
 def _safety_rules(safety: SafetyConfig, flock: FlockConfig) -> Iterator[tuple[str, str, Any]]:
-    if not safety.distance < flock.d:
+    if not 0.0 <= safety.distance < flock.d:
         yield "safety.distance", f"0 <= Ds < d (d = {flock.d})", safety.distance
     if safety.enabled and safety.max_accel == 0.0 and math.isinf(flock.max_accel):
         yield ("safety.max_accel", "a finite bound when flock.max_accel is inf",

@@ -45,5 +45,4 @@ class SimConfig(Section):
 
     dt: Annotated[float, check("a step 0 < dt <= 0.01 s", gt=0.0, le=0.01)] = 0.01  # s: RK4
     duration: Annotated[float, positive("a duration > 0 s")] = 60.0  # s: length of a run
-    # Hz: trajectory samples, 10 Hz .. 1 / dt
-    sample_rate: Annotated[float, check("a rate >= 10 Hz", ge=10.0, le=FLOAT_MAX)] = 20.0
+    sample_rate: Finite = 20.0  # Hz: trajectory samples, 10 Hz .. 1 / dt

@@ -16,7 +16,7 @@ them from there, never the other way round.
 from __future__ import annotations
 
 import sys
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import msgspec
 from msgspec import Meta
@@ -33,6 +33,11 @@ def check(expected: str, **constraints: Any) -> Meta:
     """A msgspec constraint (``gt``, ``ge``, ``lt``, ``le``, ``pattern``, ...) with the
     phrase the loader reports when a value breaks it."""
     return Meta(extra={"expected": expected}, **constraints)
+
+
+def one_of(*values: str) -> Any:
+    """The type of a choice among ``values``, reported as "one of a, b, c" in this order."""
+    return Annotated[Literal[values], check("one of " + ", ".join(values))]
 
 
 def positive(expected: str = "a finite value > 0") -> Meta:

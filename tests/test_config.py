@@ -81,3 +81,54 @@ def test_overrides_win_and_are_validated_as_command_line(configs_dir: Path) -> N
     with pytest.raises(ConfigError) as info:
         load_config(configs_dir / "aggregation.toml", {"swarm.n": 0})
     assert str(info.value).startswith("command line: swarm.n")
+
+
+@pytest.mark.parametrize(("text", "key", "expected"), [
+    ("[swarm]\naltitude = -5\n", "swarm.altitude", "an altitude > 0 m"),
+    ("[swarm]\naltitude = 0\n", "swarm.altitude", "an altitude > 0 m"),
+    ("[swarm]\naltitude = inf\n", "swarm.altitude", "an altitude > 0 m"),
+    ('[swarm]\naltitude = "inf"\n', "swarm.altitude", "an altitude > 0 m"),
+    ("[swarm]\norigin = [48.8, 2.3, inf]\n", "swarm.origin", "finite alt"),
+    ("[swarm]\norigin = [48.8, 2.3, nan]\n", "swarm.origin", "finite alt"),
+    ("[flock]\nd = nan\n", "flock.d", "a finite distance > 0"),
+    ('[flock]\nQ = "none"\n', "flock.Q", "a number, a diagonal list or a square matrix"),
+    ('[flock]\ndestination = "none"\n', "flock.destination", "a list"),
+    ("[flock]\nQ = [1, [2]]\n", "flock.Q", "a number, a diagonal list or a square matrix"),
+    ('[sitl]\nvehicle_params = ["SIM_DRAG"]\n', "sitl.vehicle_params", "NAME=VALUE"),
+    ('[sitl]\nvehicle_params = ["SIM_DRAG=inf"]\n', "sitl.vehicle_params", "finite values"),
+    ('[agent]\nstart = "later"\n', "agent.start", "one of command, immediately"),
+    ('[swarm]\nid = "a/b"\n', "swarm.id", "without / * $ ? #"),
+    ("[swarm]\nseed = -1\n", "swarm.seed", ">= 0"),
+])
+def test_gaps_of_issue_12_are_refused(tmp_path: Path, text: str, key: str,
+                                      expected: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_config(write(tmp_path, text))
+    assert info.value.key == key
+    assert expected in str(info.value)
+
+
+def test_messages_name_file_key_expectation_and_value(tmp_path: Path) -> None:
+    path = write(tmp_path, "[flock]\nd = 40\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert str(info.value) == f"{path}: flock.d: expected d < c (c = 30.0) (got 40.0)"
+    with pytest.raises(ConfigError) as info:
+        load_config(None, {"swarm.origin": [95, 0, 0]})
+    assert str(info.value) == ("command line: swarm.origin: expected [lat in -90..90, "
+                               "lon in -180..180, finite alt] (got [95.0, 0.0, 0.0])")
+    with pytest.raises(ConfigError) as info:
+        load_config(None, {"sitl.vehicle_params": ["SIM_DRAG=0", "oops"]})
+    assert info.value.got == "oops"
+    with pytest.raises(ConfigError) as info:
+        load_config(None, {"agent.spacing": 1})
+    assert str(info.value).startswith("command line: agent.spacing: expected a key among "
+                                      "alt_kd, alt_kp,")
+
+
+def test_integers_and_inf_strings_become_floats() -> None:
+    cfg = load_config(None, {"flock.d": 10, "safety.speed_limit": "Infinity",
+                             "sitl.vehicle_params": ["sim_drag = 0", "SIM_ACC_TC=2e-2"]})
+    assert isinstance(cfg.flock.d, float) and cfg.flock.d == 10.0
+    assert cfg.safety.speed_limit == np.inf
+    assert cfg.sitl.vehicle_params == ("sim_drag = 0", "SIM_ACC_TC=2e-2")

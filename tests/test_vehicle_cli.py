@@ -139,3 +139,13 @@ def test_cli_port_in_use_exits_1_and_duration_exits_0(capsys: pytest.CaptureFixt
     assert main(["--count", "2", "--base-port", str(base), "--duration", "0.5"]) == 0
     assert time.monotonic() - t0 < 5
     assert capsys.readouterr().out.startswith("vehicle-sim ready: 2 vehicles")
+
+
+def test_cli_list_params_prints_each_flavour_table(capsys: pytest.CaptureFixture[str]) -> None:
+    for flavour, own in (("ardupilot", "GUID_OPTIONS"), ("px4", "MPC_XY_VEL_MAX")):
+        with pytest.raises(SystemExit) as info:
+            main(["--list-params", flavour])
+        assert info.value.code == 0
+        names = {line.split()[0] for line in capsys.readouterr().out.splitlines()}
+        assert {"SIM_DRAG", "SIM_ACC_TC", own} <= names
+    assert "GUID_OPTIONS" not in names  # the px4 table, printed last

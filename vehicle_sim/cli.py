@@ -7,10 +7,13 @@
                 [--positions CSV] [--tlog-dir DIR] [--seed S] [--wind SPEED[,DIR[,GUST]]]
                 [--gps-noise M] [--physics-rate HZ] [--param NAME=VALUE ...] [--duration T]
                 [--stats FILE]
+    vehicle-sim --list-params ardupilot|px4
 
 Vehicle k (0-based) listens on UDP BIND:(P + k) with sysid (sysid-base + k). Once every
 socket is bound one line ``vehicle-sim ready: N vehicles on BIND:P..P+N-1`` goes to
-stdout. SIGINT/SIGTERM close the sockets, flush the tlogs and exit 0.
+stdout. SIGINT/SIGTERM close the sockets, flush the tlogs and exit 0. ``--list-params``
+prints the parameters of a flavour, one ``NAME DEFAULT UNIT`` line each, and exits: what
+``--param`` accepts, for tools that check a NAME before launching vehicles.
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ from pathlib import Path
 from typing import Any
 
 from vehicle_sim.fleet import DEFAULT_HOME, Fleet, FleetConfig
-from vehicle_sim.vehicle import FLAVOURS, Home
+from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS
+from vehicle_sim.vehicle import FLAVOURS, PX4, Home
 
 
 def _home(text: str) -> Home:
@@ -85,6 +89,16 @@ def _param(text: str) -> tuple[str, float]:
     return name.strip().upper(), number
 
 
+class _ListParams(argparse.Action):
+    """``--list-params FLAVOUR``: print that flavour's parameters and exit (like --version)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        for spec in PX4_PARAMS if values == PX4 else ARDUPILOT_PARAMS:
+            print(f"{spec.name} {spec.default:g} {spec.unit}".rstrip())
+        parser.exit()
+
+
 def _positive(kind: type, name: str, minimum: float = 0.0,
               inclusive: bool = False) -> Callable[[str], Any]:
     def parse(text: str) -> Any:
@@ -137,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="vehicle-sim",
         description="Simulated ArduPilot Copter / PX4 multirotors speaking MAVLink over UDP.")
+    p.add_argument("--list-params", action=_ListParams, choices=FLAVOURS, metavar="FLAVOUR",
+                   help="print the parameters --param accepts for FLAVOUR "
+                        "(NAME DEFAULT UNIT per line) and exit")
     p.add_argument("--count", type=_positive(int, "--count"), required=True,
                    help="number of vehicles")
     p.add_argument("--base-port", type=_positive(int, "--base-port"), required=True,

@@ -3,9 +3,9 @@ exit behaviour."""
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated
 
-from swarm_bridge.section import FLOAT_MAX, Section, check, non_negative, positive
+from swarm_bridge.section import FLOAT_MAX, Section, check, non_negative, one_of, positive
 
 Positive = Annotated[float, positive()]
 
@@ -19,10 +19,10 @@ class AgentConfig(Section):
     # s: neighbour positions advanced by v * min(age, this)
     max_extrapolation: Annotated[float, non_negative("a finite time >= 0 s")] = 0.5
     # flock on the swarm command start (command) or once airborne (immediately)
-    start: Literal["command", "immediately"] = "command"
-    exit_action: Literal["hold", "land"] = "hold"  # on exit leave the vehicle holding or land
+    start: one_of("command", "immediately") = "command"
+    exit_action: one_of("hold", "land") = "hold"  # on exit leave the vehicle holding or land
     # ArduPilot GUID_OPTIONS bits 4+5 (raw accel): set, check or ignore
-    guid_options: Literal["set", "check", "ignore"] = "set"
+    guid_options: one_of("set", "check", "ignore") = "set"
     # Hz: GLOBAL_POSITION_INT stream rate requested
     stream_rate: Annotated[float, check("a rate >= 20 Hz", ge=20.0, le=FLOAT_MAX)] = 50.0
     connect_timeout: Positive = 30.0  # s: wait for the autopilot's first heartbeat

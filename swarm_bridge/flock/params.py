@@ -12,9 +12,10 @@ from typing import Annotated
 import numpy as np
 from msgspec import Meta
 
-from swarm_bridge.section import Finite, Section, positive
+from swarm_bridge.section import Finite, Section, check, positive
 
-Weight = float | tuple[float | tuple[float, ...], ...]
+Weight = Annotated[float | tuple[float | tuple[float, ...], ...],
+                   check("a number, a diagonal list or a square matrix")]
 """A weight matrix given as a number (times I), a diagonal list, or a full matrix (rows)."""
 
 Distance = Annotated[float, positive("a finite distance > 0")]

@@ -85,13 +85,13 @@ Radius = Annotated[float, positive("[east, north, radius > 0]")]
 class SafetyConfig(Section):
     """The ``[safety]`` section: the filter applied after the command limit (issue 5).
 
-    The rules against ``[flock]`` (Ds < d, margin < d - Ds, a finite bound) are checked by
-    the loader, :mod:`swarm_bridge.config`.
+    The rules against ``[flock]`` (0 <= Ds < d, margin < d - Ds, a finite bound) are
+    checked by the loader, :mod:`swarm_bridge.config`.
     """
 
     enabled: bool = False  # apply the safety filter
     # m: safety distance Ds between agents; 0 means d / 2
-    distance: Annotated[float, non_negative("0 <= Ds < d")] = 0.0
+    distance: Finite = 0.0
     # m/s^2: norm bound of the filtered command; 0 means flock.max_accel
     max_accel: Annotated[float, non_negative("a finite bound >= 0 (0: flock.max_accel)")] = 0.0
     # m/s: speed barrier |v| <= limit; inf turns it off

@@ -54,24 +54,23 @@ import numpy as np
 
 from swarm_bridge.flock.geometry import cosine_fade, neighbour_geometry, saturate
 from swarm_bridge.flock.strategies import register
-from swarm_bridge.section import Section, check, positive
+from swarm_bridge.section import Finite, Section, positive
 
 if TYPE_CHECKING:
     from swarm_bridge.flock.law import FlockLaw
 
 Positive = Annotated[float, positive()]
-ShellRatio = Annotated[float, check("1 <= shell_full < shell <= 1.7 (x d)", ge=1.0, le=1.7)]
 
 
 class SpacedConfig(Section):
     """The ``[spaced]`` section: parameters of this strategy.
 
-    Distances are multiples of ``flock.d``; the rule shell_full < shell is checked by the
-    loader.
+    Distances are multiples of ``flock.d``; the rule 1 <= shell_full < shell <= 1.7 is
+    checked by the loader.
     """
 
-    shell_full: ShellRatio = 1.1  # d: shell neighbours count fully below this distance
-    shell: ShellRatio = 1.3  # d: outer radius of the shell (weight fades to 0)
+    shell_full: Finite = 1.1  # d: shell neighbours count fully below this distance
+    shell: Finite = 1.3  # d: outer radius of the shell (weight fades to 0)
     approach_speed: Positive = 6.0  # m/s: toward uncovered agents and the destination
     embedded_approach_speed: Positive = 1.5  # m/s: the same with shell neighbours
     approach_ramp: Positive = 1.0  # d: beyond the shell, over which the approach ramps up

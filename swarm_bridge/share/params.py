@@ -7,16 +7,16 @@
 from __future__ import annotations
 
 import re
-from typing import Annotated, Literal
+from typing import Annotated
 
-from swarm_bridge.section import Section, check
+from swarm_bridge.section import Section, check, one_of
 
 _ENDPOINT_IP = re.compile(
     r"^(?P<proto>tcp|udp|tls|quic|ws)/(?P<host>\[[0-9A-Fa-f:.%]+\]|[A-Za-z0-9_.-]+)"
     r":(?P<port>[0-9]{1,5})(?P<rest>[?#].*)?$"
 )
 _ENDPOINT_PATH = re.compile(r"^(unixsock-stream|unixpipe|serial|vsock)/.+$")
-ZenohMode = Literal["peer", "client", "router"]
+ZenohMode = one_of("peer", "client", "router")
 KEY_SEGMENTS = r"^[^*$?#/]+(/[^*$?#/]+)*$"
 """Key expression segments without wildcards or an empty segment."""
 

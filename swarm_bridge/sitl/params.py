@@ -2,20 +2,20 @@
 
 ``vehicle_params`` are checked for their NAME=VALUE form here; whether each NAME is a
 parameter of the simulated vehicle is asked of ``vehicle-sim`` itself at launch
-(:func:`swarm_bridge.sitl.vehicles.check_vehicle_params`), since swarm_bridge never
+(:func:`swarm_bridge.sitl.vehicle_params.check_vehicle_params`), since swarm_bridge never
 imports vehicle_sim.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated
 
-from swarm_bridge.section import Section, check, positive
+from swarm_bridge.section import Section, check, one_of, positive
 
 VEHICLE_PARAM = r"^\s*[A-Za-z][A-Za-z0-9_]*\s*=\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d{1,2})?\s*$"
 """NAME=VALUE with a finite decimal VALUE (vehicle-sim --param)."""
 
-SitlFlavour = Literal["ardupilot", "px4", "mixed"]
+SitlFlavour = one_of("ardupilot", "px4", "mixed")
 
 
 class SitlConfig(Section):

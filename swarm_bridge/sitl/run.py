@@ -40,6 +40,7 @@ from swarm_bridge.sitl.live import WorkerTelemetry, status_table
 from swarm_bridge.sitl.ports import free_tcp_port, free_udp_block
 from swarm_bridge.sitl.processes import Child, ChildFailedError, cpu_seconds, stop_all
 from swarm_bridge.sitl.recorder import Recorder, Recording, all_flagged
+from swarm_bridge.sitl.vehicle_params import check_vehicle_params
 
 READY_TIMEOUT = 60.0
 """s for vehicle-sim and the workers to print their ready lines."""
@@ -127,6 +128,13 @@ class SitlRun:
         self._recorder: Recorder | None = None
 
     # ------------------------------------------------------------------ starting parts
+    def _check_vehicle_params(self) -> None:
+        """Refuse unknown ``sitl.vehicle_params`` names before any process starts."""
+        source = ("command line" if "sitl.vehicle_params" in self.overrides
+                  else self.config.source)
+        flavours = [f for f, _ in plan_fleets(self.sysids, self.config.sitl.flavour)]
+        check_vehicle_params(self.config.sitl.vehicle_params, flavours, source)
+
     def _start_vehicles(self) -> None:
         origin = ",".join(f"{v:.9g}" for v in self.config.swarm.origin)
         index = {int(s): k for k, s in enumerate(self.sysids)}
@@ -184,7 +192,10 @@ class SitlRun:
 
     # ---------------------------------------------------------------------- the run
     def run(self) -> SitlResult:
-        """Fly the run; raises :class:`ChildFailedError` or ``TimeoutError`` on failure."""
+        """Fly the run; raises :class:`ChildFailedError` or ``TimeoutError`` on failure, and
+        :class:`~swarm_bridge.errors.ConfigError` for a vehicle parameter that the simulated
+        vehicle does not have."""
+        self._check_vehicle_params()
         self.out.mkdir(parents=True, exist_ok=True)
         dim = self.config.swarm.dim
         write_initial_csv(self.out / "initial.csv", self.sysids, self.initial, dim)
