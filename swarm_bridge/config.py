@@ -115,12 +115,8 @@ def load_config(path: str | Path | None = None,
             raise ConfigError(source, name, "a section among " + ", ".join(sorted(SECTIONS)))
         if not isinstance(table, dict):
             raise ConfigError(source, name, "a table [" + name + "]", table)
-    data = _numbers(data, _CONFIG_TYPE)
     try:
-        try:
-            config = msgspec.convert({**data, "source": source}, Config)
-        except msgspec.ValidationError as exc:
-            raise _translate(exc, data, source) from None
+        config = _convert(data, source)
         check_rules(config)
     except ConfigError as exc:
         if exc.key in override_keys:
@@ -137,6 +133,15 @@ _UNKNOWN = re.compile(r"^Object contains unknown field `(?P<name>[^`]+)`$")
 _LENGTH = re.compile(r"^Expected `array` of length (?P<n>\d+)")
 _TYPE_WORDS = {"float": 'a number (or "inf")', "int": "an integer", "bool": "true or false",
                "str": "a string", "array": "a list", "object": "a table"}
+
+
+def _convert(data: dict[str, Any], source: str) -> Config:
+    """The sections of ``data`` converted by msgspec, its refusal as a ConfigError."""
+    data = _numbers(data, _CONFIG_TYPE)
+    try:
+        return msgspec.convert({**data, "source": source}, Config)
+    except msgspec.ValidationError as exc:
+        raise _translate(exc, data, source) from None
 
 
 def _translate(exc: msgspec.ValidationError, data: Mapping[str, Any],
@@ -166,8 +171,6 @@ def _translate(exc: msgspec.ValidationError, data: Mapping[str, Any],
     length = _LENGTH.match(what)
     if length:
         return ConfigError(source, key, f"a list of {length['n']} values", got)
-    if phrase is None and isinstance(leaf, mi.LiteralType):
-        phrase = "one of " + ", ".join(str(v) for v in leaf.values)
     return ConfigError(source, key, phrase or what.removeprefix("Expected "), got)
 
 
@@ -266,8 +269,9 @@ def check_rules(config: Config) -> None:
     ConfigError
         The first rule broken, naming ``config.source`` and the key.
     """
-    for key, expected, got in _broken_rules(config):
-        raise ConfigError(config.source, key, expected, got)
+    broken = next(_broken_rules(config), None)
+    if broken is not None:
+        raise ConfigError(config.source, *broken)
 
 
 def _broken_rules(cfg: Config) -> Iterator[tuple[str, str, Any]]:

@@ -4,7 +4,8 @@
 - :mod:`.keys`: key expressions ``PREFIX/<swarm>/state/<sysid>``, ``.../alive/<sysid>``,
   ``.../command`` and their parsers.
 - :mod:`.command`: the swarm command record (start, hold, land, goto).
-- :mod:`.session`: a Zenoh session from the ``[zenoh]`` config section.
+- :mod:`.params`: the ``[zenoh]`` config section and the endpoint grammar.
+- :mod:`.session`: a Zenoh session from that section.
 - :mod:`.bus`: :class:`~.bus.SwarmBus`, one session's subscriptions shared by every agent
   that a process hosts, and :class:`~.bus.Member`, one agent's token and publisher.
 - :mod:`.neighbours`: :class:`~.neighbours.NeighbourTable`, pure logic turning the bus's
