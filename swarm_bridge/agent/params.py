@@ -8,6 +8,9 @@ from typing import Annotated
 from swarm_bridge.section import FLOAT_MAX, Section, check, non_negative, one_of, positive
 
 Positive = Annotated[float, positive()]
+Start = one_of("command", "immediately")
+ExitAction = one_of("hold", "land")
+GuidOptions = one_of("set", "check", "ignore")
 
 
 class AgentConfig(Section):
@@ -19,10 +22,10 @@ class AgentConfig(Section):
     # s: neighbour positions advanced by v * min(age, this)
     max_extrapolation: Annotated[float, non_negative("a finite time >= 0 s")] = 0.5
     # flock on the swarm command start (command) or once airborne (immediately)
-    start: one_of("command", "immediately") = "command"
-    exit_action: one_of("hold", "land") = "hold"  # on exit leave the vehicle holding or land
+    start: Start = "command"
+    exit_action: ExitAction = "hold"  # on exit leave the vehicle holding or land
     # ArduPilot GUID_OPTIONS bits 4+5 (raw accel): set, check or ignore
-    guid_options: one_of("set", "check", "ignore") = "set"
+    guid_options: GuidOptions = "set"
     # Hz: GLOBAL_POSITION_INT stream rate requested
     stream_rate: Annotated[float, check("a rate >= 20 Hz", ge=20.0, le=FLOAT_MAX)] = 50.0
     connect_timeout: Positive = 30.0  # s: wait for the autopilot's first heartbeat
