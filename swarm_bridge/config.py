@@ -1,8 +1,8 @@
 """Configuration loader: TOML files into the typed, frozen sections that live beside their code.
 
 Each section is a :class:`msgspec.Struct` defined where the code it configures lives
-(``[flock]`` in :mod:`swarm_bridge.flock.params`, ``[safety]`` in
-:mod:`swarm_bridge.flock.safety`, the strategies' sections in their modules, ``[zenoh]`` in
+(``[flock]`` and ``[safety]`` in :mod:`swarm_bridge.flock.params`, the strategies'
+sections in their modules, ``[zenoh]`` in
 :mod:`swarm_bridge.share.params`, ``[agent]`` in :mod:`swarm_bridge.agent.params`, ``[sitl]``
 in :mod:`swarm_bridge.sitl.params`, ``[swarm]``, ``[scenario]`` and ``[sim]`` in
 :mod:`swarm_bridge.run_params`). This module only assembles them into :class:`Config` and
@@ -41,8 +41,7 @@ from msgspec import inspect as mi
 from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.errors import ConfigError
 from swarm_bridge.flock.olfati_saber import OlfatiSaberConfig
-from swarm_bridge.flock.params import FlockConfig, Weight, weight_matrix
-from swarm_bridge.flock.safety import SafetyConfig
+from swarm_bridge.flock.params import FlockConfig, SafetyConfig, Weight, weight_matrix
 from swarm_bridge.flock.spaced import SpacedConfig
 from swarm_bridge.flock.strategies import strategy_names
 from swarm_bridge.run_params import ScenarioConfig, SimConfig, SwarmConfig

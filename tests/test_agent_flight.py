@@ -28,7 +28,7 @@ from agent_support import (
 from pymavlink import mavutil
 from share_util import subprocess_env, swarm_bridge_cmd
 
-from swarm_bridge.agent import Agent, AgentPhase, shutdown_agents
+from swarm_bridge.agent.agent import Agent, AgentPhase, shutdown_agents
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import StatusFlags
 from swarm_bridge.share.params import ZenohConfig

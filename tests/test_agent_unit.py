@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from law_support import config_law
 
-from swarm_bridge.agent import Agent, AgentPhase
+from swarm_bridge.agent.agent import Agent, AgentPhase
 from swarm_bridge.agent.control import altitude_hold
 from swarm_bridge.config import load_config
 from swarm_bridge.frames import GlobalFix, SwarmFrame

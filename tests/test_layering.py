@@ -49,6 +49,13 @@ def test_sections_import_only_the_section_base() -> None:
         assert not outside, f"{name} imports {sorted(outside)}"
 
 
+def test_packages_holding_a_section_import_nothing_on_their_own() -> None:
+    # importing a section runs its package's __init__: it must not load the package's
+    # code (python-control, the agent, which reads the assembled config) or a cycle
+    for name in ("flock", "share", "agent", "sitl"):
+        assert not imported(PACKAGE / name / "__init__.py"), name
+
+
 def test_only_the_application_imports_the_loader() -> None:
     lower = [*(PACKAGE / "flock").glob("*.py"), *(PACKAGE / "share").glob("*.py"),
              *(PACKAGE / "link").glob("*.py"), PACKAGE / "metrics.py", PACKAGE / "frames.py",
@@ -59,7 +66,7 @@ def test_only_the_application_imports_the_loader() -> None:
 
 FLOCK_ALONE = """
 import sys
-import swarm_bridge.flock, swarm_bridge.flock.safety, swarm_bridge.metrics
+import swarm_bridge.flock.law, swarm_bridge.metrics
 app = ("swarm_bridge.config", "swarm_bridge.share", "swarm_bridge.agent", "swarm_bridge.sitl",
        "swarm_bridge.commands", "swarm_bridge.numsim")
 loaded = sorted(m for m in sys.modules if m.startswith(app))

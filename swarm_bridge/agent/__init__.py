@@ -1,11 +1,7 @@
-"""The flock agent: lifecycle and control loop of one vehicle (see :mod:`.agent`)."""
+"""The flock agent: lifecycle and control loop of one vehicle.
 
-from swarm_bridge.agent.agent import (
-    Agent,
-    AgentPhase,
-    AgentStats,
-    run_agents,
-    shutdown_agents,
-)
-
-__all__ = ["Agent", "AgentPhase", "AgentStats", "run_agents", "shutdown_agents"]
+Modules: :mod:`.agent` (:class:`~.agent.Agent`, ``run_agents``, ``shutdown_agents``),
+:mod:`.control` (the per-tick command) and :mod:`.params` (the ``[agent]`` section). This
+file imports none of them, so that the config loader reads the section without loading the
+agent (which itself reads the assembled config).
+"""

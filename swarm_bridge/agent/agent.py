@@ -43,22 +43,20 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_bridge.agent.control import full_accel, hold_command, horizontal_command, law_with_goal
-from swarm_bridge.flock import FlockLaw
+from swarm_bridge.config import Config
+from swarm_bridge.flock.law import FlockLaw
 from swarm_bridge.frames import ENU_TO_NED, NED_TO_ENU, SwarmFrame
 from swarm_bridge.link import LinkError, MavlinkLink, PendingCommand, PendingParam
 from swarm_bridge.link import modes as link_modes
 from swarm_bridge.share.bus import Member, SwarmBus
 from swarm_bridge.share.codec import MODE_LENGTH, Flavour, StateRecord, StatusFlags
 from swarm_bridge.share.neighbours import Neighbours, NeighbourTable
-
-if TYPE_CHECKING:  # the agent reads the assembled Config; config imports this package's section
-    from swarm_bridge.config import Config
 
 log = logging.getLogger("swarm_bridge.agent")
 

@@ -19,7 +19,7 @@ import dataclasses
 
 import numpy as np
 
-from swarm_bridge.flock import FlockLaw, agent_command
+from swarm_bridge.flock.law import FlockLaw, agent_command
 
 
 def altitude_hold(z: float, vz: float, z_target: float, kp: float, kd: float,

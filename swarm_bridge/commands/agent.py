@@ -21,7 +21,7 @@ import logging
 import sys
 import threading
 
-from swarm_bridge.agent import Agent, AgentPhase, run_agents
+from swarm_bridge.agent.agent import Agent, AgentPhase, run_agents
 from swarm_bridge.commands.common import StopSignal, add_swarm_options, swarm_overrides
 from swarm_bridge.config import load_config
 from swarm_bridge.link import ConnectError

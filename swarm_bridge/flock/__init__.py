@@ -7,16 +7,10 @@ agents, each with Q padded neighbour slots and a validity mask, so that one agen
 
 Frame: the swarm ENU frame. A state row is ``[p; v]`` with p in metres and v in m/s,
 f = 2 (planar, east/north) or f = 3 (east/north/up). Commands are accelerations in m/s^2.
+
+Modules: :mod:`.law` (:class:`~.law.FlockLaw` and the command entry points), :mod:`.lqr`,
+:mod:`.strategies` (the registry and ``average``), :mod:`.olfati_saber`, :mod:`.spaced`,
+:mod:`.safety` (the barrier-certificate filter), :mod:`.geometry`, and :mod:`.params` (the
+``[flock]`` section; the others' sections live in their modules). This file imports none
+of them, so that the config loader reads the sections without loading python-control.
 """
-
-from swarm_bridge.flock.law import FlockLaw, agent_command, flock_command, swarm_command
-from swarm_bridge.flock.lqr import double_integrator, lqr_gain
-
-__all__ = [
-    "FlockLaw",
-    "agent_command",
-    "double_integrator",
-    "flock_command",
-    "lqr_gain",
-    "swarm_command",
-]

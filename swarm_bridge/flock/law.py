@@ -9,8 +9,8 @@ import numpy as np
 from swarm_bridge.flock.geometry import saturate
 from swarm_bridge.flock.lqr import lqr_gain
 from swarm_bridge.flock.olfati_saber import OlfatiSaberConfig
-from swarm_bridge.flock.params import FlockConfig, weight_matrix
-from swarm_bridge.flock.safety import SafetyConfig, SafetyFilter
+from swarm_bridge.flock.params import FlockConfig, SafetyConfig, weight_matrix
+from swarm_bridge.flock.safety import SafetyFilter
 from swarm_bridge.flock.spaced import SpacedConfig
 from swarm_bridge.flock.strategies import get_strategy
 

@@ -64,57 +64,16 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Annotated
 
 import numpy as np
 import scipy.sparse as sp
-from msgspec import Meta
 
-from swarm_bridge.flock.params import FlockConfig
-from swarm_bridge.section import Finite, Section, check, non_negative, positive
+from swarm_bridge.flock.params import FlockConfig, SafetyConfig
 
 MIN_GAP = 1e-3
 """m: |dp| - Ds (and fence clearance) is clamped to at least this in the square root."""
 TOLERANCE = 1e-9
 """m/s^2: slack with which the nominal command counts as satisfying a row."""
-
-
-Radius = Annotated[float, positive("[east, north, radius > 0]")]
-
-
-class SafetyConfig(Section):
-    """The ``[safety]`` section: the filter applied after the command limit (issue 5).
-
-    The rules against ``[flock]`` (0 <= Ds < d, margin < d - Ds, a finite bound) are
-    checked by the loader, :mod:`swarm_bridge.config`.
-    """
-
-    enabled: bool = False  # apply the safety filter
-    # m: safety distance Ds between agents; 0 means d / 2
-    distance: Finite = 0.0
-    # m/s^2: norm bound of the filtered command; 0 means flock.max_accel
-    max_accel: Annotated[float, non_negative("a finite bound >= 0 (0: flock.max_accel)")] = 0.0
-    # m/s: speed barrier |v| <= limit; inf turns it off
-    speed_limit: Annotated[float, Meta(gt=0.0, extra={"expected": "a speed > 0 (inf for none)"})] \
-        = math.inf
-    gamma: Annotated[float, positive("a finite gain > 0")] = 0.01  # s/m^2: pair, geofence
-    gamma_speed: Annotated[float, positive("a finite gain > 0")] = 1.0  # 1/s: speed barrier
-    # m: ENU box [east_min, east_max, north_min, north_max]
-    geofence_box: tuple[Finite, Finite, Finite, Finite] | None = None
-    # m: ENU circle [east, north, radius]
-    geofence_circle: tuple[Finite, Finite, Radius] | None = None
-    # polygon sides of the inscribed acceleration bound
-    sides: Annotated[int, check("an integer >= 4", ge=4)] = 16
-    # braking the barriers assume, as a share of the bound's inscribed radius
-    brake_ratio: Annotated[float, check("0 < ratio <= 1", gt=0.0, le=1.0)] = 0.5
-    # m: extra distance the pairwise barriers keep beyond Ds (absorbs the control tick and
-    # squeezed ticks)
-    margin: Annotated[float, non_negative("0 <= margin < d - Ds")] = 0.25
-    solver: str = "clarabel"  # QP solver: clarabel, or any qpsolvers name
-
-    def safety_distance(self, flock: FlockConfig) -> float:
-        """The safety distance Ds in m: ``distance``, or d / 2 where it is 0."""
-        return self.distance or 0.5 * flock.d
 
 
 @dataclass
