@@ -244,7 +244,7 @@ def test_drawn_initial_states_are_at_least_the_safety_distance_apart() -> None:
     assert dist.min() >= 9.0
 
 
-def test_from_config_defaults_follow_the_flock() -> None:
+def test_from_sections_defaults_follow_the_flock() -> None:
     config = load_config(None, {"safety.enabled": True, "flock.d": 10.0, "flock.max_accel": 4.0})
     safety = config_law(config).safety
     assert safety is not None
