@@ -28,7 +28,9 @@ from agent_support import (
 from pymavlink import mavutil
 from share_util import subprocess_env, swarm_bridge_cmd
 
-from swarm_bridge.agent.agent import Agent, AgentPhase, shutdown_agents
+from swarm_bridge.agent.agent import Agent
+from swarm_bridge.agent.host import shutdown_agents
+from swarm_bridge.agent.phases import AgentPhase
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import StatusFlags
 from swarm_bridge.share.params import ZenohConfig
@@ -60,8 +62,8 @@ def test_two_agents_converge_over_zenoh() -> None:
         bus_a, bus_b = SwarmBus(sa, "pair"), SwarmBus(sb, "pair")
         agents: list[Agent] = []
         try:
-            agents = [Agent(config, f"udpout:127.0.0.1:{ap.port(0)}", bus_a),
-                      Agent(config, f"udpout:127.0.0.1:{px4.port(0)}", bus_b)]
+            agents = [Agent.connect(config, f"udpout:127.0.0.1:{ap.port(0)}", bus_a),
+                      Agent.connect(config, f"udpout:127.0.0.1:{px4.port(0)}", bus_b)]
             drive(agents, lambda: all(a.phase is AgentPhase.READY for a in agents), 60.0,
                   "both agents airborne")
             start = np.linalg.norm(agents[0].position[:2] - agents[1].position[:2])
@@ -96,7 +98,7 @@ def test_killed_agent_drops_out_within_one_second(tmp_path: Path) -> None:
                positions={1: (0.0, 0.0, 0.0), 2: (15.0, 0.0, 0.0)}) as sim:
         session = open_session(ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",)))
         bus = SwarmBus(session, "default")
-        agent = Agent(agent_config(**{"swarm.altitude": ALT}),
+        agent = Agent.connect(agent_config(**{"swarm.altitude": ALT}),
                       f"udpout:127.0.0.1:{sim.port(0)}", bus)
         child = subprocess.Popen(
             swarm_bridge_cmd("agent", "--config", str(cfg), "--mavlink",
@@ -116,7 +118,7 @@ def test_killed_agent_drops_out_within_one_second(tmp_path: Path) -> None:
             gone = time.monotonic() - killed
             print(f"killed neighbour dropped out after {gone * 1000:.0f} ms")
             assert gone < 1.0, f"killed neighbour still in the table after {gone:.2f} s"
-            table = agent.table.states(bus.latest(), time.time(), 2)
+            table = agent.neighbourhood.table.states(bus.latest(), time.time(), 2)
             assert 2 not in table.sysids.tolist()
         finally:
             if child.poll() is None:
@@ -134,7 +136,7 @@ def test_gcs_mode_change_stops_commanding(flavour: str, gcs_mode: str) -> None:
     session = open_session(ZenohConfig())
     bus = SwarmBus(session, "gcs")
     with fleet(flavour, sysid_base=5) as sim:
-        agent = Agent(agent_config(**{"swarm.altitude": ALT}),
+        agent = Agent.connect(agent_config(**{"swarm.altitude": ALT}),
                       f"udpout:127.0.0.1:{sim.port(0)}", bus)
         gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim.port(0)}",
                                          source_system=255, source_component=190)

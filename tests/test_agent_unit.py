@@ -1,230 +1,229 @@
-"""The agent's control tick and scheduler without a vehicle: bad neighbour data never
-reaches a setpoint, swarm commands move the phase, late ticks are counted.
-
-The link is opened towards a port nobody listens on; the tests put the telemetry the link
-would have decoded straight into it.
-"""
+"""The agent on a fake link and a fake bus: the control tick (bad neighbour data never
+reaches a setpoint), swarm commands moving the phase, the tick schedule, pilot take-over,
+duplicate sysids, the exit procedure, and a refusal while taking control."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import socket
 import time
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
+from fake_bus import FakeBus
+from fake_link import FakeLink
 from law_support import config_law
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_bridge.agent.agent import Agent, AgentPhase
-from swarm_bridge.agent.control import altitude_hold
+from swarm_bridge.agent.agent import Agent
+from swarm_bridge.agent.control import altitude_hold, hold_command, law_with_goal
+from swarm_bridge.agent.host import shutdown_agents
+from swarm_bridge.agent.phases import AgentPhase
 from swarm_bridge.config import load_config
-from swarm_bridge.frames import GlobalFix, SwarmFrame
+from swarm_bridge.frames import GlobalFix
+from swarm_bridge.link import modes
+from swarm_bridge.link.interface import AutopilotLink
 from swarm_bridge.share.bus import Received
 from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
-from swarm_bridge.share.command import SwarmCommand
+
+ALT = 10.0
 
 
-class FakeMember:
-    def __init__(self, bus: FakeBus, sysid: int) -> None:
-        self.bus, self.sysid, self.closed = bus, sysid, False
+@dataclasses.dataclass
+class Flight:
+    """An agent over a fake link and bus, stepped one control period at a time."""
 
-    def publish(self, record: StateRecord) -> None:
-        self.bus.published.append(record)
+    agent: Agent
+    link: FakeLink
+    bus: FakeBus
+    t: float
+    first: int = 0
 
-    def close(self) -> None:
-        self.closed = True
+    def step(self, dt: float | None = None) -> None:
+        self.t += self.agent.period if dt is None else dt
+        self.agent.step(self.t)
+
+    def until(self, phase: AgentPhase, steps: int = 200) -> None:
+        for _ in range(steps):
+            if self.agent.phase is phase:
+                return
+            self.step()
+        raise AssertionError(f"not {phase.value} after {steps} steps: {self.agent.status()}")
+
+    @property
+    def sent(self) -> list[np.ndarray]:
+        """Setpoints (NED m/s^2) sent since the flight was handed to the test."""
+        return self.link.setpoints[self.first:]
+
+    def fix(self, enu: tuple[float, float, float],
+            vel: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        self.link.set_fix(self.agent.frame, enu, vel, at=self.t)
+
+    def neighbour(self, sysid: int, pos: tuple[float, float, float],
+                  vel: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                  flags: StatusFlags = StatusFlags.AIRBORNE) -> None:
+        rec = StateRecord(sysid, 1, self.t, pos, vel, flags, Flavour.PX4, "OFFBOARD")
+        self.bus.records[sysid] = Received(rec, self.t)
 
 
-class FakeBus:
-    swarm = "unit"
-
-    def __init__(self) -> None:
-        self.records: dict[int, Received] = {}
-        self.published: list[StateRecord] = []
-        self.commands: list[SwarmCommand] = []
-
-    def command_cursor(self) -> int:
-        return len(self.commands)
-
-    def commands_since(self, cursor: int) -> tuple[list[SwarmCommand], int]:
-        return self.commands[cursor:], len(self.commands)
-
-    def latest(self) -> dict[int, Received]:
-        return dict(self.records)
-
-    def state(self, sysid: int) -> Received | None:
-        return self.records.get(sysid)
-
-    def member(self, sysid: int) -> FakeMember:
-        return FakeMember(self, sysid)
-
-    def send(self, kind: str, target: tuple[float, float] | None = None) -> None:
-        self.commands.append(SwarmCommand(kind, target, len(self.commands), time.time()))
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def make_flight(flavour: str = modes.ARDUPILOT, **overrides: Any) -> Flight:
+    """An agent that took over a vehicle already flying at ENU (0, 0, 10), READY."""
+    values = {"swarm.altitude": ALT, "agent.command_timeout": 0.05, "agent.command_retries": 0}
+    values.update(overrides)
+    config = load_config(None, values)
+    link, bus = FakeLink(flavour, sysid=5), FakeBus()
+    link.params["GUID_OPTIONS"] = 48.0
+    agent = Agent(config, link, bus)  # type: ignore[arg-type]
+    link.fly(agent.frame, (0.0, 0.0, ALT), modes.control_mode_name(flavour))
+    flight = Flight(agent, link, bus, time.time())
+    flight.until(AgentPhase.READY)
+    return flight
 
 
 @pytest.fixture
-def flying() -> Iterator[tuple[Agent, FakeBus, list[np.ndarray]]]:
-    """An agent in FLOCKING over a fake link whose vehicle is at ENU (0, 0, 10)."""
-    config = load_config(None, {"swarm.altitude": 10.0, "agent.command_timeout": 0.05,
-                                "agent.command_retries": 0})
-    bus = FakeBus()
-    agent = Agent(config, f"udpout:127.0.0.1:{_free_udp_port()}", bus, sysid=5)  # type: ignore[arg-type]
-    sent: list[np.ndarray] = []
-    agent.link.send_accel_ned = lambda a: sent.append(np.array(a))  # type: ignore[method-assign]
-    link = agent.link
-    link.target_system, link.flavour, link.custom_mode, link.armed = 5, "ardupilot", 4, True
-    link.last_heartbeat = time.monotonic() + 3600.0
-    set_fix(agent, (0.0, 0.0, 10.0), (0.0, 0.0, 0.0))
-    agent.sysid = 5
-    agent.member = bus.member(5)  # type: ignore[assignment]
-    from swarm_bridge.share.neighbours import NeighbourTable
-    agent.table = NeighbourTable(5, 1.0, 0.5)
-    agent.phase = AgentPhase.FLOCKING
-    agent._commanding = agent._in_control = True
-    agent._phase_offset = 0.0  # tick on the first step
-    try:
-        yield agent, bus, sent
-    finally:
-        agent.shutdown()
+def ready() -> Iterator[Flight]:
+    flight = make_flight()
+    flight.first = len(flight.link.setpoints)
+    yield flight
+    flight.agent.shutdown()
 
 
-def set_fix(agent: Agent, enu: tuple[float, float, float], vel_enu: tuple[float, ...]) -> None:
-    frame = SwarmFrame.from_origin(agent.config.swarm.origin)
-    lat, lon, alt = frame.to_geodetic(np.array(enu))
-    link = agent.link
-    link.fix = GlobalFix(lat, lon, alt, enu[2], np.array([vel_enu[1], vel_enu[0], -vel_enu[2]]),
-                         1.0)
-    link.fix_received = time.monotonic() + 3600.0
-    link.fix_time = time.time()
+@pytest.fixture
+def flying(ready: Flight) -> Flight:
+    """The agent FLOCKING after the swarm's start."""
+    ready.bus.send("start")
+    ready.step()
+    assert ready.agent.phase is AgentPhase.FLOCKING
+    ready.first = len(ready.link.setpoints)
+    return ready
 
 
-def neighbour(sysid: int, pos: tuple[float, float, float],
-              vel: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Received:
-    now = time.time()
-    rec = StateRecord(sysid, 1, now, pos, vel, StatusFlags.AIRBORNE, Flavour.PX4, "OFFBOARD")
-    return Received(rec, now)
+def test_the_fake_link_has_the_link_interface() -> None:
+    assert isinstance(FakeLink(), AutopilotLink)
 
 
-def test_flock_tick_sends_finite_ned_setpoint_and_publishes(flying: Any) -> None:
-    agent, bus, sent = flying
-    bus.records[7] = neighbour(7, (20.0, 0.0, 10.0))
-    agent.step()
+def test_flock_tick_sends_finite_ned_setpoint_and_publishes(flying: Flight) -> None:
+    flying.neighbour(7, (20.0, 0.0, ALT))
+    flying.step()
+    sent = flying.sent
     assert len(sent) == 1 and np.all(np.isfinite(sent[0]))
     # a neighbour 20 m east pulls toward x_j - d n = 8 m east: NED north ~0, east > 0
     assert sent[0][1] > 0.5 and abs(sent[0][0]) < 1e-9
     assert abs(sent[0][2]) < 1e-9  # at the flight altitude, at rest: no vertical command
-    assert bus.published and bus.published[-1].flags & StatusFlags.FLOCKING
-    assert bus.published[-1].position == pytest.approx((0.0, 0.0, 10.0), abs=1e-6)
-    assert agent.stats.neighbour_ages and agent.stats.setpoints_sent == 1
+    published = flying.bus.published[-1]
+    assert published.flags & StatusFlags.FLOCKING and published.flags & StatusFlags.IN_CONTROL
+    assert published.position == pytest.approx((0.0, 0.0, ALT), abs=1e-6)
+    assert flying.agent.stats.neighbour_ages
+    assert flying.agent.stats.setpoints_sent == len(flying.link.setpoints)
 
 
 @pytest.mark.parametrize("bad", [(math.nan, 0.0, 10.0), (math.inf, 1.0, 10.0),
                                  (-math.inf, math.nan, math.nan)])
-def test_non_finite_neighbour_never_reaches_a_setpoint(flying: Any, bad: tuple) -> None:
-    agent, bus, sent = flying
-    bus.records[7] = neighbour(7, bad, (math.nan, 0.0, 0.0))
-    bus.records[8] = neighbour(8, (15.0, 0.0, 10.0))
+def test_non_finite_neighbour_never_reaches_a_setpoint(flying: Flight, bad: tuple) -> None:
+    flying.neighbour(7, bad, (math.nan, 0.0, 0.0))
+    flying.neighbour(8, (15.0, 0.0, ALT))
     for _ in range(3):
-        agent._next_tick = None
-        agent.step()
-    assert sent and all(np.all(np.isfinite(s)) for s in sent)
-    assert agent.stats.neighbours_dropped >= 1
+        flying.step()
+    assert len(flying.sent) == 3 and all(np.all(np.isfinite(s)) for s in flying.sent)
+    assert flying.agent.stats.neighbours_dropped >= 1
 
 
-def test_non_finite_command_is_skipped_and_counted(flying: Any, monkeypatch: Any) -> None:
-    agent, _bus, sent = flying
-    import swarm_bridge.agent.agent as agent_module
-    monkeypatch.setattr(agent_module, "horizontal_command",
+def test_non_finite_command_is_skipped_and_counted(flying: Flight, monkeypatch: Any) -> None:
+    import swarm_bridge.agent.tick as tick_module
+    monkeypatch.setattr(tick_module, "horizontal_command",
                         lambda law, own, others: np.array([math.nan, 0.0]))
-    agent.step()
-    assert sent == [] and agent.stats.setpoints_skipped == 1
+    skipped = flying.agent.stats.setpoints_skipped
+    flying.step()
+    assert flying.sent == [] and flying.agent.stats.setpoints_skipped == skipped + 1
 
 
-def test_implausible_own_telemetry_gives_no_setpoint(flying: Any) -> None:
-    agent, _, sent = flying
-    set_fix(agent, (0.0, 0.0, 10.0), (0.0, 0.0, 0.0))
-    agent.link.fix = GlobalFix(48.0, 2.0, 1e9, 0.0, np.zeros(3), 1.0)  # 1e9 m altitude
-    agent.step()
-    assert sent == []
+def test_implausible_own_telemetry_gives_no_setpoint(flying: Flight) -> None:
+    flying.link.fix = GlobalFix(48.0, 2.0, 1e9, 0.0, np.zeros(3), 1.0)  # 1e9 m altitude
+    flying.step()
+    assert flying.sent == []
 
 
-def test_stale_own_fix_gives_no_setpoint(flying: Any) -> None:
-    agent, _, sent = flying
-    agent.link.fix_received = time.monotonic() - 10.0
-    agent.step()
-    assert sent == [] and agent.stats.stale_own == 1
+def test_stale_own_fix_gives_no_setpoint(flying: Flight) -> None:
+    stale = flying.agent.stats.stale_own
+    flying.link.fix_received = time.monotonic() - 10.0
+    flying.step()
+    assert flying.sent == [] and flying.agent.stats.stale_own == stale + 1
 
 
-def test_swarm_commands_move_the_phase(flying: Any) -> None:
-    agent, bus, sent = flying
-    bus.send("hold")
-    agent.step()
+def test_swarm_commands_move_the_phase(flying: Flight) -> None:
+    agent = flying.agent
+    flying.bus.send("hold")
+    flying.step()
     assert agent.phase is AgentPhase.HOLDING
-    bus.send("goto", (40.0, 40.0))
-    bus.send("start")
-    agent._next_tick = None
-    agent.step()
+    flying.bus.send("goto", (40.0, 40.0))
+    flying.bus.send("start")
+    flying.step()
     assert agent.phase is AgentPhase.FLOCKING
     assert agent.law.goal == pytest.approx([40.0, 40.0, 0.0, 0.0])
     # alone, the command points toward the destination (north-east): NED x and y > 0
-    assert sent[-1][0] > 0 and sent[-1][1] > 0
+    assert flying.sent[-1][0] > 0 and flying.sent[-1][1] > 0
 
 
-def test_late_joiner_follows_a_flock_already_flying(flying: Any) -> None:
-    agent, bus, _ = flying
-    agent.phase = AgentPhase.READY  # airborne and waiting for a start it never heard
-    bus.records[7] = neighbour(7, (20.0, 0.0, 10.0))  # airborne, waiting too
-    agent.step()
-    assert agent.phase is AgentPhase.READY
-    rec = bus.records[7].record
-    flags = StatusFlags.AIRBORNE | StatusFlags.FLOCKING
-    bus.records[7] = Received(dataclasses.replace(rec, flags=flags), time.time())
-    agent.step(time.time() + agent.period)  # it looks once per control period
-    assert agent.phase is AgentPhase.FLOCKING
+def test_start_before_the_vehicle_is_ready_is_kept() -> None:
+    link, bus = FakeLink(modes.PX4), FakeBus()
+    agent = Agent(load_config(None, {"swarm.altitude": ALT}), link, bus)  # type: ignore[arg-type]
+    bus.send("start")
+    flight = Flight(agent, link, bus, time.time())
+    link.fly(agent.frame, (0.0, 0.0, ALT), "OFFBOARD")
+    flight.until(AgentPhase.FLOCKING)
+    agent.shutdown()
 
 
-def test_holding_brakes_toward_the_hold_point(flying: Any) -> None:
-    agent, bus, sent = flying
-    bus.send("hold")
-    agent.step()
-    set_fix(agent, (3.0, 0.0, 10.0), (1.0, 0.0, 0.0))  # drifted 3 m east, moving east
-    agent._next_tick = None
-    agent.step()
-    assert sent[-1][1] < 0  # NED east component pushes back west
+def test_late_joiner_follows_a_flock_already_flying(ready: Flight) -> None:
+    ready.neighbour(7, (20.0, 0.0, ALT))  # airborne, waiting too
+    ready.step()
+    assert ready.agent.phase is AgentPhase.READY
+    ready.neighbour(7, (20.0, 0.0, ALT), flags=StatusFlags.AIRBORNE | StatusFlags.FLOCKING)
+    ready.step()  # it looks once per control period
+    assert ready.agent.phase is AgentPhase.FLOCKING
 
 
-def test_pilot_mode_change_stops_commanding_next_tick(flying: Any) -> None:
-    agent, _, sent = flying
-    agent.step()
-    assert len(sent) == 1
-    agent.link.custom_mode = 5  # LOITER, set by someone else
-    agent._next_tick = None
-    agent.step()
-    assert agent.phase is AgentPhase.PILOT and len(sent) == 1
-    agent._next_tick = None
-    agent.step()
-    assert len(sent) == 1
-    assert agent.member.bus.published[-1].flags & StatusFlags.PILOT_OVERRIDE
+def test_holding_brakes_toward_the_hold_point(flying: Flight) -> None:
+    flying.bus.send("hold")
+    flying.step()
+    flying.fix((3.0, 0.0, ALT), (1.0, 0.0, 0.0))  # drifted 3 m east, moving east
+    flying.step()
+    assert flying.sent[-1][1] < 0  # NED east component pushes back west
 
 
-def test_late_ticks_are_counted(flying: Any) -> None:
-    agent, _, _ = flying
-    t = time.time()
+def test_pilot_mode_change_stops_commanding_next_tick(flying: Flight) -> None:
+    flying.step()
+    assert len(flying.sent) == 1
+    flying.link.custom_mode = flying.link.mode_number("LOITER")  # set by someone else
+    flying.step()
+    assert flying.agent.phase is AgentPhase.PILOT and len(flying.sent) == 1
+    flying.step()
+    assert len(flying.sent) == 1
+    assert flying.bus.published[-1].flags & StatusFlags.PILOT_OVERRIDE
+    flying.agent.shutdown()
+    assert flying.link.modes_asked() == []  # nothing is asked of a pilot's vehicle
+
+
+def test_disarm_by_someone_else_is_a_take_over(flying: Flight) -> None:
+    flying.link.armed = False
+    flying.step()
+    assert flying.agent.phase is AgentPhase.PILOT and flying.sent == []
+
+
+def test_late_ticks_are_counted(flying: Flight) -> None:
+    stats = flying.agent.stats
+    ticks, late = stats.ticks, stats.late_ticks
+    t = flying.t + flying.agent.period  # the next deadline
+    agent = flying.agent
     agent.step(t)
     agent.step(t + 0.05)  # on time
     agent.step(t + 0.10 + 0.03)  # 30 ms late at 20 Hz: late (more than half a period)
-    assert agent.stats.ticks == 3 and agent.stats.late_ticks == 1
+    assert stats.ticks == ticks + 3 and stats.late_ticks == late + 1
+    missed = stats.missed_ticks
     agent.step(t + 0.40)  # several periods missed
-    assert agent.stats.missed_ticks >= 4
+    assert stats.missed_ticks >= missed + 4
 
 
 def test_altitude_hold_pd() -> None:
@@ -234,8 +233,6 @@ def test_altitude_hold_pd() -> None:
 
 
 def test_holding_vehicle_keeps_clear_of_an_approaching_neighbour() -> None:
-    from swarm_bridge.agent.control import hold_command, law_with_goal
-
     config = load_config(None, {"safety.enabled": True})
     hold_law = law_with_goal(config_law(config), np.zeros(2))
     own = np.zeros(4)  # at the hold point, at rest
@@ -248,14 +245,89 @@ def test_holding_vehicle_keeps_clear_of_an_approaching_neighbour() -> None:
     assert np.allclose(hold_command(unfiltered, own, incoming), 0.0)
 
 
-def test_another_agent_with_our_sysid_is_reported(flying: Any) -> None:
-    agent, bus, _ = flying
+def test_another_agent_with_our_sysid_is_reported(flying: Flight) -> None:
+    flying.step()
+    flying.bus.records[5] = Received(flying.bus.published[-1], flying.t)  # our own, echoed
+    flying.step()
+    assert flying.agent.stats.impostor_states == 0
+    flying.neighbour(5, (30.0, 0.0, ALT))  # someone else flies as sysid 5
+    flying.step()
+    assert flying.agent.stats.impostor_states == 1
+
+
+@pytest.mark.parametrize("flavour,exit_action,expected", [
+    (modes.ARDUPILOT, "hold", "BRAKE"),
+    (modes.PX4, "hold", "HOLD"),
+    (modes.ARDUPILOT, "land", "LAND"),
+])
+def test_shutdown_leaves_the_vehicle_in_its_exit_mode(flavour: str, exit_action: str,
+                                                      expected: str) -> None:
+    flight = make_flight(flavour, **{"agent.exit_action": exit_action})
+    flight.bus.send("start")
+    flight.until(AgentPhase.FLOCKING)
+    shutdown_agents([flight.agent])
+    assert flight.link.mode == expected and flight.link.armed
+    assert flight.agent.shut and flight.link.closed
+    assert flight.bus.published and not flight.agent.commanding
+
+
+def test_refused_brake_falls_back_to_loiter(ready: Flight) -> None:
+    ready.link.refuse(mavlink.MAV_CMD_DO_SET_MODE)
+    ready.agent.shutdown()
+    assert ready.link.modes_asked()[-2:] == ["BRAKE", "LOITER"]
+    assert ready.link.mode == "LOITER"
+
+
+def test_shutdown_on_the_ground_disarms(ready: Flight) -> None:
+    ready.link.landed_state = mavlink.MAV_LANDED_STATE_ON_GROUND
+    ready.agent.shutdown()
+    assert not ready.link.armed
+    assert ready.link.sent(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)[-1].params[0] == 0.0
+
+
+def test_swarm_land_lands_then_done(ready: Flight) -> None:
+    ready.link.refuse(mavlink.MAV_CMD_DO_SET_MODE)  # LAND mode refused: NAV_LAND instead
+    ready.bus.send("land")
+    ready.step()
+    assert ready.agent.phase is AgentPhase.LANDING
+    for _ in range(3):
+        ready.step()
+    assert ready.link.sent(mavlink.MAV_CMD_NAV_LAND)
+    assert ready.sent == []  # no setpoint while landing
+    ready.link.armed = False  # touched down, disarmed
+    ready.step()
+    assert ready.agent.phase is AgentPhase.DONE and ready.agent.finished
+
+
+def test_refused_arm_fails_the_agent_with_the_reason() -> None:
+    link, bus = FakeLink(modes.ARDUPILOT), FakeBus()
+    config = load_config(None, {"swarm.altitude": ALT})
+    agent = Agent(config, link, bus)  # type: ignore[arg-type]
+    link.set_fix(agent.frame, (0.0, 0.0, 0.0))
+    link.refuse(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_DENIED)
+    flight = Flight(agent, link, bus, time.time())
+    flight.until(AgentPhase.FAILED)
+    assert agent.failure is not None and "MAV_CMD_COMPONENT_ARM_DISARM refused" in agent.failure
+    assert agent.finished and link.sent(mavlink.MAV_CMD_NAV_TAKEOFF) == []
+    agent.shutdown()
+    assert link.closed
+
+
+def test_unknown_autopilot_fails() -> None:
+    link, bus = FakeLink("unknown"), FakeBus()
+    agent = Agent(load_config(None), link, bus)  # type: ignore[arg-type]
     agent.step()
-    bus.records[5] = Received(bus.published[-1], time.time())  # our own state, echoed
-    agent._next_tick = None
-    agent.step()
-    assert agent.stats.impostor_states == 0
-    bus.records[5] = neighbour(5, (30.0, 0.0, 10.0))  # someone else flies as sysid 5
-    agent._next_tick = None
-    agent.step()
-    assert agent.stats.impostor_states == 1
+    assert agent.phase is AgentPhase.FAILED and "neither ArduPilot" in (agent.failure or "")
+    agent.shutdown()
+
+
+def test_no_heartbeat_fails_after_connect_timeout() -> None:
+    link, bus = FakeLink(), FakeBus()
+    link.heard_sysid = None
+    agent = Agent(load_config(None, {"agent.connect_timeout": 1.0}), link,  # type: ignore[arg-type]
+                  bus)
+    agent.step(time.time())
+    assert agent.phase is AgentPhase.CONNECTING
+    agent.step(time.time() + 2.0)
+    assert agent.phase is AgentPhase.FAILED and "no autopilot heartbeat" in (agent.failure or "")
+    agent.shutdown()

@@ -13,6 +13,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_bridge.link import CommandTimeout, MavlinkLink, modes
+from swarm_bridge.link.interface import AutopilotLink
 from vehicle_sim.testing import free_udp_ports
 
 pytestmark = pytest.mark.protocol
@@ -82,6 +83,7 @@ def test_gcs_heartbeat_is_ignored_and_autopilot_locked(peer_factory: Any) -> Non
     try:
         assert link.sysid == 1 and link.flavour == "ardupilot" and link.mode == "GUIDED"
         assert link.stats.foreign >= 1  # the GCS heartbeat of system 200
+        assert isinstance(link, AutopilotLink)  # what the agent is given
     finally:
         link.close()
 

@@ -21,7 +21,9 @@ import logging
 import sys
 import threading
 
-from swarm_bridge.agent.agent import Agent, AgentPhase, run_agents
+from swarm_bridge.agent.agent import Agent
+from swarm_bridge.agent.host import run_agents, shutdown_agents
+from swarm_bridge.agent.phases import AgentPhase
 from swarm_bridge.commands.common import StopSignal, add_swarm_options, swarm_overrides
 from swarm_bridge.config import load_config
 from swarm_bridge.link import ConnectError
@@ -73,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         bus = SwarmBus(session, config.swarm.id, prefix=config.zenoh.prefix)
         try:
             try:
-                agent = Agent(config, args.mavlink, bus)
+                agent = Agent.connect(config, args.mavlink, bus)
             except ConnectError as exc:
                 log.error("%s", exc)
                 return 3
@@ -106,7 +108,7 @@ def _fly(agent: Agent, status_every: float) -> int:
             status_stop.set()
             if signals.stopped:
                 log.info("signal %s: shutting down", signals.signum)
-            agent.shutdown()
+            shutdown_agents([agent])
     log.info("%s", agent.status())
     if agent.phase is AgentPhase.FAILED:
         log.error("agent failed: %s", agent.failure)

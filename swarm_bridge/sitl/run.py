@@ -41,6 +41,7 @@ from swarm_bridge.sitl.ports import free_tcp_port, free_udp_block
 from swarm_bridge.sitl.processes import Child, ChildFailedError, cpu_seconds, stop_all
 from swarm_bridge.sitl.recorder import Recorder, Recording, all_flagged
 from swarm_bridge.sitl.vehicle_params import check_vehicle_params
+from swarm_bridge.sitl.worker import WORKER_GRACE
 
 READY_TIMEOUT = 60.0
 """s for vehicle-sim and the workers to print their ready lines."""
@@ -297,7 +298,8 @@ class SitlRun:
     def _teardown(self) -> None:
         workers = [c for c in self.children if c.name.startswith("worker")]
         others = [c for c in self.children if c not in workers]
-        stop_all(workers, grace=15.0)  # agents first: they leave their vehicles in a safe mode
+        # agents first: they leave their vehicles in a safe mode
+        stop_all(workers, grace=WORKER_GRACE)
         if workers and any(c.running() for c in others):
             time.sleep(SETTLE)  # let the vehicles report (and log) the mode they were left in
         stop_all(others, grace=5.0)

@@ -4,8 +4,9 @@
 orchestrator) names the config file and overrides, the router endpoint, the vehicles
 (sysid and pymavlink connection string) and where to write the agents' statistics.
 The agents are exactly the standalone agent's class; only the session is shared
-(DESIGN section 3). SIGTERM or SIGINT ends the run: every agent leaves its vehicle in a
-safe mode, then the statistics are written.
+(DESIGN section 3). SIGTERM or SIGINT ends the run: the statistics are written, then
+every agent leaves its vehicle in a safe mode, all at once, within the
+:data:`WORKER_GRACE` the orchestrator gives a worker before SIGKILL.
 """
 
 from __future__ import annotations
@@ -21,13 +22,19 @@ from typing import Any
 
 import msgspec
 
-from swarm_bridge.agent.agent import Agent, run_agents
+from swarm_bridge.agent.agent import Agent
+from swarm_bridge.agent.host import run_agents, shutdown_agents
+from swarm_bridge.agent.schedule import spread_offset
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.session import open_session
 
 TELEMETRY_PERIOD = 1.0
 """s between two worker-statistics publications for the live view."""
+WORKER_GRACE = 15.0
+"""s the orchestrator waits after SIGTERM before it SIGKILLs a worker."""
+CLOSING = 3.0
+"""s of the grace period kept for closing the telemetry thread and Zenoh."""
 
 
 def worker_key(prefix: str, swarm: str, index: int) -> str:
@@ -68,6 +75,13 @@ def hosted_config(spec: dict[str, Any]) -> Config:
     return msgspec.structs.replace(config, zenoh=zenoh)
 
 
+def leave_safe(agents: list[Agent]) -> None:
+    """Leave every hosted vehicle in its exit mode: all exit requests sent at once and their
+    acks awaited together, within the grace period less :data:`CLOSING`."""
+    needed = max((a.shutdown_timeout for a in agents), default=0.0) + 0.5
+    shutdown_agents(agents, timeout=min(needed, WORKER_GRACE - CLOSING))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the worker described by the spec file ``argv[0]``."""
     args = sys.argv[1:] if argv is None else argv
@@ -81,8 +95,10 @@ def main(argv: list[str] | None = None) -> int:
     index = int(spec["index"])
     session = open_session(config.zenoh)
     bus = SwarmBus(session, config.swarm.id, config.zenoh.prefix)
-    agents = [Agent(config, v["connection"], bus, sysid=int(v["sysid"]))
-              for v in spec["vehicles"]]
+    period = 1.0 / config.agent.rate
+    agents = [Agent.connect(config, v["connection"], bus, sysid=int(v["sysid"]),
+                            tick_offset=spread_offset(k, period))
+              for k, v in enumerate(spec["vehicles"])]
     publisher = session.declare_publisher(worker_key(config.zenoh.prefix, config.swarm.id,
                                                      index))
 
@@ -100,8 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         # the flight's statistics first: leaving the vehicles safe may outlast the grace
         # period after which sitl kills this process
         Path(spec["stats"]).write_text(json.dumps(final_statistics(index, agents)))
-        for agent in agents:
-            agent.shutdown()
+        leave_safe(agents)
         telemetry.join(timeout=2.0)
         publisher.undeclare()
         bus.close()

@@ -1,0 +1,334 @@
+"""Taking control of a vehicle, as each autopilot wants it (DESIGN section 5).
+
+One object per autopilot, chosen once from the link's flavour
+(:func:`take_control_for`), runs its sequence of :class:`Step` s; each
+:meth:`TakeControl.advance` does one non-blocking step's worth of work (send a request,
+look at its ack), so the agent's loop never waits:
+
+- ArduPilot (:class:`ArduPilotTakeControl`): position fix, GUID_OPTIONS bits 4+5 (raw
+  acceleration) set/checked through the parameter protocol, GUIDED, arm,
+  MAV_CMD_NAV_TAKEOFF (param7 = altitude above home), the climb. No setpoint is sent
+  before the vehicle is at altitude (one would end Copter's take-off sub-mode).
+- PX4 (:class:`Px4TakeControl`): position fix, acceleration setpoints streamed for
+  ``agent.offboard_prestream`` (> 1 s), DO_SET_MODE OFFBOARD, arm, and the climb by the
+  agent's own setpoints (PX4 takes off in OFFBOARD on an upward setpoint): one mode
+  change, and the climb stays under the loop that flies the flock.
+
+A vehicle already flying when the agent starts is taken over in the air: the sequence
+ends after the mode (the arm step finds it armed), without take-off or climb.
+A refusal raises the link's typed error (:class:`~swarm_bridge.link.CommandRejected`,
+:class:`~swarm_bridge.link.CommandTimeout`); anything else that cannot complete raises
+:class:`TakeControlError`. Altitudes: the swarm frame's ENU up (m).
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from swarm_bridge.agent.logs import AgentLog
+from swarm_bridge.agent.params import AgentConfig
+from swarm_bridge.link import PendingCommand, PendingParam
+from swarm_bridge.link import modes as link_modes
+from swarm_bridge.link.interface import AutopilotLink
+
+GUID_OPTIONS_RAW_ACCEL = 16 | 32
+"""ArduPilot GUID_OPTIONS bits 4 and 5: do not stabilise position / velocity XY."""
+STREAMS: tuple[tuple[int, float | None], ...] = (
+    (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, None),  # None: agent.stream_rate
+    (mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1.0),
+    (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0),
+    (mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0),
+    (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0),
+)
+"""(message id, rate in Hz) requested with SET_MESSAGE_INTERVAL when the sequence starts."""
+_RETRYABLE = (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_FAILED)
+
+
+class Step(enum.Enum):
+    """One step of taking control."""
+
+    FIX = "waiting for a position fix"
+    GUID_OPTIONS = "checking GUID_OPTIONS"
+    PRESTREAM = "streaming setpoints before OFFBOARD"
+    MODE = "switching mode"
+    ARM = "arming"
+    TAKEOFF = "commanding take-off"
+    CLIMB = "climbing"
+    DONE = "in control"
+
+
+class TakeControlError(RuntimeError):
+    """A step of taking control could not complete (no fix, no climb, mode not shown)."""
+
+
+class TakeControl:
+    """The common part of a take-control sequence; subclasses give the steps.
+
+    Parameters
+    ----------
+    link:
+        The session with the autopilot.
+    config:
+        The ``[agent]`` section (timeouts, GUID_OPTIONS policy, prestream time).
+    altitude:
+        The flight altitude (m, swarm ENU up).
+    log:
+        The agent's logger.
+    """
+
+    STEPS: tuple[Step, ...] = ()
+    """The sequence, in order, ending with DONE."""
+    STREAMING: frozenset[Step] = frozenset({Step.DONE})
+    """Steps during which the agent streams its setpoints."""
+
+    def __init__(self, link: AutopilotLink, config: AgentConfig, altitude: float,
+                 log: AgentLog) -> None:
+        self.link = link
+        self.config = config
+        self.altitude = altitude
+        self.log = log
+        self.step = self.STEPS[0]
+        self.in_control = False
+        """The vehicle reached GUIDED / OFFBOARD under this sequence."""
+        self.airborne_start = False
+        """The vehicle was already flying when the fix arrived."""
+        self._since = 0.0
+        self._started = False
+        self._pending: PendingCommand | PendingParam | None = None
+        self._handlers: dict[Step, Callable[[float, np.ndarray | None], bool]] = {
+            Step.FIX: self._fix, Step.MODE: self._mode, Step.ARM: self._arm,
+            Step.CLIMB: self._climb,
+        }
+        self._streams = [link.request_interval(message_id,
+                                               config.stream_rate if rate is None else rate)
+                         for message_id, rate in STREAMS]
+
+    @property
+    def streaming(self) -> bool:
+        """Whether the agent should send its setpoints at this step."""
+        return self.step in self.STREAMING
+
+    @property
+    def climbing(self) -> bool:
+        """The vehicle is armed and climbing to the flight altitude."""
+        return self.step is Step.CLIMB
+
+    @property
+    def done(self) -> bool:
+        """The vehicle is in the control mode, armed and at the flight altitude."""
+        return self.step is Step.DONE
+
+    def advance(self, now: float, position: np.ndarray | None) -> Step:
+        """Do one step's worth of work; return the step now current. Never blocks.
+
+        ``now`` is UNIX time (s); ``position`` the agent's own ENU position (m), or None
+        before a plausible fix.
+
+        Raises
+        ------
+        swarm_bridge.link.LinkError
+            A request of the current step was refused or timed out.
+        TakeControlError
+            The current step cannot complete.
+        """
+        self._drain_streams()
+        if self.step is Step.DONE:
+            return self.step
+        if not self._started:
+            self._started = True
+            self._since = now
+        if self._handlers[self.step](now, position):
+            self._goto(self._next(), now)
+        return self.step
+
+    # ---------------------------------------------------------------- sequencing
+    def _next(self) -> Step:
+        if self.step is Step.ARM and self.airborne_start:
+            return Step.DONE
+        return self.STEPS[self.STEPS.index(self.step) + 1]
+
+    def _goto(self, step: Step, now: float) -> None:
+        self.step = step
+        self._since = now
+        self._pending = None
+
+    def _drain_streams(self) -> None:
+        for stream in [s for s in self._streams if s.done]:
+            self._streams.remove(stream)
+            if stream.error is not None:
+                self.log.warning("stream request: %s", stream.error)
+
+    def _answer(self) -> PendingCommand | PendingParam | None:
+        """The pending request once answered (its error raised), None while waiting."""
+        pending = self._pending
+        if pending is None or not pending.done:
+            return None
+        pending.check()
+        return pending
+
+    # ---------------------------------------------------------------- common steps
+    def _fix(self, now: float, position: np.ndarray | None) -> bool:
+        link = self.link
+        if position is not None and link.fix_age() < self.config.max_age:
+            if link.armed and link.airborne:
+                self.log.info("the vehicle is already flying: taking control in the air")
+                self.airborne_start = True
+            return True
+        if now - self._since > self.config.connect_timeout:
+            raise TakeControlError(f"no valid GLOBAL_POSITION_INT (position fix) within "
+                                   f"{self.config.connect_timeout:g} s")
+        return False
+
+    def _mode(self, now: float, position: np.ndarray | None) -> bool:
+        link = self.link
+        name = link_modes.control_mode_name(link.flavour)
+        if self._pending is None:
+            if link.in_control_mode:
+                self.in_control = True
+                return True
+            self.log.info("switching to %s", name)
+            self._pending = link.set_mode(name)
+            return False
+        if self._answer() is None:
+            return False
+        if link.in_control_mode:
+            self.in_control = True
+            self.log.info("in %s", name)
+            return True
+        cfg = self.config
+        if now - self._since > cfg.command_timeout * (cfg.command_retries + 1):
+            raise TakeControlError(f"{name} accepted but the heartbeat still shows {link.mode}")
+        return False
+
+    def _arm(self, now: float, position: np.ndarray | None) -> bool:
+        link = self.link
+        pending = self._pending
+        if pending is None:
+            if link.armed:
+                return True
+            self.log.info("arming")
+            self._pending = link.arm()
+            return False
+        if not pending.done:
+            return False
+        if pending.ok:
+            self.log.info("armed")
+            return True
+        error = pending.error
+        if getattr(error, "result", None) in _RETRYABLE \
+                and now - self._since < self.config.connect_timeout:
+            self.log.every("arm", 2.0, "%s; retrying", error)
+            self._pending = link.arm()
+            return False
+        pending.check()
+        return False
+
+    def _climb(self, now: float, position: np.ndarray | None) -> bool:
+        if position is None:
+            return False
+        if position[2] >= self.altitude - self.config.takeoff_tolerance:
+            return True
+        if now - self._since > self.config.takeoff_timeout:
+            raise TakeControlError(f"take-off: {position[2]:.1f} m after "
+                                   f"{self.config.takeoff_timeout:g} s "
+                                   f"(target {self.altitude:g} m)")
+        return False
+
+
+class ArduPilotTakeControl(TakeControl):
+    """ArduPilot Copter: GUID_OPTIONS, GUIDED, arm, MAV_CMD_NAV_TAKEOFF, climb."""
+
+    STEPS = (Step.FIX, Step.GUID_OPTIONS, Step.MODE, Step.ARM, Step.TAKEOFF, Step.CLIMB,
+             Step.DONE)
+    STREAMING = frozenset({Step.DONE})
+
+    def __init__(self, link: AutopilotLink, config: AgentConfig, altitude: float,
+                 log: AgentLog) -> None:
+        super().__init__(link, config, altitude, log)
+        self._handlers[Step.GUID_OPTIONS] = self._guid_options
+        self._handlers[Step.TAKEOFF] = self._takeoff
+
+    def _guid_options(self, now: float, position: np.ndarray | None) -> bool:
+        policy = self.config.guid_options
+        if policy == "ignore":
+            self.log.info("GUID_OPTIONS not checked (agent.guid_options = ignore)")
+            return True
+        pending = self._pending
+        if pending is None:
+            self._pending = self.link.param_read("GUID_OPTIONS")
+            return False
+        if not pending.done:
+            return False
+        if pending.error is not None:
+            self.log.warning("%s: cannot verify raw acceleration; ArduPilot may integrate the "
+                             "acceleration into position/velocity targets", pending.error)
+            return True
+        assert isinstance(pending, PendingParam)
+        value = int(pending.value or 0)
+        if pending.set_value is not None:
+            self.log.info("GUID_OPTIONS set to %d (bits 4+5: raw acceleration)", value)
+        elif value & GUID_OPTIONS_RAW_ACCEL == GUID_OPTIONS_RAW_ACCEL:
+            self.log.info("GUID_OPTIONS = %d: bits 4+5 already set (raw acceleration)", value)
+        elif policy == "set":
+            self.log.info("GUID_OPTIONS = %d lacks bits 4+5: setting %d", value,
+                          value | GUID_OPTIONS_RAW_ACCEL)
+            self._pending = self.link.param_set("GUID_OPTIONS", value | GUID_OPTIONS_RAW_ACCEL,
+                                                mavlink.MAV_PARAM_TYPE_INT32)
+            return False
+        else:
+            self.log.warning("GUID_OPTIONS = %d lacks bits 4+5 (agent.guid_options = check): "
+                             "ArduPilot will integrate accelerations into its position and "
+                             "velocity targets", value)
+        return True
+
+    def _takeoff(self, now: float, position: np.ndarray | None) -> bool:
+        if self._pending is None:
+            fix = self.link.fix
+            z = 0.0 if position is None else float(position[2])
+            relative = max(1.0, self.altitude - z + (0.0 if fix is None else fix.relative_alt))
+            self.log.info("take-off to %.1f m above home (%.1f m in the swarm frame)",
+                          relative, self.altitude)
+            self._pending = self.link.takeoff(relative)
+            return False
+        return self._answer() is not None
+
+
+class Px4TakeControl(TakeControl):
+    """PX4: setpoints streamed first, OFFBOARD, arm, the climb on the agent's setpoints."""
+
+    STEPS = (Step.FIX, Step.PRESTREAM, Step.MODE, Step.ARM, Step.CLIMB, Step.DONE)
+    STREAMING = frozenset({Step.PRESTREAM, Step.MODE, Step.ARM, Step.CLIMB, Step.DONE})
+
+    def __init__(self, link: AutopilotLink, config: AgentConfig, altitude: float,
+                 log: AgentLog) -> None:
+        super().__init__(link, config, altitude, log)
+        self._handlers[Step.PRESTREAM] = self._prestream
+        self._announced = False
+
+    def _prestream(self, now: float, position: np.ndarray | None) -> bool:
+        if not self._announced:
+            self._announced = True
+            self.log.info("streaming setpoints %.1f s before OFFBOARD",
+                          self.config.offboard_prestream)
+        return now - self._since >= self.config.offboard_prestream
+
+
+def take_control_for(link: AutopilotLink, config: AgentConfig, altitude: float,
+                     log: AgentLog) -> TakeControl:
+    """The take-control sequence for the link's autopilot flavour.
+
+    Raises
+    ------
+    TakeControlError
+        If the autopilot is neither ArduPilot nor PX4.
+    """
+    sequences: dict[str, type[TakeControl]] = {link_modes.ARDUPILOT: ArduPilotTakeControl,
+                                                link_modes.PX4: Px4TakeControl}
+    if link.flavour not in sequences:
+        raise TakeControlError(f"autopilot {link.autopilot} is neither ArduPilot (3) "
+                               f"nor PX4 (12)")
+    return sequences[link.flavour](link, config, altitude, log)

@@ -1,0 +1,49 @@
+"""A fake swarm bus for unit tests: states and commands in lists, no Zenoh."""
+
+from __future__ import annotations
+
+import time
+
+from swarm_bridge.share.bus import Received
+from swarm_bridge.share.codec import StateRecord
+from swarm_bridge.share.command import SwarmCommand
+
+
+class FakeMember:
+    def __init__(self, bus: FakeBus, sysid: int) -> None:
+        self.bus, self.sysid, self.closed = bus, sysid, False
+
+    def publish(self, record: StateRecord) -> None:
+        self.bus.published.append(record)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class FakeBus:
+    """``records`` are the states others publish; ``published`` what the agents put."""
+
+    swarm = "unit"
+
+    def __init__(self) -> None:
+        self.records: dict[int, Received] = {}
+        self.published: list[StateRecord] = []
+        self.commands: list[SwarmCommand] = []
+
+    def command_cursor(self) -> int:
+        return len(self.commands)
+
+    def commands_since(self, cursor: int) -> tuple[list[SwarmCommand], int]:
+        return self.commands[cursor:], len(self.commands)
+
+    def latest(self) -> dict[int, Received]:
+        return dict(self.records)
+
+    def state(self, sysid: int) -> Received | None:
+        return self.records.get(sysid)
+
+    def member(self, sysid: int) -> FakeMember:
+        return FakeMember(self, sysid)
+
+    def send(self, kind: str, target: tuple[float, float] | None = None) -> None:
+        self.commands.append(SwarmCommand(kind, target, len(self.commands), time.time()))

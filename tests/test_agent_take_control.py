@@ -1,0 +1,185 @@
+"""Taking control per autopilot (ArduPilot, PX4) on a fake link: the steps in order, the
+requests each sends, when setpoints may flow, refusals raising the link's typed errors."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+import pytest
+from fake_link import FakeLink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from swarm_bridge.agent.logs import AgentLog
+from swarm_bridge.agent.take_control import (
+    ArduPilotTakeControl,
+    Px4TakeControl,
+    Step,
+    TakeControl,
+    TakeControlError,
+    take_control_for,
+)
+from swarm_bridge.config import load_config
+from swarm_bridge.frames import SwarmFrame
+from swarm_bridge.link import CommandRejected, CommandTimeout, modes
+
+ALT = 10.0
+GROUND = np.zeros(3)
+AT_ALTITUDE = np.array([0.0, 0.0, ALT])
+T0 = 1.0e9  # s, UNIX
+ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+MODE = mavlink.MAV_CMD_DO_SET_MODE
+TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
+
+
+def setup(flavour: str, **overrides: Any) -> tuple[TakeControl, FakeLink]:
+    values = {"swarm.altitude": ALT, "agent.command_timeout": 0.1, "agent.command_retries": 0}
+    values.update(overrides)
+    config = load_config(None, values)
+    link = FakeLink(flavour)
+    link.set_fix(SwarmFrame.from_origin(config.swarm.origin), (0.0, 0.0, 0.0))
+    log = AgentLog(logging.getLogger("test"), lambda: "agent 5")
+    return take_control_for(link, config.agent, ALT, log), link
+
+
+def run(control: TakeControl, link: FakeLink, position: np.ndarray = GROUND,
+        until: Step = Step.DONE, t: float = T0, dt: float = 0.05,
+        steps: int = 200) -> tuple[list[Step], float]:
+    """Poll and advance until ``until``; the distinct steps seen, and the time reached."""
+    seen: list[Step] = [control.step]
+    for _ in range(steps):
+        if control.step is until:
+            return seen, t
+        link.poll()
+        t += dt
+        step = control.advance(t, position)
+        if step is not seen[-1]:
+            seen.append(step)
+    raise AssertionError(f"stuck at {control.step} (seen {seen})")
+
+
+def test_the_flavour_picks_the_sequence() -> None:
+    assert isinstance(setup(modes.ARDUPILOT)[0], ArduPilotTakeControl)
+    assert isinstance(setup(modes.PX4)[0], Px4TakeControl)
+    with pytest.raises(TakeControlError, match="neither ArduPilot"):
+        setup("unknown")
+
+
+def test_both_request_the_telemetry_streams() -> None:
+    for flavour in (modes.ARDUPILOT, modes.PX4):
+        _, link = setup(flavour)
+        asked = {int(p.params[0]) for p in link.sent(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)}
+        assert mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT in asked
+
+
+def test_ardupilot_guid_options_guided_arm_takeoff_climb() -> None:
+    control, link = setup(modes.ARDUPILOT)
+    seen, t = run(control, link, until=Step.CLIMB)
+    assert seen == [Step.FIX, Step.GUID_OPTIONS, Step.MODE, Step.ARM, Step.TAKEOFF, Step.CLIMB]
+    assert link.params["GUID_OPTIONS"] == 48.0  # bits 4+5 set through the parameter protocol
+    assert link.modes_asked() == ["GUIDED"] and link.armed and control.in_control
+    (takeoff,) = link.sent(TAKEOFF)
+    assert takeoff.params[6] == pytest.approx(ALT)  # param7: metres above home
+    assert not control.streaming  # no setpoint before the vehicle is at altitude
+    assert run(control, link, AT_ALTITUDE, t=t)[0][-1] is Step.DONE
+    assert control.streaming and control.done
+
+
+@pytest.mark.parametrize("policy,value,expected,read", [
+    ("check", 0.0, 0.0, True),  # warned about, left alone
+    ("set", 48.0, 48.0, True),  # already set
+    ("ignore", 0.0, 0.0, False),  # not even read
+])
+def test_guid_options_policies(policy: str, value: float, expected: float, read: bool) -> None:
+    control, link = setup(modes.ARDUPILOT, **{"agent.guid_options": policy})
+    link.params["GUID_OPTIONS"] = value
+    run(control, link, until=Step.MODE)
+    params = [p for p in link.requests if hasattr(p, "set_value")]
+    assert link.params["GUID_OPTIONS"] == expected
+    assert bool(params) == read and all(p.set_value is None for p in params)
+
+
+def test_px4_streams_first_then_offboard_arm_and_climbs_on_setpoints() -> None:
+    control, link = setup(modes.PX4)
+    seen, t = run(control, link, until=Step.PRESTREAM)
+    assert control.streaming and link.modes_asked() == []
+    start = t
+    seen, t = run(control, link, until=Step.CLIMB, t=t)
+    assert seen == [Step.PRESTREAM, Step.MODE, Step.ARM, Step.CLIMB]
+    assert t - start >= 1.5  # agent.offboard_prestream of setpoints before OFFBOARD
+    assert link.modes_asked() == ["OFFBOARD"] and link.armed
+    assert link.sent(TAKEOFF) == []  # the climb is the agent's own setpoints
+    assert control.streaming and control.climbing
+    run(control, link, AT_ALTITUDE, t=t)
+    assert control.done
+
+
+@pytest.mark.parametrize("flavour,mode", [(modes.ARDUPILOT, "GUIDED"), (modes.PX4, "OFFBOARD")])
+def test_a_vehicle_already_flying_is_taken_over_in_the_air(flavour: str, mode: str) -> None:
+    control, link = setup(flavour)
+    link.fly(SwarmFrame.from_origin((0.0, 0.0, 0.0)), (0.0, 0.0, ALT), "LOITER")
+    seen, _ = run(control, link, AT_ALTITUDE)
+    assert Step.TAKEOFF not in seen and Step.CLIMB not in seen
+    assert control.airborne_start and link.modes_asked() == [mode]
+    assert link.sent(ARM) == []
+
+
+@pytest.mark.parametrize("flavour", [modes.ARDUPILOT, modes.PX4])
+@pytest.mark.parametrize("command,step", [(MODE, Step.MODE), (ARM, Step.ARM)])
+def test_a_denied_command_raises_command_rejected(flavour: str, command: int,
+                                                  step: Step) -> None:
+    control, link = setup(flavour)
+    link.refuse(command, mavlink.MAV_RESULT_DENIED)
+    with pytest.raises(CommandRejected) as refused:
+        run(control, link)
+    assert refused.value.command == command and refused.value.result == 2
+    assert control.step is step
+
+
+def test_a_refused_takeoff_raises_command_rejected() -> None:
+    control, link = setup(modes.ARDUPILOT)
+    link.refuse(TAKEOFF, mavlink.MAV_RESULT_UNSUPPORTED)
+    with pytest.raises(CommandRejected, match="MAV_CMD_NAV_TAKEOFF refused"):
+        run(control, link)
+
+
+def test_an_unanswered_mode_raises_command_timeout() -> None:
+    control, link = setup(modes.PX4)
+    link.answer = lambda pending: None if pending.command == MODE else 0
+    run(control, link, until=Step.MODE)
+    control.advance(T0 + 100.0, GROUND)  # sends DO_SET_MODE
+    link.expire()
+    with pytest.raises(CommandTimeout):
+        control.advance(T0 + 100.1, GROUND)
+
+
+def test_a_mode_accepted_but_never_shown_raises() -> None:
+    control, link = setup(modes.ARDUPILOT)
+    link.mode_sticks = True  # DO_SET_MODE accepted, yet the heartbeat keeps the old mode
+    with pytest.raises(TakeControlError,
+                       match="GUIDED accepted but the heartbeat still shows STABILIZE"):
+        run(control, link)
+
+
+def test_no_fix_raises_after_connect_timeout() -> None:
+    control, _ = setup(modes.ARDUPILOT, **{"agent.connect_timeout": 2.0})
+    control.advance(T0, None)
+    assert control.step is Step.FIX
+    with pytest.raises(TakeControlError, match="no valid GLOBAL_POSITION_INT"):
+        control.advance(T0 + 3.0, None)
+
+
+def test_a_climb_that_never_arrives_raises() -> None:
+    control, link = setup(modes.PX4, **{"agent.takeoff_timeout": 5.0})
+    _, t = run(control, link, until=Step.CLIMB)
+    control.advance(t, np.array([0.0, 0.0, 2.0]))
+    with pytest.raises(TakeControlError, match=r"take-off: 2\.0 m after 5 s"):
+        control.advance(t + 6.0, np.array([0.0, 0.0, 2.0]))
+
+
+def test_a_temporarily_rejected_arm_is_retried() -> None:
+    control, link = setup(modes.ARDUPILOT)
+    link.refuse(ARM, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, times=3)
+    run(control, link, until=Step.TAKEOFF)
+    assert len(link.sent(ARM)) == 4 and link.armed

@@ -1,0 +1,67 @@
+"""The SITL worker's shutdown: every hosted vehicle is left safe within the grace period the
+orchestrator gives a worker before SIGKILL, the exit requests of all agents together."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from fake_bus import FakeBus
+from fake_link import FakeLink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from swarm_bridge.agent.agent import Agent
+from swarm_bridge.agent.phases import AgentPhase
+from swarm_bridge.config import load_config
+from swarm_bridge.sitl import worker
+
+N = 6
+
+
+def hosted_agents(**overrides: Any) -> tuple[list[Agent], list[FakeLink]]:
+    """N agents that took over vehicles already flying in GUIDED, READY."""
+    values = {"swarm.altitude": 10.0, "agent.command_timeout": 0.3, "agent.command_retries": 0}
+    values.update(overrides)
+    config = load_config(None, values)
+    bus = FakeBus()
+    links = [FakeLink(sysid=k + 1) for k in range(N)]
+    agents = [Agent(config, link, bus) for link in links]  # type: ignore[arg-type]
+    for k, (agent, link) in enumerate(zip(agents, links, strict=True)):
+        link.params["GUID_OPTIONS"] = 48.0
+        link.fly(agent.frame, (5.0 * k, 0.0, 10.0), "GUIDED")
+    t = time.time()
+    for _ in range(100):
+        t += 0.05
+        for agent in agents:
+            agent.step(t)
+    assert all(a.phase is AgentPhase.READY for a in agents), [a.status() for a in agents]
+    return agents, links
+
+
+def test_every_hosted_vehicle_is_left_safe_not_one_after_the_other() -> None:
+    agents, links = hosted_agents()
+
+    def after_all_asked(pending: Any) -> int | None:
+        """Ack an exit mode only once every vehicle was asked for one: an agent that waits
+        for its own ack before the next one asks never gets it."""
+        if pending.command == mavlink.MAV_CMD_DO_SET_MODE \
+                and not all(link.modes_asked() for link in links):
+            return None
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    for link in links:
+        link.answer = after_all_asked
+    worker.leave_safe(agents)
+    assert [link.mode for link in links] == ["BRAKE"] * N
+    assert all(a.shut and link.closed for a, link in zip(agents, links, strict=True))
+
+
+def test_the_shutdown_fits_in_the_grace_period(monkeypatch: Any) -> None:
+    agents = [Agent(load_config(None, {"agent.command_timeout": 5.0,  # type: ignore[arg-type]
+                                       "agent.command_retries": 3}), FakeLink(), FakeBus())]
+    budgets: list[float] = []
+    monkeypatch.setattr(worker, "shutdown_agents",
+                        lambda hosted, timeout: budgets.append(timeout))
+    worker.leave_safe(agents)
+    assert agents[0].shutdown_timeout > worker.WORKER_GRACE  # 20 s of exit requests asked for
+    assert budgets == [worker.WORKER_GRACE - worker.CLOSING]
