@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_bridge.frames import GlobalFix, SwarmFrame
 from swarm_bridge.link import CommandRejected, CommandTimeout, ParamError, modes
+from swarm_bridge.link.health import VehicleHealth
 from swarm_bridge.link.session import PendingCommand, PendingParam
 
 AUTOPILOTS = {modes.ARDUPILOT: modes.MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -45,6 +46,7 @@ class FakeLink:
         self.fix_time: float | None = None
         self.fix_received: float | None = None  # monotonic s
         self.statustext: deque[str] = deque(maxlen=20)
+        self.health = VehicleHealth()
         self.is_connected = True
         self.params: dict[str, float] = {"GUID_OPTIONS": 0.0}
         self.requests: list[PendingCommand | PendingParam] = []

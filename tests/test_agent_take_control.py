@@ -183,3 +183,87 @@ def test_a_temporarily_rejected_arm_is_retried() -> None:
     link.refuse(ARM, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, times=3)
     run(control, link, until=Step.TAKEOFF)
     assert len(link.sent(ARM)) == 4 and link.armed
+
+
+# ---------------------------------------------------------------- arming like a GCS
+PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+
+
+def prearm(link: FakeLink, ok: bool) -> None:
+    link.health.sensors_enabled = PREARM
+    link.health.sensors_health = PREARM if ok else 0
+
+
+def test_arming_waits_until_the_autopilot_reports_ready() -> None:
+    control, link = setup(modes.ARDUPILOT)
+    prearm(link, ok=False)
+    link.statustext.append("PreArm: Need Position Estimate")
+    _, t = run(control, link, until=Step.ARM)
+    for k in range(100):  # 5 s of not ready
+        link.poll()
+        control.advance(t + 0.05 * k, GROUND)
+    assert link.sent(ARM) == [] and control.step is Step.ARM
+    assert control.reason == "PreArm: Need Position Estimate"
+    prearm(link, ok=True)
+    run(control, link, until=Step.TAKEOFF, t=t + 5.0)
+    assert len(link.sent(ARM)) == 1 and link.armed
+
+
+def test_refused_arming_is_retried_every_two_seconds_until_it_succeeds() -> None:
+    control, link = setup(modes.ARDUPILOT)
+    texts = ["Arm: Gyros inconsistent", "Arm: AHRS: waiting for home",
+             "Arm: Need Position Estimate"]
+    for text in texts:
+        link.refuse(ARM, mavlink.MAV_RESULT_FAILED, text=text)
+    _, t = run(control, link, until=Step.ARM)
+    reasons = set()
+    start = t
+    while control.step is Step.ARM:
+        link.poll()
+        t += 0.05
+        control.advance(t, GROUND)
+        reasons.add(control.reason)
+        assert t - start < 60.0
+    attempts = link.sent(ARM)
+    assert len(attempts) == len(texts) + 1 and link.armed  # success after 3 refusals
+    assert control.arm_attempts == len(attempts)
+    assert (t - start) >= 3 * 2.0 - 0.1  # never more often than every ARM_INTERVAL
+    assert set(texts) <= reasons
+
+
+def test_arming_gives_up_after_arm_timeout_with_the_latest_reason() -> None:
+    control, link = setup(modes.PX4, **{"agent.arm_timeout": 10.0})
+    link.refuse(ARM, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, times=100,
+                text="Arming denied: Resolve system health failures first")
+    _, t = run(control, link, until=Step.ARM)
+    with pytest.raises(CommandRejected) as refused:
+        run(control, link, t=t, steps=1000)
+    message = str(refused.value)
+    assert "MAV_CMD_COMPONENT_ARM_DISARM refused" in message
+    assert "Arming denied: Resolve system health failures first" in message
+    assert 3 <= len(link.sent(ARM)) <= 10 / 2.0 + 1  # every 2 s over 10 s, not 23 a second
+    assert f"{len(link.sent(ARM))} attempts in 10 s" in message
+
+
+def test_a_vehicle_never_ready_fails_with_what_it_reports() -> None:
+    control, link = setup(modes.ARDUPILOT, **{"agent.arm_timeout": 5.0})
+    link.health.gps_fix_type = 1
+    _, t = run(control, link, until=Step.ARM)
+    with pytest.raises(TakeControlError, match="not ready to arm within 5 s: GPS fix type 1"):
+        run(control, link, t=t, steps=1000)
+    assert link.sent(ARM) == []
+
+
+@pytest.mark.parametrize("flags,ready", [
+    (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_PRED_POS_HORIZ_ABS, True),
+    (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_POS_HORIZ_ABS, True),
+    (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ, False),  # no position estimate
+    (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_POS_HORIZ_ABS
+     | mavlink.EKF_CONST_POS_MODE, False),
+])
+def test_ekf_flags_decide_readiness(flags: int, ready: bool) -> None:
+    from swarm_bridge.agent.readiness import not_ready
+    from swarm_bridge.link.health import VehicleHealth
+
+    assert (not_ready(VehicleHealth(ekf_flags=flags)) == []) is ready
+    assert not_ready(VehicleHealth()) == []  # nothing heard: nothing blocks

@@ -331,3 +331,24 @@ def test_no_heartbeat_fails_after_connect_timeout() -> None:
     agent.step(time.time() + 2.0)
     assert agent.phase is AgentPhase.FAILED and "no autopilot heartbeat" in (agent.failure or "")
     agent.shutdown()
+
+
+def test_the_status_line_and_the_failure_give_the_autopilots_reason() -> None:
+    link, bus = FakeLink(modes.ARDUPILOT), FakeBus()
+    config = load_config(None, {"swarm.altitude": ALT, "agent.arm_timeout": 4.0})
+    agent = Agent(config, link, bus)  # type: ignore[arg-type]
+    link.set_fix(agent.frame, (0.0, 0.0, 0.0))
+    link.refuse(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_FAILED, times=100,
+                text="Arm: Need Position Estimate")
+    flight = Flight(agent, link, bus, time.time())
+    lines = []
+    for _ in range(200):
+        flight.step()
+        lines.append(agent.status())
+        if agent.finished:
+            break
+    assert agent.phase is AgentPhase.FAILED
+    assert any('step=arm reason="Arm: Need Position Estimate"' in line for line in lines)
+    assert "Arm: Need Position Estimate" in (agent.failure or "")
+    assert len(link.sent(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)) <= 4.0 / 2.0 + 1
+    agent.shutdown()

@@ -172,15 +172,22 @@ class Agent:
         return self.control is not None and self.control.in_control
 
     def status(self) -> str:
-        """A one-line status: phase, mode, position, neighbours, ticks."""
+        """A one-line status: phase, mode, position, neighbours, ticks; while taking control,
+        the step and the autopilot's latest reason for not arming."""
         pos = ("-" if self.position is None else
                "({:.1f}, {:.1f}, {:.1f})".format(*self.position))
         neighbours = self.neighbours
         s = self.stats
-        return (f"{self.name} {self.phase.value} mode={self.link.mode or '-'} "
+        line = (f"{self.name} {self.phase.value} mode={self.link.mode or '-'} "
                 f"armed={int(self.link.armed)} pos={pos} "
                 f"neighbours={0 if neighbours is None else len(neighbours)} ticks={s.ticks} "
                 f"late={s.late_ticks} setpoints={s.setpoints_sent} skipped={s.setpoints_skipped}")
+        control = self.control
+        if self.phase in TAKING_CONTROL and control is not None:
+            line += f" step={control.step.name.lower()}"
+            if control.reason is not None:
+                line += f' reason="{control.reason}"'
+        return line
 
     # ---------------------------------------------------------------- the step
     def step(self, now: float | None = None) -> None:

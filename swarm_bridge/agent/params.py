@@ -33,6 +33,7 @@ class AgentConfig(Section):
     command_timeout: Positive = 1.0  # s: wait for each COMMAND_ACK / PARAM_VALUE
     # retries of a command or parameter request
     command_retries: Annotated[int, check("an integer >= 0", ge=0)] = 3
+    arm_timeout: Positive = 120.0  # s: keep trying to arm (every ~2 s, once ready) this long
     takeoff_timeout: Positive = 60.0  # s: from arming to reaching the flight altitude
     takeoff_tolerance: Positive = 0.5  # m: airborne once within this of the altitude
     # s: PX4: setpoints streamed before OFFBOARD

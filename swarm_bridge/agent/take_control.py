@@ -6,13 +6,20 @@ One object per autopilot, chosen once from the link's flavour
 look at its ack), so the agent's loop never waits:
 
 - ArduPilot (:class:`ArduPilotTakeControl`): position fix, GUID_OPTIONS bits 4+5 (raw
-  acceleration) set/checked through the parameter protocol, GUIDED, arm,
+  acceleration) set/checked through the parameter protocol, GUIDED, arm (see below),
   MAV_CMD_NAV_TAKEOFF (param7 = altitude above home), the climb. No setpoint is sent
   before the vehicle is at altitude (one would end Copter's take-off sub-mode).
 - PX4 (:class:`Px4TakeControl`): position fix, acceleration setpoints streamed for
   ``agent.offboard_prestream`` (> 1 s), DO_SET_MODE OFFBOARD, arm, and the climb by the
   agent's own setpoints (PX4 takes off in OFFBOARD on an upward setpoint): one mode
   change, and the climb stays under the loop that flies the flock.
+
+Arming is done the way a ground station does it: only once the autopilot reports ready
+(:mod:`swarm_bridge.agent.readiness`: SYS_STATUS pre-arm bit, EKF_STATUS_REPORT, GPS fix),
+at most every :data:`ARM_INTERVAL` s while it refuses with a reason that clears with
+time, and until ``agent.arm_timeout`` (a firmware that boots next to its companion
+computer refuses for its first 20-30 s). :attr:`TakeControl.reason` is the autopilot's
+latest reason, for the status line and the failure message.
 
 A vehicle already flying when the agent starts is taken over in the air: the sequence
 ends after the mode (the arm step finds it armed), without take-off or climb.
@@ -24,6 +31,7 @@ A refusal raises the link's typed error (:class:`~swarm_bridge.link.CommandRejec
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -31,7 +39,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_bridge.agent.logs import AgentLog
 from swarm_bridge.agent.params import AgentConfig
-from swarm_bridge.link import PendingCommand, PendingParam
+from swarm_bridge.agent.readiness import not_ready, refusal_reason
+from swarm_bridge.link import CommandRejected, LinkError, PendingCommand, PendingParam
 from swarm_bridge.link import modes as link_modes
 from swarm_bridge.link.interface import AutopilotLink
 
@@ -43,9 +52,15 @@ STREAMS: tuple[tuple[int, float | None], ...] = (
     (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0),
     (mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0),
     (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0),
+    (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
+    (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
 )
 """(message id, rate in Hz) requested with SET_MESSAGE_INTERVAL when the sequence starts."""
+ARM_INTERVAL = 2.0
+"""s between two arming attempts: a refused arm is tried again no sooner."""
 _RETRYABLE = (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_FAILED)
+"""Arming refusals that clear as the autopilot gets ready (ArduPilot FAILED, PX4
+TEMPORARILY_REJECTED); any other refusal ends the sequence."""
 
 
 class Step(enum.Enum):
@@ -84,6 +99,8 @@ class TakeControl:
     """The sequence, in order, ending with DONE."""
     STREAMING: frozenset[Step] = frozenset({Step.DONE})
     """Steps during which the agent streams its setpoints."""
+    EXTRA_STREAMS: tuple[tuple[int, float], ...] = ()
+    """Streams this autopilot is asked for beyond :data:`STREAMS`."""
 
     def __init__(self, link: AutopilotLink, config: AgentConfig, altitude: float,
                  log: AgentLog) -> None:
@@ -96,8 +113,11 @@ class TakeControl:
         """The vehicle reached GUIDED / OFFBOARD under this sequence."""
         self.airborne_start = False
         """The vehicle was already flying when the fix arrived."""
+        self.arm_attempts = 0
         self._since = 0.0
         self._started = False
+        self._last_arm = -math.inf
+        self._arm_refusal: LinkError | None = None
         self._pending: PendingCommand | PendingParam | None = None
         self._handlers: dict[Step, Callable[[float, np.ndarray | None], bool]] = {
             Step.FIX: self._fix, Step.MODE: self._mode, Step.ARM: self._arm,
@@ -105,7 +125,7 @@ class TakeControl:
         }
         self._streams = [link.request_interval(message_id,
                                                config.stream_rate if rate is None else rate)
-                         for message_id, rate in STREAMS]
+                         for message_id, rate in STREAMS + self.EXTRA_STREAMS]
 
     @property
     def streaming(self) -> bool:
@@ -121,6 +141,18 @@ class TakeControl:
     def done(self) -> bool:
         """The vehicle is in the control mode, armed and at the flight altitude."""
         return self.step is Step.DONE
+
+    @property
+    def reason(self) -> str | None:
+        """While arming: why the autopilot is not armed yet, in its own words when it gave
+        them (the newest "PreArm:" / "Arm:" STATUSTEXT), else what it reports not ready."""
+        if self.step is not Step.ARM:
+            return None
+        text = refusal_reason(self.link.statustext)
+        if text is not None:
+            return text
+        missing = not_ready(self.link.health)
+        return "; ".join(missing) if missing else None
 
     def advance(self, now: float, position: np.ndarray | None) -> Step:
         """Do one step's worth of work; return the step now current. Never blocks.
@@ -205,27 +237,49 @@ class TakeControl:
         return False
 
     def _arm(self, now: float, position: np.ndarray | None) -> bool:
+        """Arm once the autopilot reports ready; a refusal that clears with time is tried
+        again after :data:`ARM_INTERVAL`, until ``agent.arm_timeout``."""
         link = self.link
         pending = self._pending
-        if pending is None:
-            if link.armed:
+        if pending is not None:
+            if not pending.done:
+                return False
+            if pending.ok:
+                self.log.info("armed after %d attempt(s)", self.arm_attempts)
                 return True
-            self.log.info("arming")
-            self._pending = link.arm()
-            return False
-        if not pending.done:
-            return False
-        if pending.ok:
-            self.log.info("armed")
+            if getattr(pending.error, "result", None) not in _RETRYABLE:
+                pending.check()
+            self._arm_refusal = pending.error
+            self._pending = None
+            self.log.every("arm", 10.0, "%s (%s); trying again every %g s", pending.error,
+                           self.reason or "no reason given", ARM_INTERVAL)
+        if link.armed:
             return True
-        error = pending.error
-        if getattr(error, "result", None) in _RETRYABLE \
-                and now - self._since < self.config.connect_timeout:
-            self.log.every("arm", 2.0, "%s; retrying", error)
-            self._pending = link.arm()
+        timeout = self.config.arm_timeout
+        if now - self._since > timeout:
+            raise self._arm_failure(timeout)
+        if now - self._last_arm < ARM_INTERVAL:
             return False
-        pending.check()
+        missing = not_ready(link.health)
+        if missing:
+            self.log.every("ready", 10.0, "waiting for the autopilot to be ready to arm: %s",
+                           "; ".join(missing))
+            return False
+        self._last_arm = now
+        self.arm_attempts += 1
+        self.log.info("arming (attempt %d)", self.arm_attempts)
+        self._pending = link.arm()
         return False
+
+    def _arm_failure(self, timeout: float) -> LinkError | TakeControlError:
+        """The error that ends arming after ``timeout`` s: the last refusal with the
+        autopilot's reason, or what it reported not ready if it never was."""
+        reason = self.reason or "no reason given"
+        refusal = self._arm_refusal
+        if isinstance(refusal, CommandRejected):
+            return CommandRejected(refusal.command, refusal.result, refusal.sysid,
+                                   f"{reason}; {self.arm_attempts} attempts in {timeout:g} s")
+        return TakeControlError(f"not ready to arm within {timeout:g} s: {reason}")
 
     def _climb(self, now: float, position: np.ndarray | None) -> bool:
         if position is None:
@@ -245,6 +299,7 @@ class ArduPilotTakeControl(TakeControl):
     STEPS = (Step.FIX, Step.GUID_OPTIONS, Step.MODE, Step.ARM, Step.TAKEOFF, Step.CLIMB,
              Step.DONE)
     STREAMING = frozenset({Step.DONE})
+    EXTRA_STREAMS = ((mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 1.0),)
 
     def __init__(self, link: AutopilotLink, config: AgentConfig, altitude: float,
                  log: AgentLog) -> None:

@@ -15,6 +15,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from swarm_bridge.frames import GlobalFix
+from swarm_bridge.link.health import VehicleHealth
 from swarm_bridge.link.session import PendingCommand, PendingParam
 
 
@@ -37,6 +38,8 @@ class AutopilotLink(Protocol):
     """UNIX time (s) at which ``fix`` was measured."""
     statustext: deque[str]
     """The autopilot's latest STATUSTEXT lines, oldest first."""
+    health: VehicleHealth
+    """The latest SYS_STATUS, EKF_STATUS_REPORT and GPS_RAW_INT readiness fields."""
 
     @property
     def sysid(self) -> int | None:

@@ -44,6 +44,7 @@ from swarm_bridge.link.errors import (
     ParamError,
     command_name,
 )
+from swarm_bridge.link.health import HEALTH_MESSAGES, VehicleHealth
 
 log = logging.getLogger("swarm_bridge.link")
 
@@ -189,6 +190,7 @@ class MavlinkLink:
         self._boot_offset_at = 0.0
         self._last_boot = -1.0
         self.statustext: deque[str] = deque(maxlen=20)
+        self.health = VehicleHealth()
         self._commands: list[PendingCommand] = []
         self._params: list[PendingParam] = []
         self._next_heartbeat = 0.0
@@ -324,6 +326,8 @@ class MavlinkLink:
             self._on_param_value(msg)
         elif kind == "EXTENDED_SYS_STATE":
             self.landed_state = int(msg.landed_state)
+        elif kind in HEALTH_MESSAGES:
+            self.health.update(kind, msg)
         elif kind == "STATUSTEXT":
             text = str(msg.text).rstrip("\x00")
             self.statustext.append(text)
