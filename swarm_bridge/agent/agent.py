@@ -23,6 +23,8 @@ from __future__ import annotations
 import logging
 import time
 
+import numpy as np
+
 from swarm_bridge.agent.exit import ExitProcedure, Landing
 from swarm_bridge.agent.host import shutdown_agents
 from swarm_bridge.agent.impostor import ImpostorWatch
@@ -98,10 +100,10 @@ class Agent:
         self.neighbourhood: Neighbourhood | None = None
         self.publisher: StatePublisher | None = None
         self.landing: Landing | None = None
-        self.position = None
-        """ENU (3,) m of the last plausible own fix, or None."""
-        self.velocity = None
-        """ENU (3,) m/s of the last plausible own fix, or None."""
+        self.position: np.ndarray | None = None
+        """ENU (3,) m of the last plausible own fix."""
+        self.velocity: np.ndarray | None = None
+        """ENU (3,) m/s of the last plausible own fix."""
         self._cursor = bus.command_cursor()
         self._start_requested = self.acfg.start == "immediately"
         self._join_check = 0.0  # s (UNIX): when a READY agent next looks for a flying flock
