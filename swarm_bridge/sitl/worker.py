@@ -113,8 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         run_agents(agents, stop)
     finally:
         stop.set()
-        # the flight's statistics first: leaving the vehicles safe may outlast the grace
-        # period after which sitl kills this process
+        # the flight's statistics first, then the vehicles, all within the grace period
         Path(spec["stats"]).write_text(json.dumps(final_statistics(index, agents)))
         leave_safe(agents)
         telemetry.join(timeout=2.0)
