@@ -53,8 +53,8 @@ def _listening(port: int) -> bool:
 
 def free_instance() -> int:
     """An instance number I whose SITL ports (TCP 5760 + 10 I .. + 3, UDP 5501 + 10 I for
-    RC input) are free, from a high range other tests do not use."""
-    for instance in random.sample(range(150, 400), 250):
+    RC input) are free, from a high range other tests do not use (SITL keeps I in a byte)."""
+    for instance in random.sample(range(150, 256), 106):
         base = 5760 + 10 * instance
         if all(_free(base + k, socket.SOCK_STREAM) for k in range(4)) \
                 and _free(5501 + 10 * instance, socket.SOCK_DGRAM):
@@ -101,11 +101,10 @@ def stop(proc: subprocess.Popen) -> None:
 
 
 def free_px4_instance() -> int:
-    """A PX4 instance i below 10 (above, every instance sends to one port) with no lock or
-    socket file of a running PX4 and its UDP ports (14540 + i, 14580 + i, 18570 + i) free."""
+    """A PX4 instance i below 10 (above, every instance sends to one port) with no lock file
+    of a running PX4 and its UDP ports (14540 + i, 14580 + i, 18570 + i) free."""
     for instance in random.sample(range(3, 10), 7):
-        files = (Path(f"/tmp/px4_lock-{instance}"), Path(f"/tmp/px4-sock-{instance}"))
-        if not any(f.exists() for f in files) and all(
+        if not Path(f"/tmp/px4_lock-{instance}").exists() and all(
                 _free(port + instance, socket.SOCK_DGRAM) for port in (14540, 14580, 18570)):
             return instance
     pytest.skip("no free PX4 SITL instance number below 10 on this machine")
@@ -139,6 +138,7 @@ def px4(workdir: Path) -> Iterator[int]:
         yield 14540 + instance
     finally:
         stop(proc)
+        Path(f"/tmp/px4-sock-{instance}").unlink(missing_ok=True)  # PX4 leaves it behind
 
 
 def fly_to_ready(agent: Agent, timeout: float) -> tuple[float, set[str]]:
