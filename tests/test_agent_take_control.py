@@ -267,3 +267,14 @@ def test_ekf_flags_decide_readiness(flags: int, ready: bool) -> None:
 
     assert (not_ready(VehicleHealth(ekf_flags=flags)) == []) is ready
     assert not_ready(VehicleHealth()) == []  # nothing heard: nothing blocks
+
+
+def test_a_refused_stream_request_does_not_stop_taking_control(caplog: Any) -> None:
+    control, link = setup(modes.ARDUPILOT)
+    for pending in link.sent(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL):
+        if int(pending.params[0]) == mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
+            pending.done, pending.error = True, CommandRejected(
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_FAILED, 5)
+    with caplog.at_level(logging.WARNING):
+        run(control, link, AT_ALTITUDE)
+    assert control.done and "no EKF_STATUS_REPORT stream" in caplog.text

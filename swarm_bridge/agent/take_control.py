@@ -192,7 +192,9 @@ class TakeControl:
         for stream in [s for s in self._streams if s.done]:
             self._streams.remove(stream)
             if stream.error is not None:
-                self.log.warning("stream request: %s", stream.error)
+                message = mavlink.mavlink_map.get(int(stream.params[0]))
+                self.log.warning("no %s stream: %s", message.msgname if message else "?",
+                                 stream.error)
 
     def _answer(self) -> PendingCommand | PendingParam | None:
         """The pending request once answered (its error raised), None while waiting."""
