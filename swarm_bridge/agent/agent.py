@@ -91,8 +91,8 @@ class Agent:
         self.clock = TickClock(self.period, self.stats, tick_offset)
         law = FlockLaw.from_sections(config.flock, self.dim, safety=config.safety,
                                      olfati_saber=config.olfati_saber, spaced=config.spaced)
-        self.tick = ControlTick(link, law, self.acfg, self.dim, self.altitude, self.stats,
-                                self.log)
+        self.controller = ControlTick(link, law, self.acfg, self.dim, self.altitude,
+                                      self.stats, self.log)
         self.exit = ExitProcedure(link, self.acfg.exit_action, self.log)
         self.pilot = PilotWatch()
         self.impostors = ImpostorWatch()
@@ -142,7 +142,7 @@ class Agent:
     @property
     def law(self) -> FlockLaw:
         """The flock law (its destination moved by ``goto``)."""
-        return self.tick.law
+        return self.controller.law
 
     @property
     def neighbours(self) -> Neighbours | None:
@@ -215,7 +215,7 @@ class Agent:
     def _set_phase(self, phase: AgentPhase, why: str) -> None:
         if self.lifecycle.move(phase, why) and phase in (AgentPhase.READY, AgentPhase.HOLDING) \
                 and self.position is not None:
-            self.tick.hold_at(self.position)
+            self.controller.hold_at(self.position)
 
     def _fail(self, why: str) -> None:
         self.failure = why
@@ -245,7 +245,7 @@ class Agent:
         self.log.info("swarm command %s%s in phase %s", kind,
                       "" if target is None else f" {target}", phase.value)
         if kind == "goto" and target is not None:
-            self.tick.goto(target)
+            self.controller.goto(target)
             return
         if phase in (AgentPhase.PILOT, AgentPhase.DONE, AgentPhase.FAILED, AgentPhase.LANDING):
             self.log.info("ignoring %s: phase %s", kind, phase.value)
@@ -366,7 +366,7 @@ class Agent:
         if not self.commanding:
             return
         assert self.neighbourhood is not None and self.link.fix_time is not None
-        self.tick.fly(now, self.position, self.velocity, self.link.fix_time,
+        self.controller.fly(now, self.position, self.velocity, self.link.fix_time,
                       self.neighbourhood, flocking=self.phase is AgentPhase.FLOCKING,
                       climbing=self.phase in TAKING_CONTROL)
 
