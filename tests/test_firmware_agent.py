@@ -23,7 +23,9 @@ from pathlib import Path
 import pytest
 from fake_bus import FakeBus
 
-from swarm_bridge.agent import Agent, AgentPhase, shutdown_agents
+from swarm_bridge.agent.agent import Agent
+from swarm_bridge.agent.host import shutdown_agents
+from swarm_bridge.agent.phases import AgentPhase
 from swarm_bridge.agent.take_control import ARM_INTERVAL
 from swarm_bridge.config import Config, load_config
 
