@@ -283,6 +283,7 @@ def _broken_rules(cfg: Config) -> Iterator[tuple[str, str, Any]]:
         yield ("sim.sample_rate", f"a rate between 10 Hz and 1/dt = {1.0 / sim.dt:g} Hz",
                sim.sample_rate)
     yield from _zenoh_rules(cfg.zenoh)
+    yield from _sitl_rules(cfg.sitl, cfg.swarm.n)
     yield from _safety_rules(cfg.safety, cfg.flock)
     if cfg.olfati_saber.a > cfg.olfati_saber.b:
         yield ("olfati_saber.a", f"0 < a <= b (b = {cfg.olfati_saber.b})", cfg.olfati_saber.a)
@@ -347,6 +348,14 @@ def _zenoh_rules(zenoh: ZenohConfig) -> Iterator[tuple[str, str, Any]]:
                 yield f"zenoh.{key}", problem, endpoint
     if zenoh.config and not Path(zenoh.config).is_file():
         yield "zenoh.config", "an existing Zenoh json5 file", zenoh.config
+
+
+def _sitl_rules(sitl: SitlConfig, n: int) -> Iterator[tuple[str, str, Any]]:
+    if sitl.join and (problem := check_endpoint(sitl.join)) is not None:
+        yield "sitl.join", problem, sitl.join
+    if sitl.sysid_base + n - 1 > 255:
+        yield ("sitl.sysid_base", f"a first sysid that leaves room for {n} vehicles "
+               "(swarm.n) up to 255", sitl.sysid_base)
 
 
 def _safety_rules(safety: SafetyConfig, flock: FlockConfig) -> Iterator[tuple[str, str, Any]]:

@@ -24,21 +24,29 @@ class ScenarioError(ValueError):
     """An initial-state file or draw that cannot be used; the message says why."""
 
 
-def draw_initial(config: Config, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Positions uniform in ``scenario.square``^f, zero velocity, sysids 1..N.
+def draw_initial(config: Config, seed: int | None = None,
+                 sysid_base: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Positions uniform in ``scenario.square``^f, zero velocity, sysids
+    ``sysid_base .. sysid_base + N - 1``.
 
     A position closer than the safety distance Ds (``[safety]``, d / 2 by default,
     whether or not the filter is on) or ``scenario.min_spacing`` (m), whichever is
     larger, to an earlier one is redrawn, so that every run starts safe and the runs
     with and without the filter start from the same states.
+
+    The draw is the swarm's, numbered from sysid 1: with ``sysid_base`` K the first K - 1
+    positions are drawn (and dropped) for the vehicles numbered below K, so that the
+    parts of a swarm flown by several ``sitl --join`` runs with one seed together are
+    exactly the draw of the whole swarm, and keep its spacing.
     Returns ``sysids`` (N,) and ``states`` (N, 2f), ENU.
     """
     n, dim = config.swarm.n, config.swarm.dim
+    total = sysid_base - 1 + n
     lo, hi = config.scenario.square
     spacing = max(config.scenario.min_spacing, config.safety.safety_distance(config.flock))
     rng = np.random.default_rng(config.swarm.seed if seed is None else seed)
-    positions = np.zeros((n, dim))
-    for i in range(n):
+    positions = np.zeros((total, dim))
+    for i in range(total):
         for _ in range(MAX_DRAWS):
             candidate = rng.uniform(lo, hi, dim)
             if i == 0 or np.min(np.linalg.norm(positions[:i] - candidate, axis=1)) >= spacing:
@@ -46,9 +54,9 @@ def draw_initial(config: Config, seed: int | None = None) -> tuple[np.ndarray, n
                 break
         else:
             raise ScenarioError(
-                f"cannot place {n} agents {spacing} m apart in the square [{lo}, {hi}]^{dim}")
-    states = np.concatenate([positions, np.zeros((n, dim))], axis=1)
-    return np.arange(1, n + 1), states
+                f"cannot place {total} agents {spacing} m apart in the square [{lo}, {hi}]^{dim}")
+    states = np.concatenate([positions[total - n:], np.zeros((n, dim))], axis=1)
+    return np.arange(sysid_base, sysid_base + n), states
 
 
 def read_initial_csv(path: str | Path, dim: int) -> tuple[np.ndarray, np.ndarray]:

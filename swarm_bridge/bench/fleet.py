@@ -26,7 +26,6 @@ import json
 import os
 import selectors
 import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -37,13 +36,15 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from rich.console import Console
 from rich.table import Table
 
-from swarm_bridge.sitl.processes import cpu_seconds
+from swarm_bridge.sitl.processes import Child, ChildFailedError, cpu_seconds
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS
 from vehicle_sim.testing import free_udp_ports
 from vehicle_sim.vehicle import AP_STREAM_GROUPS, PX4_DEFAULT_RATES
 
 GCS_SYSID, GCS_COMPID = 255, 190
 AP_REQUEST_HZ = 4  # MAVProxy's default --streamrate
+READY_TIMEOUT = 60.0
+"""s for vehicle-sim to print its ready line."""
 
 
 def register(kinds: argparse._SubParsersAction) -> None:
@@ -72,41 +73,43 @@ def register(kinds: argparse._SubParsersAction) -> None:
 
 
 # ------------------------------------------------------------------ vehicle-sim process
+def vehicle_sim_argv(count: int, base: int, flavour: str, stats: Path) -> list[str]:
+    """The ``vehicle-sim`` command line of one measurement."""
+    return [sys.executable, "-m", "vehicle_sim", "--count", str(count), "--base-port",
+            str(base), "--flavour", flavour, "--stats", str(stats)]
+
+
 class SimProcess:
-    """``vehicle-sim`` as a subprocess; CPU seconds from /proc, summary from --stats."""
+    """``vehicle-sim`` as a subprocess; CPU seconds from /proc, summary from --stats.
+
+    Its stdout and stderr are drained by a thread into ``<stats>.log`` (a
+    :class:`~swarm_bridge.sitl.processes.Child`), so a chatty process never blocks on a
+    full pipe, and a failure says what it printed.
+    """
 
     def __init__(self, count: int, flavour: str, stats: Path) -> None:
         self.base = free_udp_ports(count)
         self.stats_path = stats
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "vehicle_sim", "--count", str(count), "--base-port",
-             str(self.base), "--flavour", flavour, "--stats", str(stats)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()
-        if not line.startswith("vehicle-sim ready"):
+        self.child = Child(f"vehicle-sim ({flavour})",
+                           vehicle_sim_argv(count, self.base, flavour, stats),
+                           stats.with_suffix(".log"))
+        try:
+            self.child.wait_for_line("vehicle-sim ready", READY_TIMEOUT)
+        except ChildFailedError as exc:
             self.close()
-            raise RuntimeError(f"vehicle-sim did not start: {line!r}")
+            raise RuntimeError(f"vehicle-sim did not start: {exc}") from None
 
     def cpu_seconds(self) -> float:
         """User + system CPU time of the process so far, s."""
-        used = cpu_seconds(self.proc.pid)
+        used = cpu_seconds(self.child.pid)
         if used is None:
-            raise RuntimeError(f"vehicle-sim (pid {self.proc.pid}) is gone")
+            raise RuntimeError(f"vehicle-sim (pid {self.child.pid}) is gone")
         return used
 
     def close(self) -> dict[str, Any]:
-        """SIGTERM, wait, and return the summary vehicle-sim wrote (empty if none)."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        for pipe in (self.proc.stdout, self.proc.stderr):
-            if pipe is not None:
-                pipe.close()
+        """SIGTERM, wait (SIGKILL after 15 s), and return the summary vehicle-sim wrote
+        (empty if none)."""
+        self.child.stop(grace=15.0)
         try:
             return dict(json.loads(self.stats_path.read_text()))
         except (OSError, ValueError):

@@ -49,14 +49,16 @@ def run_overrides(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def initial_states(config: Config, initial: Path | None) -> tuple[np.ndarray, np.ndarray]:
-    """Sysids (N,) and initial states (N, 2f): from ``--initial`` or drawn with the seed.
+def initial_states(config: Config, initial: Path | None,
+                   sysid_base: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Sysids (N,) and initial states (N, 2f): from ``--initial`` or drawn with the seed
+    (numbered from ``sysid_base``, see :func:`~swarm_bridge.scenario.draw_initial`).
 
     With ``--initial``, the CSV's agent count must match ``swarm.n`` when ``--n`` was given
     explicitly; the caller passes the config loaded with the CSV's count otherwise.
     """
     if initial is None:
-        return draw_initial(config)
+        return draw_initial(config, sysid_base=sysid_base)
     sysids, states = read_initial_csv(initial, config.swarm.dim)
     if sysids.size != config.swarm.n:
         raise ConfigError("command line", "--initial",

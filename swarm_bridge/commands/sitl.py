@@ -1,4 +1,10 @@
-"""``swarm-bridge sitl``: a whole simulated swarm on this machine, over real MAVLink and Zenoh."""
+"""``swarm-bridge sitl``: a whole simulated swarm on this machine, over real MAVLink and Zenoh.
+
+With ``--join EP`` it is one part of a swarm spread over several machines: no router of
+its own (its workers and recorder connect to the Zenoh router at EP), vehicles numbered
+from ``--sysid-base K``, and the flight begins with the swarm's ``start`` (sent by
+``swarm-bridge command start`` or another ``sitl``) instead of one it sends itself.
+"""
 
 from __future__ import annotations
 
@@ -25,6 +31,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--flavour", choices=("ardupilot", "px4", "mixed"),
                         help="vehicle flavour (sitl.flavour)")
     parser.add_argument("--workers", type=int, help="agent worker processes (sitl.workers)")
+    parser.add_argument("--join", metavar="EP",
+                        help="join the swarm at this Zenoh router, e.g. tcp/10.0.0.1:7447: no "
+                             "router of its own, wait for the swarm's start (sitl.join)")
+    parser.add_argument("--sysid-base", type=int, metavar="K",
+                        help="number the vehicles K, K+1, ... (sitl.sysid_base; default 1); "
+                             "with --initial, the CSV's first sysid")
     parser.add_argument("--no-live", action="store_true", help="no live terminal view")
     parser.set_defaults(func=run)
 
@@ -34,12 +46,16 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = load_run_config(args, {"sitl.flavour": args.flavour, "sitl.workers": args.workers})
+    config = load_run_config(args, {"sitl.flavour": args.flavour, "sitl.workers": args.workers,
+                                    "sitl.join": args.join, "sitl.sysid_base": args.sysid_base})
     try:
-        sysids, initial = initial_states(config, args.initial)
+        sysids, initial = initial_states(config, args.initial, config.sitl.sysid_base)
     except ScenarioError as exc:
         raise ConfigError("command line", "--initial", "a valid initial-state CSV",
                           str(exc)) from None
+    if args.initial is not None and args.sysid_base is not None and sysids[0] != args.sysid_base:
+        raise ConfigError("command line", "--sysid-base", f"the first sysid of {args.initial}",
+                          args.sysid_base)
     overrides = {**run_overrides(args), "swarm.n": config.swarm.n,
                  "sitl.flavour": config.sitl.flavour, "sitl.workers": config.sitl.workers}
     # Explicit, also for SIGINT: a process started in the background by a shell inherits

@@ -14,21 +14,25 @@ from swarm_bridge.metrics import component_count, min_separation, spacing_mean
 
 
 class WorkerTelemetry:
-    """The latest statistics each worker published (JSON on ``.../sitl/worker/<k>``)."""
+    """The latest statistics each worker published (JSON on ``.../sitl/worker/<k>``).
+
+    Kept per worker and the sysids it hosts: the parts of a swarm joined from several
+    machines each have a worker 0, publishing on the same key.
+    """
 
     def __init__(self, session: zenoh.Session, key: str) -> None:
         self._lock = threading.Lock()
-        self._latest: dict[int, dict[str, Any]] = {}
+        self._latest: dict[tuple[int, tuple[int, ...]], dict[str, Any]] = {}
         self._subscriber = session.declare_subscriber(key, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
             data = json.loads(sample.payload.to_bytes())
-            index = int(data["worker"])
+            worker = (int(data["worker"]), tuple(int(a["sysid"]) for a in data["agents"]))
         except (ValueError, KeyError, TypeError):
             return
         with self._lock:
-            self._latest[index] = data
+            self._latest[worker] = data
 
     def agents(self) -> list[dict[str, Any]]:
         """Every agent's latest counters, over all workers."""

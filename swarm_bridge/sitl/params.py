@@ -30,3 +30,8 @@ class SitlConfig(Section):
     # NAME=VALUE parameters set on every simulated vehicle at boot, e.g. "SIM_DRAG=0"
     vehicle_params: tuple[Annotated[str, check(
         "a list of NAME=VALUE strings with finite values", pattern=VEHICLE_PARAM)], ...] = ()
+    # Zenoh endpoint of the swarm's router to join (no router of its own, wait for the
+    # swarm's start); "" = fly alone. The endpoint grammar is checked by the loader.
+    join: str = ""
+    # sysid of the first vehicle (K, K+1, ...)
+    sysid_base: Annotated[int, check("a MAVLink sysid 1..255", ge=1, le=255)] = 1

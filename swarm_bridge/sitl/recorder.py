@@ -32,6 +32,8 @@ class Recording:
     """Vehicle-samples for which no live state existed (the last known one was repeated)."""
     ages: np.ndarray
     """(T, N) age in s of the state each sample was built from."""
+    start: float
+    """UNIX time (s) of t = 0."""
 
 
 def snapshot_states(latest: dict[int, Received], sysids: Sequence[int],
@@ -121,4 +123,4 @@ class Recorder:
             ages = np.stack(self._ages) if self._ages else np.empty((0, len(self.sysids)))
         complete = ~np.isnan(states).any(axis=(1, 2))
         return Recording(times[complete], states[complete], np.array(self.sysids),
-                         self._missing, ages[complete])
+                         self._missing, ages[complete], self._start_wall)

@@ -5,7 +5,19 @@ flavour) with every vehicle's home at its initial position in the swarm frame; o
 embedded Zenoh router on a free loopback port; start the workers (each hosts a slice of
 the agents, which take off and wait); when every agent is airborne send ``start`` and
 record for ``sim.duration`` seconds; send ``hold``; tear everything down (SIGTERM, then
-SIGKILL) whatever happened; write the outputs.
+SIGKILL) whatever happened, also when the ``hold`` itself fails; write the outputs.
+
+A joined run (``sitl.join`` = the endpoint of the swarm's router) is one part of a swarm
+spread over several machines. It opens no router: its recorder and workers connect to
+the endpoint as Zenoh clients. When its own agents are airborne it waits for the swarm's
+``start`` (from ``swarm-bridge command start`` or another ``sitl``), or for its agents to
+join a flock already flying, and never sends a swarm command itself (no ``start``, no
+``hold``: each agent leaves its own vehicle in a safe mode when it stops). What it
+writes: ``trajectory.csv`` holds its own vehicles; the recorder samples every member it
+sees on Zenoh when the flight begins (its own and the other parts'), and
+``swarm-trajectory.csv``, ``metrics.json`` and the plots are over that whole swarm.
+``sitl.json`` stays about its own vehicles, and gives the sysids of both sets and the
+UNIX time of t = 0, so the parts' files can be put side by side.
 """
 
 from __future__ import annotations
@@ -35,6 +47,7 @@ from swarm_bridge.report import write_metrics_json, write_trajectory_csv
 from swarm_bridge.scenario import write_initial_csv
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import StatusFlags
+from swarm_bridge.share.keys import command_key
 from swarm_bridge.share.session import open_session
 from swarm_bridge.sitl.live import WorkerTelemetry, status_table
 from swarm_bridge.sitl.ports import free_tcp_port, free_udp_block
@@ -47,6 +60,8 @@ READY_TIMEOUT = 60.0
 """s for vehicle-sim and the workers to print their ready lines."""
 READY_PHASE = "READY"
 """The agent phase in which a vehicle is airborne at altitude and waits for ``start``."""
+FLOCKING_PHASE = "FLOCKING"
+"""The agent phase of a vehicle that flies the flock law."""
 LIVE_PERIOD = 0.5
 """s between two refreshes of the live view."""
 SETTLE = 1.5
@@ -127,6 +142,8 @@ class SitlRun:
         self.fleets: list[Fleet] = []
         self.stats_paths: list[Path] = []
         self._recorder: Recorder | None = None
+        self.join = config.sitl.join or None
+        """The swarm router's endpoint of a joined run, else ``None`` (own router)."""
 
     # ------------------------------------------------------------------ starting parts
     def _check_vehicle_params(self) -> None:
@@ -157,7 +174,14 @@ class SitlRun:
             child.wait_for_line("vehicle-sim ready", READY_TIMEOUT)
             self.fleets.append(Fleet(flavour, ids, base))
 
-    def _open_router(self) -> tuple[zenoh.Session, str]:
+    def _open_session(self) -> tuple[zenoh.Session, str]:
+        """The recorder's session and the endpoint the workers connect to: the embedded
+        loopback router, or a client of the swarm's router in a joined run."""
+        if self.join is not None:
+            zcfg = msgspec.structs.replace(self.config.zenoh, mode="client",
+                                           connect=(self.join,), listen=(),
+                                           multicast_scouting=False)
+            return open_session(zcfg), self.join
         endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         zcfg = msgspec.structs.replace(self.config.zenoh, mode="router", listen=(endpoint,),
                                        connect=(), multicast_scouting=False)
@@ -202,7 +226,7 @@ class SitlRun:
         write_initial_csv(self.out / "initial.csv", self.sysids, self.initial, dim)
         session = bus = telemetry = None
         try:
-            session, router = self._open_router()
+            session, router = self._open_session()
             bus = SwarmBus(session, self.config.swarm.id, self.config.zenoh.prefix)
             telemetry = WorkerTelemetry(
                 session, f"{self.config.zenoh.prefix}/{self.config.swarm.id}/sitl/worker/*")
@@ -213,27 +237,40 @@ class SitlRun:
             self._keep_partial()
             raise
         finally:
-            if bus is not None:
-                bus.send_command("hold")
-            self._teardown()
-            if telemetry is not None:
-                telemetry.close()
-            if bus is not None:
-                bus.close()
-            if session is not None:
-                session.close()
+            try:
+                if bus is not None and self.join is None:
+                    self._send_hold(bus)
+            finally:
+                self._teardown()
+                if telemetry is not None:
+                    telemetry.close()
+                if bus is not None:
+                    bus.close()
+                if session is not None:
+                    session.close()
         return self._results(recording, cpu)
+
+    def _send_hold(self, bus: SwarmBus) -> None:
+        """Hold the swarm before the agents stop; a failure is reported, never raised, so
+        that the teardown after it always runs."""
+        try:
+            bus.send_command("hold")
+        except Exception as exc:  # a closed or broken Zenoh session: stop the agents anyway
+            self.console.print(f"sitl: could not send hold ({type(exc).__name__}: {exc}); "
+                               "stopping the agents, which leave their vehicles safe")
 
     def _fly(self, bus: SwarmBus, telemetry: WorkerTelemetry) -> tuple[Recording, dict]:
         sysids = [int(s) for s in self.sysids]
         cfg = self.config
-        recorder = self._recorder = Recorder(bus, sysids, cfg.sim.sample_rate)
+        recorder: Recorder | None = None
 
         def view(phase: str, elapsed: float) -> Any:
             return status_table(
                 phase=phase, elapsed=elapsed, duration=cfg.sim.duration, expected=len(sysids),
-                members=len(bus.members() & set(sysids)), sample=recorder.latest_sample(),
-                dim=cfg.swarm.dim, d=cfg.flock.d, c=cfg.flock.c, agents=telemetry.agents(),
+                members=len(bus.members() & set(sysids)),
+                sample=None if recorder is None else recorder.latest_sample(),
+                dim=cfg.swarm.dim, d=cfg.flock.d, c=cfg.flock.c,
+                agents=[a for a in telemetry.agents() if a.get("sysid") in sysids],
                 rejected=sum(bus.stats.rejected.values()))
 
         live = (Live(view("taking off", 0.0), console=self.console, auto_refresh=False,
@@ -243,9 +280,11 @@ class SitlRun:
             refresh: Callable[[str, float], None] = (
                 (lambda phase, t: live.update(view(phase, t), refresh=True)) if self.live
                 else (lambda phase, t: None))
+            # a joined run's agents may already fly a flock the swarm started without them
+            ready = {READY_PHASE, FLOCKING_PHASE} if self.join else {READY_PHASE}
             deadline = time.monotonic() + cfg.sitl.takeoff_timeout
             while not (all_flagged(bus, sysids, StatusFlags.AIRBORNE)
-                       and telemetry.phases(sysids) == {READY_PHASE}):
+                       and telemetry.phases(sysids) <= ready):
                 self._check_children()
                 if time.monotonic() > deadline:
                     phases = telemetry.agent_phases()
@@ -256,11 +295,21 @@ class SitlRun:
                                        f" {waiting}")
                 refresh("taking off", 0.0)
                 time.sleep(LIVE_PERIOD)
+            if self.join is None:
+                swarm = sysids
+            else:
+                self._wait_for_start(bus, telemetry, lambda: refresh("waiting for start", 0.0))
+                swarm = sorted(set(sysids) | bus.members())
             cpu_start = self._cpu_sample()
+            recorder = self._recorder = Recorder(bus, swarm, cfg.sim.sample_rate)
             recorder.start()
-            bus.send_command("start")
+            if self.join is None:
+                bus.send_command("start")
+                begun = "start sent"
+            else:
+                begun = f"the swarm started, {len(swarm)} members"
             if not self.live:
-                self.console.print(f"sitl: {len(sysids)} vehicles airborne, start sent; "
+                self.console.print(f"sitl: {len(sysids)} vehicles airborne, {begun}; "
                                    f"flocking for {cfg.sim.duration:g} s")
             started = time.monotonic()
             while (elapsed := time.monotonic() - started) < cfg.sim.duration:
@@ -275,6 +324,24 @@ class SitlRun:
                for name in cpu_start if name in cpu_end}
         return recording, cpu
 
+    def _wait_for_start(self, bus: SwarmBus, telemetry: WorkerTelemetry,
+                        refresh: Callable[[], None]) -> None:
+        """Block until the swarm has started: a ``start`` on the swarm's command key since
+        this run began, or one of its own agents flying the flock (it joined a flock
+        already flying). No timeout: the operator decides; Ctrl-C ends the wait."""
+        sysids = [int(s) for s in self.sysids]
+        key = command_key(self.config.zenoh.prefix, self.config.swarm.id)
+        if not self.live:
+            self.console.print(
+                f"sitl: {len(sysids)} vehicles airborne (sysids {sysids[0]}..{sysids[-1]}), "
+                f"waiting for start on {key} (swarm-bridge command start --zenoh-connect "
+                f"{self.join})")
+        while not (any(c.kind == "start" for c in bus.commands_since(0)[0])
+                   or FLOCKING_PHASE in telemetry.phases(sysids)):
+            self._check_children()
+            refresh()
+            time.sleep(LIVE_PERIOD)
+
     def _keep_partial(self) -> None:
         """Write the flight recorded so far to ``trajectory.csv`` (a run cut short)."""
         if self._recorder is None or not self._recorder.started:
@@ -282,8 +349,7 @@ class SitlRun:
         recording = self._recorder.stop()
         if recording.times.size == 0:
             return
-        write_trajectory_csv(self.out / "trajectory.csv", recording.times, recording.sysids,
-                             recording.states)
+        self._write_trajectories(recording)
         self.console.print(f"sitl: stopped after {recording.times[-1]:.1f} s of flocking; "
                            f"kept in {self.out / 'trajectory.csv'}")
 
@@ -315,8 +381,7 @@ class SitlRun:
                         if dim == 2 else states)
         destination = None if cfg.flock.destination is None else list(cfg.flock.destination)
         metrics = flock_metrics(cfg.flock, dim, recording.times, flock_states, self.seed)
-        write_trajectory_csv(self.out / "trajectory.csv", recording.times, recording.sysids,
-                             states)
+        self._write_trajectories(recording)
         write_metrics_json(self.out / "metrics.json", metrics)
         plot_snapshots(self.out / "snapshots.png", recording.times, flock_states, c=cfg.flock.c,
                        destination=destination,
@@ -326,6 +391,16 @@ class SitlRun:
         capacity = self._capacity(recording, cpu)
         (self.out / "sitl.json").write_text(json.dumps(capacity, indent=2) + "\n")
         return SitlResult(recording, metrics, capacity)
+
+    def _write_trajectories(self, recording: Recording) -> None:
+        """``trajectory.csv`` of this run's own vehicles and, in a joined run, also
+        ``swarm-trajectory.csv`` of every member it recorded."""
+        own = np.isin(recording.sysids, self.sysids)
+        write_trajectory_csv(self.out / "trajectory.csv", recording.times,
+                             recording.sysids[own], recording.states[:, own])
+        if self.join is not None:
+            write_trajectory_csv(self.out / "swarm-trajectory.csv", recording.times,
+                                 recording.sysids, recording.states)
 
     def _capacity(self, recording: Recording, cpu: dict[str, float]) -> dict[str, Any]:
         agents: list[dict[str, Any]] = []
@@ -349,6 +424,10 @@ class SitlRun:
         late_p50, late_p99 = percentiles(lateness)
         return {
             "n": n,
+            "sysids": [int(s) for s in self.sysids],
+            "joined": self.join,
+            "swarm_sysids": [int(s) for s in recording.sysids],
+            "start_time": recording.start,
             "agents_reporting": len(agents),
             "ticks": ticks,
             "late_ticks": late,
