@@ -101,11 +101,10 @@ class Recorder:
                 self._times.append(now - self._start_wall)
                 self._states.append(states)
                 self._ages.append(ages)
-            next_at += self.period
-            delay = next_at - time.monotonic()
-            if delay < -self.period:  # fell far behind: skip ahead, never burst
-                next_at = time.monotonic()
-            self._stop.wait(max(delay, 0.0))
+            # on schedule, the next deadline; late (a stalled thread), half a period from
+            # now: never a burst, never two samples in one millisecond of trajectory.csv
+            next_at = max(next_at + self.period, time.monotonic() + self.period / 2)
+            self._stop.wait(max(next_at - time.monotonic(), 0.0))
 
     def latest_sample(self) -> np.ndarray | None:
         """The newest (N, 6) sample, for the live view."""
