@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink import mavutil
+from sitl_join_support import processes_mentioning
 
 from swarm_bridge.metrics import component_count
 from swarm_bridge.report import read_trajectory_csv
@@ -34,22 +35,6 @@ INITIAL = """sysid,x,y,vx,vy
 PX4_HOLD = (4 << 16) | (3 << 24)  # AUTO.LOITER
 PX4_LAND = (4 << 16) | (6 << 24)  # AUTO.LAND
 ARDUPILOT_SAFE = {5, 17, 9}  # LOITER, BRAKE, LAND
-
-
-def processes_mentioning(text: str) -> list[int]:
-    """PIDs of live processes whose command line contains ``text``."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if text in cmdline and state != "Z":
-            found.append(int(entry.name))
-    return found
 
 
 def sitl_argv(out: Path, initial: Path, duration: float, flavour: str) -> list[str]:
