@@ -137,30 +137,43 @@ def make_parts(tmp: Path, prefix_a: tuple[str, ...] = (),
     return parts[0], parts[1]
 
 
-def fly_joined_swarm(parts: Sequence[Part], *, router: Sequence[str],
-                     halves_connect: Sequence[str],
-                     command: Sequence[str], duration: float) -> list[Process]:
-    """Start the router, both parts (part k joins ``halves_connect[k]``), wait until both are
-    airborne and waiting, send ``command start`` (``command``: its argv), and wait for both
-    parts to finish. Returns [router, part a, part b]; the caller stops them (finally)."""
-    procs = [Process(router)]
-    procs[0].wait_for("swarm-bridge router: ready", 60.0)
+def fly_joined_swarm(started: list[Process], parts: Sequence[Part], *,
+                     routers: Sequence[Sequence[str]], halves_connect: Sequence[str],
+                     command: Sequence[str], duration: float) -> tuple[list[Process],
+                                                                      list[Process]]:
+    """Start the routers (in order: a later one may link to an earlier one), both parts
+    (part k joins ``halves_connect[k]``), wait until both are airborne and waiting, send
+    ``command start`` (``command``: its argv), and wait for both parts to finish.
+
+    Every process is appended to ``started`` as it starts, so that the caller stops them
+    all (in a ``finally``) whatever fails here. Returns the routers and the parts."""
+    for argv in routers:
+        started.append(Process(argv))
+        started[-1].wait_for("swarm-bridge router: ready", 60.0)
     for part, endpoint in zip(parts, halves_connect, strict=True):
-        procs.append(Process(sitl_join_argv(part, endpoint, duration)))
-    for proc in procs[1:]:
+        started.append(Process(sitl_join_argv(part, endpoint, duration)))
+    running = started[len(routers):]
+    for proc in running:
         proc.wait_for("waiting for start", 300.0)
-    for proc in procs[1:]:
+    for proc in running:
         assert "start sent" not in proc.output  # a joined part never starts the swarm itself
     sent = subprocess.run(list(command), capture_output=True, text=True, timeout=60,
                           env=subprocess_env(), cwd=ROOT, check=False)
     assert sent.returncode == 0, sent.stdout + sent.stderr
-    for proc in procs[1:]:
+    for proc in running:
         proc.wait_for("the swarm started, 6 members", 60.0)
-    for proc in procs[1:]:
+    for proc in running:
         code = proc.proc.wait(timeout=duration + 180.0)
         proc.stop()
         assert code == 0, proc.output[-4000:]
-    return procs
+    return started[:len(routers)], running
+
+
+def stop_routers(routers: Sequence[Process]) -> None:
+    """SIGINT every router; each must stop cleanly."""
+    for router in routers:
+        router.stop(signal.SIGINT)
+        assert router.proc.returncode == 0, router.output
 
 
 def check_one_flock(parts: Sequence[Part]) -> np.ndarray:

@@ -20,7 +20,14 @@ from pathlib import Path
 
 import pytest
 from share_util import swarm_bridge_cmd
-from sitl_join_support import check_one_flock, fly_joined_swarm, make_parts, processes_mentioning
+from sitl_join_support import (
+    Process,
+    check_one_flock,
+    fly_joined_swarm,
+    make_parts,
+    processes_mentioning,
+    stop_routers,
+)
 
 pytestmark = pytest.mark.protocol
 
@@ -132,20 +139,19 @@ def hosts() -> Iterator[Hosts]:
 def test_parts_in_their_own_namespaces_fly_as_one_flock_through_a_lossy_link(
         tmp_path: Path, hosts: Hosts) -> None:
     parts = make_parts(tmp_path, hosts.exec_in(hosts.a), hosts.exec_in(hosts.b))
-    procs = []
+    procs: list[Process] = []
     try:
-        procs = fly_joined_swarm(
-            parts,
-            router=[*hosts.exec_in(hosts.router),
-                    *swarm_bridge_cmd("router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}")],
+        routers, _ = fly_joined_swarm(
+            procs, parts,
+            routers=[[*hosts.exec_in(hosts.router),
+                      *swarm_bridge_cmd("router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}")]],
             halves_connect=[f"tcp/{hosts.router_a}:{ROUTER_PORT}",
                             f"tcp/{hosts.router_b}:{ROUTER_PORT}"],
             command=[*hosts.exec_in(hosts.router),
                      *swarm_bridge_cmd("command", "start", "--zenoh-connect",
                                        f"tcp/127.0.0.1:{ROUTER_PORT}")],
             duration=DURATION)
-        procs[0].stop(signal.SIGINT)
-        assert procs[0].proc.returncode == 0, procs[0].output
+        stop_routers(routers)
     finally:
         for proc in procs:
             proc.stop()
