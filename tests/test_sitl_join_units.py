@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from share_util import free_port, listen_config, wait_until
 
+from swarm_bridge.cli import main
 from swarm_bridge.config import load_config
 from swarm_bridge.errors import ConfigError
 from swarm_bridge.scenario import draw_initial
@@ -59,3 +60,20 @@ def test_worker_telemetry_keeps_the_parts_worker_0_apart() -> None:
             assert telemetry.agent_phases() == {1: "READY", 4: "FLOCKING"}
         finally:
             telemetry.close()
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--sysid-base", "1"], "--sysid-base: expected the first sysid of"),
+    (["--join", "127.0.0.1:7447"], "sitl.join: expected a Zenoh endpoint"),
+    (["--sysid-base", "254"], "sitl.sysid_base: expected a first sysid that leaves room"),
+])
+def test_sitl_refuses_bad_join_options_before_starting_anything(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str],
+        message: str) -> None:
+    initial = tmp_path / "part.csv"
+    initial.write_text("sysid,x,y,vx,vy\n4,0,0,0,0\n5,0,14,0,0\n6,14,0,0,0\n")
+    out = tmp_path / "out"
+    assert main(["sitl", "--config", str(CONFIG), "--initial", str(initial), "--out", str(out),
+                 *extra]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()

@@ -3,7 +3,8 @@
 With ``--join EP`` it is one part of a swarm spread over several machines: no router of
 its own (its workers and recorder connect to the Zenoh router at EP), vehicles numbered
 from ``--sysid-base K``, and the flight begins with the swarm's ``start`` (sent by
-``swarm-bridge command start`` or another ``sitl``) instead of one it sends itself.
+``swarm-bridge command start``, or by any other sender on the swarm's command key)
+instead of one it sends itself.
 """
 
 from __future__ import annotations

@@ -10,14 +10,14 @@ SIGKILL) whatever happened, also when the ``hold`` itself fails; write the outpu
 A joined run (``sitl.join`` = the endpoint of the swarm's router) is one part of a swarm
 spread over several machines. It opens no router: its recorder and workers connect to
 the endpoint as Zenoh clients. When its own agents are airborne it waits for the swarm's
-``start`` (from ``swarm-bridge command start`` or another ``sitl``), or for its agents to
-join a flock already flying, and never sends a swarm command itself (no ``start``, no
-``hold``: each agent leaves its own vehicle in a safe mode when it stops). What it
-writes: ``trajectory.csv`` holds its own vehicles; the recorder samples every member it
-sees on Zenoh when the flight begins (its own and the other parts'), and
-``swarm-trajectory.csv``, ``metrics.json`` and the plots are over that whole swarm.
-``sitl.json`` stays about its own vehicles, and gives the sysids of both sets and the
-UNIX time of t = 0, so the parts' files can be put side by side.
+``start`` (from ``swarm-bridge command start`` or any other sender on the swarm's
+command key), or for its agents to join a flock already flying, and never sends a
+swarm command itself (no ``start``, no ``hold``: each agent leaves its own vehicle in a
+safe mode when it stops). What it writes: ``trajectory.csv`` holds its own vehicles;
+the recorder samples every member it sees on Zenoh when the flight begins (its own and
+the other parts'), and ``swarm-trajectory.csv``, ``metrics.json`` and the plots are over
+that whole swarm. ``sitl.json`` stays about its own vehicles, and gives the sysids of
+both sets and the UNIX time of t = 0, so the parts' files can be put side by side.
 """
 
 from __future__ import annotations
