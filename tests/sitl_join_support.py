@@ -23,6 +23,7 @@ from share_util import subprocess_env, swarm_bridge_cmd
 
 from swarm_bridge.metrics import component_count
 from swarm_bridge.report import read_trajectory_csv
+from swarm_bridge.scenario import read_initial_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "aggregation.toml"
@@ -177,14 +178,17 @@ def stop_routers(routers: Sequence[Process]) -> None:
 
 
 def check_one_flock(parts: Sequence[Part]) -> np.ndarray:
-    """Assert that the parts' own trajectories together form one flock at the end, having
-    started as two groups, and that each part measured the whole swarm; returns the union
-    of the final ENU positions (6, 3)."""
+    """Assert that the parts' own trajectories together form one flock at the end, the
+    parts having started as two groups (their ``initial.csv``: a part's first sample may
+    come seconds after the start when its link is lossy), and that each part measured the
+    whole swarm; returns the union of the final ENU positions (6, 3)."""
     finals, firsts = [], []
     for part, sysids in zip(parts, ([1, 2, 3], [4, 5, 6]), strict=True):
         _, own, states = read_trajectory_csv(part.out / "trajectory.csv")
         assert list(own) == sysids
-        firsts.append(states[0, :, :3])
+        initial_ids, initial = read_initial_csv(part.out / "initial.csv", 2)
+        assert list(initial_ids) == sysids
+        firsts.append(initial[:, :2])
         finals.append(states[-1, :, :3])
         _, swarm, _ = read_trajectory_csv(part.out / "swarm-trajectory.csv")
         assert list(swarm) == [1, 2, 3, 4, 5, 6]
@@ -193,7 +197,7 @@ def check_one_flock(parts: Sequence[Part]) -> np.ndarray:
         capacity = json.loads((part.out / "sitl.json").read_text())
         assert capacity["sysids"] == sysids and capacity["swarm_sysids"] == [1, 2, 3, 4, 5, 6]
         assert capacity["agents_reporting"] == 3
-    assert component_count(np.concatenate(firsts)[:, :2], C) == 2
+    assert component_count(np.concatenate(firsts), C) == 2
     final = np.concatenate(finals)
     assert component_count(final[:, :2], C) == 1
     return final

@@ -80,9 +80,15 @@ class Recorder:
         """Whether :meth:`start` was called."""
         return self._thread.ident is not None
 
-    def start(self) -> None:
-        """Start sampling; t = 0 is now."""
-        self._start_wall = time.time()
+    @property
+    def start_time(self) -> float:
+        """UNIX time (s) of t = 0 (after :meth:`start`)."""
+        return self._start_wall
+
+    def start(self, at: float | None = None) -> None:
+        """Start sampling; t = 0 is ``at`` (UNIX s, not later than now), default now."""
+        now = time.time()
+        self._start_wall = now if at is None else min(at, now)
         self._thread.start()
 
     def _run(self) -> None:

@@ -296,13 +296,14 @@ class SitlRun:
                 refresh("taking off", 0.0)
                 time.sleep(LIVE_PERIOD)
             if self.join is None:
-                swarm = sysids
+                swarm, t0 = sysids, None
             else:
-                self._wait_for_start(bus, telemetry, lambda: refresh("waiting for start", 0.0))
+                t0 = self._wait_for_start(bus, telemetry,
+                                          lambda: refresh("waiting for start", 0.0))
                 swarm = sorted(set(sysids) | bus.members())
             cpu_start = self._cpu_sample()
             recorder = self._recorder = Recorder(bus, swarm, cfg.sim.sample_rate)
-            recorder.start()
+            recorder.start(t0)
             if self.join is None:
                 bus.send_command("start")
                 begun = "start sent"
@@ -311,7 +312,8 @@ class SitlRun:
             if not self.live:
                 self.console.print(f"sitl: {len(sysids)} vehicles airborne, {begun}; "
                                    f"flocking for {cfg.sim.duration:g} s")
-            started = time.monotonic()
+            measured = time.monotonic()
+            started = measured - (time.time() - recorder.start_time)
             while (elapsed := time.monotonic() - started) < cfg.sim.duration:
                 self._check_children()
                 refresh("flocking", elapsed)
@@ -319,16 +321,22 @@ class SitlRun:
             recording = recorder.stop()
             cpu_end = self._cpu_sample()
             refresh("done", cfg.sim.duration)
-        wall = time.monotonic() - started
+        wall = time.monotonic() - measured
         cpu = {name: (cpu_end[name] - cpu_start[name]) / wall
                for name in cpu_start if name in cpu_end}
         return recording, cpu
 
     def _wait_for_start(self, bus: SwarmBus, telemetry: WorkerTelemetry,
-                        refresh: Callable[[], None]) -> None:
+                        refresh: Callable[[], None]) -> float:
         """Block until the swarm has started: a ``start`` on the swarm's command key since
         this run began, or one of its own agents flying the flock (it joined a flock
-        already flying). No timeout: the operator decides; Ctrl-C ends the wait."""
+        already flying). No timeout: the operator decides; Ctrl-C ends the wait.
+
+        Returns t = 0 of the recording (UNIX s): when the ``start`` was sent (its sender's
+        clock; a lossy link may deliver it seconds later), or when this part's vehicles were
+        ready if it was sent before, or now for a flock joined without one.
+        """
+        ready = time.time()
         sysids = [int(s) for s in self.sysids]
         key = command_key(self.config.zenoh.prefix, self.config.swarm.id)
         if not self.live:
@@ -336,8 +344,12 @@ class SitlRun:
                 f"sitl: {len(sysids)} vehicles airborne (sysids {sysids[0]}..{sysids[-1]}), "
                 f"waiting for start on {key} (swarm-bridge command start --zenoh-connect "
                 f"{self.join})")
-        while not (any(c.kind == "start" for c in bus.commands_since(0)[0])
-                   or FLOCKING_PHASE in telemetry.phases(sysids)):
+        while True:
+            starts = [c.time for c in bus.commands_since(0)[0] if c.kind == "start"]
+            if starts:
+                return max(starts[0], ready)
+            if FLOCKING_PHASE in telemetry.phases(sysids):
+                return time.time()
             self._check_children()
             refresh()
             time.sleep(LIVE_PERIOD)
