@@ -236,8 +236,7 @@ class Fleet:
             t.close()
         self._transports.clear()
         for v in self.vehicles:
-            v.transport = None
-            v.tlog = None
+            v.detach()
         for tl in self._tlogs:
             tl.close()
         self._tlogs.clear()

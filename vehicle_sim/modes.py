@@ -4,7 +4,8 @@ ArduPilot Copter: ``custom_mode`` is the mode number (GUIDED 4, LOITER 5, RTL 6,
 BRAKE 17, ...). PX4: ``custom_mode = (main << 16) | (sub << 24)`` (OFFBOARD main 6 =
 393216; HOLD = AUTO main 4, sub LOITER 3).
 
-``behaviour`` names the simulator's internal controller for the mode:
+``behaviour`` names the flight-mode class that flies the mode
+(:data:`vehicle_sim.vehicle.flight_modes.BEHAVIOURS`):
 ``manual`` (hold altitude, damp velocity: no RC sticks exist), ``hold`` (position hold),
 ``guided`` (ArduPilot external targets), ``offboard`` (PX4 external setpoints),
 ``takeoff``, ``land``, ``rtl``, ``refuse`` (the mode cannot be entered here).
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
-class Mode:
+class ModeSpec:
     """A flight mode: wire ``custom_mode``, display ``name``, ``behaviour``, arming allowed."""
 
     custom_mode: int
@@ -30,19 +31,19 @@ def px4_mode(main: int, sub: int = 0) -> int:
     return (main << 16) | (sub << 24)
 
 
-ARDUPILOT_MODES: dict[int, Mode] = {m.custom_mode: m for m in (
-    Mode(0, "STABILIZE", "manual"),
-    Mode(1, "ACRO", "manual"),
-    Mode(2, "ALT_HOLD", "manual"),
-    Mode(3, "AUTO", "refuse", armable=False),  # no mission can be loaded
-    Mode(4, "GUIDED", "guided"),
-    Mode(5, "LOITER", "hold"),
-    Mode(6, "RTL", "rtl", armable=False),
-    Mode(7, "CIRCLE", "hold", armable=False),
-    Mode(9, "LAND", "land", armable=False),
-    Mode(16, "POSHOLD", "hold"),
-    Mode(17, "BRAKE", "hold", armable=False),
-    Mode(21, "SMART_RTL", "rtl", armable=False),
+ARDUPILOT_MODES: dict[int, ModeSpec] = {m.custom_mode: m for m in (
+    ModeSpec(0, "STABILIZE", "manual"),
+    ModeSpec(1, "ACRO", "manual"),
+    ModeSpec(2, "ALT_HOLD", "manual"),
+    ModeSpec(3, "AUTO", "refuse", armable=False),  # no mission can be loaded
+    ModeSpec(4, "GUIDED", "guided"),
+    ModeSpec(5, "LOITER", "hold"),
+    ModeSpec(6, "RTL", "rtl", armable=False),
+    ModeSpec(7, "CIRCLE", "hold", armable=False),
+    ModeSpec(9, "LAND", "land", armable=False),
+    ModeSpec(16, "POSHOLD", "hold"),
+    ModeSpec(17, "BRAKE", "hold", armable=False),
+    ModeSpec(21, "SMART_RTL", "rtl", armable=False),
 )}
 
 AP_STABILIZE, AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND, AP_BRAKE = 0, 4, 5, 6, 9, 17
@@ -60,19 +61,19 @@ PX4_ACRO = px4_mode(5)
 PX4_OFFBOARD = px4_mode(6)
 PX4_STABILIZED = px4_mode(7)
 
-PX4_MODES: dict[int, Mode] = {m.custom_mode: m for m in (
-    Mode(PX4_MANUAL, "MANUAL", "manual"),
-    Mode(PX4_ALTCTL, "ALTCTL", "manual"),
-    Mode(PX4_POSCTL, "POSCTL", "hold"),
-    Mode(PX4_READY, "AUTO_READY", "hold"),
-    Mode(PX4_TAKEOFF, "AUTO_TAKEOFF", "takeoff"),
-    Mode(PX4_HOLD, "AUTO_LOITER", "hold"),
-    Mode(PX4_MISSION, "AUTO_MISSION", "hold"),
-    Mode(PX4_RTL, "AUTO_RTL", "rtl", armable=False),
-    Mode(PX4_LAND, "AUTO_LAND", "land", armable=False),
-    Mode(PX4_ACRO, "ACRO", "manual"),
-    Mode(PX4_OFFBOARD, "OFFBOARD", "offboard"),
-    Mode(PX4_STABILIZED, "STABILIZED", "manual"),
+PX4_MODES: dict[int, ModeSpec] = {m.custom_mode: m for m in (
+    ModeSpec(PX4_MANUAL, "MANUAL", "manual"),
+    ModeSpec(PX4_ALTCTL, "ALTCTL", "manual"),
+    ModeSpec(PX4_POSCTL, "POSCTL", "hold"),
+    ModeSpec(PX4_READY, "AUTO_READY", "hold"),
+    ModeSpec(PX4_TAKEOFF, "AUTO_TAKEOFF", "takeoff"),
+    ModeSpec(PX4_HOLD, "AUTO_LOITER", "hold"),
+    ModeSpec(PX4_MISSION, "AUTO_MISSION", "hold"),
+    ModeSpec(PX4_RTL, "AUTO_RTL", "rtl", armable=False),
+    ModeSpec(PX4_LAND, "AUTO_LAND", "land", armable=False),
+    ModeSpec(PX4_ACRO, "ACRO", "manual"),
+    ModeSpec(PX4_OFFBOARD, "OFFBOARD", "offboard"),
+    ModeSpec(PX4_STABILIZED, "STABILIZED", "manual"),
 )}
 
 

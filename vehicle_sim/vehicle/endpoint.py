@@ -1,0 +1,187 @@
+"""A vehicle's MAVLink endpoint: UDP peers, one parser per peer, the receive filter.
+
+Every datagram is parsed by the parser of the peer it came from (a datagram is a whole
+number of frames; a leftover is a truncated frame and is dropped). A message addressed to
+another system or component is dropped; the rest go to the message table
+(``handlers``: message id -> callable). Whatever arrives, the endpoint never raises:
+each drop moves a counter in :class:`VehicleStats`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+AUTOPILOT_COMPONENT = 1  # the only component a simulated vehicle has
+
+
+@dataclass
+class VehicleStats:
+    """Counters of one vehicle's receive path and output (all counts since start)."""
+
+    rx_datagrams: int = 0
+    rx_messages: int = 0
+    rx_bad_crc: int = 0
+    rx_bad_data: int = 0
+    rx_truncated: int = 0
+    rx_unknown_msgid: int = 0
+    rx_not_for_us: int = 0
+    rx_peer_rejected: int = 0
+    rx_handler_errors: int = 0
+    setpoints_accepted: int = 0
+    setpoints_rejected: int = 0
+    setpoints_ignored: int = 0
+    tx_messages: int = 0
+    tx_bytes: int = 0
+    tx_errors: int = 0
+    by_type: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def rx_dropped(self) -> int:
+        """Every message or byte run the receive path dropped."""
+        return (self.rx_bad_crc + self.rx_bad_data + self.rx_truncated + self.rx_unknown_msgid
+                + self.rx_not_for_us + self.rx_peer_rejected + self.rx_handler_errors)
+
+
+@dataclass
+class _Peer:
+    parser: mavlink.MAVLink
+    last_seen: float
+
+
+class _Sink:
+    """File-like object given to pymavlink: every packed packet goes to the endpoint."""
+
+    __slots__ = ("_emit",)
+
+    def __init__(self, emit: Callable[[bytes], None]) -> None:
+        self._emit = emit
+
+    def write(self, buf: bytes) -> None:
+        self._emit(buf)
+
+
+class Endpoint:
+    """The UDP side of one vehicle (system ``sysid``, component 1).
+
+    ``mav`` is the encoder every telemetry message goes through; what it packs is sent
+    to every live peer and every ``--out`` endpoint and written to the tlog. At most
+    ``max_peers`` peers are answered; one silent for ``peer_timeout`` s is forgotten.
+    """
+
+    def __init__(self, sysid: int, handlers: dict[int, Callable[[Any], None]],
+                 max_peers: int = 8, peer_timeout: float = 10.0) -> None:
+        self.sysid = sysid
+        self.handlers = handlers
+        self.max_peers = max_peers
+        self.peer_timeout = peer_timeout
+        self.stats = VehicleStats()
+        self.mav = mavlink.MAVLink(_Sink(self._emit), srcSystem=sysid,
+                                   srcComponent=AUTOPILOT_COMPONENT)
+        self.peers: dict[tuple[str, int], _Peer] = {}
+        self.outs: list[tuple[str, int]] = []
+        self.transport: Any = None
+        self.tlog: Any = None
+
+    def attach(self, transport: Any, outs: list[tuple[str, int]], tlog: Any = None) -> None:
+        """Give the endpoint its bound UDP transport, --out endpoints and optional tlog."""
+        self.transport = transport
+        self.outs = list(outs)
+        self.tlog = tlog
+
+    def _emit(self, buf: bytes) -> None:
+        stats = self.stats
+        stats.tx_messages += 1
+        stats.tx_bytes += len(buf)
+        tr = self.transport
+        if tr is not None:
+            for addr in self.peers:
+                try:
+                    tr.sendto(buf, addr)
+                except OSError:
+                    stats.tx_errors += 1
+            for addr in self.outs:
+                try:
+                    tr.sendto(buf, addr)
+                except OSError:
+                    stats.tx_errors += 1
+        if self.tlog is not None:
+            self.tlog.write(buf)
+
+    def receive(self, data: bytes, addr: tuple[str, int], now: float) -> None:
+        """Parse one UDP datagram from ``addr`` (at ``now``, s) and dispatch its messages."""
+        self.stats.rx_datagrams += 1
+        addr = (addr[0], addr[1])
+        peer = self.peers.get(addr)
+        if peer is None:
+            if addr in self.outs:
+                peer = _Peer(self._new_parser(), now)
+            elif len(self.peers) >= self.max_peers:
+                self.stats.rx_peer_rejected += 1
+                return
+            else:
+                peer = _Peer(self._new_parser(), now)
+                self.peers[addr] = peer
+        peer.last_seen = now
+        parser = peer.parser
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:
+            self.stats.rx_bad_data += 1
+            msgs = []
+        if parser.buf_len() > 0:
+            self.stats.rx_truncated += 1
+            parser.buf = bytearray()
+            parser.buf_index = 0
+            parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        for msg in msgs:
+            self.dispatch(msg)
+
+    def _new_parser(self) -> mavlink.MAVLink:
+        p = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPONENT)
+        p.robust_parsing = True
+        return p
+
+    def dispatch(self, msg: Any) -> None:
+        """Filter one parsed message and hand it to its handler; errors are counted."""
+        stats = self.stats
+        mid = msg.get_msgId()
+        if mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
+            if "CRC" in str(getattr(msg, "reason", "")):
+                stats.rx_bad_crc += 1
+            else:
+                stats.rx_bad_data += 1
+            return
+        if mid == mavlink.MAVLINK_MSG_ID_UNKNOWN:
+            stats.rx_unknown_msgid += 1
+            return
+        ts = getattr(msg, "target_system", None)
+        if ts is not None and ts not in (0, self.sysid):
+            stats.rx_not_for_us += 1
+            return
+        tc = getattr(msg, "target_component", None)
+        if tc is not None and ts is not None and tc not in (0, AUTOPILOT_COMPONENT):
+            stats.rx_not_for_us += 1
+            return
+        stats.rx_messages += 1
+        name = msg.get_type()
+        stats.by_type[name] = stats.by_type.get(name, 0) + 1
+        if self.tlog is not None:
+            self.tlog.write(bytes(msg.get_msgbuf()))
+        handler = self.handlers.get(mid)
+        if handler is None:
+            return
+        try:
+            handler(msg)
+        except Exception:
+            stats.rx_handler_errors += 1
+
+    def expire_peers(self, now: float) -> None:
+        """Forget peers silent for longer than ``peer_timeout``; flush the tlog."""
+        for addr in [a for a, p in self.peers.items() if now - p.last_seen > self.peer_timeout]:
+            del self.peers[addr]
+        if self.tlog is not None:
+            self.tlog.flush()

@@ -1,0 +1,420 @@
+"""The autopilot's policy: ArduPilot Copter and PX4 as facts and a few methods.
+
+A :class:`Flavour` carries what differs between the two autopilots: parameter table,
+mode table, result codes of refusals, the texts they send, which setpoints they take,
+their stream defaults, failsafe action maps and the few commands whose semantics differ
+(NAV_TAKEOFF, DO_REPOSITION). The vehicle's parts ask the flavour; none of them branches
+on the autopilot's name.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from vehicle_sim import modes as fm
+from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS, ParamSpec, ParamTable
+from vehicle_sim.physics import clamp
+from vehicle_sim.vehicle.failsafe import (
+    AP_GCS_ACTIONS,
+    PX4_LINK_LOSS_ACTIONS,
+    PX4_OFFBOARD_LOSS_ACTIONS,
+    FailsafeAction,
+)
+from vehicle_sim.vehicle.setpoints import MASK_POSITION, Target
+from vehicle_sim.vehicle.streams import AP_HEARTBEAT_INTERVAL, AP_STREAM_GROUPS, PX4_DEFAULT_RATES
+
+if TYPE_CHECKING:
+    from vehicle_sim.vehicle.core import Vehicle
+
+M = mavlink
+
+ARDUPILOT = "ardupilot"
+PX4 = "px4"
+FLAVOURS = (ARDUPILOT, PX4)
+
+AP_FORCE_ARM = 2989.0  # ArduPilot's magic force-arm value (ARM_DISARM param2)
+FORCE_DISARM = 21196.0  # force disarm (both) / force arm (PX4)
+LOW_BATTERY_SOC = 0.05  # arming refused at or below this state of charge
+MIN_REPOSITION_DEPTH = -0.5  # m NED: a reposition target is at least 0.5 m up
+PX4_TAKEOFF_MIN_ABOVE_HOME = 0.5  # m: a NAV_TAKEOFF param7 lower than this uses MIS_TAKEOFF_ALT
+
+_RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+_AMSL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT)
+DO_REPOSITION_CHANGE_MODE = 1  # MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+
+_CAPS_COMMON = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
+
+
+def sw_version(major: int, minor: int, patch: int) -> int:
+    """AUTOPILOT_VERSION.flight_sw_version of an official release."""
+    return (major << 24) | (minor << 16) | (patch << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+class Flavour:
+    """What one autopilot does; subclasses fill in the facts."""
+
+    name: str
+    autopilot: int  # MAV_AUTOPILOT_*
+    param_specs: tuple[ParamSpec, ...]
+    bytewise_params: bool
+    sysid_param: str
+    battery_capacity_param: str
+    modes: dict[int, fm.ModeSpec]
+    initial_mode: int
+    land_mode: int
+    rtl_mode: int
+    hold_mode: int
+    capabilities: int
+    sw_version: int
+    force_arm: float
+    refused: int  # MAV_RESULT of a refused command
+    not_flying_result: int  # DO_REPOSITION while on the ground
+    set_mode_ack_command: int  # the ``command`` of the COMMAND_ACK answering SET_MODE
+    unknown_set_mode_result: int  # SET_MODE with a custom_mode not in the table
+    armed_text: str
+    disarm_flying_text: str
+    low_battery_text: str
+    gcs_failsafe_text: str
+    # setpoints
+    local_frames: frozenset[int]
+    setpoint_mode: int | None  # setpoints act only in this mode (None: in any mode)
+    setpoint_is_offboard_signal: bool  # every valid setpoint feeds the offboard signal
+    setpoints_ignored_on_ground: bool
+    invalid_setpoint_stops: bool  # a refused setpoint in flight holds at the stopping point
+    refuses_force: bool  # a FORCE setpoint is refused with a STATUSTEXT (else ignored)
+    supports_pos_accel: bool  # position + acceleration without velocity
+    integrates_accel: bool  # acceleration targets integrated into vel / pos targets
+    takeoff_is_guided_target: bool  # NAV_TAKEOFF climbs as a guided target
+    disarms_on_landing: bool  # LAND / RTL disarm at touchdown
+    reposition_long_alt_amsl: bool  # DO_REPOSITION by COMMAND_LONG: param7 is AMSL
+    requests_data_streams: bool  # REQUEST_DATA_STREAM sets the stream rates
+
+    def new_params(self, sysid: int) -> ParamTable:
+        """A fresh parameter table with the system id set."""
+        table = ParamTable(self.param_specs, bytewise=self.bytewise_params)
+        table.set(self.sysid_param, sysid)
+        return table
+
+    def base_flags(self, spec: fm.ModeSpec, manual: bool) -> int:
+        """HEARTBEAT base_mode of a mode, without the armed flag."""
+        raise NotImplementedError
+
+    def system_state(self, armed: bool, landed: bool) -> int:
+        """HEARTBEAT system_status (MAV_STATE) outside a failsafe."""
+        raise NotImplementedError
+
+    def tilt_limit(self, params: ParamTable) -> float:
+        """Maximum lean angle, rad."""
+        raise NotImplementedError
+
+    def default_intervals(self, params: ParamTable) -> dict[int, float]:
+        """Stream intervals (s, 0 = off) by message id before any SET_MESSAGE_INTERVAL."""
+        raise NotImplementedError
+
+    def speeds(self, params: ParamTable) -> tuple[float, float, float]:
+        """(horizontal, climb, descent) speed limits of the position controller, m/s."""
+        raise NotImplementedError
+
+    def takeoff_climb_speed(self, params: ParamTable, v_up: float) -> float:
+        """Climb speed of a takeoff, m/s."""
+        return v_up
+
+    def land_speed(self, params: ParamTable, altitude: float, v_dn: float) -> float:
+        """Descent speed of LAND at ``altitude`` m above home, m/s."""
+        raise NotImplementedError
+
+    def rtl_settings(self, params: ParamTable) -> tuple[float, float]:
+        """(return altitude above home m, return speed m/s) of RTL."""
+        raise NotImplementedError
+
+    def accepts_gcs_heartbeat(self, msg: Any, params: ParamTable) -> bool:
+        """Whether a GCS HEARTBEAT feeds the GCS failsafe."""
+        return True
+
+    def not_armable_text(self, spec: fm.ModeSpec) -> str:
+        """STATUSTEXT of an arming refused in a mode that does not allow it."""
+        raise NotImplementedError
+
+    def mode_from_command(self, v: Vehicle, base_mode: float, custom: float,
+                          sub: float) -> tuple[int | None, int]:
+        """(custom_mode, result if None) for MAV_CMD_DO_SET_MODE params 1..3."""
+        raise NotImplementedError
+
+    def takeoff(self, v: Vehicle, p: list[float], frame: int | None) -> int:
+        """MAV_CMD_NAV_TAKEOFF; returns the MAV_RESULT."""
+        raise NotImplementedError
+
+    def reposition(self, v: Vehicle, ned: tuple[float, float, float], flags: float) -> int:
+        """MAV_CMD_DO_REPOSITION to ``ned`` (m from home) in flight; returns the MAV_RESULT."""
+        raise NotImplementedError
+
+    def auto_disarm(self, params: ParamTable, was_airborne: bool) -> tuple[float, str]:
+        """(delay s, 0 = never; reason) of the disarm of an armed vehicle on the ground."""
+        raise NotImplementedError
+
+    def gcs_failsafe(self, params: ParamTable) -> tuple[int, float]:
+        """(action parameter, 0 = off; timeout s) of the GCS heartbeat-loss failsafe."""
+        raise NotImplementedError
+
+    def gcs_loss_action(self, act: int, landed: bool) -> FailsafeAction:
+        """What the GCS failsafe does for action parameter ``act``."""
+        raise NotImplementedError
+
+    def offboard_loss_action(self, params: ParamTable) -> FailsafeAction:
+        """What the loss of the offboard signal does."""
+        return FailsafeAction.HOLD
+
+
+class ArduPilot(Flavour):
+    """ArduPilot Copter 4.5."""
+
+    name = ARDUPILOT
+    autopilot = M.MAV_AUTOPILOT_ARDUPILOTMEGA
+    param_specs = ARDUPILOT_PARAMS
+    bytewise_params = False
+    sysid_param = "SYSID_THISMAV"
+    battery_capacity_param = "BATT_CAPACITY"
+    modes = fm.ARDUPILOT_MODES
+    initial_mode = fm.AP_STABILIZE
+    land_mode = fm.AP_LAND
+    rtl_mode = fm.AP_RTL
+    hold_mode = fm.AP_LOITER
+    capabilities = (_CAPS_COMMON | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+                    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+    sw_version = sw_version(4, 5, 7)
+    force_arm = AP_FORCE_ARM
+    refused = M.MAV_RESULT_FAILED
+    not_flying_result = M.MAV_RESULT_DENIED
+    set_mode_ack_command = M.MAVLINK_MSG_ID_SET_MODE
+    unknown_set_mode_result = M.MAV_RESULT_FAILED
+    armed_text = "Arming motors"
+    disarm_flying_text = "Disarm: vehicle is flying"
+    low_battery_text = "PreArm: Battery below minimum"
+    gcs_failsafe_text = "GCS Failsafe"
+    local_frames = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
+                              M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
+    setpoint_mode = fm.AP_GUIDED
+    setpoint_is_offboard_signal = False
+    setpoints_ignored_on_ground = True
+    invalid_setpoint_stops = True
+    refuses_force = True
+    supports_pos_accel = False
+    integrates_accel = True
+    takeoff_is_guided_target = True
+    disarms_on_landing = True
+    reposition_long_alt_amsl = False
+    requests_data_streams = True
+
+    def base_flags(self, spec: fm.ModeSpec, manual: bool) -> int:
+        flags = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+                 | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED)
+        return flags if manual else flags | M.MAV_MODE_FLAG_GUIDED_ENABLED
+
+    def system_state(self, armed: bool, landed: bool) -> int:
+        return M.MAV_STATE_STANDBY if landed else M.MAV_STATE_ACTIVE
+
+    def tilt_limit(self, params: ParamTable) -> float:
+        return math.radians(clamp(params["ANGLE_MAX"] / 100.0, 1.0, 89.0))
+
+    def default_intervals(self, params: ParamTable) -> dict[int, float]:
+        intervals = {M.MAVLINK_MSG_ID_HEARTBEAT: AP_HEARTBEAT_INTERVAL}
+        for sr, mids in AP_STREAM_GROUPS.values():
+            hz = params[sr]
+            for mid in mids:
+                intervals[mid] = 1.0 / hz if hz > 0 else 0.0
+        return intervals
+
+    def speeds(self, params: ParamTable) -> tuple[float, float, float]:
+        return (params["WPNAV_SPEED"] / 100.0, params["WPNAV_SPEED_UP"] / 100.0,
+                params["WPNAV_SPEED_DN"] / 100.0)
+
+    def land_speed(self, params: ParamTable, altitude: float, v_dn: float) -> float:
+        return params["LAND_SPEED"] / 100.0 if altitude < 10.0 else v_dn
+
+    def rtl_settings(self, params: ParamTable) -> tuple[float, float]:
+        return params["RTL_ALT"] / 100.0, params["WPNAV_SPEED"] / 100.0
+
+    def accepts_gcs_heartbeat(self, msg: Any, params: ParamTable) -> bool:
+        return bool(msg.get_srcSystem() == int(params["SYSID_MYGCS"]))
+
+    def not_armable_text(self, spec: fm.ModeSpec) -> str:
+        return "Arm: Mode not armable"
+
+    def mode_from_command(self, v: Vehicle, base_mode: float, custom: float,
+                          sub: float) -> tuple[int | None, int]:
+        cm = int(custom)
+        return (cm, M.MAV_RESULT_ACCEPTED) if cm in self.modes else (None, M.MAV_RESULT_FAILED)
+
+    def takeoff(self, v: Vehicle, p: list[float], frame: int | None) -> int:
+        if frame is not None and frame not in _RELATIVE_FRAMES:
+            return M.MAV_RESULT_DENIED
+        alt = p[6]
+        reason = None
+        if not math.isfinite(alt):
+            reason = "Takeoff: bad altitude"
+        elif not v.armed:
+            reason = "Takeoff: not armed"
+        elif v.mode != fm.AP_GUIDED:
+            reason = f"Takeoff: not supported in {v.mode_name}"
+        elif not v.landed:
+            reason = "Takeoff: already flying"
+        elif alt <= v.altitude:
+            reason = "Takeoff: altitude below current"
+        if reason is not None:
+            v.telemetry.statustext(reason, M.MAV_SEVERITY_WARNING)
+            return M.MAV_RESULT_FAILED
+        v.start_takeoff(alt)
+        return M.MAV_RESULT_ACCEPTED
+
+    def reposition(self, v: Vehicle, ned: tuple[float, float, float], flags: float) -> int:
+        if v.mode != fm.AP_GUIDED:
+            if not int(flags) & DO_REPOSITION_CHANGE_MODE:
+                return M.MAV_RESULT_DENIED
+            v.set_mode(fm.AP_GUIDED)
+        v.target = Target("pos", [ned[0], ned[1], min(ned[2], MIN_REPOSITION_DEPTH)],
+                          stamp=v.now, type_mask=MASK_POSITION)
+        return M.MAV_RESULT_ACCEPTED
+
+    def auto_disarm(self, params: ParamTable, was_airborne: bool) -> tuple[float, str]:
+        return params["DISARM_DELAY"], "auto disarm"
+
+    def gcs_failsafe(self, params: ParamTable) -> tuple[int, float]:
+        return int(params["FS_GCS_ENABLE"]), params["FS_GCS_TIMEOUT"]
+
+    def gcs_loss_action(self, act: int, landed: bool) -> FailsafeAction:
+        if landed:
+            return FailsafeAction.DISARM
+        return AP_GCS_ACTIONS.get(act, FailsafeAction.RTL)
+
+
+class Px4(Flavour):
+    """PX4 1.15 multicopter."""
+
+    name = PX4
+    autopilot = M.MAV_AUTOPILOT_PX4
+    param_specs = PX4_PARAMS
+    bytewise_params = True
+    sysid_param = "MAV_SYS_ID"
+    battery_capacity_param = "BAT1_CAPACITY"
+    modes = fm.PX4_MODES
+    initial_mode = fm.PX4_HOLD
+    land_mode = fm.PX4_LAND
+    rtl_mode = fm.PX4_RTL
+    hold_mode = fm.PX4_HOLD
+    capabilities = (_CAPS_COMMON | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+    sw_version = sw_version(1, 15, 0)
+    force_arm = FORCE_DISARM
+    refused = M.MAV_RESULT_TEMPORARILY_REJECTED
+    not_flying_result = M.MAV_RESULT_TEMPORARILY_REJECTED
+    set_mode_ack_command = M.MAV_CMD_DO_SET_MODE
+    unknown_set_mode_result = M.MAV_RESULT_UNSUPPORTED
+    armed_text = "Armed by external command"
+    disarm_flying_text = "Disarming denied: not landed"
+    low_battery_text = "Arming denied: battery low"
+    gcs_failsafe_text = "Failsafe: no GCS connection"
+    local_frames = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED})
+    setpoint_mode = None
+    setpoint_is_offboard_signal = True
+    setpoints_ignored_on_ground = False
+    invalid_setpoint_stops = False
+    refuses_force = False
+    supports_pos_accel = True
+    integrates_accel = False
+    takeoff_is_guided_target = False
+    disarms_on_landing = False
+    reposition_long_alt_amsl = True
+    requests_data_streams = False
+
+    # PX4 main modes whose HEARTBEAT carries MAV_MODE_FLAG_AUTO_ENABLED
+    AUTO_MAIN_MODES = (4, 6)
+
+    def base_flags(self, spec: fm.ModeSpec, manual: bool) -> int:
+        flags = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if manual:
+            return flags | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        flags |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if (spec.custom_mode >> 16) & 0xFF in self.AUTO_MAIN_MODES:
+            flags |= M.MAV_MODE_FLAG_AUTO_ENABLED
+        return flags
+
+    def system_state(self, armed: bool, landed: bool) -> int:
+        return M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
+
+    def tilt_limit(self, params: ParamTable) -> float:
+        return math.radians(clamp(params["MPC_TILTMAX_AIR"], 1.0, 89.0))
+
+    def default_intervals(self, params: ParamTable) -> dict[int, float]:
+        return {mid: 1.0 / hz for mid, hz in PX4_DEFAULT_RATES.items()}
+
+    def speeds(self, params: ParamTable) -> tuple[float, float, float]:
+        return params["MPC_XY_VEL_MAX"], params["MPC_Z_VEL_MAX_UP"], params["MPC_Z_VEL_MAX_DN"]
+
+    def takeoff_climb_speed(self, params: ParamTable, v_up: float) -> float:
+        return min(v_up, params["MPC_TKO_SPEED"])
+
+    def land_speed(self, params: ParamTable, altitude: float, v_dn: float) -> float:
+        return params["MPC_LAND_SPEED"]
+
+    def rtl_settings(self, params: ParamTable) -> tuple[float, float]:
+        return params["RTL_RETURN_ALT"], params["MPC_XY_CRUISE"]
+
+    def not_armable_text(self, spec: fm.ModeSpec) -> str:
+        return f"Arming denied: not in {spec.name}"[:50]
+
+    def mode_from_command(self, v: Vehicle, base_mode: float, custom: float,
+                          sub: float) -> tuple[int | None, int]:
+        cm = fm.px4_from_set_mode(base_mode, custom, sub)
+        if cm is None:
+            v.telemetry.statustext("Unsupported mode", M.MAV_SEVERITY_CRITICAL)
+            return None, M.MAV_RESULT_UNSUPPORTED
+        return cm, M.MAV_RESULT_ACCEPTED
+
+    def takeoff(self, v: Vehicle, p: list[float], frame: int | None) -> int:
+        alt = v.params["MIS_TAKEOFF_ALT"]
+        if math.isfinite(p[6]) and p[6] - v.home.alt > PX4_TAKEOFF_MIN_ABOVE_HOME:
+            alt = p[6] - v.home.alt  # PX4: param7 is AMSL
+        # PX4 switches to AUTO_TAKEOFF; a disarmed vehicle climbs once armed
+        v.takeoff_alt = alt
+        v.set_mode(fm.PX4_TAKEOFF)
+        return M.MAV_RESULT_ACCEPTED
+
+    def reposition(self, v: Vehicle, ned: tuple[float, float, float], flags: float) -> int:
+        v.set_mode(fm.PX4_HOLD)
+        v.hold_target = [ned[0], ned[1], min(ned[2], MIN_REPOSITION_DEPTH)]
+        return M.MAV_RESULT_ACCEPTED
+
+    def auto_disarm(self, params: ParamTable, was_airborne: bool) -> tuple[float, str]:
+        if was_airborne:
+            return params["COM_DISARM_LAND"], "auto disarm on land"
+        return params["COM_DISARM_PRFLT"], "auto preflight"
+
+    def gcs_failsafe(self, params: ParamTable) -> tuple[int, float]:
+        return int(params["NAV_DLL_ACT"]), params["COM_DL_LOSS_T"]
+
+    def gcs_loss_action(self, act: int, landed: bool) -> FailsafeAction:
+        return PX4_LINK_LOSS_ACTIONS.get(act, FailsafeAction.HOLD)
+
+    def offboard_loss_action(self, params: ParamTable) -> FailsafeAction:
+        return PX4_OFFBOARD_LOSS_ACTIONS.get(int(params["COM_OBL_RC_ACT"]), FailsafeAction.HOLD)
+
+
+_BY_NAME: dict[str, Flavour] = {ARDUPILOT: ArduPilot(), PX4: Px4()}
+
+
+def flavour_named(name: str) -> Flavour:
+    """The flavour object for ``"ardupilot"`` or ``"px4"``; ValueError otherwise."""
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise ValueError(f"flavour must be one of {FLAVOURS}, got {name!r}") from None
+

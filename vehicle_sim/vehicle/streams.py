@@ -1,0 +1,124 @@
+"""Which telemetry is sent when: the flavours' default stream sets and the scheduler.
+
+ArduPilot streams in groups whose rates are the SR0_* parameters (0 by default: a GCS
+asks with REQUEST_DATA_STREAM); PX4 streams a fixed default set on a normal-mode UDP
+link. MAV_CMD_SET_MESSAGE_INTERVAL overrides one message on top of either.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+M = mavlink
+
+# ArduPilot REQUEST_DATA_STREAM groups -> (SR0_ parameter, message ids)
+AP_STREAM_GROUPS: dict[int, tuple[str, tuple[int, ...]]] = {
+    M.MAV_DATA_STREAM_RAW_SENSORS: ("SR0_RAW_SENS", ()),
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: ("SR0_EXT_STAT", (
+        M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)),
+    M.MAV_DATA_STREAM_RC_CHANNELS: ("SR0_RC_CHAN", ()),
+    M.MAV_DATA_STREAM_RAW_CONTROLLER: ("SR0_RAW_CTRL", ()),
+    M.MAV_DATA_STREAM_POSITION: ("SR0_POSITION", (
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)),
+    M.MAV_DATA_STREAM_EXTRA1: ("SR0_EXTRA1", (M.MAVLINK_MSG_ID_ATTITUDE,)),
+    M.MAV_DATA_STREAM_EXTRA2: ("SR0_EXTRA2", (M.MAVLINK_MSG_ID_VFR_HUD,)),
+    M.MAV_DATA_STREAM_EXTRA3: ("SR0_EXTRA3", (
+        M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_SYSTEM_TIME)),
+}
+
+# ArduPilot's HEARTBEAT goes out at 1 Hz whatever the stream rates
+AP_HEARTBEAT_INTERVAL = 1.0  # s
+
+# PX4's default stream set of a normal-mode UDP link (Hz)
+PX4_DEFAULT_RATES: dict[int, float] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 15.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 1.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 1.5,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+}
+
+# sent on request only, never as a stream
+NOT_STREAMED = frozenset({M.MAVLINK_MSG_ID_AUTOPILOT_VERSION})
+
+MIN_INTERVAL = 0.001  # s: the fastest a SET_MESSAGE_INTERVAL stream runs
+
+
+class StreamScheduler:
+    """Per-message intervals (s, 0 = off) and next due times, and the loop that sends.
+
+    ``senders`` maps message id -> encoder; ``defaults`` gives the flavour's intervals
+    (it is asked again on every :meth:`reset`, after a stream-rate parameter changed).
+    """
+
+    def __init__(self, senders: dict[int, Callable[[], None]],
+                 defaults: Callable[[], dict[int, float]], now: float) -> None:
+        self.senders = senders
+        self.defaults = defaults
+        self.intervals: dict[int, float] = {}
+        self.overrides: dict[int, float] = {}
+        self.next_due: dict[int, float] = {}
+        self._old_intervals: dict[int, float] = {}
+        self._next_any = now
+        self.reset(now)
+
+    def reset(self, now: float) -> None:
+        """Recompute every interval; streams whose rate did not change keep their phase."""
+        intervals = self.defaults()
+        intervals.update(self.overrides)
+        self.intervals = intervals
+        old = self.next_due
+        old_iv = self._old_intervals
+        self.next_due = {mid: (old[mid] if mid in old and old_iv.get(mid) == iv else now)
+                         for mid, iv in intervals.items() if iv > 0}
+        self._old_intervals = dict(intervals)
+        self._next_any = now
+
+    def set_interval(self, msg_id: int, interval_us: float, now: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: ``interval_us`` -1 off, 0 default, else µs.
+        False for a message that cannot be streamed."""
+        if msg_id not in self.senders or msg_id in NOT_STREAMED:
+            return False
+        if interval_us == 0:
+            self.overrides.pop(msg_id, None)
+        elif interval_us < 0:
+            self.overrides[msg_id] = 0.0
+        else:
+            self.overrides[msg_id] = max(interval_us * 1e-6, MIN_INTERVAL)
+        self.reset(now)
+        return True
+
+    def interval(self, msg_id: int) -> float:
+        """Current interval of ``msg_id`` (s, 0 = not streamed)."""
+        return self.intervals.get(msg_id, 0.0)
+
+    def service(self, now: float) -> None:
+        """Send every message that is due at ``now``."""
+        if now < self._next_any:
+            return
+        nxt = now + 1.0
+        next_due = self.next_due
+        intervals = self.intervals
+        senders = self.senders
+        for mid, due in next_due.items():
+            if due <= now:
+                iv = intervals[mid]
+                senders[mid]()
+                due += iv
+                if due < now:
+                    due = now + iv
+                next_due[mid] = due
+            if due < nxt:
+                nxt = due
+        self._next_any = nxt
