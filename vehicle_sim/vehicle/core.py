@@ -70,7 +70,8 @@ class Vehicle:
         self.dt = dt
         self.clock = clock
         self.boot = clock()
-        self.now = self.boot
+        self.now = self.boot  # s, the clock's time at the last entry point
+        self.sim_time = 0.0  # s of simulated time: advances dt per physics step
         self.params = self.flavour.new_params(sysid)
         self.rng = random.Random(sysid)
         self.wind = wind or Wind()
@@ -80,7 +81,7 @@ class Vehicle:
         self.battery = Battery()
         # flight state (NED m relative to home)
         self.armed = False
-        self.armed_at = 0.0
+        self.armed_at = 0.0  # sim_time of arming
         self.landed = True
         self.hold_target: list[float] = [0.0, 0.0, 0.0]
         self.takeoff_alt = 0.0  # m above home
@@ -240,7 +241,7 @@ class Vehicle:
     def arm(self) -> None:
         """Arm the motors (no checks)."""
         self.armed = True
-        self.armed_at = self.now
+        self.armed_at = self.sim_time
         self.land_detector.armed()
         self.telemetry.statustext(self.flavour.armed_text, M.MAV_SEVERITY_INFO)
         self.flight_mode.on_arm()
@@ -275,7 +276,7 @@ class Vehicle:
         self.takeoff_xy = (self.pm.pos[0], self.pm.pos[1])
         self.land_detector.lift_off()
         if self.flavour.takeoff_is_guided_target:
-            self.target = Target("takeoff", stamp=self.now)
+            self.target = Target("takeoff", stamp=self.sim_time)
 
     def offboard_signal_ok(self) -> bool:
         """PX4: the offboard signal is present while the last setpoint is no older than
@@ -285,9 +286,15 @@ class Vehicle:
 
     # ------------------------------------------------------------------ physics tick
     def step(self) -> None:
-        """One fixed physics step of ``dt`` seconds: failsafes, controller, integration."""
+        """One fixed physics step of ``dt`` seconds: failsafes, controller, integration.
+
+        Flight logic (land detector, auto-disarm, GUID_TIMEOUT) runs on :attr:`sim_time`,
+        so a fleet that skips steps under load never mixes it with the wall clock; link
+        timeouts (GCS heartbeat, offboard signal) run on the clock the messages came in by.
+        """
         dt = self.dt
         self.now = self.clock()
+        self.sim_time += dt
         self.failsafes.check(self.now)
         cmd = self.flight_mode.run(dt) if self.armed else (0.0, 0.0, GRAVITY)
         self.cmd_acc = cmd

@@ -58,8 +58,11 @@ class Failsafes:
             self.v.telemetry.statustext("GCS Failsafe Cleared", mavlink.MAV_SEVERITY_CRITICAL)
 
     def check(self, now: float) -> None:
-        """Trigger what is due at ``now`` (s)."""
+        """Trigger what is due at ``now`` (s); clear the offboard failsafe once the
+        signal is back or the vehicle is disarmed (as PX4's commander does)."""
         v = self.v
+        if self.offboard_failsafe and (v.offboard_signal_ok() or not v.armed):
+            self.offboard_failsafe = False
         if v.flight_mode.needs_offboard_signal and not v.offboard_signal_ok():
             self.offboard_failsafe = True
             v.telemetry.statustext("Failsafe: offboard signal lost",
@@ -84,9 +87,8 @@ class Failsafes:
             v.set_mode(f.land_mode)
         elif action is A.HOLD:
             v.set_mode(f.hold_mode)
-        elif v.landed and action is A.DISARM and f.disarms_on_landing:
-            v.disarm(why)
         else:
-            v.set_mode(f.hold_mode)
-            v.armed = False
-            v.telemetry.statustext("Failsafe: motors off", mavlink.MAV_SEVERITY_EMERGENCY)
+            if not v.landed:
+                v.set_mode(f.hold_mode)
+                v.telemetry.statustext("Failsafe: motors off", mavlink.MAV_SEVERITY_EMERGENCY)
+            v.disarm(why)

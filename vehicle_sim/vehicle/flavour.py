@@ -281,7 +281,7 @@ class ArduPilot(Flavour):
                 return M.MAV_RESULT_DENIED
             v.set_mode(fm.AP_GUIDED)
         v.target = Target("pos", [ned[0], ned[1], min(ned[2], MIN_REPOSITION_DEPTH)],
-                          stamp=v.now, type_mask=MASK_POSITION)
+                          stamp=v.sim_time, type_mask=MASK_POSITION)
         return M.MAV_RESULT_ACCEPTED
 
     def auto_disarm(self, params: ParamTable, was_airborne: bool) -> tuple[float, str]:

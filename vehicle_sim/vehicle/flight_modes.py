@@ -134,7 +134,7 @@ class Guided(FlightMode):
         if v.target.kind == TAKEOFF:
             reached, cmd = v.control.takeoff()
             if reached:
-                v.target = Target(POSITION, list(v.hold_target), stamp=v.now,
+                v.target = Target(POSITION, list(v.hold_target), stamp=v.sim_time,
                                   type_mask=MASK_POSITION)
             return cmd
         return super().run(dt)
@@ -144,9 +144,9 @@ class Guided(FlightMode):
         t = v.target
         ctl = v.control
         if t.kind in (VELOCITY, ACCELERATION, POSITION_VELOCITY) and \
-                v.now - t.stamp > v.params["GUID_TIMEOUT"]:
+                v.sim_time - t.stamp > v.params["GUID_TIMEOUT"]:
             # GUID_TIMEOUT: velocity and acceleration targets zeroed, stays in GUIDED
-            v.target = t = Target(VELOCITY, None, stamp=v.now, type_mask=MASK_VELOCITY)
+            v.target = t = Target(VELOCITY, None, stamp=v.sim_time, type_mask=MASK_VELOCITY)
             v.telemetry.statustext("Guided: setpoint timeout, stopping", key="guid_to",
                                    min_interval=1.0)
         if t.kind == NO_TARGET:

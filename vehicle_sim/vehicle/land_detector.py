@@ -54,8 +54,8 @@ class LandDetector:
                 self.was_airborne = True
         if v.armed and v.landed:
             limit, reason = v.flavour.auto_disarm(v.params, self.was_airborne)
-            since = max(v.armed_at, v.now - self.ground_time)
-            if limit > 0 and v.now - since > limit and v.target.kind != TAKEOFF:
+            since = max(v.armed_at, v.sim_time - self.ground_time)
+            if limit > 0 and v.sim_time - since > limit and v.target.kind != TAKEOFF:
                 v.disarm(reason)
 
     def _touchdown(self) -> None:

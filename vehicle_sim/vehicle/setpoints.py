@@ -69,7 +69,7 @@ class SetpointDecoder:
 
     def _stop(self) -> None:
         v = self.v
-        v.target = Target(POSITION, v.control.stopping_point(), stamp=v.now,
+        v.target = Target(POSITION, v.control.stopping_point(), stamp=v.sim_time,
                           type_mask=MASK_POSITION)
 
     def refuse(self, text: str) -> None:
@@ -180,7 +180,7 @@ class SetpointDecoder:
         t = v.target
         prev_kind = t.kind
         nt = Target(kind, p, rot(vel) if use_vel else [0.0, 0.0, 0.0],
-                    rot(acc) if use_acc else [0.0, 0.0, 0.0], stamp=v.now, type_mask=tm,
+                    rot(acc) if use_acc else [0.0, 0.0, 0.0], stamp=v.sim_time, type_mask=tm,
                     frame=frame)
         if use_yaw:
             nt.yaw = wrap_pi(yaw + (v.pm.yaw if frame in BODY_FRAMES else 0.0))

@@ -45,7 +45,8 @@ class Target:
 
     ``kind`` is one of the module's kind constants (``pos``, ``vel``, ``accel``,
     ``posvel``, ``yaw``, ``takeoff``, ``none``); ``type_mask`` and ``frame`` are the
-    SET_POSITION_TARGET fields it came from (echoed in POSITION_TARGET_LOCAL_NED).
+    SET_POSITION_TARGET fields it came from (echoed in POSITION_TARGET_LOCAL_NED);
+    ``stamp`` is when it was set, on the vehicle's simulated clock (s).
     """
 
     kind: str = NO_TARGET
