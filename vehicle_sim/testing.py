@@ -3,7 +3,8 @@
 :func:`free_udp_ports` finds a block of consecutive free UDP ports; :class:`Client` is a
 thin raw-pymavlink GCS (``udpout:`` connection, source system 255 by default) with
 waits that fail loudly; :func:`running_fleet` and :class:`VehiclePool` give each test of
-a module a fresh vehicle of one shared fleet.
+a module a fresh vehicle of one shared fleet; :class:`SimProcess` runs ``vehicle-sim`` as
+a child process (what the pytest plugin's fixtures use).
 """
 
 from __future__ import annotations
@@ -13,9 +14,14 @@ import math
 import random
 import socket
 import struct
+import subprocess
+import sys
+import tempfile
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from pymavlink import mavutil
@@ -246,3 +252,92 @@ class VehiclePool:
             yield client, vehicle
         finally:
             client.close()
+
+
+@dataclass(frozen=True)
+class SimVehicle:
+    """One vehicle of a :class:`SimProcess`: connect a client with ``connection``."""
+
+    connection: str  # "udpout:127.0.0.1:<port>", as pymavlink, MAVSDK or DroneKit take it
+    port: int
+    sysid: int
+    flavour: str
+
+
+class SimProcess:
+    """``vehicle-sim`` as a child process: ``count`` vehicles of ``flavour`` on free ports.
+
+    ``params`` are set on every vehicle at boot (``--param NAME=VALUE``; an unknown name
+    makes :meth:`start` raise with vehicle-sim's message). :meth:`stop` (or leaving the
+    ``with`` block) terminates it and waits; it never leaves the process behind.
+    """
+
+    def __init__(self, count: int = 1, flavour: str = "ardupilot", sysid_base: int = 1,
+                 host: str = "127.0.0.1", **params: float) -> None:
+        self.count = count
+        self.flavour = flavour
+        self.sysid_base = sysid_base
+        self.host = host
+        self.params = params
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.vehicles: list[SimVehicle] = []
+        self._dir = tempfile.TemporaryDirectory(prefix="vehicle-sim-")
+
+    def start(self, timeout: float = 30.0, tries: int = 3) -> list[SimVehicle]:
+        """Start and wait for the ready line; returns the vehicles."""
+        for attempt in range(tries):
+            base = free_udp_ports(self.count, self.host)
+            error = self._launch(base, timeout)
+            if error is None:
+                self.vehicles = [
+                    SimVehicle(f"udpout:{self.host}:{base + k}", base + k, self.sysid_base + k,
+                               self.flavour) for k in range(self.count)]
+                return self.vehicles
+            if "in use" not in error or attempt == tries - 1:
+                raise RuntimeError(f"vehicle-sim did not start: {error}")
+        raise AssertionError("unreachable")
+
+    def _launch(self, base: int, timeout: float) -> str | None:
+        out = Path(self._dir.name) / "stdout"
+        err = Path(self._dir.name) / "stderr"
+        argv = [sys.executable, "-m", "vehicle_sim", "--count", str(self.count),
+                "--base-port", str(base), "--sysid-base", str(self.sysid_base),
+                "--flavour", self.flavour, "--bind", self.host]
+        for name, value in self.params.items():
+            argv += ["--param", f"{name}={value}"]
+        with out.open("wb") as fo, err.open("wb") as fe:
+            self.proc = subprocess.Popen(argv, stdout=fo, stderr=fe, stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if b"vehicle-sim ready" in out.read_bytes():
+                return None
+            if self.proc.poll() is not None:
+                self.proc = None
+                return err.read_text(errors="replace").strip() or "exited"
+            time.sleep(0.05)
+        self.stop()
+        return f"no ready line within {timeout} s"
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Terminate the process (SIGTERM, then SIGKILL) and wait for it."""
+        proc, self.proc = self.proc, None
+        if proc is None:
+            return
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout)
+
+    def close(self) -> None:
+        """Stop and remove the temporary output files."""
+        self.stop()
+        self._dir.cleanup()
+
+    def __enter__(self) -> list[SimVehicle]:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
