@@ -38,6 +38,7 @@ class Rig:
         self.enc = mavlink.MAVLink(None, 255, 190)
         self._parser = mavlink.MAVLink(None)
         self._read = 0
+        self._pending: list[Any] = []
 
     def send(self, msg: Any) -> None:
         """Deliver one message to the vehicle."""
@@ -47,8 +48,8 @@ class Rig:
         """COMMAND_LONG; returns the COMMAND_ACK result."""
         p = [*params, *([0.0] * (7 - len(params)))]
         self.send(mavlink.MAVLink_command_long_message(SYSID, 1, cmd, 0, *p))
-        acks = [m for m in self.received() if m.get_type() == "COMMAND_ACK"
-                and m.command == cmd]
+        self._pull()
+        acks = [m for m in self._pending if m.get_type() == "COMMAND_ACK" and m.command == cmd]
         assert acks, f"no COMMAND_ACK for {cmd}"
         return int(acks[-1].result)
 
@@ -60,12 +61,15 @@ class Rig:
             self.v.step()
             self.v.service()
 
+    def _pull(self) -> None:
+        for data in self.tr.sent[self._read:]:
+            self._pending.extend(self._parser.parse_buffer(data) or [])
+        self._read = len(self.tr.sent)
+
     def received(self) -> list[Any]:
         """Messages the vehicle sent since the last call."""
-        out: list[Any] = []
-        for data in self.tr.sent[self._read:]:
-            out.extend(self._parser.parse_buffer(data) or [])
-        self._read = len(self.tr.sent)
+        self._pull()
+        out, self._pending = self._pending, []
         return out
 
     def texts(self) -> list[str]:

@@ -49,6 +49,9 @@ class CommandTable:
             M.MAV_CMD_REQUEST_MESSAGE: self.request_message,
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self.request_autopilot_capabilities,
             M.MAV_CMD_DO_REPOSITION: self.reposition,
+            M.MAV_CMD_CONDITION_YAW: self.condition_yaw,
+            M.MAV_CMD_DO_CHANGE_SPEED: self.change_speed,
+            M.MAV_CMD_GET_HOME_POSITION: self.get_home_position,
         }
 
     # ------------------------------------------------------------ wire
@@ -179,3 +182,17 @@ class CommandTable:
         else:
             alt_amsl = v.home.alt + alt
         return v.flavour.reposition(v, v.home.to_ned(lat, lon, alt_amsl), p[1])
+
+    def condition_yaw(self, msg: Any, p: list[float], frame: int | None) -> int:
+        """MAV_CMD_CONDITION_YAW: param1 heading deg, param2 deg/s, param3 direction,
+        param4 relative (1) / absolute (0); the flavour decides."""
+        return self.v.flavour.condition_yaw(self.v, p)
+
+    def change_speed(self, msg: Any, p: list[float], frame: int | None) -> int:
+        """MAV_CMD_DO_CHANGE_SPEED: param1 speed type, param2 speed m/s."""
+        return self.v.flavour.change_speed(self.v, p)
+
+    def get_home_position(self, msg: Any, p: list[float], frame: int | None) -> int:
+        """MAV_CMD_GET_HOME_POSITION: HOME_POSITION, then the ACK."""
+        self.v.telemetry.send_home_position()
+        return M.MAV_RESULT_ACCEPTED

@@ -30,10 +30,21 @@ class PositionControl:
 
     def __init__(self, vehicle: Vehicle) -> None:
         self.v = vehicle
+        # MAV_CMD_DO_CHANGE_SPEED: (horizontal, climb, descent) m/s, None = the parameter's
+        self.speed_override: list[float | None] = [None, None, None]
+        self.yaw_slew = YAW_RATE_MAX  # rad/s toward the yaw target (CONDITION_YAW's rate)
 
     def speeds(self) -> tuple[float, float, float]:
         """(horizontal, climb, descent) limits, m/s."""
-        return self.v.flavour.speeds(self.v.params)
+        vxy, vup, vdn = self.v.flavour.speeds(self.v.params)
+        o = self.speed_override
+        return (vxy if o[0] is None else o[0], vup if o[1] is None else o[1],
+                vdn if o[2] is None else o[2])
+
+    def reset_mode_settings(self) -> None:
+        """A new mode starts with the parameters' speeds and yaw rate."""
+        self.speed_override = [None, None, None]
+        self.yaw_slew = YAW_RATE_MAX
 
     def stopping_point(self) -> list[float]:
         """Where the vehicle comes to rest braking at :data:`STOP_DECEL` (NED m)."""
@@ -91,5 +102,5 @@ class PositionControl:
                 return
             if t.yaw is not None:
                 v.yaw_target = t.yaw
-        pm.yaw_rate = clamp(YAW_GAIN * wrap_pi(v.yaw_target - pm.yaw), -YAW_RATE_MAX,
-                            YAW_RATE_MAX)
+        pm.yaw_rate = clamp(YAW_GAIN * wrap_pi(v.yaw_target - pm.yaw), -self.yaw_slew,
+                            self.yaw_slew)

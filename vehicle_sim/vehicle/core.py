@@ -30,6 +30,7 @@ from vehicle_sim.vehicle.land_detector import LandDetector
 from vehicle_sim.vehicle.messages import MessageHandlers
 from vehicle_sim.vehicle.missions import MissionProtocol
 from vehicle_sim.vehicle.parameters import ParamProtocol
+from vehicle_sim.vehicle.rc import RcInput
 from vehicle_sim.vehicle.setpoints import SetpointDecoder
 from vehicle_sim.vehicle.state import Home, Target
 from vehicle_sim.vehicle.streams import StreamScheduler
@@ -37,6 +38,7 @@ from vehicle_sim.vehicle.telemetry import Telemetry
 
 M = mavlink
 HOUSEKEEPING_INTERVAL = 0.5  # s between peer expiry / tlog flushes
+EKF_SETTLE = 1.0  # s of simulated time before the position estimate is good
 CURRENT_HOVER = 15.0  # A in the air
 CURRENT_PER_ACCEL = 2.0  # A per m/s^2 of horizontal acceleration
 CURRENT_ARMED_IDLE = 2.0  # A armed on the ground
@@ -101,6 +103,7 @@ class Vehicle:
         self.param_protocol = ParamProtocol(self)
         self.missions = MissionProtocol(self)
         self.messages = MessageHandlers(self)
+        self.rc = RcInput(self)
         # the message table: every incoming message id the vehicle handles
         self._handlers: dict[int, Callable[[Any], None]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self.messages.on_heartbeat,
@@ -117,6 +120,8 @@ class Vehicle:
             M.MAVLINK_MSG_ID_MISSION_COUNT: self.missions.on_count,
             M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self.messages.on_request_data_stream,
             M.MAVLINK_MSG_ID_TIMESYNC: self.messages.on_timesync,
+            M.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE: self.rc.on_override,
+            M.MAVLINK_MSG_ID_MANUAL_CONTROL: self.rc.on_manual_control,
         }
         self.endpoint = Endpoint(sysid, self._handlers, max_peers, peer_timeout)
         self.stats: VehicleStats = self.endpoint.stats
@@ -232,11 +237,17 @@ class Vehicle:
         if not mode.allows_arming():
             return self.flavour.not_armable_text(mode.spec)
         reason = mode.arming_refusal()
-        if reason is not None:
-            return reason
+        return reason if reason is not None else self.prearm_failure()
+
+    def prearm_failure(self) -> str | None:
+        """The failing pre-arm check (the flavour's STATUSTEXT), or None."""
         if self.battery.soc <= LOW_BATTERY_SOC:
             return self.flavour.low_battery_text
         return None
+
+    def position_estimate_ok(self) -> bool:
+        """The estimator has converged: :data:`EKF_SETTLE` s of simulated time after boot."""
+        return self.sim_time >= EKF_SETTLE
 
     def arm(self) -> None:
         """Arm the motors (no checks)."""
@@ -267,8 +278,17 @@ class Vehicle:
             return True, ""
         self.flight_mode.exit()
         self.flight_mode = mode
+        self.control.reset_mode_settings()
         mode.enter()
         return True, ""
+
+    def set_fixed_yaw(self, yaw: float, rate: float) -> None:
+        """Turn to ``yaw`` (rad, NED heading) at up to ``rate`` rad/s; replaces the
+        target's yaw (MAV_CMD_CONDITION_YAW)."""
+        self.yaw_target = yaw
+        self.control.yaw_slew = rate
+        self.target.yaw = None
+        self.target.yaw_rate = None
 
     def start_takeoff(self, alt: float) -> None:
         """Begin a climb to ``alt`` m above home from here."""

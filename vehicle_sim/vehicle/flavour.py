@@ -17,13 +17,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from vehicle_sim import modes as fm
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS, ParamSpec, ParamTable
 from vehicle_sim.physics import clamp
+from vehicle_sim.vehicle.control import YAW_RATE_MAX
 from vehicle_sim.vehicle.failsafe import (
     AP_GCS_ACTIONS,
     PX4_LINK_LOSS_ACTIONS,
     PX4_OFFBOARD_LOSS_ACTIONS,
     FailsafeAction,
 )
+from vehicle_sim.vehicle.rc import RcInput, mode_switch_position
 from vehicle_sim.vehicle.setpoints import MASK_POSITION, Target
+from vehicle_sim.vehicle.state import wrap_pi
 from vehicle_sim.vehicle.streams import AP_HEARTBEAT_INTERVAL, AP_STREAM_GROUPS, PX4_DEFAULT_RATES
 
 if TYPE_CHECKING:
@@ -39,11 +42,15 @@ AP_FORCE_ARM = 2989.0  # ArduPilot's magic force-arm value (ARM_DISARM param2)
 FORCE_DISARM = 21196.0  # force disarm (both) / force arm (PX4)
 LOW_BATTERY_SOC = 0.05  # arming refused at or below this state of charge
 MIN_REPOSITION_DEPTH = -0.5  # m NED: a reposition target is at least 0.5 m up
-PX4_TAKEOFF_MIN_ABOVE_HOME = 0.5  # m: a NAV_TAKEOFF param7 lower than this uses MIS_TAKEOFF_ALT
 
 _RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 _AMSL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT)
 DO_REPOSITION_CHANGE_MODE = 1  # MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+# MAV_CMD_DO_CHANGE_SPEED param1
+SPEED_AIR, SPEED_GROUND, SPEED_CLIMB, SPEED_DESCENT = 0, 1, 2, 3
+# PX4 COM_RC_OVERRIDE bits
+PX4_OVERRIDE_AUTO, PX4_OVERRIDE_OFFBOARD = 1, 2
+PX4_AUTO_MAIN, PX4_OFFBOARD_MAIN = 4, 6
 
 _CAPS_COMMON = (
     M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
@@ -173,6 +180,27 @@ class Flavour:
         """What the loss of the offboard signal does."""
         return FailsafeAction.HOLD
 
+    sends_ekf_status: bool  # EKF_STATUS_REPORT (ArduPilot dialect) is sent
+
+    def condition_yaw(self, v: Vehicle, p: list[float]) -> int:
+        """MAV_CMD_CONDITION_YAW: param1 deg, param2 deg/s, param3 direction, param4
+        relative (1) or absolute (0); returns the MAV_RESULT."""
+        return M.MAV_RESULT_UNSUPPORTED
+
+    def change_speed(self, v: Vehicle, p: list[float]) -> int:
+        """MAV_CMD_DO_CHANGE_SPEED: param1 speed type, param2 m/s; returns the MAV_RESULT."""
+        raise NotImplementedError
+
+    def rc_override_timeout(self, params: ParamTable) -> float:
+        """s after which RC_CHANNELS_OVERRIDE lapses (0 never, < 0 overrides ignored)."""
+        return 1.0
+
+    def on_rc(self, v: Vehicle, rc: RcInput) -> None:
+        """React to freshly overridden RC channels."""
+
+    def on_sticks(self, v: Vehicle, rc: RcInput) -> None:
+        """React to a MANUAL_CONTROL."""
+
 
 class ArduPilot(Flavour):
     """ArduPilot Copter 4.5."""
@@ -295,6 +323,51 @@ class ArduPilot(Flavour):
             return FailsafeAction.DISARM
         return AP_GCS_ACTIONS.get(act, FailsafeAction.RTL)
 
+    sends_ekf_status = True
+
+    def condition_yaw(self, v: Vehicle, p: list[float]) -> int:
+        angle, rate, direction, relative = p[0], p[1], p[2], p[3]
+        if not (0.0 <= angle <= 360.0) or relative not in (0.0, 1.0) or not math.isfinite(rate):
+            return M.MAV_RESULT_FAILED
+        if relative:
+            sign = -1.0 if direction < 0 else 1.0
+            yaw = wrap_pi(v.pm.yaw + sign * math.radians(angle))
+        else:
+            yaw = wrap_pi(math.radians(angle))
+        v.set_fixed_yaw(yaw, math.radians(rate) if rate > 0 else YAW_RATE_MAX)
+        return M.MAV_RESULT_ACCEPTED
+
+    def change_speed(self, v: Vehicle, p: list[float]) -> int:
+        kind, speed = p[0], p[1]
+        if not (math.isfinite(speed) and speed > 0) or not v.flight_mode.allows_speed_change():
+            return M.MAV_RESULT_FAILED
+        axis = {SPEED_AIR: 0, SPEED_GROUND: 0, SPEED_CLIMB: 1, SPEED_DESCENT: 2}.get(int(kind))
+        if axis is None or not math.isfinite(kind):
+            return M.MAV_RESULT_FAILED
+        v.control.speed_override[axis] = speed
+        return M.MAV_RESULT_ACCEPTED
+
+    def rc_override_timeout(self, params: ParamTable) -> float:
+        return params["RC_OVERRIDE_TIME"]
+
+    def on_rc(self, v: Vehicle, rc: RcInput) -> None:
+        ch = int(v.params["FLTMODE_CH"])
+        if not 1 <= ch <= len(rc.override) or not rc.override_live():
+            return
+        pwm = rc.override[ch - 1]
+        if pwm == 0:
+            return
+        position = mode_switch_position(pwm)
+        if position == rc.switch_position:
+            return
+        rc.switch_position = position
+        custom_mode = int(v.params[f"FLTMODE{position}"])
+        if custom_mode not in self.modes:
+            return
+        ok, text = v.set_mode(custom_mode)
+        if not ok:
+            v.telemetry.statustext(text, M.MAV_SEVERITY_WARNING)
+
 
 class Px4(Flavour):
     """PX4 1.15 multicopter."""
@@ -380,9 +453,14 @@ class Px4(Flavour):
         return cm, M.MAV_RESULT_ACCEPTED
 
     def takeoff(self, v: Vehicle, p: list[float], frame: int | None) -> int:
-        alt = v.params["MIS_TAKEOFF_ALT"]
-        if math.isfinite(p[6]) and p[6] - v.home.alt > PX4_TAKEOFF_MIN_ABOVE_HOME:
+        alt = minimum = v.params["MIS_TAKEOFF_ALT"]
+        if math.isfinite(p[6]):
             alt = p[6] - v.home.alt  # PX4: param7 is AMSL
+            if alt < minimum:
+                # navigator's takeoff: a lower altitude is raised to the minimum, and says so
+                v.telemetry.statustext(f"Using minimum takeoff altitude: {minimum:.2f} m",
+                                       M.MAV_SEVERITY_CRITICAL)
+                alt = minimum
         # PX4 switches to AUTO_TAKEOFF; a disarmed vehicle climbs once armed
         v.takeoff_alt = alt
         v.set_mode(fm.PX4_TAKEOFF)
@@ -406,6 +484,24 @@ class Px4(Flavour):
 
     def offboard_loss_action(self, params: ParamTable) -> FailsafeAction:
         return PX4_OFFBOARD_LOSS_ACTIONS.get(int(params["COM_OBL_RC_ACT"]), FailsafeAction.HOLD)
+
+    sends_ekf_status = False
+
+    def change_speed(self, v: Vehicle, p: list[float]) -> int:
+        kind, speed = p[0], p[1]
+        if math.isfinite(speed) and speed > 0 and int(kind) in (SPEED_AIR, SPEED_GROUND):
+            v.control.speed_override[0] = speed  # navigator: the cruise speed of auto modes
+        return M.MAV_RESULT_ACCEPTED
+
+    def on_sticks(self, v: Vehicle, rc: RcInput) -> None:
+        bits = int(v.params["COM_RC_OVERRIDE"])
+        main = (v.mode >> 16) & 0xFF
+        overridable = ((main == PX4_AUTO_MAIN and bits & PX4_OVERRIDE_AUTO)
+                       or (main == PX4_OFFBOARD_MAIN and bits & PX4_OVERRIDE_OFFBOARD))
+        if v.armed and overridable and rc.deflection() > v.params["COM_RC_STICK_OV"]:
+            v.set_mode(fm.PX4_POSCTL)
+            v.telemetry.statustext("Pilot took over position control using sticks",
+                                   M.MAV_SEVERITY_INFO)
 
 
 _BY_NAME: dict[str, Flavour] = {ARDUPILOT: ArduPilot(), PX4: Px4()}

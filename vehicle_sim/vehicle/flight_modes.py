@@ -74,6 +74,10 @@ class FlightMode:
         """The mode ends on the ground (LAND, RTL): a touchdown in it is a landing."""
         return False
 
+    def allows_speed_change(self) -> bool:
+        """MAV_CMD_DO_CHANGE_SPEED applies in this mode (ArduCopter's set_speed_xy)."""
+        return False
+
     def enter(self) -> None:
         """Called when the vehicle switches into the mode."""
 
@@ -120,6 +124,9 @@ class Guided(FlightMode):
     """ArduPilot GUIDED: external position / velocity / acceleration targets, takeoff."""
 
     follows_target_yaw = True
+
+    def allows_speed_change(self) -> bool:
+        return True
 
     def enter(self) -> None:
         v = self.v

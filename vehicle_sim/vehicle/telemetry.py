@@ -17,6 +17,8 @@ import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim.physics import clamp
+from vehicle_sim.vehicle.flavour import LOW_BATTERY_SOC
+from vehicle_sim.vehicle.rc import RSSI_UNKNOWN, UNUSED
 from vehicle_sim.vehicle.state import TAKEOFF
 
 if TYPE_CHECKING:
@@ -46,6 +48,11 @@ CELL_UNUSED = 65535
 USB_VENDOR, USB_PRODUCT = 0x1209, 0x5741
 UID_BASE = 0x5357000000000000  # AUTOPILOT_VERSION.uid = UID_BASE + sysid
 STATUSTEXT_LEN = 50
+EKF_HEALTHY = (M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT
+               | M.EKF_POS_HORIZ_REL | M.EKF_POS_HORIZ_ABS | M.EKF_POS_VERT_ABS
+               | M.EKF_PRED_POS_HORIZ_REL | M.EKF_PRED_POS_HORIZ_ABS)
+EKF_ALIGNING = M.EKF_ATTITUDE | M.EKF_CONST_POS_MODE  # before the position estimate is good
+EKF_VARIANCE = 0.02  # of a healthy EKF (the real ones report 0..1, < 0.5 good)
 
 
 class Telemetry:
@@ -71,7 +78,10 @@ class Telemetry:
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.send_autopilot_version,
             M.MAVLINK_MSG_ID_HOME_POSITION: self.send_home_position,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.send_extended_sys_state,
+            M.MAVLINK_MSG_ID_RC_CHANNELS: self.send_rc_channels,
         }
+        if vehicle.flavour.sends_ekf_status:
+            self.senders[M.MAVLINK_MSG_ID_EKF_STATUS_REPORT] = self.send_ekf_status_report
 
     def statustext(self, text: str, severity: int = M.MAV_SEVERITY_WARNING,
                    key: str | None = None, min_interval: float = 0.0) -> None:
@@ -105,10 +115,25 @@ class Telemetry:
         self.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, v.flavour.autopilot, base,
                                 v.flight_mode.custom_mode, state)
 
+    def sensor_health(self) -> int:
+        """SYS_STATUS onboard_control_sensors_health: every sensor healthy, except the
+        AHRS and GPS until the position estimate is good, the battery when low, and
+        MAV_SYS_STATUS_PREARM_CHECK while an arming check fails."""
+        v = self.v
+        health = SENSORS
+        if not v.position_estimate_ok():
+            health &= ~(M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_GPS)
+        if v.battery.soc <= LOW_BATTERY_SOC:
+            health &= ~M.MAV_SYS_STATUS_SENSOR_BATTERY
+        if not v.armed and v.prearm_failure() is not None:
+            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+        return health
+
     def send_sys_status(self) -> None:
-        """SYS_STATUS: sensors healthy, battery voltage (mV), current (cA), remaining (%)."""
+        """SYS_STATUS: sensors present / enabled / healthy (see :meth:`sensor_health`),
+        battery voltage (mV), current (cA), remaining (%)."""
         b = self.v.battery
-        self.mav.sys_status_send(SENSORS, SENSORS, SENSORS, CPU_LOAD,
+        self.mav.sys_status_send(SENSORS, SENSORS, self.sensor_health(), CPU_LOAD,
                                  int(b.voltage * 1000), int(b.current * 100),
                                  round(b.soc * 100), 0, 0, 0, 0, 0, 0)
 
@@ -228,3 +253,17 @@ class Telemetry:
     def send_extended_sys_state(self) -> None:
         """EXTENDED_SYS_STATE: VTOL undefined, landed state."""
         self.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self.landed_state())
+
+    def send_ekf_status_report(self) -> None:
+        """EKF_STATUS_REPORT (ArduPilot): healthy flags once the position estimate is
+        good (DroneKit's ``is_armable`` / ``ekf_ok`` wait for them), small variances."""
+        ok = self.v.position_estimate_ok()
+        var = EKF_VARIANCE if ok else 1.0
+        self.mav.ekf_status_report_send(EKF_HEALTHY if ok else EKF_ALIGNING, var, var, var, var,
+                                        0.0, 0.0)
+
+    def send_rc_channels(self) -> None:
+        """RC_CHANNELS: pulse widths (µs) of the overridden or resting channels."""
+        ch = self.v.rc.channels()
+        self.mav.rc_channels_send(self.v.time_boot_ms(), len(ch), *ch,
+                                  *([UNUSED] * (18 - len(ch))), RSSI_UNKNOWN)
