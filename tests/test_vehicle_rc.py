@@ -54,10 +54,14 @@ def test_ardupilot_mode_channel_switches_modes_as_a_transmitter() -> None:
     assert rc.chan5_raw == 1000
 
 
-def test_ardupilot_ignores_the_mode_channel_when_disabled() -> None:
+def test_ardupilot_ignores_the_mode_channel_when_disabled_or_not_from_its_gcs() -> None:
     rig = Rig("ardupilot")
-    rig.v.set_param("FLTMODE_CH", 0)
     rig.v.set_param("FLTMODE6", fm.AP_LOITER)
+    rig.v.set_param("SYSID_MYGCS", 200)  # the override comes from 255
+    override(rig, ch5=1900)
+    assert rig.v.mode == fm.AP_STABILIZE
+    rig.v.set_param("SYSID_MYGCS", 255)
+    rig.v.set_param("FLTMODE_CH", 0)
     override(rig, ch5=1900)
     assert rig.v.mode == fm.AP_STABILIZE
 

@@ -203,7 +203,8 @@ class Vehicle:
     def service(self) -> None:
         """Send every stream message that is due, queued PARAM_VALUEs, housekeeping."""
         now = self.now = self.clock()
-        self.param_protocol.drain()
+        if self.param_protocol.queue:
+            self.param_protocol.drain()
         if now - self._last_housekeeping >= HOUSEKEEPING_INTERVAL:
             self._last_housekeeping = now
             self.endpoint.expire_peers(now)

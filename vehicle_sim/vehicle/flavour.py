@@ -195,6 +195,10 @@ class Flavour:
         """s after which RC_CHANNELS_OVERRIDE lapses (0 never, < 0 overrides ignored)."""
         return 1.0
 
+    def accepts_rc_override(self, msg: Any, params: ParamTable) -> bool:
+        """Whether an RC_CHANNELS_OVERRIDE from this sender counts."""
+        return True
+
     def on_rc(self, v: Vehicle, rc: RcInput) -> None:
         """React to freshly overridden RC channels."""
 
@@ -349,6 +353,10 @@ class ArduPilot(Flavour):
 
     def rc_override_timeout(self, params: ParamTable) -> float:
         return params["RC_OVERRIDE_TIME"]
+
+    def accepts_rc_override(self, msg: Any, params: ParamTable) -> bool:
+        # GCS_MAVLINK::handle_rc_channels_override: only from our GCS (SYSID_MYGCS)
+        return self.accepts_gcs_heartbeat(msg, params)
 
     def on_rc(self, v: Vehicle, rc: RcInput) -> None:
         ch = int(v.params["FLTMODE_CH"])

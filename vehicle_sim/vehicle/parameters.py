@@ -39,10 +39,9 @@ class ParamProtocol:
 
     def drain(self) -> None:
         """Send the next batch of a requested list."""
-        if self.queue:
-            batch, self.queue = self.queue[:PARAMS_PER_SERVICE], self.queue[PARAMS_PER_SERVICE:]
-            for i in batch:
-                self.send(i)
+        batch, self.queue = self.queue[:PARAMS_PER_SERVICE], self.queue[PARAMS_PER_SERVICE:]
+        for i in batch:
+            self.send(i)
 
     def on_request_list(self, msg: Any) -> None:
         """PARAM_REQUEST_LIST: queue every parameter."""

@@ -21,7 +21,7 @@ CHANNELS = 18  # RC_CHANNELS_OVERRIDE / RC_CHANNELS carry 18
 REPORTED = 8  # RC_CHANNELS.chancount
 RELEASE = 0  # an override field of 0 hands the channel back to the radio
 IGNORE_FIELD = 65535  # UINT16_MAX: leave this channel as it is
-UNUSED = 65535  # RC_CHANNELS value of a channel that does not exist
+UNUSED = 0  # RC_CHANNELS value of a channel that does not exist (as ArduCopter sends)
 RSSI_UNKNOWN = 255
 # pulse widths of a radio at rest: sticks centred, throttle low (µs)
 NEUTRAL = (1500, 1500, 1000, 1500, 1000, 1000, 1000, 1000)
@@ -63,6 +63,8 @@ class RcInput:
 
     def on_override(self, msg: Any) -> None:
         """RC_CHANNELS_OVERRIDE: take the channels, then let the flavour act on them."""
+        if not self.v.flavour.accepts_rc_override(msg, self.v.params):
+            return
         values = [getattr(msg, f"chan{k}_raw", IGNORE_FIELD) for k in range(1, CHANNELS + 1)]
         for i, pwm in enumerate(values):
             # MAVLink: channels 9..18 also ignore 0 (it only releases 1..8)

@@ -51,7 +51,9 @@ STATUSTEXT_LEN = 50
 EKF_HEALTHY = (M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT
                | M.EKF_POS_HORIZ_REL | M.EKF_POS_HORIZ_ABS | M.EKF_POS_VERT_ABS
                | M.EKF_PRED_POS_HORIZ_REL | M.EKF_PRED_POS_HORIZ_ABS)
-EKF_ALIGNING = M.EKF_ATTITUDE | M.EKF_CONST_POS_MODE  # before the position estimate is good
+# before the position estimate is good: what ArduCopter 4.7 SITL reports before GPS (0xA7)
+EKF_ALIGNING = (M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT
+                | M.EKF_POS_VERT_ABS | M.EKF_CONST_POS_MODE)
 EKF_VARIANCE = 0.02  # of a healthy EKF (the real ones report 0..1, < 0.5 good)
 
 
