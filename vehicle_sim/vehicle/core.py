@@ -321,8 +321,10 @@ class Vehicle:
         self.cmd_acc = cmd
         self.wind.step(dt)
         self.gps.step(dt)
-        self.pm.step(dt, cmd, self.armed, self.wind.velocity)
-        self.control.yaw()
+        pm = self.pm
+        pm.step(dt, cmd, self.armed, self.wind.velocity)
+        if self.armed or pm.yaw_rate:
+            self.control.yaw()
         self.land_detector.update(dt)
         if self.armed:
             if self.landed:
