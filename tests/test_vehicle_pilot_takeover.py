@@ -9,9 +9,9 @@ import pytest
 from agent_support import agent_config, drive, fleet
 from pymavlink import mavutil
 
-from swarm_bridge.agent import Agent, AgentPhase
-from swarm_bridge.config import ZenohConfig
+from swarm_bridge.agent.agent import Agent, AgentPhase
 from swarm_bridge.share.bus import SwarmBus
+from swarm_bridge.share.params import ZenohConfig
 from swarm_bridge.share.session import open_session
 
 pytestmark = pytest.mark.protocol
