@@ -6,8 +6,6 @@ with pymavlink; PX4's ``mavlink_mission.cpp``).
 
 from __future__ import annotations
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
 from mission_support import (
     HOME,
     OTHER,
@@ -20,6 +18,8 @@ from mission_support import (
     upload,
     wp,
 )
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from vehicle_sim.mission import ARDUPILOT_TRANSFER, PX4_TRANSFER
 
 ACCEPTED = mavlink.MAV_MISSION_ACCEPTED
@@ -29,7 +29,7 @@ def _three(first_home: bool) -> list:
     """Three waypoints, after a home placeholder when ``first_home`` (ArduPilot)."""
     first = int(first_home)
     items = [wp(first + i, lat=-35.36 + 0.001 * i) for i in range(3)]
-    return ([wp(0, 0, 0, 0)] + items) if first_home else items
+    return ([wp(0, 0, 0, 0), *items]) if first_home else items
 
 
 def test_ardupilot_counts_home_as_item_zero_and_serves_it() -> None:
