@@ -19,7 +19,9 @@ from vehicle_sim.mission import (
     Mission,
     MissionExecutor,
     MissionItem,
+    MissionService,
     VehicleState,
+    home_item,
 )
 from vehicle_sim.mission.protocol import MISSION
 
@@ -230,3 +232,25 @@ def test_new_mission_restarts_from_first_item() -> None:
     m.replace(MISSION, [item(0, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 10, alt=5)])
     events = exe.start(v.state())
     assert _seq(events, "current") == [0] and not exe.finished
+
+
+def test_service_reports_current_reached_and_disarms_at_ardupilot_end() -> None:
+    sent, texts, disarms = [], [], []
+    svc = MissionService("ardupilot", Home, sent.append, lambda t, s: texts.append(t),
+                         disarm=disarms.append)
+    assert not svc.ready() and svc.protocol.count() == 1  # home only
+    mission = svc.protocol.mission
+    mission.replace(MISSION, [home_item(Home()), item(1, mavlink.MAV_CMD_NAV_TAKEOFF, alt=3),
+                              item(2, mavlink.MAV_CMD_NAV_LAND, alt=0)], 1)
+    assert svc.ready() and svc.starts_with_takeoff()
+    v = StandIn()
+    svc.start(v.state())
+    t = 0.0
+    while t < 30 and not disarms:
+        v.fly(svc.step(v.state(), t))
+        t += DT
+    kinds = [m.get_type() for m in sent]
+    assert kinds.count("MISSION_ITEM_REACHED") == 2 and "MISSION_CURRENT" in kinds
+    assert disarms == ["mission complete"] and "Mission: 1 Takeoff" in texts
+    svc.stop()
+    assert svc.mission_current().mission_state == mavlink.MISSION_STATE_COMPLETE
