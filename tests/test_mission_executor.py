@@ -254,3 +254,12 @@ def test_service_reports_current_reached_and_disarms_at_ardupilot_end() -> None:
     assert disarms == ["mission complete"] and "Mission: 1 Takeoff" in texts
     svc.stop()
     assert svc.mission_current().mission_state == mavlink.MISSION_STATE_COMPLETE
+
+
+def test_px4_climbs_first_when_the_mission_starts_with_a_waypoint() -> None:
+    items = [item(0, mavlink.MAV_CMD_NAV_WAYPOINT, 10, 0, alt=6)]
+    exe = MissionExecutor(_mission(items, False), Home(), PX4_EXECUTION)
+    v = StandIn()
+    exe.start(v.state())
+    action, _ = exe.update(v.state(), 0.0)
+    assert action.kind == "takeoff" and action.target == (0.0, 0.0, -6.0)

@@ -99,6 +99,8 @@ class ExecutorPolicy:
     zero_latlon_is_here : ArduPilot's lat = lon = 0 meaning "here".
     texts : ArduPilot's "Mission: N WP" / "Reached command #N" STATUSTEXTs.
     disarm_at_end : ArduPilot disarms when the mission ends on the ground.
+    climb_first : PX4 takes off, when landed, to a navigation item's altitude before it
+        flies there (ArduCopter refuses AUTO on the ground without a NAV_TAKEOFF instead).
     """
 
     first_seq: int
@@ -107,12 +109,15 @@ class ExecutorPolicy:
     zero_latlon_is_here: bool
     texts: bool
     disarm_at_end: bool
+    climb_first: bool
 
 
 ARDUPILOT_EXECUTION = ExecutorPolicy(first_seq=1, default_radius=2.0, takeoff_tol=0.5,
-                                     zero_latlon_is_here=True, texts=True, disarm_at_end=True)
+                                     zero_latlon_is_here=True, texts=True, disarm_at_end=True,
+                                     climb_first=False)
 PX4_EXECUTION = ExecutorPolicy(first_seq=0, default_radius=2.0, takeoff_tol=0.5,
-                               zero_latlon_is_here=False, texts=False, disarm_at_end=False)
+                               zero_latlon_is_here=False, texts=False, disarm_at_end=False,
+                               climb_first=True)
 
 # more items than this without a navigation command between them: a DO_JUMP loop
 _MAX_DO_STEPS = 64
@@ -316,6 +321,8 @@ class MissionExecutor:
             return Action("rtl", None, self.speed), s.landed
         if cmd == mavlink.MAV_CMD_NAV_LAND:
             return self._land(leg, s, now)
+        if s.landed and self.policy.climb_first:
+            return Action("takeoff", (s.pos[0], s.pos[1], leg.target[2]), self.speed), False
         if leg.arrived_at is None:
             if _dist(s.pos, leg.target) > self._radius(leg.item):
                 return Action("goto", leg.target, self.speed), False
