@@ -219,7 +219,9 @@ def test_fence_and_rally_answers() -> None:
     rally = [wp(0, command=mavlink.MAV_CMD_NAV_RALLY_POINT, mission_type=2)]
     assert upload(px, rally)[-1].type == ACCEPTED and px.proto.count(2) == 1
     (reply,) = px.feed(count(1, 7))
-    assert reply.type == mavlink.MAV_MISSION_INVALID
+    assert reply.type == mavlink.MAV_MISSION_INVALID  # PX4's answer for a type it lacks
+    (reply,) = px.feed(request_list(7))
+    assert reply.get_type() == "MISSION_COUNT" and reply.count == 0
 
 
 def test_guided_goto_item() -> None:

@@ -250,12 +250,18 @@ class MissionProtocol:
     def _stored(self, mission_type: int) -> bool:
         return mission_type in self.policy.stored_types
 
-    def _unsupported_type(self, peer: Peer, mission_type: int) -> None:
-        """The answer to a MISSION_COUNT / REQUEST_LIST / CLEAR_ALL of a type not stored."""
-        if self.policy.stateful_download:
-            self._ack(peer, mavlink.MAV_MISSION_INVALID, mission_type)
-        else:
+    def _unsupported_type(self, peer: Peer, mission_type: int, msg_type: str) -> None:
+        """The answer to a MISSION_COUNT / REQUEST_LIST / CLEAR_ALL of a type not stored:
+        ArduPilot's is UNSUPPORTED; PX4's (an unknown type) INVALID for a count, an empty
+        count for a list request and ACCEPTED for a clear."""
+        if not self.policy.stateful_download:
             self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
+        elif msg_type == "MISSION_REQUEST_LIST":
+            self._send(mavlink.MAVLink_mission_count_message(peer[0], peer[1], 0, mission_type))
+        elif msg_type == "MISSION_CLEAR_ALL":
+            self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mission_type)
+        else:
+            self._ack(peer, mavlink.MAV_MISSION_INVALID, mission_type)
 
     def _request(self, t: _Transfer, now: float) -> None:
         t.last_sent = now
@@ -280,7 +286,7 @@ class MissionProtocol:
     def _on_mission_request_list(self, msg: Any, peer: Peer, now: float) -> None:
         mission_type = int(getattr(msg, "mission_type", MISSION))
         if not self._stored(mission_type):
-            self._unsupported_type(peer, mission_type)
+            self._unsupported_type(peer, mission_type, "MISSION_REQUEST_LIST")
             return
         count = self.count(mission_type)
         t = self.transfer
@@ -355,7 +361,7 @@ class MissionProtocol:
         mission_type = int(getattr(msg, "mission_type", MISSION))
         count = int(msg.count)
         if not self._stored(mission_type):
-            self._unsupported_type(peer, mission_type)
+            self._unsupported_type(peer, mission_type, "MISSION_COUNT")
             return
         t = self.transfer
         if t is not None and not self._count_during_transfer(t, peer, mission_type, now):
@@ -552,7 +558,7 @@ class MissionProtocol:
         types = sorted(self.policy.stored_types) if (
             self.policy.stateful_download and mission_type == ALL_TYPES) else [mission_type]
         if not all(self._stored(m) for m in types):
-            self._unsupported_type(peer, mission_type)
+            self._unsupported_type(peer, mission_type, "MISSION_CLEAR_ALL")
             return
         if self.transfer is not None:
             if self.policy.stateful_download:
