@@ -17,6 +17,7 @@ from vehicle_sim.mission.executor import (
     ExecutorPolicy,
     MissionExecutor,
     VehicleState,
+    item_position,
 )
 from vehicle_sim.mission.items import ItemError, MissionItem, from_message, to_message
 from vehicle_sim.mission.protocol import (
@@ -32,5 +33,5 @@ __all__ = [
     "ARDUPILOT_EXECUTION", "ARDUPILOT_TRANSFER", "PX4_EXECUTION", "PX4_TRANSFER", "Action",
     "Event", "ExecutorPolicy", "ItemError", "Mission", "MissionExecutor", "MissionItem",
     "MissionProtocol", "MissionService", "TransferPolicy", "VehicleState", "from_message",
-    "home_item", "to_message",
+    "home_item", "item_position", "to_message",
 ]

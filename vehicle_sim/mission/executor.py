@@ -282,29 +282,10 @@ class MissionExecutor:
         """The item's NED position (m from home); missing parts are the vehicle's own."""
         n, e, d = s.pos
         if item.command == mavlink.MAV_CMD_NAV_TAKEOFF:
-            return n, e, -self._altitude(item)
+            return n, e, -altitude(item, self.home)
         if item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return 0.0, 0.0, d
-        if item.frame in GLOBAL_FRAMES:
-            here = self.policy.zero_latlon_is_here and item.x == 0 and item.y == 0
-            alt_here = self.policy.zero_latlon_is_here and item.z == 0.0
-            if not here:
-                n, e, _ = pymap3d.geodetic2ned(item.lat, item.lon, self.home.alt,
-                                               self.home.lat, self.home.lon, self.home.alt)
-            return n, e, d if alt_here else -self._altitude(item)
-        if item.frame == mavlink.MAV_FRAME_LOCAL_NED:
-            x, y = item.local_xy
-            return x, y, item.z
-        if item.frame == mavlink.MAV_FRAME_LOCAL_ENU:
-            x, y = item.local_xy
-            return y, x, -item.z
-        return n, e, d
-
-    def _altitude(self, item: MissionItem) -> float:
-        """The item's altitude above home, m."""
-        if item.frame in RELATIVE_ALT_FRAMES or item.frame not in GLOBAL_FRAMES:
-            return item.z
-        return item.z - self.home.alt
+        return item_position(item, self.home, s.pos, self.policy.zero_latlon_is_here)
 
     def _radius(self, item: MissionItem) -> float:
         r = item.param2
@@ -343,6 +324,33 @@ class MissionExecutor:
                 return Action("goto", (n, e, s.pos[2]), self.speed), False
             leg.arrived_at = now
         return Action("land", (n, e, 0.0), self.speed), s.landed
+
+
+def altitude(item: MissionItem, home: HomeLike) -> float:
+    """The item's altitude above home, m (z of a local or non-positional frame as is)."""
+    if item.frame in RELATIVE_ALT_FRAMES or item.frame not in GLOBAL_FRAMES:
+        return item.z
+    return item.z - home.alt
+
+
+def item_position(item: MissionItem, home: HomeLike, here: Vec3,
+                  zero_is_here: bool = False) -> Vec3:
+    """An item's NED position (m from ``home``). Parts it does not give are ``here``'s:
+    all of it for a frame without a position, lat/lon (and altitude) given as 0 when
+    ``zero_is_here`` (ArduPilot's ``loc_from_cmd``)."""
+    n, e, d = here
+    if item.frame in GLOBAL_FRAMES:
+        if not (zero_is_here and item.x == 0 and item.y == 0):
+            n, e, _ = pymap3d.geodetic2ned(item.lat, item.lon, home.alt, home.lat, home.lon,
+                                           home.alt)
+        return float(n), float(e), d if zero_is_here and item.z == 0.0 else -altitude(item, home)
+    if item.frame == mavlink.MAV_FRAME_LOCAL_NED:
+        x, y = item.local_xy
+        return x, y, item.z
+    if item.frame == mavlink.MAV_FRAME_LOCAL_ENU:
+        x, y = item.local_xy
+        return y, x, -item.z
+    return n, e, d
 
 
 def _dist(a: Vec3, b: Vec3) -> float:
