@@ -327,7 +327,10 @@ class MissionExecutor:
 
 
 def altitude(item: MissionItem, home: HomeLike) -> float:
-    """The item's altitude above home, m (z of a local or non-positional frame as is)."""
+    """The item's altitude above home, m (z is down in MAV_FRAME_LOCAL_NED; a frame without
+    a position carries the altitude as is, as NAV_TAKEOFF's param7)."""
+    if item.frame == mavlink.MAV_FRAME_LOCAL_NED:
+        return -item.z
     if item.frame in RELATIVE_ALT_FRAMES or item.frame not in GLOBAL_FRAMES:
         return item.z
     return item.z - home.alt
