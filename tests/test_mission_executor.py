@@ -242,7 +242,7 @@ def test_service_reports_current_reached_and_disarms_at_ardupilot_end() -> None:
     mission = svc.protocol.mission
     mission.replace(MISSION, [home_item(Home()), item(1, mavlink.MAV_CMD_NAV_TAKEOFF, alt=3),
                               item(2, mavlink.MAV_CMD_NAV_LAND, alt=0)], 1)
-    assert svc.ready() and svc.starts_with_takeoff()
+    assert svc.ready() and svc.entry_refusal(StandIn().state()) is None
     v = StandIn()
     svc.start(v.state())
     t = 0.0
@@ -263,3 +263,12 @@ def test_px4_climbs_first_when_the_mission_starts_with_a_waypoint() -> None:
     exe.start(v.state())
     action, _ = exe.update(v.state(), 0.0)
     assert action.kind == "takeoff" and action.target == (0.0, 0.0, -6.0)
+
+
+def test_entry_refusals() -> None:
+    ap = MissionExecutor(_mission([item(1, mavlink.MAV_CMD_NAV_WAYPOINT, 5, 0)], True), Home(),
+                         ARDUPILOT_EXECUTION)
+    assert ap.entry_refusal(StandIn().state()) == "Auto: Missing Takeoff Cmd"
+    assert ap.entry_refusal(StandIn(landed=False, d=-5).state()) is None
+    px = MissionExecutor(Mission(), Home(), PX4_EXECUTION)
+    assert px.entry_refusal(StandIn().state()) == "Switching to Mission is currently not available"

@@ -35,7 +35,7 @@ ARDUPILOT_MODES: dict[int, ModeSpec] = {m.custom_mode: m for m in (
     ModeSpec(0, "STABILIZE", "manual"),
     ModeSpec(1, "ACRO", "manual"),
     ModeSpec(2, "ALT_HOLD", "manual"),
-    ModeSpec(3, "AUTO", "refuse", armable=False),  # no mission can be loaded
+    ModeSpec(3, "AUTO", "auto", armable=False),  # AUTO_OPTIONS 0: arming not allowed
     ModeSpec(4, "GUIDED", "guided"),
     ModeSpec(5, "LOITER", "hold"),
     ModeSpec(6, "RTL", "rtl", armable=False),
@@ -68,7 +68,7 @@ PX4_MODES: dict[int, ModeSpec] = {m.custom_mode: m for m in (
     ModeSpec(PX4_READY, "AUTO_READY", "hold"),
     ModeSpec(PX4_TAKEOFF, "AUTO_TAKEOFF", "takeoff"),
     ModeSpec(PX4_HOLD, "AUTO_LOITER", "hold"),
-    ModeSpec(PX4_MISSION, "AUTO_MISSION", "hold"),
+    ModeSpec(PX4_MISSION, "AUTO_MISSION", "auto"),
     ModeSpec(PX4_RTL, "AUTO_RTL", "rtl", armable=False),
     ModeSpec(PX4_LAND, "AUTO_LAND", "land", armable=False),
     ModeSpec(PX4_ACRO, "ACRO", "manual"),

@@ -101,6 +101,9 @@ class ExecutorPolicy:
     disarm_at_end : ArduPilot disarms when the mission ends on the ground.
     climb_first : PX4 takes off, when landed, to a navigation item's altitude before it
         flies there (ArduCopter refuses AUTO on the ground without a NAV_TAKEOFF instead).
+    needs_takeoff_text : ArduCopter's refusal of AUTO, armed on the ground, when the first
+        navigation item is not a NAV_TAKEOFF ('' if not refused).
+    no_mission_text : PX4's refusal of AUTO.MISSION without a mission ('' if allowed).
     """
 
     first_seq: int
@@ -110,14 +113,19 @@ class ExecutorPolicy:
     texts: bool
     disarm_at_end: bool
     climb_first: bool
+    needs_takeoff_text: str
+    no_mission_text: str
 
 
 ARDUPILOT_EXECUTION = ExecutorPolicy(first_seq=1, default_radius=2.0, takeoff_tol=0.5,
                                      zero_latlon_is_here=True, texts=True, disarm_at_end=True,
-                                     climb_first=False)
+                                     climb_first=False,
+                                     needs_takeoff_text="Auto: Missing Takeoff Cmd",
+                                     no_mission_text="")
 PX4_EXECUTION = ExecutorPolicy(first_seq=0, default_radius=2.0, takeoff_tol=0.5,
                                zero_latlon_is_here=False, texts=False, disarm_at_end=False,
-                               climb_first=True)
+                               climb_first=True, needs_takeoff_text="",
+                               no_mission_text="Switching to Mission is currently not available")
 
 # more items than this without a navigation command between them: a DO_JUMP loop
 _MAX_DO_STEPS = 64
@@ -168,6 +176,15 @@ class MissionExecutor:
             if item.command in NAV_COMMANDS:
                 return item.command == mavlink.MAV_CMD_NAV_TAKEOFF
         return False
+
+    def entry_refusal(self, s: VehicleState) -> str | None:
+        """Why the mission mode cannot be entered now (the autopilot's STATUSTEXT), or None."""
+        p = self.policy
+        if p.no_mission_text and self.flown == 0:
+            return p.no_mission_text
+        if p.needs_takeoff_text and s.armed and s.landed and not self.starts_with_takeoff():
+            return p.needs_takeoff_text
+        return None
 
     @property
     def finished(self) -> bool:

@@ -88,8 +88,9 @@ class MissionService:
         """The mission has items to fly."""
         return self.executor.flown > 0
 
-    def starts_with_takeoff(self) -> bool:
-        return self.executor.starts_with_takeoff()
+    def entry_refusal(self, state: VehicleState) -> str | None:
+        """Why the mission mode cannot be entered now (STATUSTEXT), or None."""
+        return self.executor.entry_refusal(state)
 
     def start(self, state: VehicleState) -> None:
         """The mission mode was entered."""

@@ -88,6 +88,14 @@ class PositionControl:
         return False, pos_vel_control(list(v.estimated_position()), v.pm.vel,
                                       (tgt[0], tgt[1], tgt[2]), ZERO, ZERO, vxy, vup, vdn)
 
+    def climb_to(self, target: tuple[float, float, float], v_xy: float | None = None) -> Accel:
+        """Fly to ``target`` (NED m) at the flavour's takeoff climb speed (missions)."""
+        v = self.v
+        vxy, vup, vdn = self.speeds()
+        vup = v.flavour.takeoff_climb_speed(v.params, vup)
+        return pos_vel_control(list(v.estimated_position()), v.pm.vel, target, ZERO, ZERO,
+                               v_xy or vxy, vup, vdn)
+
     def yaw(self) -> None:
         """Set the airframe's yaw rate: the target's yaw rate, or toward the yaw target."""
         v = self.v

@@ -28,7 +28,8 @@ from vehicle_sim.vehicle.flavour import LOW_BATTERY_SOC, flavour_named
 from vehicle_sim.vehicle.flight_modes import FlightMode, build_modes
 from vehicle_sim.vehicle.land_detector import LandDetector
 from vehicle_sim.vehicle.messages import MessageHandlers
-from vehicle_sim.vehicle.missions import MissionProtocol
+from vehicle_sim.vehicle.missions import MESSAGE_IDS as MISSION_MESSAGE_IDS
+from vehicle_sim.vehicle.missions import Missions
 from vehicle_sim.vehicle.parameters import ParamProtocol
 from vehicle_sim.vehicle.rc import RcInput
 from vehicle_sim.vehicle.setpoints import SetpointDecoder
@@ -101,7 +102,7 @@ class Vehicle:
         self.setpoints = SetpointDecoder(self)
         self.commands = CommandTable(self)
         self.param_protocol = ParamProtocol(self)
-        self.missions = MissionProtocol(self)
+        self.missions = Missions(self)
         self.messages = MessageHandlers(self)
         self.rc = RcInput(self)
         # the message table: every incoming message id the vehicle handles
@@ -115,9 +116,7 @@ class Vehicle:
             M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self.param_protocol.on_request_list,
             M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self.param_protocol.on_request_read,
             M.MAVLINK_MSG_ID_PARAM_SET: self.param_protocol.on_set,
-            M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self.missions.on_request_list,
-            M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self.missions.on_clear_all,
-            M.MAVLINK_MSG_ID_MISSION_COUNT: self.missions.on_count,
+            **dict.fromkeys(MISSION_MESSAGE_IDS, self.missions.on_message),
             M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self.messages.on_request_data_stream,
             M.MAVLINK_MSG_ID_TIMESYNC: self.messages.on_timesync,
             M.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE: self.rc.on_override,
@@ -205,6 +204,7 @@ class Vehicle:
         now = self.now = self.clock()
         if self.param_protocol.queue:
             self.param_protocol.drain()
+        self.missions.update(now)
         if now - self._last_housekeeping >= HOUSEKEEPING_INTERVAL:
             self._last_housekeeping = now
             self.endpoint.expire_peers(now)
@@ -255,6 +255,7 @@ class Vehicle:
         self.armed = True
         self.armed_at = self.sim_time
         self.land_detector.armed()
+        self.missions.service.write_home()
         self.telemetry.statustext(self.flavour.armed_text, M.MAV_SEVERITY_INFO)
         self.flight_mode.on_arm()
 
@@ -277,6 +278,9 @@ class Vehicle:
             return False, "Switching to Offboard is currently not available"
         if mode is self.flight_mode:
             return True, ""
+        refusal = mode.entry_refusal()
+        if refusal is not None:
+            return False, refusal
         self.flight_mode.exit()
         self.flight_mode = mode
         self.control.reset_mode_settings()

@@ -392,6 +392,7 @@ class Px4(Flavour):
     rtl_mode = fm.PX4_RTL
     hold_mode = fm.PX4_HOLD
     capabilities = (_CAPS_COMMON | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                     | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
     sw_version = sw_version(1, 15, 0)
     force_arm = FORCE_DISARM

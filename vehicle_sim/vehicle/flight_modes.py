@@ -46,6 +46,7 @@ class FlightMode:
     follows_target_yaw = False  # yaw from the external target's yaw / yaw rate
     needs_offboard_signal = False  # entering and staying need PX4's offboard signal
     can_enter = True
+    takes_guided_items = False  # ArduPilot's guided MISSION_ITEM (current 2) is taken
 
     def __init__(self, vehicle: Vehicle, spec: fm.ModeSpec) -> None:
         self.v = vehicle
@@ -57,6 +58,10 @@ class FlightMode:
     def allows_arming(self) -> bool:
         """Arming is allowed in this mode."""
         return self.spec.armable
+
+    def entry_refusal(self) -> str | None:
+        """Why the mode cannot be entered now (a STATUSTEXT), or None."""
+        return None
 
     def arming_refusal(self) -> str | None:
         """A mode-specific reason to refuse arming now, or None."""
@@ -124,6 +129,7 @@ class Guided(FlightMode):
     """ArduPilot GUIDED: external position / velocity / acceleration targets, takeoff."""
 
     follows_target_yaw = True
+    takes_guided_items = True
 
     def allows_speed_change(self) -> bool:
         return True
@@ -317,9 +323,62 @@ class Rtl(FlightMode):
         return ctl.land([0.0, 0.0])
 
 
+class Auto(FlightMode):
+    """ArduPilot AUTO / PX4 AUTO.MISSION: fly the stored mission.
+
+    The executor (:mod:`vehicle_sim.mission`) says what to fly each step; this mode flies
+    it with the shared controllers. Touchdown is the executor's to judge (ArduPilot
+    disarms at the mission's end, PX4 auto-disarms), so :meth:`lands` stays False.
+    """
+
+    def __init__(self, vehicle: Vehicle, spec: fm.ModeSpec) -> None:
+        super().__init__(vehicle, spec)
+        self.kind = "idle"
+        self._rtl = Rtl(vehicle, spec)
+
+    def entry_refusal(self) -> str | None:
+        missions = self.v.missions
+        return missions.service.entry_refusal(missions.state())
+
+    def is_taking_off(self) -> bool:
+        return self.kind == "takeoff"
+
+    def is_landing(self) -> bool:
+        return self.kind == "land" or (self.kind == "rtl" and self._rtl.is_landing())
+
+    def enter(self) -> None:
+        self.kind = "idle"
+        self.v.hold_target = self.v.control.stopping_point()
+        self.v.missions.service.start(self.v.missions.state())
+
+    def exit(self) -> None:
+        self.v.missions.service.stop()
+
+    def run(self, dt: float) -> Accel:
+        v = self.v
+        action = v.missions.service.step(v.missions.state(), v.now)
+        if action.kind != self.kind:
+            self.kind = action.kind
+            if action.kind == "rtl":
+                self._rtl.enter()
+        if action.kind == "idle":
+            return IDLE
+        if action.kind == "takeoff":
+            if v.landed:
+                v.land_detector.lift_off()
+            return v.control.climb_to(action.target, action.speed)
+        if v.landed:
+            return IDLE
+        if action.kind == "land":
+            return v.control.land(list(action.target))
+        if action.kind == "rtl":
+            return self._rtl.fly(dt)
+        return v.control.hold(list(action.target), action.speed)
+
+
 BEHAVIOURS: dict[str, type[FlightMode]] = {
     "manual": Manual, "hold": Hold, "guided": Guided, "offboard": Offboard,
-    "takeoff": Takeoff, "land": Land, "rtl": Rtl, "refuse": Refused,
+    "takeoff": Takeoff, "land": Land, "rtl": Rtl, "refuse": Refused, "auto": Auto,
 }
 
 

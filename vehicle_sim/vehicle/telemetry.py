@@ -81,6 +81,7 @@ class Telemetry:
             M.MAVLINK_MSG_ID_HOME_POSITION: self.send_home_position,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.send_extended_sys_state,
             M.MAVLINK_MSG_ID_RC_CHANNELS: self.send_rc_channels,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: vehicle.missions.send_mission_current,
         }
         if vehicle.flavour.sends_ekf_status:
             self.senders[M.MAVLINK_MSG_ID_EKF_STATUS_REPORT] = self.send_ekf_status_report
