@@ -100,7 +100,9 @@ def _to_int(value: float, scale: float, result: int, name: str) -> int:
 
 
 def _check(item: MissionItem) -> MissionItem:
-    if not math.isfinite(item.z):
+    """Refuse a position that is not one; items without a position (MAV_FRAME_MISSION)
+    carry x/y/z as plain parameters, which MAVSDK, for one, leaves NaN."""
+    if (item.is_global or item.frame in LOCAL_FRAMES) and not math.isfinite(item.z):
         raise ItemError(mavlink.MAV_MISSION_INVALID_PARAM7, "z is not finite")
     if item.is_global:
         if abs(item.x) > 90 * DEG_E7:
@@ -114,6 +116,9 @@ def from_message(msg: Any) -> MissionItem:
     """A MISSION_ITEM or MISSION_ITEM_INT as a :class:`MissionItem`; :class:`ItemError` if bad."""
     if msg.get_type() == "MISSION_ITEM_INT":
         x, y = int(msg.x), int(msg.y)
+    elif msg.frame not in GLOBAL_FRAMES and msg.frame not in LOCAL_FRAMES and not (
+            math.isfinite(msg.x) and math.isfinite(msg.y)):
+        x = y = 0  # a parameter-only item's unused x/y (NaN from some clients)
     else:
         scale = _scale(msg.frame)
         x = _to_int(float(msg.x), scale, mavlink.MAV_MISSION_INVALID_PARAM5_X, "x")
