@@ -147,7 +147,7 @@ def test_dronekit_standard_script_guided_goto_mission_rtl() -> None:
             cmds.download()
             cmds.wait_ready()
             assert dk.home_location is not None
-            assert abs(dk.home_location.lat - v.home.lat) < 1e-6
+            assert abs(dk.home_location.lat - v.home.lat) < 1e-5  # float32 MISSION_ITEM
             cmds.clear()
             rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
             for i in range(3):
