@@ -252,9 +252,14 @@ def test_mission_request_list_and_timesync(rig: Rig) -> None:
     c = rig.c
     c.mav.mission_request_list_send(rig.v.sysid, 1, mavlink.MAV_MISSION_TYPE_MISSION)
     mc = c.wait("MISSION_COUNT", 3)
-    assert mc.count == 0 and mc.target_system == 255 and mc.target_component == 190
+    # ArduPilot counts home as item 0
+    assert mc.count == (0 if rig.px4 else 1)
+    assert mc.target_system == 255 and mc.target_component == 190
     c.mav.mission_request_list_send(rig.v.sysid, 1, mavlink.MAV_MISSION_TYPE_FENCE)
-    assert c.wait("MISSION_COUNT", 3).mission_type == mavlink.MAV_MISSION_TYPE_FENCE
+    if rig.px4:  # PX4 stores fences; ArduPilot answers as without its fence library
+        assert c.wait("MISSION_COUNT", 3).mission_type == mavlink.MAV_MISSION_TYPE_FENCE
+    else:
+        assert c.wait("MISSION_ACK", 3).type == mavlink.MAV_MISSION_UNSUPPORTED
     ts1 = 123_456_789_012
     c.mav.timesync_send(0, ts1)
     reply = c.wait("TIMESYNC", 3, lambda m: m.ts1 == ts1)

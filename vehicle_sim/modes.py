@@ -8,7 +8,8 @@ BRAKE 17, ...). PX4: ``custom_mode = (main << 16) | (sub << 24)`` (OFFBOARD main
 (:data:`vehicle_sim.vehicle.flight_modes.BEHAVIOURS`):
 ``manual`` (hold altitude, damp velocity: no RC sticks exist), ``hold`` (position hold),
 ``guided`` (ArduPilot external targets), ``offboard`` (PX4 external setpoints),
-``takeoff``, ``land``, ``rtl``, ``refuse`` (the mode cannot be entered here).
+``takeoff``, ``land``, ``rtl``, ``auto`` (fly the stored mission: ArduPilot AUTO, PX4
+AUTO.MISSION).
 """
 
 from __future__ import annotations

@@ -272,8 +272,6 @@ class Vehicle:
         mode = self.modes.get(custom_mode)
         if mode is None:
             return False, "Unknown mode"
-        if not mode.can_enter:
-            return False, f"Flight mode change failed: {mode.name}"[:50]
         if mode.needs_offboard_signal and not self.offboard_signal_ok():
             return False, "Switching to Offboard is currently not available"
         if mode is self.flight_mode:

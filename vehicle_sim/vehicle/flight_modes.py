@@ -45,7 +45,6 @@ class FlightMode:
     manual = False  # MANUAL_INPUT in the HEARTBEAT instead of GUIDED
     follows_target_yaw = False  # yaw from the external target's yaw / yaw rate
     needs_offboard_signal = False  # entering and staying need PX4's offboard signal
-    can_enter = True
     takes_guided_items = False  # ArduPilot's guided MISSION_ITEM (current 2) is taken
 
     def __init__(self, vehicle: Vehicle, spec: fm.ModeSpec) -> None:
@@ -117,12 +116,6 @@ class Manual(Hold):
     """A stick mode with no sticks: holds altitude and damps velocity (STABILIZE, ...)."""
 
     manual = True
-
-
-class Refused(FlightMode):
-    """A mode the simulator cannot enter (ArduPilot AUTO without a mission)."""
-
-    can_enter = False
 
 
 class Guided(FlightMode):
@@ -378,7 +371,7 @@ class Auto(FlightMode):
 
 BEHAVIOURS: dict[str, type[FlightMode]] = {
     "manual": Manual, "hold": Hold, "guided": Guided, "offboard": Offboard,
-    "takeoff": Takeoff, "land": Land, "rtl": Rtl, "refuse": Refused, "auto": Auto,
+    "takeoff": Takeoff, "land": Land, "rtl": Rtl, "auto": Auto,
 }
 
 
