@@ -28,7 +28,7 @@ def test_mode_switch_bands() -> None:
 
 def test_ardupilot_mode_channel_switches_modes_as_a_transmitter() -> None:
     rig = Rig("ardupilot")
-    for k, mode in enumerate((fm.AP_STABILIZE, fm.AP_LOITER, fm.AP_GUIDED, 3, fm.AP_RTL,
+    for k, mode in enumerate((fm.AP_STABILIZE, fm.AP_LOITER, fm.AP_GUIDED, fm.AP_AUTO, fm.AP_RTL,
                               fm.AP_LAND), start=1):
         rig.v.set_param(f"FLTMODE{k}", mode)
     rig.take_off()
@@ -40,9 +40,8 @@ def test_ardupilot_mode_channel_switches_modes_as_a_transmitter() -> None:
     override(rig, ch5=1320)
     assert rig.v.mode == fm.AP_GUIDED
     rig.received()
-    override(rig, ch5=1550)  # position 4: AUTO, refused without a mission
-    assert rig.v.mode == fm.AP_GUIDED
-    assert any("AUTO" in t for t in rig.texts())
+    override(rig, ch5=1550)  # position 4: AUTO; airborne, Copter 4.7 enters it (no mission: loiter)
+    assert rig.v.mode == fm.AP_AUTO
     override(rig, ch5=1800)
     assert rig.v.mode == fm.AP_LAND
     assert rig.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 65) == 0

@@ -47,7 +47,7 @@ ARDUPILOT_MODES: dict[int, ModeSpec] = {m.custom_mode: m for m in (
     ModeSpec(21, "SMART_RTL", "rtl", armable=False),
 )}
 
-AP_STABILIZE, AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND, AP_BRAKE = 0, 4, 5, 6, 9, 17
+AP_STABILIZE, AP_AUTO, AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND, AP_BRAKE = 0, 3, 4, 5, 6, 9, 17
 
 PX4_MANUAL = px4_mode(1)
 PX4_ALTCTL = px4_mode(2)
