@@ -40,6 +40,7 @@ from msgspec import inspect as mi
 
 from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.errors import ConfigError
+from swarm_bridge.flock.obstacles import ObstacleConfig, triples
 from swarm_bridge.flock.olfati_saber import OlfatiSaberConfig
 from swarm_bridge.flock.params import FlockConfig, SafetyConfig, Weight, weight_matrix
 from swarm_bridge.flock.spaced import SpacedConfig
@@ -51,7 +52,8 @@ from swarm_bridge.sitl.params import SitlConfig
 
 
 class Config(Section):
-    """The whole configuration; one attribute per TOML section, and the file it came from."""
+    """The whole configuration; one attribute per TOML section (``obstacle``: the
+    ``[[obstacle]]`` tables in file order), and the file it came from."""
 
     swarm: SwarmConfig = msgspec.field(default_factory=SwarmConfig)
     scenario: ScenarioConfig = msgspec.field(default_factory=ScenarioConfig)
@@ -63,7 +65,13 @@ class Config(Section):
     safety: SafetyConfig = msgspec.field(default_factory=SafetyConfig)
     olfati_saber: OlfatiSaberConfig = msgspec.field(default_factory=OlfatiSaberConfig)
     spaced: SpacedConfig = msgspec.field(default_factory=SpacedConfig)
+    obstacle: tuple[ObstacleConfig, ...] = ()
     source: str = "defaults"
+
+    @property
+    def obstacles(self) -> tuple[tuple[float, float, float], ...]:
+        """The obstacles as ``(east, north, radius)`` triples, m, swarm ENU."""
+        return triples(self.obstacle)
 
 
 SECTIONS: tuple[str, ...] = tuple(f.name for f in msgspec.structs.fields(Config)
@@ -112,7 +120,10 @@ def load_config(path: str | Path | None = None,
     for name, table in data.items():
         if name not in SECTIONS:
             raise ConfigError(source, name, "a section among " + ", ".join(sorted(SECTIONS)))
-        if not isinstance(table, dict):
+        if name == "obstacle":
+            if not (isinstance(table, list) and all(isinstance(t, dict) for t in table)):
+                raise ConfigError(source, name, "[[obstacle]] tables", table)
+        elif not isinstance(table, dict):
             raise ConfigError(source, name, "a table [" + name + "]", table)
     try:
         config = _convert(data, source)
@@ -153,6 +164,15 @@ def _translate(exc: msgspec.ValidationError, data: Mapping[str, Any],
     path: list[str | int] = [name or int(index) for name, index in
                              re.findall(r"\.([^.\[]+)|\[(\d+)\]", match["path"])]
     unknown = _UNKNOWN.match(what)
+    if path[:1] == ["obstacle"] and len(path) > 1:
+        item = f"obstacle[{path[1]}]"  # one table of the [[obstacle]] array
+        if unknown:
+            known = sorted(f.name for f in msgspec.structs.fields(ObstacleConfig))
+            return ConfigError(source, f"{item}.{unknown['name']}",
+                               "a key among " + ", ".join(known))
+        phrase, _, _ = _walk(path)
+        return ConfigError(source, ".".join([item, *map(str, path[2:3])]),
+                           phrase or what.removeprefix("Expected "), _raw(data, path[:3]))
     if unknown:
         section = str(path[0])
         known = sorted(f.name for f in msgspec.structs.fields(_section_type(section)))

@@ -15,6 +15,7 @@ from scipy.sparse import csr_array
 from scipy.sparse.csgraph import connected_components
 
 from swarm_bridge.flock.geometry import pairwise_distances
+from swarm_bridge.flock.obstacles import Cylinders, clearance
 from swarm_bridge.flock.params import FlockConfig
 
 VELOCITY_TOLERANCE = 0.1
@@ -23,7 +24,11 @@ VELOCITY_TOLERANCE = 0.1
 
 @dataclass(frozen=True)
 class Metrics:
-    """The metrics of one run, as written to ``metrics.json`` (``None`` where not defined)."""
+    """The metrics of one run, as written to ``metrics.json`` (``None`` where not defined).
+
+    ``obstacle_clearance``: the smallest distance (m) of any agent to any obstacle surface
+    at any sample, negative inside one; ``None`` without obstacles.
+    """
 
     n: int
     seed: int | None
@@ -36,6 +41,7 @@ class Metrics:
     velocity_mismatch: float
     convergence_time: float | None
     navigation_error: float | None
+    obstacle_clearance: float | None = None
 
     def to_json(self) -> dict[str, object]:
         """A JSON-ready dict; non-finite floats become ``None``."""
@@ -108,7 +114,8 @@ def run_series(states: np.ndarray, dim: int, c: float) -> dict[str, np.ndarray]:
 
 def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float, c: float,
                     destination: np.ndarray | None, strategy: str,
-                    seed: int | None) -> Metrics:
+                    seed: int | None,
+                    obstacles: tuple[tuple[float, float, float], ...] = ()) -> Metrics:
     """All metrics of a run from its sampled trajectory (swarm ENU frame).
 
     Parameters
@@ -117,6 +124,7 @@ def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float
     states : (T, N, 2f) sampled states.
     dim : flock dimension f; ``d`` and ``c`` are the desired spacing and neighbourhood (m).
     destination : navigation destination (f,), m, or ``None`` without navigation.
+    obstacles : vertical cylinders ``(east, north, radius)``, m.
     """
     times = np.asarray(times, dtype=float)
     states = np.asarray(states, dtype=float)
@@ -142,14 +150,18 @@ def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float
         velocity_mismatch=velocity_mismatch(final[:, dim:]),
         convergence_time=convergence_time(times, states, dim, c),
         navigation_error=nav,
+        obstacle_clearance=(clearance(states[..., :dim], Cylinders.of(obstacles))
+                            if obstacles else None),
     )
 
 
 def flock_metrics(flock: FlockConfig, dim: int, times: np.ndarray, states: np.ndarray,
-                  seed: int | None) -> Metrics:
+                  seed: int | None,
+                  obstacles: tuple[tuple[float, float, float], ...] = ()) -> Metrics:
     """:func:`compute_metrics` with d, c, destination and strategy of ``[flock]`` for a flock
-    of dimension ``dim``; ``states`` (T, N, 2f) in the swarm ENU frame."""
+    of dimension ``dim`` among ``obstacles`` (``Config.obstacles``); ``states`` (T, N, 2f)
+    in the swarm ENU frame."""
     return compute_metrics(times, states, dim=dim, d=flock.d, c=flock.c,
                            destination=None if flock.destination is None
                            else np.asarray(flock.destination, dtype=float),
-                           strategy=flock.strategy, seed=seed)
+                           strategy=flock.strategy, seed=seed, obstacles=obstacles)

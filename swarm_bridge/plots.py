@@ -20,20 +20,27 @@ SNAPSHOTS = 6
 
 
 def plot_snapshots(path: str | Path, times: np.ndarray, states: np.ndarray, *, c: float,
-                   destination: np.ndarray | None = None, title: str = "") -> None:
-    """Six snapshots (agents, neighbour graph edges where distance < c, trails) to a PNG.
+                   destination: np.ndarray | None = None, title: str = "",
+                   obstacles: tuple[tuple[float, float, float], ...] = ()) -> None:
+    """Six snapshots (agents, neighbour graph edges where distance < c, trails, obstacles
+    ``(east, north, radius)`` as grey disks) to a PNG.
 
     ``states`` (T, N, 2f); only east/north are drawn.
     """
     positions = states[..., :2]
-    lo = positions.reshape(-1, 2).min(axis=0) - 5.0
-    hi = positions.reshape(-1, 2).max(axis=0) + 5.0
+    corners = [positions.reshape(-1, 2)]
+    for e, n, r in obstacles:
+        corners.append(np.array([[e - r, n - r], [e + r, n + r]]))
+    lo = np.concatenate(corners).min(axis=0) - 5.0
+    hi = np.concatenate(corners).max(axis=0) + 5.0
     picks = np.linspace(0, len(times) - 1, SNAPSHOTS).round().astype(int)
     fig, axes = plt.subplots(2, 3, figsize=(13, 8.5), sharex=True, sharey=True)
     for ax, k in zip(axes.flat, picks, strict=True):
         trail = positions[: k + 1]
         for i in range(positions.shape[1]):
             ax.plot(trail[:, i, 0], trail[:, i, 1], lw=0.6, color="0.7")
+        for e, n, r in obstacles:
+            ax.add_patch(plt.Circle((e, n), r, color="0.45", alpha=0.6, zorder=1))
         now = positions[k]
         dist = pairwise_distances(now)
         ii, jj = np.nonzero(np.triu(dist < c, k=1))

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm_bridge.config import Config
+from swarm_bridge.flock.obstacles import Cylinders, clearance
 
 PLANAR_HEADER = ("sysid", "x", "y", "vx", "vy")
 SPATIAL_HEADER = ("sysid", "x", "y", "z", "vx", "vy", "vz")
@@ -31,8 +32,8 @@ def draw_initial(config: Config, seed: int | None = None,
 
     A position closer than the safety distance Ds (``[safety]``, d / 2 by default,
     whether or not the filter is on) or ``scenario.min_spacing`` (m), whichever is
-    larger, to an earlier one is redrawn, so that every run starts safe and the runs
-    with and without the filter start from the same states.
+    larger, to an earlier one or to an obstacle's surface is redrawn, so that every run
+    starts safe and the runs with and without the filter start from the same states.
 
     The draw is the swarm's, numbered from sysid 1: with ``sysid_base`` K the first K - 1
     positions are drawn (and dropped) for the vehicles numbered below K, so that the
@@ -45,16 +46,20 @@ def draw_initial(config: Config, seed: int | None = None,
     lo, hi = config.scenario.square
     spacing = max(config.scenario.min_spacing, config.safety.safety_distance(config.flock))
     rng = np.random.default_rng(config.swarm.seed if seed is None else seed)
+    cylinders = Cylinders.of(config.obstacles)
     positions = np.zeros((total, dim))
     for i in range(total):
         for _ in range(MAX_DRAWS):
             candidate = rng.uniform(lo, hi, dim)
+            if clearance(candidate[None, :], cylinders) < spacing:
+                continue
             if i == 0 or np.min(np.linalg.norm(positions[:i] - candidate, axis=1)) >= spacing:
                 positions[i] = candidate
                 break
         else:
             raise ScenarioError(
-                f"cannot place {total} agents {spacing} m apart in the square [{lo}, {hi}]^{dim}")
+                f"cannot place {total} agents {spacing} m apart (and from the obstacles) in "
+                f"the square [{lo}, {hi}]^{dim}")
     states = np.concatenate([positions[total - n:], np.zeros((n, dim))], axis=1)
     return np.arange(sysid_base, sysid_base + n), states
 

@@ -9,4 +9,5 @@ from swarm_bridge.flock.law import FlockLaw
 def config_law(config: Config) -> FlockLaw:
     """:meth:`FlockLaw.from_sections` with every section of ``config`` that the law reads."""
     return FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
-                                  olfati_saber=config.olfati_saber, spaced=config.spaced)
+                                  olfati_saber=config.olfati_saber, spaced=config.spaced,
+                                  obstacles=config.obstacles)

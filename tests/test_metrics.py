@@ -64,7 +64,8 @@ def test_compute_metrics_reports_every_field() -> None:
     assert m.convergence_time == 1.0
     assert set(m.to_json()) == {"n", "seed", "strategy", "duration", "components",
                                 "min_separation", "spacing_mean", "spacing_ratio",
-                                "velocity_mismatch", "convergence_time", "navigation_error"}
+                                "velocity_mismatch", "convergence_time", "navigation_error",
+                                "obstacle_clearance"}
 
 
 def test_single_agent_has_no_separation_or_spacing() -> None:

@@ -90,7 +90,8 @@ class Agent:
         self.period = 1.0 / self.acfg.rate
         self.clock = TickClock(self.period, self.stats, tick_offset)
         law = FlockLaw.from_sections(config.flock, self.dim, safety=config.safety,
-                                     olfati_saber=config.olfati_saber, spaced=config.spaced)
+                                     olfati_saber=config.olfati_saber, spaced=config.spaced,
+                                     obstacles=config.obstacles)
         self.controller = ControlTick(link, law, self.acfg, self.dim, self.altitude,
                                       self.stats, self.log)
         self.exit = ExitProcedure(link, self.acfg.exit_action, self.log)

@@ -101,13 +101,15 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
         "swarm.n": task["n"], "swarm.seed": task["seed"], "flock.strategy": task["strategy"],
         "safety.enabled": task["filter"], "sim.duration": task["duration"]})
     law = FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
-                                 olfati_saber=config.olfati_saber, spaced=config.spaced)
+                                 olfati_saber=config.olfati_saber, spaced=config.spaced,
+                                 obstacles=config.obstacles)
     sysids, initial = draw_initial(config)
     started = time.perf_counter()
     result = simulate(config, sysids, initial, law=law, sampled=True)
     wall = time.perf_counter() - started
     flock = config.flock
-    metrics = flock_metrics(flock, config.swarm.dim, result.times, result.states, task["seed"])
+    metrics = flock_metrics(flock, config.swarm.dim, result.times, result.states, task["seed"],
+                            config.obstacles)
     row: dict[str, Any] = {"scenario": task["scenario"], "filter": task["filter"],
                            **metrics.to_json(),
                            "safety_distance": config.safety.safety_distance(flock),

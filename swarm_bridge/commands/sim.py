@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 from typing import Any
 
+import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -21,6 +23,7 @@ from swarm_bridge.report import (
     write_metrics_json,
     write_trajectory_csv,
 )
+from swarm_bridge.rerun_log import write_recording
 from swarm_bridge.scenario import ScenarioError, read_initial_csv, write_initial_csv
 
 
@@ -28,6 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("sim", help="simulate the flocking math alone (no network)",
                             description=__doc__)
     add_run_options(parser)
+    parser.add_argument("--rerun", type=Path, metavar="FILE.rrd",
+                        help="also write the run as a Rerun recording (rerun-sdk) to this file")
     parser.set_defaults(func=run)
 
 
@@ -71,12 +76,17 @@ def run(args: argparse.Namespace) -> int:
 
     destination = None if flock.destination is None else list(flock.destination)
     metrics = flock_metrics(flock, dim, result.times, result.states,
-                            None if args.initial else config.swarm.seed)
-    write_trajectory_csv(out / "trajectory.csv", result.times, result.sysids,
-                         spatial_states(result.states, dim, config.swarm.altitude))
+                            None if args.initial else config.swarm.seed, config.obstacles)
+    states6 = spatial_states(result.states, dim, config.swarm.altitude)
+    write_trajectory_csv(out / "trajectory.csv", result.times, result.sysids, states6)
+    if args.rerun is not None:
+        write_recording(args.rerun, result.times, result.sysids, states6[..., :3],
+                        states6[..., 3:], c=flock.c, obstacles=config.obstacles,
+                        destination=None if flock.destination is None
+                        else np.asarray(flock.destination, dtype=float))
     write_metrics_json(out / "metrics.json", metrics)
     plot_snapshots(out / "snapshots.png", result.times, result.states, c=flock.c,
-                   destination=destination,
+                   destination=destination, obstacles=config.obstacles,
                    title=f"{flock.strategy}: N = {metrics.n}, d = {flock.d:g} m, c = {flock.c:g} m")
     plot_series(out / "series.png", result.times, result.states, dim=dim, d=flock.d, c=flock.c)
     print_summary(metrics, flock.d, f"sim ({wall:.1f} s wall)", out, Console())

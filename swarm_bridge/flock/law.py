@@ -8,6 +8,7 @@ import numpy as np
 
 from swarm_bridge.flock.geometry import saturate
 from swarm_bridge.flock.lqr import lqr_gain
+from swarm_bridge.flock.obstacles import Cylinders
 from swarm_bridge.flock.olfati_saber import OlfatiSaberConfig
 from swarm_bridge.flock.params import FlockConfig, SafetyConfig, weight_matrix
 from swarm_bridge.flock.safety import SafetyFilter
@@ -23,7 +24,8 @@ class FlockLaw:
     ``x_g = [p_g; v_g]`` (2f,) in the swarm ENU frame or ``None`` without navigation.
     ``safety`` is the barrier-certificate filter applied after the command limit, or
     ``None`` when ``[safety] enabled`` is false; ``olfati_saber`` and ``spaced`` hold
-    those strategies' parameters.
+    those strategies' parameters; ``obstacles`` the vertical cylinders every agent
+    knows (``[[obstacle]]``).
     """
 
     dim: int
@@ -39,15 +41,18 @@ class FlockLaw:
     safety: SafetyFilter | None = None
     olfati_saber: OlfatiSaberConfig = field(default_factory=OlfatiSaberConfig)
     spaced: SpacedConfig = field(default_factory=SpacedConfig)
+    obstacles: Cylinders = field(default_factory=lambda: Cylinders.of(()))
 
     @classmethod
     def from_sections(cls, flock: FlockConfig, dim: int, *,
                       safety: SafetyConfig | None = None,
                       olfati_saber: OlfatiSaberConfig | None = None,
-                      spaced: SpacedConfig | None = None) -> FlockLaw:
+                      spaced: SpacedConfig | None = None,
+                      obstacles: tuple[tuple[float, float, float], ...] = ()) -> FlockLaw:
         """Build the law from validated sections: ``[flock]``, the flock dimension f
-        (``swarm.dim``), and optionally ``[safety]`` (the filter when it is enabled) and
-        the strategies' own sections (their defaults where not given)."""
+        (``swarm.dim``), and optionally ``[safety]`` (the filter when it is enabled),
+        the strategies' own sections (their defaults where not given) and the obstacles
+        ``(east, north, radius)``, m (``Config.obstacles``)."""
         get_strategy(flock.strategy)
         Q = weight_matrix(flock.Q, 2 * dim)
         R = weight_matrix(flock.R, dim)
@@ -67,10 +72,11 @@ class FlockLaw:
             b=flock.b,
             aggregation=flock.aggregation,
             max_accel=flock.max_accel,
-            safety=SafetyFilter.from_sections(safety, flock, dim)
+            safety=SafetyFilter.from_sections(safety, flock, dim, obstacles)
             if safety is not None and safety.enabled else None,
             olfati_saber=olfati_saber or OlfatiSaberConfig(),
             spaced=spaced or SpacedConfig(),
+            obstacles=Cylinders.of(obstacles),
         )
 
 

@@ -34,7 +34,9 @@ brake_ratio x`` the bound's inscribed radius, 1/2 by default. The margin (0.25 m
 absorbs what the 20 Hz zero-order hold and squeezed ticks lose.
 
 Static barriers of the same form keep each agent inside the geofence (a box and/or a
-circle, horizontal); the speed barrier is the first-order ``d/dt (V^2 - |v|^2) >=
+circle, horizontal) and outside every obstacle (a vertical cylinder, see
+:mod:`swarm_bridge.flock.obstacles`: one row per obstacle, keeping ``margin`` from its
+surface); the speed barrier is the first-order ``d/dt (V^2 - |v|^2) >=
 -gamma_v (V^2 - |v|^2)``. The acceleration bound is the regular polygon with ``sides``
 vertices on the circle of radius ``a`` (for f = 3: that polygon scaled by 1/sqrt(2)
 horizontally and ``|u_z| <= a / sqrt(2)``), so the filtered command never exceeds ``a``
@@ -68,6 +70,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from swarm_bridge.flock.obstacles import Cylinders, surface_geometry
 from swarm_bridge.flock.params import FlockConfig, SafetyConfig
 
 MIN_GAP = 1e-3
@@ -137,6 +140,7 @@ class SafetyFilter:
     gamma : pairwise and geofence barrier gain, s/m^2; ``gamma_speed`` 1/s.
     box : ENU geofence box ``(east_min, east_max, north_min, north_max)``, m, or None.
     circle : ENU geofence circle ``(east, north, radius)``, m, or None.
+    obstacles : vertical cylinders ``(east, north, radius)``, m, to stay out of.
     sides : polygon sides of the acceleration bound; ``brake_ratio`` the share of its
         inscribed radius that the barriers assume for braking.
     margin : extra distance the pairwise barriers keep beyond Ds, m.
@@ -152,6 +156,7 @@ class SafetyFilter:
     gamma_speed: float = 1.0
     box: tuple[float, float, float, float] | None = None
     circle: tuple[float, float, float] | None = None
+    obstacles: tuple[tuple[float, float, float], ...] = ()
     sides: int = 16
     brake_ratio: float = 0.5
     margin: float = 0.25
@@ -163,6 +168,7 @@ class SafetyFilter:
         object.__setattr__(self, "_normals", normals)
         object.__setattr__(self, "_offsets", offsets)
         object.__setattr__(self, "_alpha", self.brake_ratio * alpha)
+        object.__setattr__(self, "_cylinders", Cylinders.of(self.obstacles))
 
     @property
     def alpha(self) -> float:
@@ -170,9 +176,10 @@ class SafetyFilter:
         return float(self._alpha)  # type: ignore[attr-defined]
 
     @classmethod
-    def from_sections(cls, safety: SafetyConfig, flock: FlockConfig, dim: int) -> SafetyFilter:
+    def from_sections(cls, safety: SafetyConfig, flock: FlockConfig, dim: int,
+                      obstacles: tuple[tuple[float, float, float], ...] = ()) -> SafetyFilter:
         """Build from ``[safety]`` (Ds = d/2 and a = flock.max_accel where given as 0) for
-        a flock of dimension ``dim``."""
+        a flock of dimension ``dim``, with the obstacles ``(east, north, radius)``, m."""
         return cls(
             dim=dim,
             distance=safety.safety_distance(flock),
@@ -182,6 +189,7 @@ class SafetyFilter:
             gamma_speed=safety.gamma_speed,
             box=safety.geofence_box,
             circle=safety.geofence_circle,
+            obstacles=obstacles,
             sides=safety.sides,
             brake_ratio=safety.brake_ratio,
             margin=safety.margin,
@@ -237,7 +245,7 @@ class SafetyFilter:
                 e[:, axis] = sign
                 walls.append((e, sign * (bound - p[:, axis])))
         for e, clearance in walls:
-            G_w, h_w = self._static_row(e, clearance, v, curvature=None)
+            G_w, h_w = self._static_row(e, clearance, v, centripetal=None)
             rows_G.append(G_w[:, None, :])
             rows_h.append(h_w[:, None])
         if self.circle is not None:
@@ -247,9 +255,20 @@ class SafetyFilter:
             r = np.sqrt(np.einsum("mf,mf->m", rel, rel))
             inside = r > 0.0
             e = rel / np.where(inside, r, 1.0)[:, None]
-            G_c, h_c = self._static_row(e, radius - r, v, curvature=np.where(inside, r, 1.0))
+            G_c, h_c = self._static_row(e, radius - r, v,
+                                        centripetal=_tangential_sq(e, v) / np.where(inside, r, 1.0))
             rows_G.append(G_c[:, None, :])
             rows_h.append(np.where(inside, h_c, np.inf)[:, None])
+        cylinders: Cylinders = self._cylinders  # type: ignore[attr-defined]
+        if cylinders.count:
+            surface = surface_geometry(p, cylinders)
+            off_axis = surface.axis_distance > 0.0
+            e = -surface.normal
+            v_o = np.broadcast_to(v[:, None, :], e.shape)
+            bend = _tangential_sq(e, v_o) / np.where(off_axis, surface.axis_distance, 1.0)
+            G_o, h_o = self._static_row(e, surface.clearance - self.margin, v_o, centripetal=-bend)
+            rows_G.append(G_o)
+            rows_h.append(np.where(off_axis, h_o, np.inf))
 
         G = np.concatenate(rows_G, axis=1)
         h = np.concatenate(rows_h, axis=1)
@@ -261,20 +280,21 @@ class SafetyFilter:
         return self.gamma * h**3
 
     def _static_row(self, e: np.ndarray, clearance: np.ndarray, v: np.ndarray,
-                    curvature: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+                    centripetal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """``e @ u <= h`` keeping ``clearance`` (m, along -e) >= 0 with the braking alpha.
 
-        ``curvature`` is the circle's radius vector length (m) at the agent, or None for a
-        flat wall; it adds the centripetal term of the distance's second derivative.
+        Shapes (..., f) for ``e`` and ``v``, (...) for the rest. ``centripetal`` is
+        ``de/dt . v`` (m/s^2: the tangential speed squared over the radius of a curved
+        surface, positive where the surface bends toward the agent, as inside a circle;
+        negative outside a cylinder), or None for a flat wall.
         """
         alpha = self.alpha
-        rate = -np.einsum("mf,mf->m", e, v)
+        rate = -np.einsum("...f,...f->...", e, v)
         root = np.sqrt(2.0 * alpha * np.maximum(clearance, MIN_GAP))
         barrier = root + rate
         rhs = self._kappa(barrier) + alpha * rate / root
-        if curvature is not None:
-            tangential = np.einsum("mf,mf->m", v[:, :2], v[:, :2]) - rate**2
-            rhs = rhs - np.maximum(tangential, 0.0) / curvature
+        if centripetal is not None:
+            rhs = rhs - centripetal
         return e, rhs
 
     # ------------------------------------------------------------------ filtering
@@ -335,6 +355,12 @@ class SafetyFilter:
         """``-v`` (1/s) limited to the braking acceleration: the last-resort command (K, f)."""
         speed = np.sqrt(np.einsum("kf,kf->k", velocity, velocity))
         return -velocity * np.minimum(1.0, self.alpha / np.maximum(speed, 1e-12))[:, None]
+
+
+def _tangential_sq(e: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Squared horizontal speed (m^2/s^2) of ``v`` (..., f) across the unit normals ``e``."""
+    along = np.einsum("...f,...f->...", e, v)
+    return np.maximum(np.einsum("...f,...f->...", v[..., :2], v[..., :2]) - along**2, 0.0)
 
 
 RELAX_WEIGHT = 1e4

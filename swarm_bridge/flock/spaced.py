@@ -42,6 +42,12 @@ at spacing d moving together, not a compressed blob:
    term ``-K_g (x_i - x_g)`` on every agent would pull the whole lattice onto one point:
    the compression this strategy exists to avoid.)
 
+5. Obstacles (vertical cylinders, :mod:`swarm_bridge.flock.obstacles`): a surface
+   nearer than d adds to the shift like a compressed neighbour (Olfati-Saber's beta
+   agent), and within 2 d the part of the velocity reference heading into an obstacle is
+   turned along its surface, so the flock flows round it instead of stopping in front
+   of it; the safety filter keeps the hard distance.
+
 The result goes through the command limit and the safety filter like every strategy.
 Frame: swarm ENU; shapes as in :mod:`swarm_bridge.flock.strategies`.
 """
@@ -53,6 +59,7 @@ from typing import TYPE_CHECKING, Annotated, NamedTuple
 import numpy as np
 
 from swarm_bridge.flock.geometry import cosine_fade, neighbour_geometry, saturate
+from swarm_bridge.flock.obstacles import steer
 from swarm_bridge.flock.strategies import register
 from swarm_bridge.section import Finite, Section, positive
 
@@ -82,11 +89,21 @@ class SpacedConfig(Section):
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
-FAR = 0.7
-"""An agent with shell neighbours approaches only agents farther than this share of c."""
+FAR, FAR_RAMP = 0.7, 0.3
+"""An agent with shell neighbours approaches only agents farther than FAR c, in full
+beyond (FAR + FAR_RAMP) c."""
 COVER_FULL, COVER_OUTER = 1.5, 2.0
 """A neighbour covers fully below 1.5 d, not at all beyond 2 d (a stretched lattice still
 covers: only a real gap in the flock should draw agents across it)."""
+SIGHT_FULL = 0.75
+"""Agents in sight count fully in the centroid estimate below this share of b, fading to
+nothing at b (a hard edge makes the estimate jump as agents cross it)."""
+DISK = 0.0
+APPROACH_INSIDE = False
+LINEAR = False
+OBSTACLE_REACH, OBSTACLE_LOOK = 1.0, 2.0
+"""d: an obstacle surface nearer than 1 d pushes like a compressed neighbour; one nearer
+than 2 d turns the velocity reference along it (:func:`obstacles.steer`)."""
 COVER_MARGIN = 0.15
 """Width of the smooth edge of the coverage test, in cosine units."""
 
@@ -162,14 +179,16 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         return (cone * nearer * w_near[:, None, :]).max(axis=2)
 
     beyond = sight & (w < 1.0)
-    gap = (geo.distance - cfg.shell * d) / (cfg.approach_ramp * d)
+    gap = (geo.distance - (cfg.shell_full if APPROACH_INSIDE else cfg.shell) * d) / (
+        cfg.approach_ramp * d)
     embedded = np.minimum(w.sum(axis=1), 1.0)[:, None]
     reach = 1.0 - embedded + embedded * smoothstep((geo.distance - FAR * law.c)
-                                                    / ((1.0 - FAR) * law.c))
+                                                    / (FAR_RAMP * law.c))
     approach_weight = np.where(
         beyond, (1.0 - w) * reach * smoothstep(1.0 - 2.0 * covered(geo.unit, geo.distance)),
         0.0)
-    pull = np.einsum("mq,mqf->mf", approach_weight * smoothstep(gap), geo.unit) / (
+    ramp = np.clip(gap, 0.0, 1.0) if LINEAR else smoothstep(gap)
+    pull = np.einsum("mq,mqf->mf", approach_weight * ramp, geo.unit) / (
         np.maximum(approach_weight.sum(axis=1), 1.0)[:, None])
     pull = saturate(pull, 1.0)
     drawn = np.sqrt(np.einsum("mf,mf->m", pull, pull))
@@ -179,15 +198,30 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     if law.goal is None:
         anchor = np.zeros((m_count, f))
     else:
-        in_sight = sight.sum(axis=1)
-        centroid = (own[:, :f] + np.einsum("mq,mqf->mf", sight.astype(float),
-                                           others[..., :f])) / (1.0 + in_sight)[:, None]
+        seen = np.where(sight, cosine_fade((geo.distance / law.b - SIGHT_FULL)
+                                           / (1.0 - SIGHT_FULL)), 0.0)
+        centroid = (own[:, :f] + np.einsum("mq,mqf->mf", seen, others[..., :f])) / (
+            1.0 + seen.sum(axis=1))[:, None]
         to_goal = law.goal[None, :f] - centroid
         anchor = law.goal[None, f:] + cfg.approach_speed * saturate(
             to_goal / (cfg.goal_ramp * d), 1.0)
+        if DISK:
+            radius = DISK * d * np.sqrt(law.n * np.sqrt(3.0) / (2.0 * np.pi))
+            own_to_goal = law.goal[None, :f] - own[:, :f]
+            dist_goal = np.sqrt(np.einsum("mf,mf->m", own_to_goal, own_to_goal))
+            outside = np.maximum(dist_goal - radius, 0.0) / np.maximum(dist_goal, 1e-9)
+            near = law.goal[None, f:] + cfg.approach_speed * saturate(
+                own_to_goal * outside[:, None] / (cfg.goal_ramp * d), 1.0)
+            far = smoothstep((np.sqrt(np.einsum("mf,mf->m", to_goal, to_goal)) - radius)
+                             / radius)[:, None]
+            anchor = far * anchor + (1.0 - far) * near
     v_own = own[:, f:]
     consensus = np.einsum("mq,mqf->mf", w, others[..., f:] - v_own[:, None, :]) / scale
     velocity = v_own + consensus + cfg.anchor / scale * (anchor - v_own)
     velocity = (1.0 - drawn)[:, None] * velocity + approach
+    if law.obstacles.count:
+        push, velocity = steer(own[:, :f], velocity, law.obstacles, OBSTACLE_REACH * d,
+                               OBSTACLE_LOOK * d)
+        shift = saturate(shift + push, cfg.shift_limit * d)
     reference = np.concatenate([own[:, :f] + shift, velocity], axis=1)
     return SpacedTerms(shift, approach, reference, approach_weight)

@@ -392,11 +392,12 @@ class SitlRun:
         flock_states = (np.concatenate([states[..., :2], states[..., 3:5]], axis=-1)
                         if dim == 2 else states)
         destination = None if cfg.flock.destination is None else list(cfg.flock.destination)
-        metrics = flock_metrics(cfg.flock, dim, recording.times, flock_states, self.seed)
+        metrics = flock_metrics(cfg.flock, dim, recording.times, flock_states, self.seed,
+                                cfg.obstacles)
         self._write_trajectories(recording)
         write_metrics_json(self.out / "metrics.json", metrics)
         plot_snapshots(self.out / "snapshots.png", recording.times, flock_states, c=cfg.flock.c,
-                       destination=destination,
+                       destination=destination, obstacles=cfg.obstacles,
                        title=f"sitl {cfg.flock.strategy}: N = {metrics.n}, d = {cfg.flock.d:g} m")
         plot_series(self.out / "series.png", recording.times, flock_states, dim=dim,
                     d=cfg.flock.d, c=cfg.flock.c)
