@@ -58,3 +58,11 @@ def test_filter_cost_micro_benchmark() -> None:
     cost = filter_cost(trials=20)
     assert cost["calls"] == 20 and cost["qp_calls"] > 0
     assert cost["qp_us_p50"] > 0.0
+
+
+def test_obstacle_scenario_reports_the_clearance(configs_dir: Path) -> None:
+    row = run_one({"strategy": "spaced", "n": 4, "seed": 1, "scenario": "obstacles",
+                   "filter": True, "duration": 1.0,
+                   "config": str(configs_dir / "obstacles.toml")})
+    assert row["scenario"] == "obstacles" and row["navigation_error"] is not None
+    assert row["obstacle_clearance"] > 0.0

@@ -8,9 +8,11 @@ rate (``agent.rate``, 20 Hz: the command held between ticks, the double integrat
 integrated exactly), so that on and off differ by the filter alone and the numbers are
 those of the deployed agent.
 
-Scenarios: ``aggregation`` (``configs/aggregation.toml``, the paper's Fig. 4) and
-``navigation`` (``configs/navigation.toml``, Fig. 5), with the strategy, N, seed,
-duration and ``safety.enabled`` overridden; the filter's parameters are the
+Scenarios: ``aggregation`` (``configs/aggregation.toml``, the paper's Fig. 4),
+``navigation`` (``configs/navigation.toml``, Fig. 5) and ``obstacles``
+(``configs/obstacles.toml``: navigation to a destination behind two cylinders), with
+the strategy, N, seed, duration and ``safety.enabled`` overridden (``both`` is
+aggregation and navigation); the filter's parameters are the
 ``[safety]`` defaults (safety distance d / 2). Seeds are 1..``--seeds``.
 
 Writes ``OUT/results.json`` (one row per run) and ``OUT/summary.md`` (one line per
@@ -43,7 +45,8 @@ from swarm_bridge.numsim import simulate
 from swarm_bridge.scenario import draw_initial
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
-SCENARIOS: dict[str, str] = {"aggregation": "aggregation.toml", "navigation": "navigation.toml"}
+SCENARIOS: dict[str, str] = {"aggregation": "aggregation.toml", "navigation": "navigation.toml",
+                             "obstacles": "obstacles.toml"}
 DEFAULT_N = (10, 20, 50, 100)
 COST_NEIGHBOURS = 20
 """Neighbours of the agent in the filter-cost micro-benchmark."""
@@ -60,8 +63,8 @@ def register(kinds: argparse._SubParsersAction) -> None:
     parser.add_argument("--seeds", type=int, default=20, help="seeds 1..SEEDS per cell")
     parser.add_argument("--large-seeds", type=int, default=None, metavar="K",
                         help="seeds 1..K for N >= 100 (default: --seeds), to fit a budget")
-    parser.add_argument("--scenario", choices=("aggregation", "navigation", "both"),
-                        default="both")
+    parser.add_argument("--scenario", choices=("aggregation", "navigation", "obstacles", "both"),
+                        default="both", help="both: aggregation and navigation")
     parser.add_argument("--filter", choices=("on", "off", "both"), default="both",
                         help="safety filter (safety.enabled)")
     parser.add_argument("--duration", type=float, default=60.0, help="s per run")
@@ -187,12 +190,15 @@ def summarize(rows: Sequence[dict[str, Any]], cost: dict[str, float] | None,
         "mean nearest-neighbour distance / d, median [min, max]; velocity mismatch "
         "max_i |v_i - mean v| (m/s), median and max; convergence time median (s) and how "
         "many runs did not converge; navigation error |centroid - p_g| (m), median; "
+        "obstacle clearance = smallest distance of any agent to an obstacle surface (m), "
+        "min over the runs; "
         "below Ds = runs whose min separation fell below the safety distance Ds; the "
         "filter's share of agent ticks that needed the QP, infeasible ticks (fallback), "
         "and its mean cost per agent per tick (us).", ""]
     header = ("| strategy | N | runs | fragmented | min sep min / median (m) | below Ds | "
               "spacing ratio median [range] | vel. mismatch median / max (m/s) | "
               "convergence median (s) [not conv.] | nav. error median (m) | "
+              "obstacle clearance (m) | "
               "QP share | infeasible | filter us/agent/tick |")
     rule = "|" + "---|" * (header.count("|") - 1)
     keys = sorted({(r["scenario"], r["filter"]) for r in rows},
@@ -223,6 +229,7 @@ def _summary_line(strategy: str, n: int, group: Sequence[dict[str, Any]]) -> str
     mism = [r["velocity_mismatch"] for r in group]
     conv = [r["convergence_time"] for r in group]
     nav = [r["navigation_error"] for r in group]
+    clear = [r["obstacle_clearance"] for r in group if r.get("obstacle_clearance") is not None]
     fragmented = sum(r["components"] > 1 for r in group)
     below = sum(r["min_separation"] is not None and r["min_separation"] < r["safety_distance"]
                 for r in group)
@@ -241,6 +248,7 @@ def _summary_line(strategy: str, n: int, group: Sequence[dict[str, Any]]) -> str
             f"{_fmt(max(ratios) if ratios else None, '.3f')}] | "
             f"{_fmt(_median(mism), '.3f')} / {_fmt(max(mism), '.3f')} | "
             f"{_fmt(_median(conv), '.1f')} [{not_conv}] | {_fmt(_median(nav))} | "
+            f"{_fmt(min(clear) if clear else None)} | "
             f"{share} | {infeasible} | {cost} |")
 
 

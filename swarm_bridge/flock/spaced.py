@@ -35,7 +35,9 @@ at spacing d moving together, not a compressed blob:
    of a sub-flock facing another, is drawn in at a bounded speed and lands on the
    springs.
 4. Navigation through the velocity reference. Every agent estimates the flock's
-   centroid as the mean position of the agents in its sight, itself included, and its
+   centroid as the mean position of the agents in its sight, itself included (weight 1
+   below 0.75 b, fading to 0 at b so that the estimate does not jump as agents cross
+   the edge of sight), and its
    anchor velocity is the destination velocity plus ``approach_speed`` toward the
    destination from that centroid, ramped down within ``goal_ramp`` d. The flock moves
    as one lattice and stops with its centroid on the destination. (The plain navigation
@@ -89,18 +91,14 @@ class SpacedConfig(Section):
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
-FAR, FAR_RAMP = 0.7, 0.3
-"""An agent with shell neighbours approaches only agents farther than FAR c, in full
-beyond (FAR + FAR_RAMP) c."""
+FAR = 0.7
+"""An agent with shell neighbours approaches only agents farther than this share of c."""
 COVER_FULL, COVER_OUTER = 1.5, 2.0
 """A neighbour covers fully below 1.5 d, not at all beyond 2 d (a stretched lattice still
 covers: only a real gap in the flock should draw agents across it)."""
 SIGHT_FULL = 0.75
 """Agents in sight count fully in the centroid estimate below this share of b, fading to
 nothing at b (a hard edge makes the estimate jump as agents cross it)."""
-DISK = 0.0
-APPROACH_INSIDE = False
-LINEAR = False
 OBSTACLE_REACH, OBSTACLE_LOOK = 1.0, 2.0
 """d: an obstacle surface nearer than 1 d pushes like a compressed neighbour; one nearer
 than 2 d turns the velocity reference along it (:func:`obstacles.steer`)."""
@@ -179,16 +177,14 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         return (cone * nearer * w_near[:, None, :]).max(axis=2)
 
     beyond = sight & (w < 1.0)
-    gap = (geo.distance - (cfg.shell_full if APPROACH_INSIDE else cfg.shell) * d) / (
-        cfg.approach_ramp * d)
+    gap = (geo.distance - cfg.shell * d) / (cfg.approach_ramp * d)
     embedded = np.minimum(w.sum(axis=1), 1.0)[:, None]
     reach = 1.0 - embedded + embedded * smoothstep((geo.distance - FAR * law.c)
-                                                    / (FAR_RAMP * law.c))
+                                                    / ((1.0 - FAR) * law.c))
     approach_weight = np.where(
         beyond, (1.0 - w) * reach * smoothstep(1.0 - 2.0 * covered(geo.unit, geo.distance)),
         0.0)
-    ramp = np.clip(gap, 0.0, 1.0) if LINEAR else smoothstep(gap)
-    pull = np.einsum("mq,mqf->mf", approach_weight * ramp, geo.unit) / (
+    pull = np.einsum("mq,mqf->mf", approach_weight * smoothstep(gap), geo.unit) / (
         np.maximum(approach_weight.sum(axis=1), 1.0)[:, None])
     pull = saturate(pull, 1.0)
     drawn = np.sqrt(np.einsum("mf,mf->m", pull, pull))
@@ -205,16 +201,6 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         to_goal = law.goal[None, :f] - centroid
         anchor = law.goal[None, f:] + cfg.approach_speed * saturate(
             to_goal / (cfg.goal_ramp * d), 1.0)
-        if DISK:
-            radius = DISK * d * np.sqrt(law.n * np.sqrt(3.0) / (2.0 * np.pi))
-            own_to_goal = law.goal[None, :f] - own[:, :f]
-            dist_goal = np.sqrt(np.einsum("mf,mf->m", own_to_goal, own_to_goal))
-            outside = np.maximum(dist_goal - radius, 0.0) / np.maximum(dist_goal, 1e-9)
-            near = law.goal[None, f:] + cfg.approach_speed * saturate(
-                own_to_goal * outside[:, None] / (cfg.goal_ramp * d), 1.0)
-            far = smoothstep((np.sqrt(np.einsum("mf,mf->m", to_goal, to_goal)) - radius)
-                             / radius)[:, None]
-            anchor = far * anchor + (1.0 - far) * near
     v_own = own[:, f:]
     consensus = np.einsum("mq,mqf->mf", w, others[..., f:] - v_own[:, None, :]) / scale
     velocity = v_own + consensus + cfg.anchor / scale * (anchor - v_own)
