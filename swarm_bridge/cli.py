@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from swarm_bridge import __version__
 from swarm_bridge.errors import ConfigError
 
-COMMANDS = ("sim", "sitl", "bench", "monitor", "command", "router", "agent")
+COMMANDS = ("sim", "sitl", "bench", "monitor", "command", "router", "agent", "keys")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -104,7 +104,7 @@ def test_json5_file_is_the_base(tmp_path):
     conf = zenoh_config(ZenohConfig(config=str(path)))
     assert _json(conf, "connect/endpoints") == ["tcp/10.9.9.9:7447"]   # kept: section empty
     assert _json(conf, "adminspace/enabled") is True                   # untouched key kept
-    assert _json(conf, "mode") == "peer"                               # the section wins
+    assert _json(conf, "mode") == "client"                             # the file's mode wins
     assert _json(conf, "scouting/multicast/enabled") is False
     conf = zenoh_config(ZenohConfig(config=str(path), connect=("tcp/10.0.0.1:7447",)))
     assert _json(conf, "connect/endpoints") == ["tcp/10.0.0.1:7447"]
