@@ -4,9 +4,9 @@ Each section is a :class:`msgspec.Struct` defined where the code it configures l
 (``[flock]`` and ``[safety]`` in :mod:`swarm_bridge.flock.params`, the strategies'
 sections in their modules, ``[zenoh]`` in
 :mod:`swarm_bridge.share.params`, ``[agent]`` in :mod:`swarm_bridge.agent.params`, ``[sitl]``
-in :mod:`swarm_bridge.sitl.params`, ``[swarm]``, ``[scenario]`` and ``[sim]`` in
-:mod:`swarm_bridge.run_params`). This module only assembles them into :class:`Config` and
-loads a file:
+in :mod:`swarm_bridge.sitl.params`, ``[mavlink]`` in :mod:`swarm_bridge.keys.params`,
+``[swarm]``, ``[scenario]`` and ``[sim]`` in :mod:`swarm_bridge.run_params`). This module
+only assembles them into :class:`Config` and loads a file:
 
 1. read the TOML and apply the dotted overrides (``{"flock.strategy": "spaced"}``, from
    command-line flags), so that a flag is checked exactly like a file value and wins;
@@ -38,6 +38,7 @@ import msgspec
 import numpy as np
 from msgspec import inspect as mi
 
+import mavsign
 from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.errors import ConfigError
 from swarm_bridge.flock.obstacles import ObstacleConfig, triples
@@ -45,6 +46,7 @@ from swarm_bridge.flock.olfati_saber import OlfatiSaberConfig
 from swarm_bridge.flock.params import FlockConfig, SafetyConfig, Weight, weight_matrix
 from swarm_bridge.flock.spaced import SpacedConfig
 from swarm_bridge.flock.strategies import strategy_names
+from swarm_bridge.keys.params import MavlinkConfig
 from swarm_bridge.run_params import ScenarioConfig, SimConfig, SwarmConfig
 from swarm_bridge.section import Section
 from swarm_bridge.share.params import ZenohConfig, check_endpoint
@@ -66,6 +68,7 @@ class Config(Section):
     olfati_saber: OlfatiSaberConfig = msgspec.field(default_factory=OlfatiSaberConfig)
     spaced: SpacedConfig = msgspec.field(default_factory=SpacedConfig)
     obstacle: tuple[ObstacleConfig, ...] = ()
+    mavlink: MavlinkConfig = msgspec.field(default_factory=MavlinkConfig)
     source: str = "defaults"
 
     @property
@@ -312,6 +315,12 @@ def _broken_rules(cfg: Config) -> Iterator[tuple[str, str, Any]]:
                [cfg.spaced.shell_full, cfg.spaced.shell])
     if cfg.flock.strategy not in strategy_names():
         yield ("flock.strategy", "one of " + ", ".join(strategy_names()), cfg.flock.strategy)
+    if cfg.mavlink.signing_key:
+        try:
+            mavsign.read_key(cfg.mavlink.signing_key)
+        except mavsign.KeyFileError as exc:
+            yield ("mavlink.signing_key", f"a key file of 64 hex characters ({exc})",
+                   cfg.mavlink.signing_key)
 
 
 def _flock_rules(flock: FlockConfig, dim: int) -> Iterator[tuple[str, str, Any]]:

@@ -132,3 +132,22 @@ def test_integers_and_inf_strings_become_floats() -> None:
     assert isinstance(cfg.flock.d, float) and cfg.flock.d == 10.0
     assert cfg.safety.speed_limit == np.inf
     assert cfg.sitl.vehicle_params == ("sim_drag = 0", "SIM_ACC_TC=2e-2")
+
+
+def test_mavlink_signing_key(tmp_path):
+    import mavsign
+
+    assert load_config(None).mavlink.signing_key == ""
+    key = tmp_path / "m.key"
+    mavsign.write_key(key, mavsign.new_key())
+    conf = tmp_path / "c.toml"
+    conf.write_text(f'[mavlink]\nsigning_key = "{key}"\n')
+    assert load_config(conf).mavlink.signing_key == str(key)
+    key.write_text("not a key\n")
+    with pytest.raises(ConfigError, match=r"mavlink\.signing_key.*64 hex"):
+        load_config(conf)
+    with pytest.raises(ConfigError, match=r"mavlink\.signing_key"):
+        load_config(None, {"mavlink.signing_key": str(tmp_path / "missing.key")})
+    conf.write_text('[mavlink]\nsigning_keys = "x"\n')
+    with pytest.raises(ConfigError, match="signing_keys"):
+        load_config(conf)

@@ -16,7 +16,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "swarm_bridge"
 SECTION_MODULES = ("section.py", "run_params.py", "flock/params.py", "share/params.py",
-                   "agent/params.py", "sitl/params.py")
+                   "agent/params.py", "sitl/params.py", "keys/params.py")
 
 
 def imported(path: Path) -> set[str]:
@@ -52,7 +52,7 @@ def test_sections_import_only_the_section_base() -> None:
 def test_packages_holding_a_section_import_nothing_on_their_own() -> None:
     # importing a section runs its package's __init__: it must not load the package's
     # code (python-control, the agent, which reads the assembled config) or a cycle
-    for name in ("flock", "share", "agent", "sitl"):
+    for name in ("flock", "share", "agent", "sitl", "keys"):
         assert not imported(PACKAGE / name / "__init__.py"), name
 
 

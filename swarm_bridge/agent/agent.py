@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+import mavsign
 from swarm_bridge.agent.exit import ExitProcedure, Landing
 from swarm_bridge.agent.host import shutdown_agents
 from swarm_bridge.agent.impostor import ImpostorWatch
@@ -126,9 +127,13 @@ class Agent:
         """
         acfg = config.agent
         want = sysid if sysid else (acfg.sysid or None)
+        key_file = config.mavlink.signing_key
+        signing = {} if not key_file else {
+            "signing_key": mavsign.read_key(key_file),
+            "signing_timestamps": mavsign.TimestampStore(f"{key_file}.timestamp")}
         link = MavlinkLink(connection, sysid=want, command_timeout=acfg.command_timeout,
                            command_retries=acfg.command_retries,
-                           heartbeat_timeout=acfg.heartbeat_timeout)
+                           heartbeat_timeout=acfg.heartbeat_timeout, **signing)
         return cls(config, link, bus, tick_offset=tick_offset)
 
     # ---------------------------------------------------------------- properties

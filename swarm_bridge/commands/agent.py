@@ -1,6 +1,7 @@
 """``swarm-bridge agent``: one flock agent next to one autopilot (a companion computer).
 
     swarm-bridge agent --config FILE --mavlink CONN [--sysid ID] [--swarm ID]
+                       [--signing-key FILE]
                        [--zenoh-connect EP ...] [--zenoh-listen EP ...] [--zenoh-config FILE]
 
 ``CONN`` is a pymavlink connection string (``udpout:127.0.0.1:14561``,
@@ -9,6 +10,11 @@ own Zenoh session, takes control of the vehicle, waits for the swarm command ``s
 (or starts at once with ``agent.start = "immediately"``) and flocks. SIGINT/SIGTERM stop
 it: the vehicle is left holding (or landing, ``agent.exit_action = "land"``) and the logs
 are flushed. A status line is logged every ``--status`` seconds.
+
+``--signing-key FILE`` (``mavlink.signing_key``) signs every MAVLink message the agent
+sends and drops every unsigned, forged or replayed one it receives (counted in the link's
+``signature_rejected``); the vehicle needs the same key (``swarm-bridge keys provision``).
+The last signing timestamp is kept in ``FILE.timestamp``, so a restart never goes back.
 
 Exit codes: 0 after a clean stop, 1 if the agent could not take control (or failed),
 2 for a configuration error, 3 if the MAVLink connection or Zenoh could not be opened.
@@ -42,6 +48,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--sysid", type=int, default=None, metavar="ID",
                         help="the vehicle's MAVLink sysid (agent.sysid; default: the first "
                              "autopilot heard)")
+    parser.add_argument("--signing-key", metavar="FILE", default=None,
+                        help="MAVLink 2 signing key file, 64 hex characters "
+                             "(mavlink.signing_key)")
     parser.add_argument("--status", type=float, default=2.0, metavar="S",
                         help="seconds between status lines (default 2; 0 for none)")
     parser.add_argument("--log-level", default="INFO",
@@ -65,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     _setup_logging(args.log_level)
     overrides = swarm_overrides(args)
     overrides["agent.sysid"] = args.sysid
+    overrides["mavlink.signing_key"] = args.signing_key
     config = load_config(args.config, overrides)
     try:
         session = open_session(config.zenoh)

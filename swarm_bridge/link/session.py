@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import struct
 import time
 from collections import deque
@@ -34,6 +33,7 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+import mavsign
 from swarm_bridge.frames import GlobalFix, global_position_from_msg
 from swarm_bridge.link import modes
 from swarm_bridge.link.errors import (
@@ -52,6 +52,8 @@ ACCEL_TYPE_MASK = 3135
 """SET_POSITION_TARGET_*.type_mask that uses only afx, afy, afz (0x0C3F)."""
 MAV_FRAME_LOCAL_NED = 1
 COMPANION_COMPONENT = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+SIGNING_LINK_ID = 0
+"""The link id in our signatures: with our (sysid, component) the vehicle's replay stream."""
 AUTOPILOT_COMPONENT = 1  # MAV_COMP_ID_AUTOPILOT1
 _NOT_VEHICLE_TYPES = frozenset({
     mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL,
@@ -60,6 +62,16 @@ _NOT_VEHICLE_TYPES = frozenset({
 _FINAL_WAIT_IN_PROGRESS = 30.0  # s an IN_PROGRESS command may take before its final ack
 _MAX_MESSAGES_PER_POLL = 2000
 _CLOCK_DRIFT = 2e-4  # s/s by which the autopilot clock offset estimate may relax
+
+
+def _speak_mavlink2(master: Any) -> None:
+    """Make ``master`` send and parse MAVLink 2 (as MAVProxy ``--mav20``) without touching
+    the process environment (pymavlink's own switch sets ``MAVLINK20`` in it)."""
+    old = master.mav
+    master.mav = mavlink.MAVLink(master, srcSystem=master.source_system,
+                                 srcComponent=master.source_component)
+    master.mav.robust_parsing = old.robust_parsing
+    master.WIRE_PROTOCOL_VERSION = mavlink.WIRE_PROTOCOL_VERSION
 
 
 class _Outcome:
@@ -129,6 +141,7 @@ class LinkStats:
 
     received: int = 0
     bad_data: int = 0
+    signature_rejected: int = 0
     foreign: int = 0
     recv_errors: int = 0
     sent_setpoints: int = 0
@@ -158,13 +171,21 @@ class MavlinkLink:
         Seconds without an autopilot heartbeat after which :attr:`connected` is false.
     clock, wall:
         Monotonic and UNIX-epoch clocks in seconds (tests may replace them).
+    signing_key:
+        A 32-byte MAVLink 2 signing key: sign every message sent, drop (and count in
+        ``stats.signature_rejected``) every received one that is unsigned, forged or
+        replayed. ``None``: no signing.
+    signing_timestamps:
+        Where the last signing timestamp is kept across restarts (with ``signing_key``).
     """
 
     def __init__(self, connection: str, *, sysid: int | None = None,
                  command_timeout: float = 1.0, command_retries: int = 3,
                  heartbeat_timeout: float = 3.0,
                  clock: Callable[[], float] = time.monotonic,
-                 wall: Callable[[], float] = time.time) -> None:
+                 wall: Callable[[], float] = time.time,
+                 signing_key: bytes | None = None,
+                 signing_timestamps: mavsign.TimestampStore | None = None) -> None:
         self.connection = connection
         self.command_timeout = float(command_timeout)
         self.command_retries = int(command_retries)
@@ -198,14 +219,58 @@ class MavlinkLink:
         self._last_error_log = -math.inf
         self._closed = False
         source = self.target_system if self.target_system else 255
-        os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2, as MAVProxy --mav20
         try:
             self.master = mavutil.mavlink_connection(
                 connection, source_system=source, source_component=COMPANION_COMPONENT,
-                robust_parsing=True, dialect="ardupilotmega")
+                robust_parsing=True)
         except (OSError, ValueError, mavlink.MAVError) as exc:
             raise ConnectError(f"cannot open MAVLink connection {connection!r}: {exc}") from exc
+        _speak_mavlink2(self.master)
+        self._timestamps = signing_timestamps
+        self._next_timestamp_save = 0.0
+        if signing_key is not None:
+            self._setup_signing(signing_key)
         self.poll()
+
+    def _setup_signing(self, key: bytes) -> None:
+        """Sign everything sent, accept only authentic signed messages, and check them with
+        :func:`mavsign.check_signature` (a forged packet cannot jam the vehicle's stream).
+
+        The first timestamp is ``max(now, stored + 1)`` (:class:`mavsign.TimestampStore`):
+        never behind the last one this link used, even after a restart without a clock.
+        """
+        if len(key) != mavsign.KEY_BYTES:
+            raise ValueError(f"a MAVLink signing key is {mavsign.KEY_BYTES} bytes, got {len(key)}")
+        now = mavsign.signing_timestamp(self._wall())
+        initial = self._timestamps.initial(self._wall()) if self._timestamps else now
+        self.master.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None,
+                                  initial_timestamp=initial, link_id=SIGNING_LINK_ID)
+        mavsign.install_guard(self.master.mav)
+        self._save_timestamp()
+
+    @property
+    def signing(self) -> bool:
+        """Outgoing messages are signed and incoming ones must be."""
+        return self.master.mav.signing.secret_key is not None
+
+    def _advance_signing_clock(self, now: float) -> None:
+        """Keep the signing timestamp at least the wall clock (pymavlink only adds 1 per
+        message, so without this it falls behind and a vehicle that reboots would refuse
+        the stream as more than a minute old), and record it about once a second."""
+        signing = self.master.mav.signing
+        signing.timestamp = max(signing.timestamp, mavsign.signing_timestamp(self._wall()))
+        if self._timestamps is not None and now >= self._next_timestamp_save:
+            self._save_timestamp()
+            self._next_timestamp_save = now + 1.0
+
+    def _save_timestamp(self) -> None:
+        if self._timestamps is None:
+            return
+        try:
+            self._timestamps.save(self.master.mav.signing.timestamp)
+        except OSError as exc:
+            self._log_error("cannot record the signing timestamp in %s: %s",
+                            self._timestamps.path, exc)
 
     # -- state ---------------------------------------------------------------------
 
@@ -275,6 +340,8 @@ class MavlinkLink:
             except (AttributeError, TypeError, ValueError, struct.error) as exc:
                 self.stats.recv_errors += 1
                 self._log_error("could not handle %s: %s", msg.get_type(), exc)
+        if self.signing:
+            self._advance_signing_clock(now)
         if now >= self._next_heartbeat:
             self._send_heartbeat()
             self._next_heartbeat = now + 1.0
@@ -307,7 +374,10 @@ class MavlinkLink:
     def _handle(self, msg: Any, now: float) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
-            self.stats.bad_data += 1
+            if "signature" in str(getattr(msg, "reason", "")):
+                self.stats.signature_rejected += 1
+            else:
+                self.stats.bad_data += 1
             return
         self.stats.received += 1
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
@@ -622,6 +692,8 @@ class MavlinkLink:
         if self._closed:
             return
         self._closed = True
+        if self.signing:
+            self._save_timestamp()
         try:
             self.master.close()
         except OSError as exc:
