@@ -150,3 +150,11 @@ def test_cli_init_and_refusals(tmp_path, capsys):
               "--router", "tcp/127.0.0.1:7447"])
     assert info.value.code == 2
     assert "tls/HOST:PORT" in capsys.readouterr().err
+
+
+def test_cli_provision_refuses_a_bad_key_file(tmp_path, capsys):
+    bad = tmp_path / "bad.key"
+    bad.write_text("1234\n")
+    assert main(["keys", "provision", "--mavlink", "udpout:127.0.0.1:9", "--key",
+                 str(bad)]) == 2
+    assert str(bad) in capsys.readouterr().err

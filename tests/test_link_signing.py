@@ -27,17 +27,20 @@ N = 30
 
 class SigningPeer:
     """A UDP autopilot stand-in (sysid 1, comp 1) that signs its 5 Hz heartbeats with
-    ``KEY`` and checks what it receives with the anti-jam guard."""
+    ``key`` (``None``: unsigned), checks what it receives with the anti-jam guard, and
+    takes a new key from SETUP_SIGNING unless ``armed`` (as PX4)."""
 
-    def __init__(self) -> None:
+    def __init__(self, key: bytes | None = KEY, armed: bool = False) -> None:
         self.port = free_udp_ports(1)
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}",
                                                source_system=1, source_component=1)
         self.conn.WIRE_PROTOCOL_VERSION = "2.0"
         self.conn.mav = mavlink.MAVLink(self.conn, srcSystem=1, srcComponent=1)
         self.conn.mav.robust_parsing = True
-        self.conn.setup_signing(KEY, sign_outgoing=True, link_id=3)
-        mavsign.install_guard(self.conn.mav)
+        if key is not None:
+            self.conn.setup_signing(key, sign_outgoing=True, link_id=3)
+            mavsign.install_guard(self.conn.mav)
+        self.armed = armed
         self.received: list[str] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -49,6 +52,10 @@ class SigningPeer:
             msg = self.conn.recv_match(blocking=True, timeout=0.02)
             if msg is not None and msg.get_type() != "BAD_DATA":
                 self.received.append(msg.get_type())
+                if msg.get_type() == "SETUP_SIGNING" and not self.armed:
+                    self.conn.setup_signing(bytes(msg.secret_key), sign_outgoing=True,
+                                            link_id=3, initial_timestamp=msg.initial_timestamp)
+                    mavsign.install_guard(self.conn.mav)
             if time.monotonic() - last > 0.2 and self.conn.clients:
                 last = time.monotonic()
                 self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR,
@@ -167,3 +174,28 @@ def test_link_speaks_mavlink2_without_touching_the_environment(monkeypatch, peer
         assert packed[0] == mavlink.PROTOCOL_MARKER_V2
     finally:
         link.close()
+
+
+@pytest.mark.parametrize("start", [None, KEY])
+def test_provision_gives_the_vehicle_a_new_key(tmp_path, start):
+    from swarm_bridge.keys.provision import provision
+
+    vehicle = SigningPeer(key=start)
+    try:
+        new = mavsign.new_key()
+        assert provision(f"udpout:127.0.0.1:{vehicle.port}", new, current=start) == 1
+        assert vehicle.conn.mav.signing.secret_key == new
+    finally:
+        vehicle.close()
+
+
+def test_provision_reports_a_refusal():
+    from swarm_bridge.keys.provision import ProvisionError, provision
+
+    vehicle = SigningPeer(key=None, armed=True)
+    try:
+        with pytest.raises(ProvisionError, match="no heartbeat signed with the new key"):
+            provision(f"udpout:127.0.0.1:{vehicle.port}", mavsign.new_key(), timeout=2.0)
+        assert "SETUP_SIGNING" in vehicle.received
+    finally:
+        vehicle.close()

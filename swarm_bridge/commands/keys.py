@@ -8,6 +8,9 @@ Then run, each with its own file::
     swarm-bridge monitor --zenoh-config DIR/operator-1.json5
     swarm-bridge command start --zenoh-config DIR/operator-1.json5
 
+``swarm-bridge keys provision --mavlink CONN --key DIR/mavlink-3.key [--current-key FILE]``
+gives vehicle 3 its key (SETUP_SIGNING) and checks that it then signs with it.
+
 Copy to each machine only its own files and ``ca.pem``; ``ca.key`` signs new identities
 and stays with whoever runs the swarm.
 """
@@ -18,7 +21,9 @@ import argparse
 import sys
 from pathlib import Path
 
+import mavsign
 from swarm_bridge.keys.init import init_keys, parse_id_range, parse_tls_endpoint
+from swarm_bridge.keys.provision import ProvisionError, provision
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,6 +48,36 @@ def register(sub: argparse._SubParsersAction) -> None:
                            "listens on 0.0.0.0")
     init.add_argument("--prefix", default="swarm", help="key prefix (zenoh.prefix)")
     init.set_defaults(func=run_init, _parser=init)
+    prov = keys_sub.add_parser("provision", help="give a vehicle its signing key with "
+                                                 "SETUP_SIGNING and check it signs with it")
+    prov.add_argument("--mavlink", required=True, metavar="CONN",
+                      help="pymavlink connection string to the autopilot")
+    prov.add_argument("--key", required=True, metavar="FILE",
+                      help="the new key file (64 hex characters), e.g. DIR/mavlink-3.key")
+    prov.add_argument("--current-key", metavar="FILE", default=None,
+                      help="the key the vehicle signs with now, if it signs already")
+    prov.add_argument("--sysid", type=int, default=None, metavar="ID",
+                      help="the vehicle's sysid (default: the first autopilot heard)")
+    prov.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                      help="seconds to wait for each heartbeat (default 10)")
+    prov.set_defaults(func=run_provision)
+
+
+def run_provision(args: argparse.Namespace) -> int:
+    try:
+        key = mavsign.read_key(args.key)
+        current = mavsign.read_key(args.current_key) if args.current_key else None
+    except mavsign.KeyFileError as exc:
+        print(f"swarm-bridge keys provision: {exc}", file=sys.stderr)
+        return 2
+    try:
+        sysid = provision(args.mavlink, key, current=current, sysid=args.sysid,
+                          timeout=args.timeout)
+    except ProvisionError as exc:
+        print(f"swarm-bridge keys provision: {exc}", file=sys.stderr)
+        return 1
+    print(f"vehicle {sysid} on {args.mavlink} now signs with {args.key}")
+    return 0
 
 
 def run_init(args: argparse.Namespace) -> int:

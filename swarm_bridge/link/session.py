@@ -229,22 +229,27 @@ class MavlinkLink:
         self._timestamps = signing_timestamps
         self._next_timestamp_save = 0.0
         if signing_key is not None:
-            self._setup_signing(signing_key)
+            self.setup_signing(signing_key)
         self.poll()
 
-    def _setup_signing(self, key: bytes) -> None:
-        """Sign everything sent, accept only authentic signed messages, and check them with
-        :func:`mavsign.check_signature` (a forged packet cannot jam the vehicle's stream).
+    def setup_signing(self, key: bytes) -> None:
+        """From now on sign everything sent with ``key`` (32 bytes), accept only messages
+        authentic under it, and check them with :func:`mavsign.check_signature` (a forged
+        packet cannot jam the vehicle's stream).
 
-        The first timestamp is ``max(now, stored + 1)`` (:class:`mavsign.TimestampStore`):
-        never behind the last one this link used, even after a restart without a clock.
+        The first timestamp is ``max(now, stored + 1)`` (:class:`mavsign.TimestampStore`),
+        and above any used before on this link: never behind, even after a restart
+        without a clock. A new key starts a new replay table (old frames fail its hash).
         """
         if len(key) != mavsign.KEY_BYTES:
             raise ValueError(f"a MAVLink signing key is {mavsign.KEY_BYTES} bytes, got {len(key)}")
-        now = mavsign.signing_timestamp(self._wall())
-        initial = self._timestamps.initial(self._wall()) if self._timestamps else now
+        signing = self.master.mav.signing
+        initial = (self._timestamps.initial(self._wall()) if self._timestamps
+                   else mavsign.signing_timestamp(self._wall()))
+        initial = max(initial, signing.timestamp + 1)
         self.master.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None,
                                   initial_timestamp=initial, link_id=SIGNING_LINK_ID)
+        signing.stream_timestamps.clear()
         mavsign.install_guard(self.master.mav)
         self._save_timestamp()
 
@@ -654,6 +659,17 @@ class MavlinkLink:
             ACCEL_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             float(acc[0]), float(acc[1]), float(acc[2]), 0.0, 0.0)
         self.stats.sent_setpoints += 1
+
+    def send_setup_signing(self, key: bytes, initial_timestamp: int) -> None:
+        """SETUP_SIGNING to the autopilot: store ``key`` (32 bytes) and start its signing
+        clock at ``initial_timestamp`` (10 µs units since 2015). Autopilots send no answer:
+        see whether its next heartbeats are signed with the key."""
+        if self.target_system is None:
+            raise LinkError("no autopilot heartbeat yet: no target for SETUP_SIGNING")
+        if len(key) != mavsign.KEY_BYTES:
+            raise ValueError(f"a MAVLink signing key is {mavsign.KEY_BYTES} bytes, got {len(key)}")
+        self.master.mav.setup_signing_send(self.target_system, self.target_component,
+                                           key, int(initial_timestamp))
 
     def _send_heartbeat(self) -> None:
         try:
