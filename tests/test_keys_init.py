@@ -158,3 +158,19 @@ def test_cli_provision_refuses_a_bad_key_file(tmp_path, capsys):
     assert main(["keys", "provision", "--mavlink", "udpout:127.0.0.1:9", "--key",
                  str(bad)]) == 2
     assert str(bad) in capsys.readouterr().err
+
+
+def test_a_host_identity_may_do_what_its_agents_may(tmp_path):
+    ks = init_keys(tmp_path, swarm="s", agents=[1, 2, 3, 4], operators=1,
+                   router=parse_tls_endpoint("tls/127.0.0.1:7447"), hosts={0: [1, 2], 1: [3, 4]})
+    assert sorted(ks.hosts) == [0, 1]
+    assert common_name(tmp_path / "host-1.pem") == "host-1"
+    acl = _json5(ks.router)["access_control"]
+    policies = {p["id"]: p for p in acl["policies"]}
+    assert policies["host-0"]["rules"] == ["host-0-statistics", "state-1", "alive-1",
+                                           "state-2", "alive-2"]
+    rules = {r["id"]: r for r in acl["rules"]}
+    assert rules["host-1-statistics"]["key_exprs"] == ["swarm/s/sitl/worker/1"]
+    with pytest.raises(ValueError, match="not among the agents"):
+        init_keys(tmp_path / "x", swarm="s", agents=[1], operators=0,
+                  router=parse_tls_endpoint("tls/127.0.0.1:7447"), hosts={0: [1, 9]})

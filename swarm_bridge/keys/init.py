@@ -6,9 +6,10 @@
     DIR/router.pem, router.key         the router's certificate (SAN: DNS and IP names)
     DIR/agent-<k>.pem, .key            one client certificate per agent (CN agent-<k>)
     DIR/operator-<j>.pem, .key         one per operator (CN operator-<j>)
+    DIR/host-<h>.pem, .key             one per host of several agents, if any (CN host-<h>)
     DIR/mavlink-<k>.key                agent k's MAVLink 2 signing key (64 hex characters)
     DIR/router.json5                   the router's Zenoh config (listen, mTLS, ACL)
-    DIR/agent-<k>.json5, operator-<j>.json5   each client's Zenoh config
+    DIR/agent-<k>.json5, operator-<j>.json5, host-<h>.json5   each client's Zenoh config
 """
 
 from __future__ import annotations
@@ -25,11 +26,11 @@ from swarm_bridge.keys.zenoh_files import (
     access_control,
     agent_cn,
     client_config,
+    host_cn,
     operator_cn,
     router_config,
     write_json5,
 )
-from swarm_bridge.share.keys import swarm_root
 
 _ENDPOINT = re.compile(r"^tls/(?:\[(?P<v6>[0-9A-Fa-f:.]+)\]|(?P<host>[^\s/:\[\]]+)):(?P<port>\d+)$")
 _UNSPECIFIED = ("0.0.0.0", "::")
@@ -98,12 +99,13 @@ class KeySet:
     router: Path
     agents: dict[int, Path] = field(default_factory=dict)
     operators: dict[int, Path] = field(default_factory=dict)
+    hosts: dict[int, Path] = field(default_factory=dict)
     mavlink: dict[int, Path] = field(default_factory=dict)
 
 
 def init_keys(directory: Path, *, swarm: str, agents: list[int], operators: int,
               router: TlsEndpoint, names: tuple[str, ...] = (),
-              prefix: str = "swarm") -> KeySet:
+              prefix: str = "swarm", hosts: dict[int, list[int]] | None = None) -> KeySet:
     """Write a CA, certificates, MAVLink keys and Zenoh configs to ``directory``.
 
     Parameters
@@ -114,6 +116,9 @@ def init_keys(directory: Path, *, swarm: str, agents: list[int], operators: int,
     names:
         Further DNS names or IP addresses clients may use for the router (SAN entries);
         ``localhost`` and 127.0.0.1 are always added.
+    hosts:
+        Host number -> sysids of the agents one process runs on one Zenoh session (a
+        ``sitl`` worker): a ``host-<h>`` identity allowed what those agents are.
 
     Raises
     ------
@@ -122,7 +127,7 @@ def init_keys(directory: Path, *, swarm: str, agents: list[int], operators: int,
     FileExistsError
         If ``directory`` already holds a CA (keys are never overwritten).
     """
-    swarm_root(prefix, swarm)
+    acl = access_control(prefix, swarm, agents, range(1, operators + 1), hosts)
     if router.unspecified and not names:
         raise ValueError(f"the router listens on {router}: give the name or address clients "
                          "connect to (--name HOST)")
@@ -136,7 +141,6 @@ def init_keys(directory: Path, *, swarm: str, agents: list[int], operators: int,
     connect = router if not router.unspecified else TlsEndpoint(names[0], router.port)
     ca = CertificateAuthority.create(directory, f"swarm {swarm}")
     router_pem = ca.issue(directory, ROUTER_CN, server_names=tuple(sans))
-    acl = access_control(prefix, swarm, agents, range(1, operators + 1))
     keyset = KeySet(directory, directory / "router.json5")
     write_json5(keyset.router, router_config(str(router), ca.pem.cert, router_pem, acl),
                 f"Zenoh router of swarm {swarm}: mTLS on {router}, access control")
@@ -148,10 +152,11 @@ def init_keys(directory: Path, *, swarm: str, agents: list[int], operators: int,
                     f"Zenoh client {cn} of swarm {swarm}, connects to {connect}")
         keyset.mavlink[sysid] = directory / f"mavlink-{sysid}.key"
         mavsign.write_key(keyset.mavlink[sysid], mavsign.new_key())
-    for k in range(1, operators + 1):
-        cn = operator_cn(k)
+    clients = [(keyset.operators, k, operator_cn(k)) for k in range(1, operators + 1)]
+    clients += [(keyset.hosts, h, host_cn(h)) for h in (hosts or {})]
+    for table, k, cn in clients:
         pem = ca.issue(directory, cn)
-        keyset.operators[k] = directory / f"{cn}.json5"
-        write_json5(keyset.operators[k], client_config(str(connect), ca.pem.cert, pem),
+        table[k] = directory / f"{cn}.json5"
+        write_json5(table[k], client_config(str(connect), ca.pem.cert, pem),
                     f"Zenoh client {cn} of swarm {swarm}, connects to {connect}")
     return keyset

@@ -7,6 +7,8 @@ asks every client for a certificate from the swarm's CA (``enable_mtls``) and ap
 - ``agent-<k>`` may put only on ``PREFIX/<swarm>/state/<k>`` and declare only the
   liveliness token ``PREFIX/<swarm>/alive/<k>``;
 - ``operator-<j>`` may put on ``PREFIX/<swarm>/command``;
+- ``host-<h>`` (a process hosting several agents, as a ``sitl`` worker) may do what each
+  of its agents may, and put its own statistics on ``PREFIX/<swarm>/sitl/worker/<h>``;
 - every identity may declare subscribers, liveliness subscribers and liveliness queries
   under ``PREFIX/<swarm>/**``, and the router delivers (egress) anything under it;
 - the router's own certificate (common name ``router``) may do anything under the swarm's
@@ -22,7 +24,7 @@ absolute.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -46,18 +48,26 @@ def operator_cn(k: int) -> str:
     return f"operator-{k}"
 
 
+def host_cn(h: int) -> str:
+    """The certificate common name of host ``h`` (one session for several agents)."""
+    return f"host-{h}"
+
+
 def _rule(rule_id: str, messages: list[str], flow: str, key_exprs: list[str]) -> dict[str, Any]:
     return {"id": rule_id, "messages": messages, "flows": [flow], "permission": "allow",
             "key_exprs": key_exprs}
 
 
-def access_control(prefix: str, swarm: str, agents: Iterable[int],
-                   operators: Iterable[int]) -> dict[str, Any]:
-    """The router's ``access_control`` section (see the module docstring)."""
+def access_control(prefix: str, swarm: str, agents: Iterable[int], operators: Iterable[int],
+                   hosts: Mapping[int, Iterable[int]] | None = None) -> dict[str, Any]:
+    """The router's ``access_control`` section (see the module docstring); ``hosts`` maps
+    a host number to the sysids (among ``agents``) whose agents it runs."""
     root = swarm_root(prefix, swarm)
     agents = list(agents)
     operators = list(operators)
-    identities = [agent_cn(s) for s in agents] + [operator_cn(k) for k in operators]
+    hosts = {h: list(ids) for h, ids in (hosts or {}).items()}
+    identities = ([agent_cn(s) for s in agents] + [operator_cn(k) for k in operators]
+                  + [host_cn(h) for h in hosts])
     rules = [_rule("subscribe", _SUBSCRIBE, "ingress", [f"{root}/**"]),
              _rule("deliver", _EGRESS, "egress", [f"{root}/**"]),
              _rule("router-link", _EGRESS, "ingress", [f"{root}/**"]),
@@ -77,6 +87,15 @@ def access_control(prefix: str, swarm: str, agents: Iterable[int],
                            [alive_key(prefix, swarm, sysid)]))
         policies.append({"id": cn, "rules": [f"state-{sysid}", f"alive-{sysid}"],
                          "subjects": [cn]})
+    for h, ids in hosts.items():
+        unknown = sorted(set(ids) - set(agents))
+        if unknown:
+            raise ValueError(f"host {h} runs sysids {unknown} that are not among the agents")
+        rules.append(_rule(f"host-{h}-statistics", ["put"], "ingress",
+                           [f"{root}/sitl/worker/{h}"]))
+        policies.append({"id": host_cn(h), "subjects": [host_cn(h)],
+                         "rules": [f"host-{h}-statistics",
+                                   *(f"{kind}-{s}" for s in ids for kind in ("state", "alive"))]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 
