@@ -39,6 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="number the vehicles K, K+1, ... (sitl.sysid_base; default 1); "
                              "with --initial, the CSV's first sysid")
     parser.add_argument("--no-live", action="store_true", help="no live terminal view")
+    parser.add_argument("--secure", action="store_true",
+                        help="keys in OUT/keys, signed MAVLink, mutual-TLS Zenoh with access "
+                             "control")
     parser.set_defaults(func=run)
 
 
@@ -65,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, _terminate)
     run = SitlRun(config, args.config, overrides, sysids, initial, args.out,
                   seed=None if args.initial else config.swarm.seed,
-                  live=not args.no_live and sys.stderr.isatty())
+                  live=not args.no_live and sys.stderr.isatty(), secure=args.secure)
     try:
         result = run.run()
     except (ChildFailedError, TimeoutError, RuntimeError) as exc:

@@ -18,6 +18,12 @@ the recorder samples every member it sees on Zenoh when the flight begins (its o
 the other parts'), and ``swarm-trajectory.csv``, ``metrics.json`` and the plots are over
 that whole swarm. ``sitl.json`` stays about its own vehicles, and gives the sysids of
 both sets and the UNIX time of t = 0, so the parts' files can be put side by side.
+
+With ``secure`` (``swarm-bridge sitl --secure``) the run first makes its keys in
+``DIR/keys`` (:func:`swarm_bridge.keys.init.init_keys`): the router listens on
+``tls/127.0.0.1:<port>`` with mutual TLS and the access rules, each worker joins as its
+``host-<k>`` identity (allowed only its own agents' keys), and every vehicle and agent
+signs MAVLink with that vehicle's ``mavlink-<sysid>.key``.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from rich.console import Console
 from rich.live import Live
 
 from swarm_bridge.config import Config
+from swarm_bridge.keys.init import KeySet, TlsEndpoint, init_keys
 from swarm_bridge.metrics import Metrics, flock_metrics
 from swarm_bridge.plots import plot_series, plot_snapshots
 from swarm_bridge.report import write_metrics_json, write_trajectory_csv
@@ -128,7 +135,8 @@ class SitlRun:
 
     def __init__(self, config: Config, config_path: Path, overrides: dict[str, Any],
                  sysids: np.ndarray, initial: np.ndarray, out: Path, *, seed: int | None,
-                 console: Console | None = None, live: bool = True) -> None:
+                 console: Console | None = None, live: bool = True,
+                 secure: bool = False) -> None:
         self.config = config
         self.config_path = config_path
         self.overrides = {k: v for k, v in overrides.items() if v is not None}
@@ -144,6 +152,8 @@ class SitlRun:
         self._recorder: Recorder | None = None
         self.join = config.sitl.join or None
         """The swarm router's endpoint of a joined run, else ``None`` (own router)."""
+        self.secure = secure
+        self.keys: KeySet | None = None
 
     # ------------------------------------------------------------------ starting parts
     def _check_vehicle_params(self) -> None:
@@ -169,19 +179,40 @@ class SitlRun:
                 argv += ["--tlog-dir", str(self.out / "tlogs")]
             for param in self.config.sitl.vehicle_params:
                 argv += ["--param", param]
+            if self.keys is not None:
+                argv += ["--signing-key", str(self.keys.directory / "mavlink-{sysid}.key")]
             child = Child(f"vehicle-sim ({flavour})", argv, self.out / f"vehicle-sim-{flavour}.log")
             self.children.append(child)
             child.wait_for_line("vehicle-sim ready", READY_TIMEOUT)
             self.fleets.append(Fleet(flavour, ids, base))
 
+    def _worker_count(self) -> int:
+        return self.config.sitl.workers or os.cpu_count() or 1
+
+    def _make_keys(self) -> KeySet:
+        """Keys for this run in ``DIR/keys``: one host identity per worker."""
+        ordered = [s for _, ids in plan_fleets(self.sysids, self.config.sitl.flavour)
+                   for s in ids]
+        hosts = {k: [ordered[i] for i in part]
+                 for k, part in enumerate(worker_slices(len(ordered), self._worker_count()))}
+        return init_keys(self.out / "keys", swarm=self.config.swarm.id, agents=sorted(ordered),
+                         operators=1, prefix=self.config.zenoh.prefix, hosts=hosts,
+                         router=TlsEndpoint("127.0.0.1", free_tcp_port()))
+
     def _open_session(self) -> tuple[zenoh.Session, str]:
         """The recorder's session and the endpoint the workers connect to: the embedded
-        loopback router, or a client of the swarm's router in a joined run."""
+        loopback router (on mTLS with the access rules in a secure run), or a client of
+        the swarm's router in a joined run."""
         if self.join is not None:
             zcfg = msgspec.structs.replace(self.config.zenoh, mode="client",
                                            connect=(self.join,), listen=(),
                                            multicast_scouting=False)
             return open_session(zcfg), self.join
+        if self.keys is not None:
+            zcfg = msgspec.structs.replace(self.config.zenoh, mode="router",
+                                           config=str(self.keys.router), listen=(),
+                                           connect=(), multicast_scouting=False)
+            return open_session(zcfg), ""
         endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         zcfg = msgspec.structs.replace(self.config.zenoh, mode="router", listen=(endpoint,),
                                        connect=(), multicast_scouting=False)
@@ -190,7 +221,7 @@ class SitlRun:
     def _start_workers(self, router: str) -> None:
         vehicles = [{"sysid": s, "connection": f"udpout:127.0.0.1:{fleet.base_port + k}"}
                     for fleet in self.fleets for k, s in enumerate(fleet.sysids)]
-        count = self.config.sitl.workers or os.cpu_count() or 1
+        count = self._worker_count()
         workers_dir = self.out / "workers"
         workers_dir.mkdir(exist_ok=True)
         # the agents wait for the recorder's ``start``, so that runs are repeatable
@@ -200,6 +231,10 @@ class SitlRun:
             spec = {"index": k, "config": str(self.config_path), "overrides": overrides,
                     "router": router, "vehicles": [vehicles[i] for i in part],
                     "stats": str(stats)}
+            if self.keys is not None:
+                spec["zenoh_config"] = str(self.keys.hosts[k])
+                spec["signing_keys"] = {str(v["sysid"]): str(self.keys.mavlink[v["sysid"]])
+                                        for v in spec["vehicles"]}
             spec_path = workers_dir / f"worker-{k}.spec.json"
             spec_path.write_text(json.dumps(spec, indent=2))
             child = Child(f"worker {k}", [sys.executable, "-m", "swarm_bridge.sitl.worker",
@@ -226,6 +261,8 @@ class SitlRun:
         write_initial_csv(self.out / "initial.csv", self.sysids, self.initial, dim)
         session = bus = telemetry = None
         try:
+            if self.secure:
+                self.keys = self._make_keys()
             session, router = self._open_session()
             bus = SwarmBus(session, self.config.swarm.id, self.config.zenoh.prefix)
             telemetry = WorkerTelemetry(

@@ -68,11 +68,25 @@ def final_statistics(index: int, agents: list[Agent]) -> dict[str, Any]:
 
 
 def hosted_config(spec: dict[str, Any]) -> Config:
-    """The run's config, joined to the orchestrator's router as a Zenoh client."""
+    """The run's config, joined to the orchestrator's router as a Zenoh client (through
+    the spec's ``zenoh_config`` file, the worker's mTLS identity, in a secure run)."""
     config = load_config(spec["config"], spec["overrides"])
-    zenoh = msgspec.structs.replace(config.zenoh, mode="client", connect=(spec["router"],),
+    if spec.get("zenoh_config"):
+        zenoh = msgspec.structs.replace(config.zenoh, mode="client", config=spec["zenoh_config"],
+                                    connect=(), listen=(), multicast_scouting=False)
+    else:
+        zenoh = msgspec.structs.replace(config.zenoh, mode="client", connect=(spec["router"],),
                                     listen=(), multicast_scouting=False)
     return msgspec.structs.replace(config, zenoh=zenoh)
+
+
+def agent_config(config: Config, spec: dict[str, Any], sysid: int) -> Config:
+    """``config`` with the MAVLink signing key of vehicle ``sysid`` (secure runs)."""
+    key = spec.get("signing_keys", {}).get(str(sysid))
+    if key is None:
+        return config
+    mavlink = msgspec.structs.replace(config.mavlink, signing_key=key)
+    return msgspec.structs.replace(config, mavlink=mavlink)
 
 
 def leave_safe(agents: list[Agent]) -> None:
@@ -96,8 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     session = open_session(config.zenoh)
     bus = SwarmBus(session, config.swarm.id, config.zenoh.prefix)
     period = 1.0 / config.agent.rate
-    agents = [Agent.connect(config, v["connection"], bus, sysid=int(v["sysid"]),
-                            tick_offset=spread_offset(k, period))
+    agents = [Agent.connect(agent_config(config, spec, int(v["sysid"])), v["connection"], bus,
+                            sysid=int(v["sysid"]), tick_offset=spread_offset(k, period))
               for k, v in enumerate(spec["vehicles"])]
     publisher = session.declare_publisher(worker_key(config.zenoh.prefix, config.swarm.id,
                                                      index))
