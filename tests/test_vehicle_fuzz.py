@@ -110,8 +110,15 @@ class Rig:
         self.enc1 = mavlink1.MAVLink(None, 255, 190)
 
     def pack(self, msg: Any, v1: bool = False) -> bytes:
+        """The frame of ``msg``, signed with the vehicle's key once a fuzzed SETUP_SIGNING
+        turned signing on (so the vehicle can still be checked for life)."""
         if v1 and msg.id < 256:
             return bytes(msg.pack(self.enc1))
+        key = self.v.signing.key
+        signing = self.enc.signing
+        if key != signing.secret_key:
+            signing.secret_key, signing.sign_outgoing = key, key is not None
+            signing.timestamp = max(signing.timestamp, self.v.signing.state.timestamp + 1)
         return bytes(msg.pack(self.enc))
 
     def feed(self, data: bytes) -> None:

@@ -6,14 +6,16 @@
                 [--bind 127.0.0.1] [--home LAT,LON,ALT] [--out udp:HOST:PORT ...]
                 [--positions CSV] [--tlog-dir DIR] [--seed S] [--wind SPEED[,DIR[,GUST]]]
                 [--gps-noise M] [--physics-rate HZ] [--param NAME=VALUE ...] [--duration T]
-                [--stats FILE]
+                [--signing-key FILE] [--stats FILE]
     vehicle-sim --list-params ardupilot|px4
 
 Vehicle k (0-based) listens on UDP BIND:(P + k) with sysid (sysid-base + k). Once every
 socket is bound one line ``vehicle-sim ready: N vehicles on BIND:P..P+N-1`` goes to
 stdout. SIGINT/SIGTERM close the sockets, flush the tlogs and exit 0. ``--list-params``
 prints the parameters of a flavour, one ``NAME DEFAULT UNIT`` line each, and exits: what
-``--param`` accepts, for tools that check a NAME before launching vehicles.
+``--param`` accepts, for tools that check a NAME before launching vehicles. With
+``--signing-key FILE`` every vehicle boots signing (vehicle_sim.vehicle.signing); the
+``--stats`` counters include what it rejected unsigned or badly signed.
 """
 
 from __future__ import annotations
@@ -188,6 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="set a parameter on every vehicle at boot, e.g. SIM_DRAG=0 (repeatable)")
     p.add_argument("--duration", type=_positive(float, "--duration"), metavar="T",
                    help="exit after T seconds (default: run until signalled)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key file (64 hex characters): vehicles boot with "
+                        "signing on; {sysid} in FILE gives each vehicle its own key")
     p.add_argument("--stats", type=Path, metavar="FILE",
                    help="on exit, write scheduler and message counters as JSON to FILE")
     return p
@@ -201,7 +206,8 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
                       positions=positions, spacing=args.spacing, tlog_dir=args.tlog_dir,
                       seed=args.seed, wind=args.wind, gps_noise=args.gps_noise,
                       physics_rate=args.physics_rate, max_peers=args.max_peers,
-                      peer_timeout=args.peer_timeout, params=dict(args.param))
+                      peer_timeout=args.peer_timeout, params=dict(args.param),
+                      signing_key=args.signing_key)
     cfg.validate()
     return cfg
 

@@ -22,6 +22,7 @@ from typing import Any, TypeVar
 
 import pymap3d
 
+import mavsign
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS
 from vehicle_sim.physics import GpsNoise, Wind
 from vehicle_sim.vehicle import FLAVOURS, PX4, Home, Vehicle
@@ -40,6 +41,8 @@ class FleetConfig:
     ``spacing`` metres (east, then north). ``physics_rate`` in Hz. ``wind`` =
     (speed m/s, from-direction deg, gust m/s). ``gps_noise`` in metres (1-sigma).
     ``params`` are parameter values set on every vehicle at boot (as PARAM_SET would).
+    ``signing_key`` is a MAVLink 2 key file (64 hex characters) every vehicle boots with,
+    signing on; ``{sysid}`` in it is replaced by each vehicle's sysid (one key each).
     """
 
     count: int = 1
@@ -60,6 +63,19 @@ class FleetConfig:
     max_peers: int = 8
     peer_timeout: float = 10.0
     params: dict[str, float] = field(default_factory=dict)
+    signing_key: str | None = None
+
+    def signing_key_of(self, sysid: int) -> bytes | None:
+        """Vehicle ``sysid``'s signing key (``None`` without ``signing_key``).
+
+        Raises
+        ------
+        ValueError
+            (:class:`mavsign.KeyFileError`) naming the file, if it is missing or malformed.
+        """
+        if self.signing_key is None:
+            return None
+        return mavsign.read_key(self.signing_key.replace("{sysid}", str(sysid)))
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first bad field."""
@@ -93,6 +109,8 @@ class FleetConfig:
                 raise ValueError(f"param {name}: not a parameter of the {self.flavour} flavour")
             if not math.isfinite(value):
                 raise ValueError(f"param {name}: non-finite value {value!r}")
+        for sysid in range(self.sysid_base, last + 1):
+            self.signing_key_of(sysid)
 
     def enu_offset(self, k: int) -> tuple[float, float, float]:
         """ENU offset (m) of vehicle k's home from the swarm origin."""
@@ -172,7 +190,9 @@ class Fleet:
             self.vehicles.append(Vehicle(config.sysid_base + k, config.flavour,
                                          config.vehicle_home(k), dt=dt, wind=wind,
                                          gps_noise=gps, max_peers=config.max_peers,
-                                         peer_timeout=config.peer_timeout))
+                                         peer_timeout=config.peer_timeout,
+                                         signing_key=config.signing_key_of(
+                                             config.sysid_base + k)))
             for name, value in config.params.items():
                 self.vehicles[-1].set_param(name, value)
         self._transports: list[asyncio.DatagramTransport] = []

@@ -33,6 +33,7 @@ from vehicle_sim.vehicle.missions import Missions
 from vehicle_sim.vehicle.parameters import ParamProtocol
 from vehicle_sim.vehicle.rc import RcInput
 from vehicle_sim.vehicle.setpoints import SetpointDecoder
+from vehicle_sim.vehicle.signing import VehicleSigning
 from vehicle_sim.vehicle.state import Home, Target
 from vehicle_sim.vehicle.streams import StreamScheduler
 from vehicle_sim.vehicle.telemetry import Telemetry
@@ -59,12 +60,14 @@ class Vehicle:
     max_peers : how many UDP peers are answered at once.
     peer_timeout : seconds of silence after which a peer is forgotten.
     clock : the vehicle's clock (s); every part reads :attr:`now` taken from it.
+    signing_key : a 32-byte MAVLink 2 signing key: the vehicle boots with signing on.
     """
 
     def __init__(self, sysid: int, flavour: str, home: Home, dt: float = 0.01,
                  wind: Wind | None = None, gps_noise: GpsNoise | None = None,
                  max_peers: int = 8, peer_timeout: float = 10.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 signing_key: bytes | None = None) -> None:
         self.flavour = flavour_named(flavour)
         if not 1 <= sysid <= 255:
             raise ValueError(f"sysid must be 1..255, got {sysid}")
@@ -124,6 +127,9 @@ class Vehicle:
         }
         self.endpoint = Endpoint(sysid, self._handlers, max_peers, peer_timeout)
         self.stats: VehicleStats = self.endpoint.stats
+        self.signing = VehicleSigning(self, signing_key)
+        self._handlers[M.MAVLINK_MSG_ID_SETUP_SIGNING] = self.signing.on_setup_signing
+        self.endpoint.use_signing(self.signing)
         self.telemetry = Telemetry(self)
         self._apply_limits()
         self.streams = StreamScheduler(self.telemetry.senders,
@@ -202,6 +208,7 @@ class Vehicle:
     def service(self) -> None:
         """Send every stream message that is due, queued PARAM_VALUEs, housekeeping."""
         now = self.now = self.clock()
+        self.signing.tick()
         if self.param_protocol.queue:
             self.param_protocol.drain()
         self.missions.update(now)

@@ -31,6 +31,11 @@ class VehicleStats:
     rx_not_for_us: int = 0
     rx_peer_rejected: int = 0
     rx_handler_errors: int = 0
+    rx_unsigned_rejected: int = 0
+    rx_bad_signature: int = 0
+    rx_unsigned_accepted: int = 0
+    setup_signing_accepted: int = 0
+    setup_signing_refused: int = 0
     setpoints_accepted: int = 0
     setpoints_rejected: int = 0
     setpoints_ignored: int = 0
@@ -43,7 +48,8 @@ class VehicleStats:
     def rx_dropped(self) -> int:
         """Every message or byte run the receive path dropped."""
         return (self.rx_bad_crc + self.rx_bad_data + self.rx_truncated + self.rx_unknown_msgid
-                + self.rx_not_for_us + self.rx_peer_rejected + self.rx_handler_errors)
+                + self.rx_not_for_us + self.rx_peer_rejected + self.rx_handler_errors
+                + self.rx_unsigned_rejected + self.rx_bad_signature)
 
 
 @dataclass
@@ -85,6 +91,7 @@ class Endpoint:
         self.outs: list[tuple[str, int]] = []
         self.transport: Any = None
         self.tlog: Any = None
+        self.signing: Any = None
 
     def attach(self, transport: Any, outs: list[tuple[str, int]], tlog: Any = None) -> None:
         """Give the endpoint its bound UDP transport, --out endpoints and optional tlog."""
@@ -140,9 +147,19 @@ class Endpoint:
         for msg in msgs:
             self.dispatch(msg)
 
+    def use_signing(self, signing: Any) -> None:
+        """Sign and check with ``signing`` (a :class:`~.signing.VehicleSigning`): the
+        encoder and every parser, present and future, share its state."""
+        self.signing = signing
+        signing.attach(self.mav)
+        for peer in self.peers.values():
+            signing.attach(peer.parser)
+
     def _new_parser(self) -> mavlink.MAVLink:
         p = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPONENT)
         p.robust_parsing = True
+        if self.signing is not None:
+            self.signing.attach(p)
         return p
 
     def dispatch(self, msg: Any) -> None:
@@ -150,7 +167,16 @@ class Endpoint:
         stats = self.stats
         mid = msg.get_msgId()
         if mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
-            if "CRC" in str(getattr(msg, "reason", "")):
+            reason = str(getattr(msg, "reason", ""))
+            if "signature" in reason:
+                data = getattr(msg, "data", b"")
+                signed = len(data) > 2 and data[0] == mavlink.PROTOCOL_MARKER_V2 and (
+                    data[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+                if signed:
+                    stats.rx_bad_signature += 1
+                else:
+                    stats.rx_unsigned_rejected += 1
+            elif "CRC" in reason:
                 stats.rx_bad_crc += 1
             else:
                 stats.rx_bad_data += 1

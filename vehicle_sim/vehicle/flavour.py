@@ -104,6 +104,9 @@ class Flavour:
     disarms_on_landing: bool  # LAND / RTL disarm at touchdown
     reposition_long_alt_amsl: bool  # DO_REPOSITION by COMMAND_LONG: param7 is AMSL
     requests_data_streams: bool  # REQUEST_DATA_STREAM sets the stream rates
+    # signing (vehicle.signing)
+    unsigned_accepted: frozenset[int]  # message ids accepted unsigned while signing is on
+    setup_signing_while_armed: bool  # SETUP_SIGNING obeyed while armed
 
     def new_params(self, sysid: int) -> ParamTable:
         """A fresh parameter table with the system id set."""
@@ -211,6 +214,9 @@ class ArduPilot(Flavour):
 
     name = ARDUPILOT
     autopilot = M.MAV_AUTOPILOT_ARDUPILOTMEGA
+    # GCS_Signing.cpp accept_unsigned_callback (besides channel 0, USB)
+    unsigned_accepted = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS, M.MAVLINK_MSG_ID_RADIO})
+    setup_signing_while_armed = True
     param_specs = ARDUPILOT_PARAMS
     bytewise_params = False
     sysid_param = "SYSID_THISMAV"
@@ -382,6 +388,10 @@ class Px4(Flavour):
 
     name = PX4
     autopilot = M.MAV_AUTOPILOT_PX4
+    # mavlink_sign_control.cpp unsigned_messages; mavlink_receiver refuses SETUP_SIGNING armed
+    unsigned_accepted = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS,
+                                   M.MAVLINK_MSG_ID_ADSB_VEHICLE, M.MAVLINK_MSG_ID_COLLISION})
+    setup_signing_while_armed = False
     param_specs = PX4_PARAMS
     bytewise_params = True
     sysid_param = "MAV_SYS_ID"
