@@ -22,8 +22,6 @@ import sys
 from pathlib import Path
 
 import mavsign
-from swarm_bridge.keys.init import init_keys, parse_id_range, parse_tls_endpoint
-from swarm_bridge.keys.provision import ProvisionError, provision
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,6 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_provision(args: argparse.Namespace) -> int:
+    from swarm_bridge.keys.provision import ProvisionError, provision  # pymavlink: on use
+
     try:
         key = mavsign.read_key(args.key)
         current = mavsign.read_key(args.current_key) if args.current_key else None
@@ -81,6 +81,8 @@ def run_provision(args: argparse.Namespace) -> int:
 
 
 def run_init(args: argparse.Namespace) -> int:
+    from swarm_bridge.keys.init import init_keys, parse_id_range, parse_tls_endpoint
+
     parser: argparse.ArgumentParser = args._parser
     try:
         router = parse_tls_endpoint(args.router)
