@@ -10,6 +10,7 @@
 - :mod:`.flight_modes` -- one class per flight mode (enter / run / exit);
 - :mod:`.control` -- position, landing, takeoff and yaw controllers;
 - :mod:`.failsafe`, :mod:`.land_detector` -- failsafes and the land detector;
+- :mod:`.signing` -- MAVLink 2 signing and SETUP_SIGNING, as each autopilot does them;
 - :mod:`.flavour` -- ArduPilot and PX4 policy as data and a few methods.
 """
 
