@@ -1,5 +1,6 @@
 """The mTLS Zenoh swarm of ``swarm-bridge keys init`` on 127.0.0.1: the router's access
-control delivers what each identity may send and drops the rest; a foreign CA cannot join.
+control delivers what each identity may send and drops the rest; a foreign CA cannot join;
+``router``, ``command``, ``monitor`` and ``agent`` all work on their ``--zenoh-config`` file.
 
 Counts (printed with ``-s``): the test sends impostor states and agent commands and checks
 that none arrives, while every genuine one does.
@@ -7,18 +8,20 @@ that none arrives, while every genuine one does.
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import threading
 import time
 
 import pytest
 import zenoh
+from agent_support import ORIGIN, fleet
 from share_util import free_port, record, subprocess_env, swarm_bridge_cmd, wait_until
 
 from swarm_bridge.config import ZenohConfig
 from swarm_bridge.keys.init import init_keys, parse_tls_endpoint
 from swarm_bridge.share.bus import SwarmBus
-from swarm_bridge.share.codec import encode_state
+from swarm_bridge.share.codec import StatusFlags, encode_state
 from swarm_bridge.share.session import ZenohOpenError, open_session
 
 pytestmark = pytest.mark.protocol
@@ -169,3 +172,37 @@ def test_a_certificate_from_another_ca_cannot_connect(secure, tmp_path):
         capture_output=True, text=True, timeout=60, env=subprocess_env(), check=False)
     assert proc.returncode == 1
     assert endpoint in proc.stderr and str(other.agents[1]) in proc.stderr
+
+
+def test_agent_command_flies_signed_on_its_own_files(secure, tmp_path):
+    """``swarm-bridge agent --zenoh-config agent-1.json5 --signing-key mavlink-1.key`` next
+    to a signing vehicle: airborne, its state seen by an operator through the router."""
+    cfg = tmp_path / "agent.toml"
+    cfg.write_text(f"[swarm]\nid = \"{SWARM}\"\norigin = [{ORIGIN[0]}, {ORIGIN[1]}, "
+                   f"{ORIGIN[2]}]\naltitude = 5.0\n\n[agent]\nstart = \"command\"\n"
+                   "command_timeout = 0.5\n")
+    key = secure.mavlink[1]
+    with fleet("px4", signing_key=str(key)) as sim, _session(secure.operators[1]) as watch, \
+            SwarmBus(watch, SWARM) as bus:
+        child = subprocess.Popen(
+            swarm_bridge_cmd("agent", "--config", str(cfg), "--mavlink",
+                             f"udpout:127.0.0.1:{sim.port(0)}", "--zenoh-config",
+                             str(secure.agents[1]), "--signing-key", str(key), "--status", "0"),
+            env=subprocess_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            def airborne() -> bool:
+                held = bus.latest().get(1)
+                return held is not None and bool(held.record.flags & StatusFlags.AIRBORNE)
+
+            wait_until(airborne, 90.0)
+            v = sim.vehicles[0]
+            assert v.stats.rx_unsigned_rejected == 0 and v.stats.rx_bad_signature == 0
+            assert sim.call(lambda: len(v.signing.state.stream_timestamps)) >= 1
+        finally:
+            child.send_signal(signal.SIGINT)
+            try:
+                _, err = child.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                _, err = child.communicate()
+        assert child.returncode == 0, err[-3000:]
