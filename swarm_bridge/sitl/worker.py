@@ -72,11 +72,13 @@ def hosted_config(spec: dict[str, Any]) -> Config:
     the spec's ``zenoh_config`` file, the worker's mTLS identity, in a secure run)."""
     config = load_config(spec["config"], spec["overrides"])
     if spec.get("zenoh_config"):
-        zenoh = msgspec.structs.replace(config.zenoh, mode="client", config=spec["zenoh_config"],
-                                    connect=(), listen=(), multicast_scouting=False)
+        zenoh = msgspec.structs.replace(config.zenoh, mode="client",
+                                        config=spec["zenoh_config"], connect=(), listen=(),
+                                        multicast_scouting=False)
     else:
-        zenoh = msgspec.structs.replace(config.zenoh, mode="client", connect=(spec["router"],),
-                                    listen=(), multicast_scouting=False)
+        zenoh = msgspec.structs.replace(config.zenoh, mode="client",
+                                        connect=(spec["router"],), listen=(),
+                                        multicast_scouting=False)
     return msgspec.structs.replace(config, zenoh=zenoh)
 
 
