@@ -20,7 +20,7 @@ from agent_support import agent_config, drive, fleet
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import mavsign
-from swarm_bridge.agent import Agent, AgentPhase
+from swarm_bridge.agent.agent import Agent, AgentPhase
 from swarm_bridge.keys.provision import provision
 from swarm_bridge.link import CommandTimeout, MavlinkLink
 from swarm_bridge.share.bus import SwarmBus
