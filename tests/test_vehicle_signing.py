@@ -194,7 +194,7 @@ def test_signed_agent_flies_a_signed_vehicle(tmp_path, flavour):
                              "agent.start": "command"})
     with fleet(flavour, signing_key=str(key)) as sim, \
             open_session(agent_config().zenoh) as session, SwarmBus(session, "default") as bus:
-        agent = Agent(config, f"udpout:127.0.0.1:{sim.port(0)}", bus)
+        agent = Agent.connect(config, f"udpout:127.0.0.1:{sim.port(0)}", bus)
         try:
             drive([agent], lambda: agent.phase is AgentPhase.READY, 60.0, "airborne, signed")
             v = sim.vehicles[0]
