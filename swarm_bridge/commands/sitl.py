@@ -52,6 +52,10 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
 def run(args: argparse.Namespace) -> int:
     config = load_run_config(args, {"sitl.flavour": args.flavour, "sitl.workers": args.workers,
                                     "sitl.join": args.join, "sitl.sysid_base": args.sysid_base})
+    if args.secure and config.sitl.join:
+        raise ConfigError("command line", "--secure", "a run with its own router (the keys of "
+                          "a joined swarm come from its router's keys init), not with --join",
+                          config.sitl.join)
     try:
         sysids, initial = initial_states(config, args.initial, config.sitl.sysid_base)
     except ScenarioError as exc:
