@@ -47,7 +47,17 @@ def test_monitor_json_lines():
         assert seqs == sorted(set(seqs))
 
 
+def _cli_start_up_seconds() -> float:
+    """How long the CLI takes to build its parser on this machine now (s): a SIGINT sent
+    before that lands in the imports, not in the monitor."""
+    start = time.monotonic()
+    subprocess.run(swarm_bridge_cmd("monitor", "--help"), capture_output=True, timeout=120,
+                   env=subprocess_env(), check=True)
+    return time.monotonic() - start
+
+
 def test_monitor_stops_cleanly_on_sigint_and_table_mode():
+    start_up = _cli_start_up_seconds()
     port = free_port()
     with open_session(listen_config(port)) as session, SwarmBus(session, "mon") as bus, \
             Publishing(bus.member(4)):
@@ -56,9 +66,9 @@ def test_monitor_stops_cleanly_on_sigint_and_table_mode():
                              f"tcp/127.0.0.1:{port}"),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=subprocess_env())
         try:
-            time.sleep(2.0)
+            time.sleep(2.0 + 2.0 * start_up)
             proc.send_signal(signal.SIGINT)
-            out, err = proc.communicate(timeout=20)
+            out, err = proc.communicate(timeout=60)
         finally:
             if proc.poll() is None:
                 proc.kill()
