@@ -50,7 +50,10 @@ log = logging.getLogger("swarm_bridge.link")
 
 ACCEL_TYPE_MASK = 3135
 """SET_POSITION_TARGET_*.type_mask that uses only afx, afy, afz (0x0C3F)."""
+POSITION_TARGET_TYPE_MASK = 3072
+"""SET_POSITION_TARGET_*.type_mask that uses position, velocity and acceleration (0x0C00)."""
 MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_GLOBAL_INT = 5
 COMPANION_COMPONENT = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 SIGNING_LINK_ID = 0
 """The link id in our signatures: with our (sysid, component) the vehicle's replay stream."""
@@ -670,6 +673,31 @@ class MavlinkLink:
             raise ValueError(f"a MAVLink signing key is {mavsign.KEY_BYTES} bytes, got {len(key)}")
         self.master.mav.setup_signing_send(self.target_system, self.target_component,
                                            key, int(initial_timestamp))
+
+    def send_global_target(self, point: tuple[float, float, float], velocity_ned: np.ndarray,
+                           accel_ned: np.ndarray) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT, frame GLOBAL_INT, type_mask 3072: position
+        ``point`` (lat deg, lon deg, alt m AMSL), velocity ``velocity_ned`` (3,) m/s and
+        acceleration feed-forward ``accel_ned`` (3,) m/s^2, NED; yaw left alone.
+
+        Raises ``ValueError`` if any value is not finite or the point is off the globe.
+        """
+        lat, lon, alt = (float(v) for v in point)
+        vel = np.asarray(velocity_ned, dtype=float).reshape(3)
+        acc = np.asarray(accel_ned, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(vel)) and np.all(np.isfinite(acc)) and math.isfinite(alt)
+                and abs(lat) <= 90.0 and abs(lon) <= 180.0):
+            raise ValueError(f"bad setpoint: point {point}, velocity {vel.tolist()}, "
+                             f"acceleration {acc.tolist()}")
+        if self.target_system is None:
+            raise LinkError("no autopilot heartbeat yet: no target for a setpoint")
+        boot_ms = int((self._clock() - self._t0) * 1000.0) & 0xFFFFFFFF
+        self.master.mav.set_position_target_global_int_send(
+            boot_ms, self.target_system, self.target_component, MAV_FRAME_GLOBAL_INT,
+            POSITION_TARGET_TYPE_MASK, round(lat * 1e7), round(lon * 1e7), alt,
+            float(vel[0]), float(vel[1]), float(vel[2]), float(acc[0]), float(acc[1]),
+            float(acc[2]), 0.0, 0.0)
+        self.stats.sent_setpoints += 1
 
     def _send_heartbeat(self) -> None:
         try:

@@ -29,7 +29,7 @@ class Child:
     optionally written to a log file)."""
 
     def __init__(self, name: str, argv: Sequence[str], log_path: Path | None = None,
-                 env: dict[str, str] | None = None) -> None:
+                 env: dict[str, str] | None = None, cwd: Path | None = None) -> None:
         self.name = name
         self.argv = list(argv)
         self.tail: deque[str] = deque(maxlen=TAIL_LINES)
@@ -39,7 +39,7 @@ class Child:
         self.proc = subprocess.Popen(
             self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True,
-            env={**os.environ, **(env or {})},
+            env={**os.environ, **(env or {})}, cwd=cwd,
         )
         self._reader = threading.Thread(target=self._drain, name=f"{name}-output", daemon=True)
         self._reader.start()

@@ -1,0 +1,92 @@
+"""The setpoint form each autopilot follows faithfully for the law's acceleration command.
+
+The flock law assumes a double integrator: the vehicle's acceleration is the command.
+
+- ArduPilot (GUIDED, GUID_OPTIONS bits 4+5): an acceleration-only
+  SET_POSITION_TARGET_LOCAL_NED (type_mask 3135) is flown as that acceleration.
+- PX4 (OFFBOARD): an acceleration-only setpoint is open loop. With position and velocity
+  NaN, ``PositionControl::_positionControl`` / ``_velocityControl`` add no feedback
+  (``ControlMath::addIfNotNanVector3f``) and ``_accelerationControl`` only turns the
+  acceleration into a tilt and a collective thrust scaled by the hover-thrust estimate,
+  so drag and any thrust or attitude bias act on the vehicle unopposed. Measured on PX4
+  v1.16 SIH (``SIH_KDV`` = 1 N/(m/s) on ``SIH_MASS`` = 1 kg): a held 1 m/s^2 ends at
+  1.0 m/s instead of growing, a first-order lag of 1 s. The agent therefore sends PX4 the
+  state of a reference double integrator driven by the command -- position, velocity,
+  and the command as acceleration feed-forward (SET_POSITION_TARGET_GLOBAL_INT, type_mask
+  3072) -- so PX4's own position and velocity loops make the vehicle follow the ideal
+  response, cancelling drag and biases; the reference starts at the measured state and is
+  kept within ``max_offset`` / ``max_lead`` of it.
+
+Frames: inputs in the swarm ENU frame (m, m/s, m/s^2); the setpoint goes out as NED
+vectors and a geodetic (AMSL) position.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_bridge.frames import ENU_TO_NED, SwarmFrame
+from swarm_bridge.link import modes
+from swarm_bridge.link.session import MavlinkLink
+
+MAX_OFFSET = 3.0
+"""m: the reference position is kept this close to the measured position (per axis)."""
+MAX_LEAD = 2.0
+"""m/s: the reference velocity is kept this close to the measured velocity (per axis)."""
+MAX_GAP = 0.5
+"""s: after a longer pause between setpoints the reference restarts at the measurement."""
+
+
+class SetpointForm:
+    """Sends one vehicle's acceleration command in the form its autopilot follows.
+
+    One instance per vehicle: for PX4 it integrates the reference state between calls.
+    """
+
+    def __init__(self, frame: SwarmFrame, max_offset: float = MAX_OFFSET,
+                 max_lead: float = MAX_LEAD, max_gap: float = MAX_GAP) -> None:
+        self.frame = frame
+        self.max_offset = float(max_offset)
+        self.max_lead = float(max_lead)
+        self.max_gap = float(max_gap)
+        self._position: np.ndarray | None = None  # ENU m, reference
+        self._velocity: np.ndarray | None = None  # ENU m/s, reference
+        self._last: float | None = None  # s
+
+    def send(self, link: MavlinkLink, accel: np.ndarray, position: np.ndarray,
+             velocity: np.ndarray, now: float) -> None:
+        """Send the command ``accel`` (3,) m/s^2 for a vehicle at ``position`` (3,) m
+        moving at ``velocity`` (3,) m/s (all swarm ENU), at time ``now`` (s).
+
+        Raises ``ValueError`` for a non-finite input and the link's errors.
+        """
+        acc = np.asarray(accel, dtype=float).reshape(3)
+        if link.flavour != modes.PX4:
+            link.send_accel_ned(ENU_TO_NED @ acc)
+            return
+        pos = np.asarray(position, dtype=float).reshape(3)
+        vel = np.asarray(velocity, dtype=float).reshape(3)
+        if not all(np.all(np.isfinite(v)) for v in (acc, pos, vel)):
+            raise ValueError(f"non-finite setpoint input: acceleration {acc.tolist()}, "
+                             f"position {pos.tolist()}, velocity {vel.tolist()}")
+        ref_pos, ref_vel = self.reference(acc, pos, vel, now)
+        link.send_global_target(self.frame.to_geodetic(ref_pos), ENU_TO_NED @ ref_vel,
+                                ENU_TO_NED @ acc)
+
+    def reference(self, accel: np.ndarray, position: np.ndarray, velocity: np.ndarray,
+                  now: float) -> tuple[np.ndarray, np.ndarray]:
+        """Advance the reference double integrator by ``accel`` over the time since the
+        last call and return its (position, velocity), kept near the measurement."""
+        gap = None if self._last is None else now - self._last
+        self._last = now
+        if (self._position is None or self._velocity is None or gap is None
+                or not 0.0 <= gap <= self.max_gap):
+            self._position, self._velocity = position.copy(), velocity.copy()
+        else:
+            ref_pos = self._position + self._velocity * gap + 0.5 * accel * gap ** 2
+            ref_vel = self._velocity + accel * gap
+            self._position = np.clip(ref_pos, position - self.max_offset,
+                                     position + self.max_offset)
+            self._velocity = np.clip(ref_vel, velocity - self.max_lead,
+                                     velocity + self.max_lead)
+        return self._position.copy(), self._velocity.copy()
