@@ -1,0 +1,271 @@
+"""The agent flying the real firmware: ArduCopter SITL and PX4 SIH (``shared/`` builds, or
+``SWARM_BRIDGE_ARDUCOPTER`` / ``SWARM_BRIDGE_PX4``); skipped where a binary is absent.
+
+One boot of three vehicles per firmware is shared by the checks of that firmware (a
+module-scoped flight): agents started while the firmware boots take off; the three
+flock to d; a mode change gives the pilot control (vehicle 1); a killed agent's vehicle
+stops after GUID_TIMEOUT / leaves OFFBOARD after COM_OF_LOSS_T, and then an acceleration
+step flies (vehicle 2); SIGINT to ``swarm-bridge agent`` leaves BRAKE / HOLD (vehicle 3).
+Vehicles 1 and 2 are flown by agents in this process, vehicle 3 by a ``swarm-bridge
+agent`` process sharing their Zenoh session.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+from agent_support import agent_config, drive, free_tcp_port
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from share_util import subprocess_env, swarm_bridge_cmd
+
+from swarm_bridge.agent import Agent, AgentPhase, shutdown_agents
+from swarm_bridge.config import ZenohConfig
+from swarm_bridge.frames import NED_TO_ENU, SwarmFrame
+from swarm_bridge.link import MavlinkLink
+from swarm_bridge.link.setpoint_form import SetpointForm
+from swarm_bridge.share.bus import SwarmBus
+from swarm_bridge.share.session import open_session
+from swarm_bridge.sitl.firmware import (
+    ARDUCOPTER,
+    PX4,
+    FirmwareFleet,
+    FirmwareMissingError,
+    Home,
+    firmware_binary,
+    missing_reason,
+    start_firmware,
+)
+
+pytestmark = [pytest.mark.firmware, pytest.mark.protocol]
+
+ORIGIN = (47.397742, 8.545594, 488.0)
+EAST = (0.0, 25.0, 50.0)  # m, the vehicles' homes along the swarm frame's east axis
+ALT = 10.0  # m
+HOLD_MODE = {ARDUCOPTER: "BRAKE", PX4: "HOLD"}
+PILOT_MODE = {ARDUCOPTER: "LOITER", PX4: "HOLD"}
+CONTROL_MODE = {ARDUCOPTER: "GUIDED", PX4: "OFFBOARD"}
+
+
+def _skip_without(kind: str) -> None:
+    reason = missing_reason(kind)
+    if reason is not None:
+        pytest.skip(reason)
+
+
+@dataclass
+class Flight:
+    """One firmware boot: three vehicles, two in-process agents, one agent process."""
+
+    kind: str
+    fleet: FirmwareFleet
+    bus: SwarmBus
+    agents: list[Agent]
+    child: subprocess.Popen[str]
+    stderr_path: Path
+    airborne: str | None = None  # why the take-off failed, None once all three are READY
+    notes: dict[str, float] = field(default_factory=dict)
+
+    def step(self, seconds: float) -> None:
+        drive(self.agents, _after(seconds), seconds + 5.0)
+
+    def observe(self, index: int) -> MavlinkLink:
+        """A second MAVLink session with vehicle ``index`` (a ground station's)."""
+        vehicle = self.fleet.vehicles[index]
+        link = MavlinkLink(vehicle.observer, sysid=vehicle.sysid, command_timeout=1.0)
+        link.wait_heartbeat(20.0)  # its own heartbeat tells PX4 where to answer
+        link.request_interval(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20.0)
+        return link
+
+
+def _after(seconds: float) -> Callable[[], bool]:
+    end = time.monotonic() + seconds
+    return lambda: time.monotonic() >= end
+
+
+def _write_config(path: Path) -> Path:
+    path.write_text("\n".join([
+        "[swarm]", f"origin = [{ORIGIN[0]}, {ORIGIN[1]}, {ORIGIN[2]}]", f"altitude = {ALT}",
+        "", "[agent]", "start = \"command\"", "connect_timeout = 120.0",
+        "takeoff_timeout = 120.0", ""]))
+    return path
+
+
+@pytest.fixture(scope="module", params=[ARDUCOPTER, PX4])
+def flight(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
+           ) -> Iterator[Flight]:
+    """Boot three vehicles of one firmware and start the agents at once (during boot)."""
+    kind = request.param
+    _skip_without(kind)
+    folder = tmp_path_factory.mktemp(f"firmware-{kind}")
+    frame = SwarmFrame.from_origin(ORIGIN)
+    homes = [Home(*frame.to_geodetic(np.array([east, 0.0, 0.0]))) for east in EAST]
+    fleet = start_firmware(kind, homes, folder)
+    port = free_tcp_port()
+    session = open_session(ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",)))
+    bus = SwarmBus(session, f"firmware-{kind}")
+    config = agent_config(**{"swarm.origin": list(ORIGIN), "swarm.altitude": ALT,
+                             "agent.connect_timeout": 120.0, "agent.takeoff_timeout": 120.0})
+    agents = [Agent(config, connection, bus) for connection in fleet.connections[:2]]
+    stderr_path = folder / "agent3.log"
+    with open(stderr_path, "w") as stderr:
+        child = subprocess.Popen(
+            swarm_bridge_cmd("agent", "--config", str(_write_config(folder / "agent.toml")),
+                             "--mavlink", fleet.connections[2], "--swarm", bus.swarm,
+                             "--zenoh-connect", f"tcp/127.0.0.1:{port}", "--status", "5"),
+            env=subprocess_env(), stdout=subprocess.DEVNULL, stderr=stderr, text=True)
+    state = Flight(kind, fleet, bus, agents, child, stderr_path)
+    try:
+        def all_ready() -> bool:
+            third = bus.latest().get(fleet.vehicles[2].sysid)
+            return (all(a.phase is AgentPhase.READY for a in agents) and third is not None
+                    and third.record.position[2] > ALT - 1.0)
+
+        try:
+            state.notes["takeoff_s"] = drive(agents, all_ready, 180.0, "all three airborne")
+        except AssertionError as exc:
+            state.airborne = f"{exc}; agent 3: {stderr_path.read_text()[-1500:]}"
+        yield state
+    finally:
+        if child.poll() is None:
+            child.kill()
+        child.wait(10)
+        shutdown_agents(agents)
+        bus.close()
+        session.close()
+        fleet.stop()
+
+
+def _airborne(flight: Flight) -> None:
+    if flight.airborne is not None:
+        pytest.fail(f"the flight never got airborne: {flight.airborne}")
+
+
+def test_agents_started_during_boot_take_off(flight: Flight) -> None:
+    _airborne(flight)
+    print(f"{flight.kind}: three agents started at boot airborne after "
+          f"{flight.notes['takeoff_s']:.0f} s")
+    for agent in flight.agents:
+        assert agent.link.in_control_mode and agent.link.armed
+        assert abs(agent.position[2] - ALT) < 1.5
+
+
+def test_three_agents_flock_to_d(flight: Flight) -> None:
+    _airborne(flight)
+    flight.bus.send_command("start", repeats=3)
+    drive(flight.agents, lambda: all(a.phase is AgentPhase.FLOCKING for a in flight.agents),
+          10.0, "flocking")
+    flight.step(45.0)
+    gaps = []
+    for _ in range(10):  # the spacing over the last 5 s, not one instant
+        flight.step(0.5)
+        third = flight.bus.latest()[flight.fleet.vehicles[2].sysid].record.position
+        points = np.array([a.position[:2] for a in flight.agents] + [third[:2]])
+        pairs = [np.linalg.norm(points[i] - points[j]) for i, j in ((0, 1), (0, 2), (1, 2))]
+        gaps.append(sorted(pairs)[:2])  # a line: the two neighbour distances
+    gaps = np.array(gaps)
+    d = flight.agents[0].config.flock.d
+    print(f"{flight.kind}: gaps over the last 5 s: mean {gaps.mean(axis=0).round(2)} m, "
+          f"spread {np.ptp(gaps, axis=0).round(2)} m (d = {d:g} m)")
+    assert np.all(np.abs(gaps.mean(axis=0) - d) < 2.5)
+    for agent in flight.agents:
+        assert abs(agent.position[2] - ALT) < 1.5
+        assert agent.stats.setpoints_skipped == 0
+
+
+def test_mode_change_gives_the_pilot_control(flight: Flight) -> None:
+    _airborne(flight)
+    agent = flight.agents[0]
+    gcs = flight.observe(0)
+    try:
+        gcs.wait(gcs.set_mode(PILOT_MODE[flight.kind]), 10.0)
+        drive(flight.agents, lambda: agent.phase is AgentPhase.PILOT, 10.0, "pilot phase")
+        sent = agent.link.stats.sent_setpoints
+        flight.step(2.0)
+        assert agent.link.stats.sent_setpoints == sent
+        assert agent.link.mode == PILOT_MODE[flight.kind] and agent.link.armed
+    finally:
+        gcs.close()
+
+
+def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flight) -> None:
+    """The agent of vehicle 2 stops stepping (what a kill looks like to the vehicle):
+    ArduCopter stops after GUID_TIMEOUT and stays in GUIDED; PX4 leaves OFFBOARD after
+    COM_OF_LOSS_T. Then 1 m/s^2 north for 3 s from hover, in the agent's setpoint form,
+    gives close to the ideal 3 m/s."""
+    _airborne(flight)
+    killed = flight.agents.pop(1)
+    gcs = flight.observe(1)
+    try:
+        flight.step(5.0)  # longer than GUID_TIMEOUT (3 s) and COM_OF_LOSS_T (1 s)
+
+        def stopped() -> bool:
+            gcs.poll()
+            fix = gcs.fix
+            slow = fix is not None and np.linalg.norm(fix.velocity_ned[:2]) < 0.3
+            return slow and gcs.in_control_mode == (flight.kind == ARDUCOPTER)
+
+        drive(flight.agents, stopped, 30.0, f"{flight.kind} vehicle stopped")
+        print(f"{flight.kind}: the killed agent's vehicle stopped in {gcs.mode}")
+        assert gcs.armed
+        form = SetpointForm(killed.frame)
+        hover = np.zeros(3)
+        if flight.kind == PX4:  # back into OFFBOARD: setpoints first, then the mode
+            _fly(flight, gcs, form, lambda v: hover - v, 1.5)
+            gcs.wait(gcs.set_mode("OFFBOARD"), 10.0)
+        _fly(flight, gcs, form, lambda v: hover - v, 2.0)
+        velocity = _fly(flight, gcs, form, lambda v: np.array([0.0, 1.0, -v[2]]), 3.0)
+        print(f"{flight.kind}: after 1 m/s^2 north for 3 s from hover: v_north "
+              f"{velocity[1]:.2f} m/s (ideal 3.0)")
+        assert velocity[1] > 2.0
+    finally:
+        gcs.close()
+        killed.link.close()
+
+
+def _fly(flight: Flight, gcs: MavlinkLink, form: SetpointForm,
+         command: Callable[[np.ndarray], np.ndarray], seconds: float) -> np.ndarray:
+    """Send ``command(velocity)`` (ENU m/s^2 from ENU m/s) through ``form`` at 20 Hz for
+    ``seconds`` while the agents go on; return the last ENU velocity (m/s)."""
+    end = time.monotonic() + seconds
+    velocity = np.zeros(3)
+    while time.monotonic() < end:
+        gcs.poll()
+        for agent in flight.agents:
+            agent.step()
+        fix = gcs.fix
+        if fix is not None:
+            position = form.frame.to_enu(fix.lat, fix.lon, fix.alt)
+            velocity = NED_TO_ENU @ fix.velocity_ned
+            form.send(gcs, command(velocity), position, velocity, time.monotonic())
+        time.sleep(0.05)
+    return velocity
+
+
+def test_sigint_leaves_the_vehicle_in_hold(flight: Flight) -> None:
+    _airborne(flight)
+    flight.child.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + 20.0
+    while flight.child.poll() is None and time.monotonic() < deadline:
+        flight.step(0.2)
+    log = flight.stderr_path.read_text()
+    assert flight.child.returncode == 0, log[-2000:]
+    assert "vehicle left in" in log
+    gcs = flight.observe(2)
+    try:
+        drive(flight.agents, lambda: gcs.poll() >= 0 and gcs.mode != "", 5.0, "a heartbeat")
+        assert gcs.mode in (HOLD_MODE[flight.kind], "LOITER"), log[-2000:]
+        assert gcs.armed
+    finally:
+        gcs.close()
+
+
+def test_firmware_missing_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(FirmwareMissingError, match="SWARM_BRIDGE_PX4"):
+        firmware_binary(PX4, tmp_path / "nothing")
