@@ -45,6 +45,12 @@ def _by_type(sim: Any, sysid: int, name: str) -> int:
     return int(sim.call(lambda: sim.vehicle(sysid).stats.by_type.get(name, 0)))
 
 
+def _setpoints(sim: Any, sysid: int) -> int:
+    """Setpoints the vehicle received in either form (ArduPilot LOCAL_NED, PX4 GLOBAL_INT)."""
+    return sum(_by_type(sim, sysid, name) for name in ("SET_POSITION_TARGET_LOCAL_NED",
+                                                        "SET_POSITION_TARGET_GLOBAL_INT"))
+
+
 def _write_config(path: Path, **agent: Any) -> Path:
     lines = ["[swarm]", f"origin = [{ORIGIN[0]}, {ORIGIN[1]}, {ORIGIN[2]}]",
              f"altitude = {ALT}", "", "[agent]", "command_timeout = 0.5"]
@@ -151,11 +157,12 @@ def test_gcs_mode_change_stops_commanding(flavour: str, gcs_mode: str) -> None:
             assert took < 2.5  # the next heartbeat (1 Hz) tells the agent
             sent = agent.link.stats.sent_setpoints
             time.sleep(0.2)  # datagrams already in flight
-            at_vehicle = _by_type(sim, 5, "SET_POSITION_TARGET_LOCAL_NED")
+            at_vehicle = _setpoints(sim, 5)
+            assert at_vehicle > 10
             t0 = time.monotonic()
             drive([agent], lambda: time.monotonic() - t0 > 1.5, 5.0)
             assert agent.link.stats.sent_setpoints == sent
-            assert _by_type(sim, 5, "SET_POSITION_TARGET_LOCAL_NED") == at_vehicle
+            assert _setpoints(sim, 5) == at_vehicle
             assert agent.link.mode == gcs_mode and agent.link.armed
             assert agent.stats.published > 0
             record = bus.latest()[5].record

@@ -107,6 +107,13 @@ def flight(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
     frame = SwarmFrame.from_origin(ORIGIN)
     homes = [Home(*frame.to_geodetic(np.array([east, 0.0, 0.0]))) for east in EAST]
     fleet = start_firmware(kind, homes, folder)
+    try:
+        yield from _fly_flight(kind, fleet, folder)
+    finally:
+        fleet.stop()
+
+
+def _fly_flight(kind: str, fleet: FirmwareFleet, folder: Path) -> Iterator[Flight]:
     port = free_tcp_port()
     session = open_session(ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",)))
     bus = SwarmBus(session, f"firmware-{kind}")
@@ -139,7 +146,6 @@ def flight(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
         shutdown_agents(agents)
         bus.close()
         session.close()
-        fleet.stop()
 
 
 def _airborne(flight: Flight) -> None:
