@@ -187,14 +187,13 @@ def free_instances(kind: str, count: int) -> list[int]:
     return found
 
 
-def _arducopter_argv(binary: Path, instance: int, sysid: int, home: Home,
-                     speedup: float) -> list[str]:
+def _arducopter_argv(binary: Path, instance: int, sysid: int, home: Home, speedup: float,
+                     defaults: list[Path]) -> list[str]:
     argv = [str(binary), "--model", "+", "--speedup", f"{speedup:g}", "-I", str(instance),
             "--sysid", str(sysid), "--serial0", "tcp:0",
             "--home", f"{home.lat:.7f},{home.lon:.7f},{home.alt:.2f},{home.heading:g}"]
-    defaults = binary.parent / "copter.parm"
-    if defaults.is_file():
-        argv[1:1] = ["--defaults", str(defaults)]
+    if defaults:
+        argv += ["--defaults", ",".join(str(p) for p in defaults)]
     return argv
 
 
@@ -216,12 +215,11 @@ def _start_one(kind: str, binary: Path, instance: int, sysid: int | None, home: 
     log_path = workdir / "console.log"
     if kind == ARDUCOPTER:
         sysid = sysid or instance + 1
+        defaults = [p for p in (binary.parent / "copter.parm",) if p.is_file()]
         if params:
-            extra = workdir / "extra.parm"
-            extra.write_text("".join(f"{k} {v:g}\n" for k, v in params.items()))
-        argv = _arducopter_argv(binary, instance, sysid, home, speedup)
-        if params:
-            argv[argv.index("--defaults") + 1] += f",{workdir / 'extra.parm'}"
+            defaults.append(workdir / "extra.parm")
+            defaults[-1].write_text("".join(f"{k} {v:g}\n" for k, v in params.items()))
+        argv = _arducopter_argv(binary, instance, sysid, home, speedup, defaults)
         child = Child(f"arducopter-{instance}", argv, log_path=log_path, cwd=workdir)
         base = 5760 + 10 * instance
         return FirmwareVehicle(kind, instance, sysid, home, workdir,
@@ -254,7 +252,8 @@ def start_firmware(kind: str, homes: Sequence[Home], folder: str | os.PathLike[s
     homes:
         Each vehicle's :class:`Home` (deg, deg, m AMSL).
     folder:
-        Working directories ``<folder>/<kind>-<instance>`` are made here.
+        Working directories ``<folder>/<kind>-<instance>`` are made here (a reused one
+        keeps the firmware's stored parameters from its last run).
     binary:
         The firmware executable (default: :func:`firmware_binary`).
     sysids:
