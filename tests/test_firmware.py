@@ -25,7 +25,7 @@ from agent_support import agent_config, drive, free_tcp_port
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from share_util import subprocess_env, swarm_bridge_cmd
 
-from swarm_bridge.agent import Agent, AgentPhase, shutdown_agents
+from swarm_bridge.agent.agent import Agent, AgentPhase, shutdown_agents
 from swarm_bridge.config import ZenohConfig
 from swarm_bridge.frames import NED_TO_ENU, SwarmFrame
 from swarm_bridge.link import MavlinkLink
