@@ -6,7 +6,8 @@ returns a real :class:`PendingCommand` / :class:`PendingParam`, answered at the 
 :meth:`FakeLink.poll` like the real link's acks: accepted and applied by default (a mode
 change changes the mode, ARM arms), refused with :meth:`FakeLink.refuse` (optionally with
 the autopilot's STATUSTEXT), held back by an ``answer`` policy that returns None, or timed
-out with :meth:`FakeLink.expire`. Sent setpoints are kept in ``setpoints`` (NED m/s^2).
+out with :meth:`FakeLink.expire`. Sent setpoints' accelerations are kept in
+``setpoints`` (NED m/s^2), the feed-forward form's whole setpoints in ``global_targets``.
 """
 
 from __future__ import annotations
@@ -51,6 +52,9 @@ class FakeLink:
         self.params: dict[str, float] = {"GUID_OPTIONS": 0.0}
         self.requests: list[PendingCommand | PendingParam] = []
         self.setpoints: list[np.ndarray] = []
+        """Every setpoint's acceleration (NED m/s^2), in either form."""
+        self.global_targets: list[tuple[tuple[float, float, float], np.ndarray, np.ndarray]] = []
+        """SET_POSITION_TARGET_GLOBAL_INT sent: ((lat, lon, alt AMSL), NED m/s, NED m/s^2)."""
         self.answer: Callable[[PendingCommand], int | None] | None = None
         """A policy: MAV_RESULT for a command, None to keep it waiting (default: accept)."""
         self.mode_sticks = False
@@ -130,6 +134,16 @@ class FakeLink:
         acc = np.asarray(accel_ned, dtype=float).reshape(3)
         if not np.all(np.isfinite(acc)):
             raise ValueError(f"non-finite acceleration setpoint {acc.tolist()}")
+        self.setpoints.append(acc)
+
+    def send_global_target(self, point: tuple[float, float, float], velocity_ned: np.ndarray,
+                           accel_ned: np.ndarray) -> None:
+        vel = np.asarray(velocity_ned, dtype=float).reshape(3)
+        acc = np.asarray(accel_ned, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(vel)) and np.all(np.isfinite(acc))
+                and all(math.isfinite(v) for v in point)):
+            raise ValueError(f"bad setpoint: point {point}, velocity {vel.tolist()}")
+        self.global_targets.append((tuple(float(v) for v in point), vel, acc))
         self.setpoints.append(acc)
 
     def close(self) -> None:

@@ -25,6 +25,7 @@ from swarm_bridge.config import load_config
 from swarm_bridge.frames import GlobalFix
 from swarm_bridge.link import modes
 from swarm_bridge.link.interface import AutopilotLink
+from swarm_bridge.link.setpoint_form import MAX_LEAD, MAX_OFFSET
 from swarm_bridge.share.bus import Received
 from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
 
@@ -117,6 +118,33 @@ def test_flock_tick_sends_finite_ned_setpoint_and_publishes(flying: Flight) -> N
     assert published.position == pytest.approx((0.0, 0.0, ALT), abs=1e-6)
     assert flying.agent.stats.neighbour_ages
     assert flying.agent.stats.setpoints_sent == len(flying.link.setpoints)
+
+
+@pytest.mark.parametrize("flavour", [modes.ARDUPILOT, modes.PX4])
+def test_px4_gets_the_feed_forward_form_and_ardupilot_the_acceleration(flavour: str) -> None:
+    flight = make_flight(flavour)
+    try:
+        flight.bus.send("start")
+        flight.step()
+        flight.fix((1.0, 2.0, ALT), (0.5, 0.0, 0.0))
+        flight.neighbour(7, (20.0, 0.0, ALT))
+        targets = len(flight.link.global_targets)
+        flight.first = len(flight.link.setpoints)
+        flight.step()
+        assert len(flight.sent) == 1
+        if flavour == modes.ARDUPILOT:
+            assert flight.link.global_targets == []
+            return
+        assert len(flight.link.global_targets) == targets + 1
+        point, velocity_ned, accel_ned = flight.link.global_targets[-1]
+        np.testing.assert_allclose(accel_ned, flight.sent[0])
+        assert accel_ned[1] > 0.5  # the neighbour 20 m east pulls east
+        # the reference is kept near the measured state (1 m east, 2 m north, 0.5 m/s east)
+        offset = flight.agent.frame.to_enu(*point) - np.array([1.0, 2.0, ALT])
+        assert np.all(np.abs(offset) <= MAX_OFFSET + 1e-3)
+        assert np.all(np.abs(velocity_ned - [0.0, 0.5, 0.0]) <= MAX_LEAD + 1e-9)
+    finally:
+        flight.agent.shutdown()
 
 
 @pytest.mark.parametrize("bad", [(math.nan, 0.0, 10.0), (math.inf, 1.0, 10.0),

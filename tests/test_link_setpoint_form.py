@@ -9,7 +9,11 @@ import pytest
 
 from swarm_bridge.frames import ENU_TO_NED, SwarmFrame
 from swarm_bridge.link import modes
-from swarm_bridge.link.setpoint_form import SetpointForm
+from swarm_bridge.link.setpoint_form import (
+    AccelerationForm,
+    FeedForwardForm,
+    setpoint_form_for,
+)
 
 FRAME = SwarmFrame(47.397742, 8.545594, 488.0)
 
@@ -31,7 +35,7 @@ class FakeLink:
 
 def test_ardupilot_gets_the_acceleration_in_ned() -> None:
     link = FakeLink(modes.ARDUPILOT)
-    SetpointForm(FRAME).send(link, np.array([1.0, 2.0, 3.0]), np.zeros(3), np.zeros(3), 0.0)
+    AccelerationForm().send(link, np.array([1.0, 2.0, 3.0]), np.zeros(3), np.zeros(3), 0.0)
     kind, accel = link.sent[0]
     assert kind == "accel"
     np.testing.assert_allclose(accel, ENU_TO_NED @ np.array([1.0, 2.0, 3.0]))
@@ -39,7 +43,7 @@ def test_ardupilot_gets_the_acceleration_in_ned() -> None:
 
 def test_px4_reference_integrates_the_command_from_the_measured_state() -> None:
     link = FakeLink(modes.PX4)
-    form = SetpointForm(FRAME)
+    form = FeedForwardForm(FRAME)
     accel = np.array([0.0, 1.0, 0.0])  # 1 m/s^2 north
     start = np.array([5.0, -3.0, 10.0])
     for k in range(21):  # 1 s at 20 Hz, the vehicle not moving at all
@@ -53,7 +57,7 @@ def test_px4_reference_integrates_the_command_from_the_measured_state() -> None:
 
 def test_px4_reference_stays_near_the_measurement() -> None:
     link = FakeLink(modes.PX4)
-    form = SetpointForm(FRAME, max_offset=3.0, max_lead=2.0)
+    form = FeedForwardForm(FRAME, max_offset=3.0, max_lead=2.0)
     for k in range(400):  # 20 s of 1 m/s^2 while the vehicle stays put
         form.send(link, np.array([1.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), k * 0.05)
     point, velocity, _ = link.sent[-1][1]
@@ -62,7 +66,7 @@ def test_px4_reference_stays_near_the_measurement() -> None:
 
 
 def test_px4_reference_restarts_after_a_pause() -> None:
-    form = SetpointForm(FRAME, max_gap=0.5)
+    form = FeedForwardForm(FRAME, max_gap=0.5)
     form.reference(np.array([1.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), 0.0)
     form.reference(np.array([1.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), 0.1)
     here, moving = np.array([1.0, 2.0, 3.0]), np.array([0.5, 0.0, 0.0])
@@ -74,9 +78,15 @@ def test_px4_reference_restarts_after_a_pause() -> None:
 @pytest.mark.parametrize("bad", [np.array([np.nan, 0.0, 0.0]), np.array([0.0, np.inf, 0.0])])
 def test_px4_non_finite_input_is_refused(bad: np.ndarray) -> None:
     link = FakeLink(modes.PX4)
-    form = SetpointForm(FRAME)
+    form = FeedForwardForm(FRAME)
     with pytest.raises(ValueError, match="non-finite"):
         form.send(link, bad, np.zeros(3), np.zeros(3), 0.0)
     with pytest.raises(ValueError, match="non-finite"):
         form.send(link, np.zeros(3), np.zeros(3), bad, 0.0)
     assert link.sent == []
+
+
+def test_the_form_is_chosen_by_flavour() -> None:
+    assert isinstance(setpoint_form_for(modes.PX4, FRAME), FeedForwardForm)
+    assert isinstance(setpoint_form_for(modes.ARDUPILOT, FRAME), AccelerationForm)
+    assert isinstance(setpoint_form_for(modes.UNKNOWN, FRAME), AccelerationForm)

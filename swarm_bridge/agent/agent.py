@@ -296,6 +296,7 @@ class Agent:
                            f"{self.acfg.connect_timeout:g} s")
             return
         self.sysid = int(link.sysid)
+        self.controller.use_form_for(link.flavour, self.frame)
         try:
             self.control = take_control_for(link, self.acfg, self.altitude, self.log)
         except TakeControlError as exc:

@@ -5,8 +5,9 @@
 - :class:`Neighbourhood`: the neighbours' states at decision time, non-finite ones dropped
   and counted.
 - :class:`ControlTick`: flock or hold (:mod:`swarm_bridge.agent.control`), the altitude
-  hold of a planar flock, and the setpoint rotated to NED and sent; a non-finite command
-  is skipped and counted, never sent.
+  hold of a planar flock, and the setpoint sent in the form the autopilot follows
+  (:mod:`swarm_bridge.link.setpoint_form`, chosen once the flavour is known); a non-finite
+  command is skipped and counted, never sent.
 
 Frames: swarm ENU (m, m/s, m/s^2) inside, NED on the link; times UNIX epoch s.
 """
@@ -20,9 +21,10 @@ from swarm_bridge.agent.logs import AgentLog
 from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.agent.stats import AgentStats
 from swarm_bridge.flock.law import FlockLaw
-from swarm_bridge.frames import ENU_TO_NED, NED_TO_ENU, GlobalFix, SwarmFrame
+from swarm_bridge.frames import NED_TO_ENU, GlobalFix, SwarmFrame
 from swarm_bridge.link import LinkError
 from swarm_bridge.link.interface import AutopilotLink
+from swarm_bridge.link.setpoint_form import SetpointForm, setpoint_form_for
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.neighbours import Neighbours, NeighbourTable
 
@@ -70,7 +72,7 @@ class Neighbourhood:
 
 
 class ControlTick:
-    """The command of one tick, sent as an acceleration setpoint.
+    """The command of one tick, sent in the autopilot's setpoint form.
 
     Parameters
     ----------
@@ -97,6 +99,12 @@ class ControlTick:
         self.log = log
         self.hold_law: FlockLaw | None = None
         """The law with its destination at the hold point (None until latched)."""
+        self.form: SetpointForm | None = None
+        """How the setpoint goes out (None until :meth:`use_form_for` is told the flavour)."""
+
+    def use_form_for(self, flavour: str, frame: SwarmFrame) -> None:
+        """Choose the setpoint form of an autopilot of ``flavour`` in the swarm ``frame``."""
+        self.form = setpoint_form_for(flavour, frame)
 
     def goto(self, target: tuple[float, float]) -> None:
         """Move the flock's destination to ENU (x, y) m (at the flight altitude in 3-D)."""
@@ -134,8 +142,9 @@ class ControlTick:
             self.stats.setpoints_skipped += 1
             self.log.every("nan", 5.0, "non-finite command %s: setpoint skipped", accel)
             return
+        assert self.form is not None, "setpoint form chosen when the autopilot was heard"
         try:
-            self.link.send_accel_ned(ENU_TO_NED @ accel)
+            self.form.send(self.link, accel, position, velocity, now)
             self.stats.setpoints_sent += 1
         except (LinkError, ValueError, OSError) as exc:
             self.stats.errors += 1

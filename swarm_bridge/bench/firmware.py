@@ -36,7 +36,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from swarm_bridge.frames import ENU_TO_NED, NED_TO_ENU, SwarmFrame
 from swarm_bridge.link import MavlinkLink
 from swarm_bridge.link import modes as link_modes
-from swarm_bridge.link.setpoint_form import SetpointForm
+from swarm_bridge.link.setpoint_form import SetpointForm, setpoint_form_for
 from swarm_bridge.sitl.firmware import ARDUCOPTER, PX4, Home, missing_reason, running_firmware
 
 HOME = Home(47.397742, 8.545594, 488.0)
@@ -181,7 +181,7 @@ def _backend(kind: str, firmware: bool, folder: Path, args: argparse.Namespace,
         with running_firmware(kind, [HOME], folder) as fleet:
             vehicle = fleet.vehicles[0]
             run = Run(MavlinkLink(vehicle.connection, sysid=vehicle.sysid), frame,
-                      SetpointForm(frame))
+                      setpoint_form_for(FLAVOUR[kind], frame))
             try:
                 return sequence(run, args.altitude, steps, args.step, args.silence)
             finally:
@@ -191,7 +191,7 @@ def _backend(kind: str, firmware: bool, folder: Path, args: argparse.Namespace,
 
     with running_fleet(1, FLAVOUR[kind], 1, home=SimHome(HOME.lat, HOME.lon, HOME.alt)) as sim:
         run = Run(MavlinkLink(f"udpout:127.0.0.1:{sim.port(0)}", sysid=1), frame,
-                  SetpointForm(frame))
+                  setpoint_form_for(FLAVOUR[kind], frame))
         try:
             return sequence(run, args.altitude, steps, args.step, args.silence)
         finally:

@@ -17,6 +17,9 @@ The flock law assumes a double integrator: the vehicle's acceleration is the com
   response, cancelling drag and biases; the reference starts at the measured state and is
   kept within ``max_offset`` / ``max_lead`` of it.
 
+The form is chosen once per flavour (:func:`setpoint_form_for`): :class:`AccelerationForm`
+for ArduPilot (and an unknown autopilot), :class:`FeedForwardForm` for PX4.
+
 Frames: inputs in the swarm ENU frame (m, m/s, m/s^2); the setpoint goes out as NED
 vectors and a geodetic (AMSL) position.
 """
@@ -27,7 +30,7 @@ import numpy as np
 
 from swarm_bridge.frames import ENU_TO_NED, SwarmFrame
 from swarm_bridge.link import modes
-from swarm_bridge.link.session import MavlinkLink
+from swarm_bridge.link.interface import AutopilotLink
 
 MAX_OFFSET = 3.0
 """m: the reference position is kept this close to the measured position (per axis)."""
@@ -37,10 +40,20 @@ MAX_GAP = 0.5
 """s: after a longer pause between setpoints the reference restarts at the measurement."""
 
 
-class SetpointForm:
-    """Sends one vehicle's acceleration command in the form its autopilot follows.
+class AccelerationForm:
+    """The command as an acceleration-only LOCAL_NED setpoint (ArduPilot, type_mask 3135)."""
 
-    One instance per vehicle: for PX4 it integrates the reference state between calls.
+    def send(self, link: AutopilotLink, accel: np.ndarray, position: np.ndarray,
+             velocity: np.ndarray, now: float) -> None:
+        """Send ``accel`` (3,) m/s^2 ENU rotated to NED; the state is not used."""
+        link.send_accel_ned(ENU_TO_NED @ np.asarray(accel, dtype=float).reshape(3))
+
+
+class FeedForwardForm:
+    """The command as the state of a reference double integrator it drives, with the
+    command as acceleration feed-forward (PX4, SET_POSITION_TARGET_GLOBAL_INT 3072).
+
+    One instance per vehicle: it integrates the reference state between calls.
     """
 
     def __init__(self, frame: SwarmFrame, max_offset: float = MAX_OFFSET,
@@ -53,17 +66,11 @@ class SetpointForm:
         self._velocity: np.ndarray | None = None  # ENU m/s, reference
         self._last: float | None = None  # s
 
-    def send(self, link: MavlinkLink, accel: np.ndarray, position: np.ndarray,
+    def send(self, link: AutopilotLink, accel: np.ndarray, position: np.ndarray,
              velocity: np.ndarray, now: float) -> None:
-        """Send the command ``accel`` (3,) m/s^2 for a vehicle at ``position`` (3,) m
-        moving at ``velocity`` (3,) m/s (all swarm ENU), at time ``now`` (s).
-
-        Raises ``ValueError`` for a non-finite input and the link's errors.
-        """
+        """Advance the reference by ``accel`` (3,) m/s^2 and send it with ``accel`` as
+        feed-forward; ``position`` (3,) m and ``velocity`` (3,) m/s (ENU) are measured."""
         acc = np.asarray(accel, dtype=float).reshape(3)
-        if link.flavour != modes.PX4:
-            link.send_accel_ned(ENU_TO_NED @ acc)
-            return
         pos = np.asarray(position, dtype=float).reshape(3)
         vel = np.asarray(velocity, dtype=float).reshape(3)
         if not all(np.all(np.isfinite(v)) for v in (acc, pos, vel)):
@@ -90,3 +97,12 @@ class SetpointForm:
             self._velocity = np.clip(ref_vel, velocity - self.max_lead,
                                      velocity + self.max_lead)
         return self._position.copy(), self._velocity.copy()
+
+
+SetpointForm = AccelerationForm | FeedForwardForm
+"""A form: ``send(link, accel, position, velocity, now)`` (ENU m/s^2, m, m/s; s)."""
+
+
+def setpoint_form_for(flavour: str, frame: SwarmFrame) -> SetpointForm:
+    """The form an autopilot of ``flavour`` (:mod:`swarm_bridge.link.modes`) follows."""
+    return FeedForwardForm(frame) if flavour == modes.PX4 else AccelerationForm()
