@@ -1,23 +1,59 @@
 """Child processes of a SITL run: started in their own process group, always reaped.
 
 Every child gets SIGTERM first, then SIGKILL after a grace period, so a run leaves no
-orphans whether it ends normally, on Ctrl-C, or because one part crashed.
+orphans whether it ends normally, on Ctrl-C, or because one part crashed. On Linux each
+child also asks the kernel for SIGTERM when its parent dies (``prctl(PR_SET_PDEATHSIG)``),
+so a parent killed outright (SIGTERM without a handler, SIGKILL) takes its children with
+it. The kernel counts the *thread* that started the child as its parent: start children
+from a thread that lives as long as they should (the main thread).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
+import functools
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 TAIL_LINES = 40
 """Lines of a child's output kept for error messages."""
+
+
+PR_SET_PDEATHSIG = 1
+"""prctl option (linux/prctl.h): the signal a process gets when its parent dies."""
+
+
+def _pdeathsig_setter() -> Callable[..., int] | None:
+    """libc's prctl, resolved before any fork (None off Linux or without libc)."""
+    if sys.platform != "linux":
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    except OSError:
+        return None
+    return libc.prctl
+
+
+_PRCTL = _pdeathsig_setter()
+
+
+def die_with_parent(parent: int) -> None:
+    """In a forked child before exec: SIGTERM this process when its parent dies, and at
+    once if ``parent`` (the pid that forked it) is already gone."""
+    if _PRCTL is None:
+        return
+    _PRCTL(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent:
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 class ChildFailedError(RuntimeError):
@@ -40,6 +76,7 @@ class Child:
             self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True,
             env={**os.environ, **(env or {})}, cwd=cwd,
+            preexec_fn=functools.partial(die_with_parent, os.getpid()),
         )
         self._reader = threading.Thread(target=self._drain, name=f"{name}-output", daemon=True)
         self._reader.start()
