@@ -6,6 +6,9 @@ module-scoped flight): agents started while the firmware boots take off; the thr
 flock to d; a mode change gives the pilot control (vehicle 1); a killed agent's vehicle
 stops after GUID_TIMEOUT / leaves OFFBOARD after COM_OF_LOSS_T, and then an acceleration
 step flies (vehicle 2); SIGINT to ``swarm-bridge agent`` leaves BRAKE / HOLD (vehicle 3).
+The agents run with the default
+``connect_timeout`` and ``arm_timeout``: they wait for the autopilot to be ready and try
+to arm at most every ``ARM_INTERVAL``.
 Vehicles 1 and 2 are flown by agents in this process, vehicle 3 by a ``swarm-bridge
 agent`` process sharing their Zenoh session.
 """
@@ -25,11 +28,14 @@ from agent_support import agent_config, drive, free_tcp_port
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from share_util import subprocess_env, swarm_bridge_cmd
 
-from swarm_bridge.agent.agent import Agent, AgentPhase, shutdown_agents
+from swarm_bridge.agent.agent import Agent
+from swarm_bridge.agent.host import shutdown_agents
+from swarm_bridge.agent.phases import AgentPhase
+from swarm_bridge.agent.take_control import ARM_INTERVAL
 from swarm_bridge.config import ZenohConfig
 from swarm_bridge.frames import NED_TO_ENU, SwarmFrame
 from swarm_bridge.link import MavlinkLink
-from swarm_bridge.link.setpoint_form import SetpointForm
+from swarm_bridge.link.setpoint_form import SetpointForm, setpoint_form_for
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.session import open_session
 from swarm_bridge.sitl.firmware import (
@@ -71,6 +77,12 @@ class Flight:
     stderr_path: Path
     airborne: str | None = None  # why the take-off failed, None once all three are READY
     notes: dict[str, float] = field(default_factory=dict)
+    reasons: set[str] = field(default_factory=set)
+    """The autopilots' not-ready reasons the in-process agents showed while taking control."""
+
+    @property
+    def frame(self) -> SwarmFrame:
+        return SwarmFrame.from_origin(ORIGIN)
 
     def step(self, seconds: float) -> None:
         drive(self.agents, _after(seconds), seconds + 5.0)
@@ -92,8 +104,7 @@ def _after(seconds: float) -> Callable[[], bool]:
 def _write_config(path: Path) -> Path:
     path.write_text("\n".join([
         "[swarm]", f"origin = [{ORIGIN[0]}, {ORIGIN[1]}, {ORIGIN[2]}]", f"altitude = {ALT}",
-        "", "[agent]", "start = \"command\"", "connect_timeout = 120.0",
-        "takeoff_timeout = 120.0", ""]))
+        "", "[agent]", "start = \"command\"", "takeoff_timeout = 120.0", ""]))
     return path
 
 
@@ -118,8 +129,8 @@ def _fly_flight(kind: str, fleet: FirmwareFleet, folder: Path) -> Iterator[Fligh
     session = open_session(ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",)))
     bus = SwarmBus(session, f"firmware-{kind}")
     config = agent_config(**{"swarm.origin": list(ORIGIN), "swarm.altitude": ALT,
-                             "agent.connect_timeout": 120.0, "agent.takeoff_timeout": 120.0})
-    agents = [Agent(config, connection, bus) for connection in fleet.connections[:2]]
+                             "agent.takeoff_timeout": 120.0})
+    agents = [Agent.connect(config, connection, bus) for connection in fleet.connections[:2]]
     stderr_path = folder / "agent3.log"
     with open(stderr_path, "w") as stderr:
         child = subprocess.Popen(
@@ -130,6 +141,8 @@ def _fly_flight(kind: str, fleet: FirmwareFleet, folder: Path) -> Iterator[Fligh
     state = Flight(kind, fleet, bus, agents, child, stderr_path)
     try:
         def all_ready() -> bool:
+            state.reasons.update(a.control.reason for a in agents
+                                 if a.control is not None and a.control.reason)
             third = bus.latest().get(fleet.vehicles[2].sysid)
             return (all(a.phase is AgentPhase.READY for a in agents) and third is not None
                     and third.record.position[2] > ALT - 1.0)
@@ -157,9 +170,13 @@ def test_agents_started_during_boot_take_off(flight: Flight) -> None:
     _airborne(flight)
     print(f"{flight.kind}: three agents started at boot airborne after "
           f"{flight.notes['takeoff_s']:.0f} s")
+    print(f"{flight.kind}: reasons shown while not ready: {sorted(flight.reasons)}")
+    took = flight.notes["takeoff_s"]
     for agent in flight.agents:
         assert agent.link.in_control_mode and agent.link.armed
         assert abs(agent.position[2] - ALT) < 1.5
+        attempts = agent.control.arm_attempts if agent.control else 0
+        assert 1 <= attempts <= took / ARM_INTERVAL + 1  # at most every ARM_INTERVAL
 
 
 def test_three_agents_flock_to_d(flight: Flight) -> None:
@@ -221,7 +238,7 @@ def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flig
         drive(flight.agents, stopped, 30.0, f"{flight.kind} vehicle stopped")
         print(f"{flight.kind}: the killed agent's vehicle stopped in {gcs.mode}")
         assert gcs.armed
-        form = SetpointForm(killed.frame)
+        form = setpoint_form_for(gcs.flavour, flight.frame)
         hover = np.zeros(3)
         if flight.kind == PX4:  # back into OFFBOARD: setpoints first, then the mode
             _fly(flight, gcs, form, lambda v: hover - v, 1.5)
@@ -248,7 +265,7 @@ def _fly(flight: Flight, gcs: MavlinkLink, form: SetpointForm,
             agent.step()
         fix = gcs.fix
         if fix is not None:
-            position = form.frame.to_enu(fix.lat, fix.lon, fix.alt)
+            position = flight.frame.to_enu(fix.lat, fix.lon, fix.alt)
             velocity = NED_TO_ENU @ fix.velocity_ned
             form.send(gcs, command(velocity), position, velocity, time.monotonic())
         time.sleep(0.05)
