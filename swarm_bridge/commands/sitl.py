@@ -29,8 +29,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("sitl", help="fly a simulated swarm: vehicles, router, agents",
                             description=__doc__)
     add_run_options(parser)
+    parser.add_argument("--vehicles", choices=("sim", "arducopter", "px4"),
+                        help="vehicle-sim, or one real firmware process per vehicle "
+                             "(sitl.vehicles)")
+    parser.add_argument("--firmware", metavar="PATH",
+                        help="the arducopter / px4 executable (sitl.firmware; default "
+                             "$SWARM_BRIDGE_ARDUCOPTER / $SWARM_BRIDGE_PX4, else shared/)")
     parser.add_argument("--flavour", choices=("ardupilot", "px4", "mixed"),
-                        help="vehicle flavour (sitl.flavour)")
+                        help="vehicle-sim's flavour (sitl.flavour)")
     parser.add_argument("--workers", type=int, help="agent worker processes (sitl.workers)")
     parser.add_argument("--join", metavar="EP",
                         help="join the swarm at this Zenoh router, e.g. tcp/10.0.0.1:7447: no "
@@ -51,7 +57,9 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = load_run_config(args, {"sitl.flavour": args.flavour, "sitl.workers": args.workers,
-                                    "sitl.join": args.join, "sitl.sysid_base": args.sysid_base})
+                                    "sitl.join": args.join, "sitl.sysid_base": args.sysid_base,
+                                    "sitl.vehicles": args.vehicles,
+                                    "sitl.firmware": args.firmware})
     if args.secure and config.sitl.join:
         raise ConfigError("command line", "--secure", "a run with its own router (the keys of "
                           "a joined swarm come from its router's keys init), not with --join",
@@ -65,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("command line", "--sysid-base", f"the first sysid of {args.initial}",
                           args.sysid_base)
     overrides = {**run_overrides(args), "swarm.n": config.swarm.n,
-                 "sitl.flavour": config.sitl.flavour, "sitl.workers": config.sitl.workers}
+                 "sitl.flavour": config.sitl.flavour, "sitl.workers": config.sitl.workers,
+                 "sitl.vehicles": config.sitl.vehicles, "sitl.firmware": config.sitl.firmware}
     # Explicit, also for SIGINT: a process started in the background by a shell inherits
     # SIGINT ignored, and Python then never raises KeyboardInterrupt for it.
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -75,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
                   live=not args.no_live and sys.stderr.isatty(), secure=args.secure)
     try:
         result = run.run()
-    except (ChildFailedError, TimeoutError, RuntimeError) as exc:
+    except (ChildFailedError, TimeoutError, RuntimeError, OSError) as exc:
         print(f"swarm-bridge sitl: {exc}", file=sys.stderr)
         return 1
     cap = result.capacity

@@ -172,6 +172,8 @@ class MavlinkLink:
         Retries after the first attempt (MAVLink ``confirmation`` counts them).
     heartbeat_timeout:
         Seconds without an autopilot heartbeat after which :attr:`connected` is false.
+    tlog:
+        A file to record every message received in (MAVProxy's tlog format), or None.
     clock, wall:
         Monotonic and UNIX-epoch clocks in seconds (tests may replace them).
     signing_key:
@@ -184,7 +186,7 @@ class MavlinkLink:
 
     def __init__(self, connection: str, *, sysid: int | None = None,
                  command_timeout: float = 1.0, command_retries: int = 3,
-                 heartbeat_timeout: float = 3.0,
+                 heartbeat_timeout: float = 3.0, tlog: str | os.PathLike[str] | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  wall: Callable[[], float] = time.time,
                  signing_key: bytes | None = None,
@@ -233,6 +235,8 @@ class MavlinkLink:
         self._next_timestamp_save = 0.0
         if signing_key is not None:
             self.setup_signing(signing_key)
+        if tlog is not None:
+            self.master.setup_logfile(os.fspath(tlog))  # every message received, timestamped
         self.poll()
 
     def setup_signing(self, key: bytes) -> None:
@@ -739,6 +743,8 @@ class MavlinkLink:
         if self.signing:
             self._save_timestamp()
         try:
+            if self.master.logfile is not None:
+                self.master.logfile.close()
             self.master.close()
         except OSError as exc:
             log.debug("closing %s: %s", self.connection, exc)

@@ -16,18 +16,25 @@ VEHICLE_PARAM = r"^\s*[A-Za-z][A-Za-z0-9_]*\s*=\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+
 """NAME=VALUE with a finite decimal VALUE (vehicle-sim --param)."""
 
 SitlFlavour = one_of("ardupilot", "px4", "mixed")
+SitlVehicles = one_of("sim", "arducopter", "px4")
 
 
 class SitlConfig(Section):
-    """Vehicle flavour, worker processes, take-off deadline, tlogs and vehicle parameters."""
+    """Vehicles (simulated or firmware), flavour, worker processes, take-off deadline, tlogs
+    and vehicle parameters."""
 
-    flavour: SitlFlavour = "ardupilot"  # vehicle flavour: ardupilot, px4, or mixed (half each)
+    # sim: vehicle-sim; arducopter / px4: one real firmware process per vehicle
+    vehicles: SitlVehicles = "sim"
+    # the firmware executable for arducopter / px4 ("": $SWARM_BRIDGE_<KIND>, else shared/)
+    firmware: str = ""
+    flavour: SitlFlavour = "ardupilot"  # vehicle-sim's flavour: ardupilot, px4, or mixed
     # agent worker processes; 0 = one per CPU core
     workers: Annotated[int, check("an integer >= 0", ge=0)] = 0
     # s: time for every vehicle to be airborne and ready
     takeoff_timeout: Annotated[float, positive("a time > 0 s")] = 90.0
     tlogs: bool = True  # write one tlog per vehicle
-    # NAME=VALUE parameters set on every simulated vehicle at boot, e.g. "SIM_DRAG=0"
+    # NAME=VALUE parameters set on every vehicle at boot, e.g. "SIM_DRAG=0" (vehicle-sim's
+    # or the firmware's own parameter names)
     vehicle_params: tuple[Annotated[str, check(
         "a list of NAME=VALUE strings with finite values", pattern=VEHICLE_PARAM)], ...] = ()
     # Zenoh endpoint of the swarm's router to join (no router of its own, wait for the

@@ -1,7 +1,11 @@
 """The SITL orchestrator: vehicles, router, workers and recorder for one run.
 
 Order of a run: draw or read the initial states; start ``vehicle-sim`` (one process per
-flavour) with every vehicle's home at its initial position in the swarm frame; open the
+flavour), or with ``sitl.vehicles = arducopter | px4`` one real firmware process per
+vehicle (:mod:`swarm_bridge.sitl.firmware`: free instance numbers and ports, working
+directories under ``<out>/firmware``, tlogs from an observer link,
+:mod:`swarm_bridge.sitl.tlog_tap`), with every vehicle's home at its initial position in
+the swarm frame; open the
 embedded Zenoh router on a free loopback port; start the workers (each hosts a slice of
 the agents, which take off and wait); when every agent is airborne send ``start`` and
 record for ``sim.duration`` seconds; send ``hold``; tear everything down (SIGTERM, then
@@ -48,6 +52,7 @@ from rich.live import Live
 
 from swarm_bridge.config import Config
 from swarm_bridge.keys.init import KeySet, TlsEndpoint, init_keys
+from swarm_bridge.frames import SwarmFrame
 from swarm_bridge.metrics import Metrics, flock_metrics
 from swarm_bridge.plots import plot_series, plot_snapshots
 from swarm_bridge.report import write_metrics_json, write_trajectory_csv
@@ -56,10 +61,12 @@ from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import StatusFlags
 from swarm_bridge.share.keys import command_key
 from swarm_bridge.share.session import open_session
+from swarm_bridge.sitl.firmware import FirmwareFleet, Home, start_firmware
 from swarm_bridge.sitl.live import WorkerTelemetry, status_table
 from swarm_bridge.sitl.ports import free_tcp_port, free_udp_block
 from swarm_bridge.sitl.processes import Child, ChildFailedError, cpu_seconds, stop_all
 from swarm_bridge.sitl.recorder import Recorder, Recording, all_flagged
+from swarm_bridge.sitl.tlog_tap import TlogTaps
 from swarm_bridge.sitl.vehicle_params import check_vehicle_params
 from swarm_bridge.sitl.worker import WORKER_GRACE
 
@@ -148,6 +155,8 @@ class SitlRun:
         self.live = live
         self.children: list[Child] = []
         self.fleets: list[Fleet] = []
+        self.firmware: FirmwareFleet | None = None
+        self.taps: TlogTaps | None = None
         self.stats_paths: list[Path] = []
         self._recorder: Recorder | None = None
         self.join = config.sitl.join or None
@@ -157,13 +166,19 @@ class SitlRun:
 
     # ------------------------------------------------------------------ starting parts
     def _check_vehicle_params(self) -> None:
-        """Refuse unknown ``sitl.vehicle_params`` names before any process starts."""
+        """Refuse unknown ``sitl.vehicle_params`` names before any process starts (the
+        firmware judges its own parameters)."""
+        if self.config.sitl.vehicles != "sim":
+            return
         source = ("command line" if "sitl.vehicle_params" in self.overrides
                   else self.config.source)
         flavours = [f for f, _ in plan_fleets(self.sysids, self.config.sitl.flavour)]
         check_vehicle_params(self.config.sitl.vehicle_params, flavours, source)
 
     def _start_vehicles(self) -> None:
+        if self.config.sitl.vehicles != "sim":
+            self._start_firmware()
+            return
         origin = ",".join(f"{v:.9g}" for v in self.config.swarm.origin)
         index = {int(s): k for k, s in enumerate(self.sysids)}
         for flavour, ids in plan_fleets(self.sysids, self.config.sitl.flavour):
@@ -199,6 +214,35 @@ class SitlRun:
                          operators=1, prefix=self.config.zenoh.prefix, hosts=hosts,
                          router=TlsEndpoint("127.0.0.1", free_tcp_port()))
 
+    def _start_firmware(self) -> None:
+        """One firmware process per vehicle, homed at its initial position (ENU x, y, on
+        the ground at the origin's altitude). PX4's sysid is its instance number + 1, so
+        a PX4 run takes the firmware's sysids for its vehicles."""
+        cfg = self.config.sitl
+        frame = SwarmFrame.from_origin(self.config.swarm.origin)
+        homes = [Home(*frame.to_geodetic(np.array([p[0], p[1], 0.0]))) for p in self.initial]
+        params = {}
+        for item in cfg.vehicle_params:
+            name, value = item.split("=", 1)
+            params[name.strip()] = float(value)
+        sysids = [int(s) for s in self.sysids] if cfg.vehicles == "arducopter" else None
+        fleet = self.firmware = start_firmware(cfg.vehicles, homes, self.out / "firmware",
+                                               binary=cfg.firmware or None, sysids=sysids,
+                                               params=params)
+        self.children.extend(v.child for v in fleet.vehicles)
+        self.sysids = np.array([v.sysid for v in fleet.vehicles])
+        if cfg.tlogs:
+            self.taps = TlogTaps([(v.sysid, v.observer) for v in fleet.vehicles],
+                                 self.out / "tlogs")
+
+    def _vehicle_links(self) -> list[dict[str, Any]]:
+        """Each vehicle's sysid and the pymavlink connection string its agent flies with."""
+        if self.firmware is not None:
+            return [{"sysid": v.sysid, "connection": v.connection}
+                    for v in self.firmware.vehicles]
+        return [{"sysid": s, "connection": f"udpout:127.0.0.1:{fleet.base_port + k}"}
+                for fleet in self.fleets for k, s in enumerate(fleet.sysids)]
+
     def _open_session(self) -> tuple[zenoh.Session, str]:
         """The recorder's session and the endpoint the workers connect to: the embedded
         loopback router (on mTLS with the access rules in a secure run), or a client of
@@ -219,8 +263,7 @@ class SitlRun:
         return open_session(zcfg), endpoint
 
     def _start_workers(self, router: str) -> None:
-        vehicles = [{"sysid": s, "connection": f"udpout:127.0.0.1:{fleet.base_port + k}"}
-                    for fleet in self.fleets for k, s in enumerate(fleet.sysids)]
+        vehicles = self._vehicle_links()
         count = self._worker_count()
         workers_dir = self.out / "workers"
         workers_dir.mkdir(exist_ok=True)
@@ -257,8 +300,6 @@ class SitlRun:
         vehicle does not have."""
         self._check_vehicle_params()
         self.out.mkdir(parents=True, exist_ok=True)
-        dim = self.config.swarm.dim
-        write_initial_csv(self.out / "initial.csv", self.sysids, self.initial, dim)
         session = bus = telemetry = None
         try:
             if self.secure:
@@ -268,6 +309,8 @@ class SitlRun:
             telemetry = WorkerTelemetry(
                 session, f"{self.config.zenoh.prefix}/{self.config.swarm.id}/sitl/worker/*")
             self._start_vehicles()
+            write_initial_csv(self.out / "initial.csv", self.sysids, self.initial,
+                              self.config.swarm.dim)
             self._start_workers(router)
             recording, cpu = self._fly(bus, telemetry)
         except BaseException:  # Ctrl-C or a crashed part: keep what was recorded, then fail
@@ -417,6 +460,8 @@ class SitlRun:
         stop_all(workers, grace=WORKER_GRACE)
         if workers and any(c.running() for c in others):
             time.sleep(SETTLE)  # let the vehicles report (and log) the mode they were left in
+        if self.taps is not None:
+            self.taps.close()
         stop_all(others, grace=5.0)
 
     # ----------------------------------------------------------------------- outputs
@@ -469,7 +514,7 @@ class SitlRun:
         missed = sum(a.get("missed_ticks", 0) for a in agents)
         n = len(self.sysids)
         worker_cpu = sum(v for k, v in cpu.items() if k.startswith("worker"))
-        vehicle_cpu = sum(v for k, v in cpu.items() if k.startswith("vehicle-sim"))
+        vehicle_cpu = sum(v for k, v in cpu.items() if not k.startswith("worker"))
         age_p50, age_p99 = percentiles(ages)
         late_p50, late_p99 = percentiles(lateness)
         return {
