@@ -235,8 +235,8 @@ class MavlinkLink:
         self._next_timestamp_save = 0.0
         if signing_key is not None:
             self.setup_signing(signing_key)
-        if tlog is not None:
-            self.master.setup_logfile(os.fspath(tlog))  # every message received, timestamped
+        # pymavlink's own logfile misses UDP (mavudp parses datagrams past it): write here
+        self._tlog = open(tlog, "wb") if tlog is not None else None  # noqa: SIM115
         self.poll()
 
     def setup_signing(self, key: bytes) -> None:
@@ -347,6 +347,9 @@ class MavlinkLink:
                 self._drop_partial()
                 break
             handled += 1
+            if self._tlog is not None and msg.get_type() != "BAD_DATA":
+                usec = int(self._wall() * 1.0e6) & ~3  # MAVProxy's tlog timestamp (µs)
+                self._tlog.write(struct.pack(">Q", usec) + msg.get_msgbuf())
             try:
                 self._handle(msg, now)
             except (AttributeError, TypeError, ValueError, struct.error) as exc:
@@ -743,8 +746,8 @@ class MavlinkLink:
         if self.signing:
             self._save_timestamp()
         try:
-            if self.master.logfile is not None:
-                self.master.logfile.close()
+            if self._tlog is not None:
+                self._tlog.close()
             self.master.close()
         except OSError as exc:
             log.debug("closing %s: %s", self.connection, exc)
