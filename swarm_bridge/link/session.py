@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import struct
 import time
 from collections import deque

@@ -51,8 +51,8 @@ from rich.console import Console
 from rich.live import Live
 
 from swarm_bridge.config import Config
-from swarm_bridge.keys.init import KeySet, TlsEndpoint, init_keys
 from swarm_bridge.frames import SwarmFrame
+from swarm_bridge.keys.init import KeySet, TlsEndpoint, init_keys
 from swarm_bridge.metrics import Metrics, flock_metrics
 from swarm_bridge.plots import plot_series, plot_snapshots
 from swarm_bridge.report import write_metrics_json, write_trajectory_csv
