@@ -42,6 +42,10 @@ def ned_to_enu(vector: np.ndarray) -> np.ndarray:
     return NED_TO_ENU @ np.asarray(vector, dtype=float)
 
 
+EARTH_RADIUS = 6_371_008.8
+"""m: the mean Earth radius (IUGG), for great-circle distances."""
+
+
 @dataclass(frozen=True)
 class SwarmFrame:
     """The swarm ENU frame around a geodetic origin (degrees, degrees, metres)."""
@@ -62,6 +66,14 @@ class SwarmFrame:
         """Geodetic point (deg, deg, m) to swarm ENU position (3,) in metres."""
         e, n, u = pymap3d.geodetic2enu(lat, lon, alt, self.lat0, self.lon0, self.alt0, deg=True)
         return np.array([e, n, u], dtype=float)
+
+    def ground_distance(self, lat: float, lon: float) -> float:
+        """Great-circle distance (m, on a sphere of the mean Earth radius) from the origin to
+        the geodetic point (deg, deg); altitude does not count."""
+        p0, p1 = math.radians(self.lat0), math.radians(lat)
+        a = (math.sin((p1 - p0) / 2.0) ** 2 + math.cos(p0) * math.cos(p1)
+             * math.sin(math.radians(lon - self.lon0) / 2.0) ** 2)
+        return 2.0 * EARTH_RADIUS * math.asin(min(1.0, math.sqrt(a)))
 
     def to_geodetic(self, enu: np.ndarray) -> tuple[float, float, float]:
         """Swarm ENU position (3,) in metres to a geodetic point (deg, deg, m)."""

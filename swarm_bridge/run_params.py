@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
+from sitl_origin import DEFAULT_ORIGIN
 from swarm_bridge.section import FLOAT_MAX, Finite, Section, check, non_negative, positive
 
 ORIGIN = "[lat in -90..90, lon in -180..180, finite alt]"
@@ -25,11 +26,12 @@ class SwarmConfig(Section):
     dim: Annotated[int, check("2 or 3", ge=2, le=3)] = 2  # flock dimension f: 2 (planar) or 3
     # m: flight altitude above the origin (planar flocks), above the ground
     altitude: Annotated[float, positive("an altitude > 0 m")] = 10.0
-    # deg, deg, m: swarm frame origin: latitude, longitude, WGS-84 altitude
+    # deg, deg, m: swarm frame origin: latitude, longitude, WGS-84 altitude (default
+    # vehicle-sim's default home, ArduPilot SITL's CMAC)
     origin: tuple[Annotated[float, check(ORIGIN, ge=-90.0, le=90.0)],
                   Annotated[float, check(ORIGIN, ge=-180.0, le=180.0)],
                   Annotated[float, check(ORIGIN, ge=-FLOAT_MAX, le=FLOAT_MAX)]] \
-        = (48.8566, 2.3522, 35.0)
+        = DEFAULT_ORIGIN
 
 
 class ScenarioConfig(Section):

@@ -380,3 +380,43 @@ def test_the_status_line_and_the_failure_give_the_autopilots_reason() -> None:
     assert "Arm: Need Position Estimate" in (agent.failure or "")
     assert len(link.sent(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)) <= 4.0 / 2.0 + 1
     agent.shutdown()
+
+
+@pytest.mark.parametrize("flavour", [modes.ARDUPILOT, modes.PX4])
+def test_a_vehicle_far_from_the_swarm_origin_fails_at_once_naming_the_distance(
+        flavour: str) -> None:
+    # the swarm origin in Paris, the vehicle at vehicle-sim's default home near Canberra
+    config = load_config(None, {"swarm.origin": [48.8566, 2.3522, 35.0]})
+    link, bus = FakeLink(flavour, sysid=5), FakeBus()
+    agent = Agent(config, link, bus)  # type: ignore[arg-type]
+    link.fix = GlobalFix(-35.363261, 149.165230, 584.0, 0.0, np.zeros(3), 1.0)
+    link.fix_time = t = time.time()
+    link.fix_received = time.monotonic()
+    for _ in range(5):
+        t += agent.period
+        link.fix_time = t
+        agent.step(t)
+    assert agent.phase is AgentPhase.FAILED
+    assert agent.failure is not None
+    assert "16," in agent.failure and "km from swarm.origin" in agent.failure
+    assert "agent.max_origin_distance = 10 km" in agent.failure
+    assert not link.setpoints and not link.armed
+    agent.shutdown()
+
+
+@pytest.mark.parametrize(("limit", "phase"), [(10_000.0, AgentPhase.READY),
+                                              (2_000.0, AgentPhase.FAILED)])
+def test_max_origin_distance_is_the_limit(limit: float, phase: AgentPhase) -> None:
+    config = load_config(None, {"agent.max_origin_distance": limit, "swarm.altitude": ALT})
+    link, bus = FakeLink(modes.ARDUPILOT, sysid=5), FakeBus()
+    link.params["GUID_OPTIONS"] = 48.0
+    agent = Agent(config, link, bus)  # type: ignore[arg-type]
+    link.fly(agent.frame, (3_000.0, 0.0, ALT), "GUIDED")
+    flight = Flight(agent, link, bus, time.time())
+    for _ in range(50):
+        flight.step()
+        link.set_fix(agent.frame, (3_000.0, 0.0, ALT), at=flight.t)
+    assert agent.phase is phase
+    if phase is AgentPhase.FAILED:
+        assert agent.failure is not None and "3.0 km from swarm.origin" in agent.failure
+    agent.shutdown()

@@ -23,13 +23,14 @@ from typing import Any, TypeVar
 import pymap3d
 
 import mavsign
+from sitl_origin import DEFAULT_ORIGIN
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS
 from vehicle_sim.physics import GpsNoise, Wind
 from vehicle_sim.vehicle import FLAVOURS, PX4, Home, Vehicle
 
 T = TypeVar("T")
 
-DEFAULT_HOME = Home(-35.363261, 149.165230, 584.0)  # ArduPilot SITL's CMAC
+DEFAULT_HOME = Home(*DEFAULT_ORIGIN)  # ArduPilot SITL's CMAC, also swarm.origin's default
 
 
 @dataclass

@@ -268,13 +268,16 @@ class SimProcess:
     """``vehicle-sim`` as a child process: ``count`` vehicles of ``flavour`` on free ports.
 
     ``params`` are set on every vehicle at boot (``--param NAME=VALUE``; an unknown name
-    makes :meth:`start` raise with vehicle-sim's message). :meth:`stop` (or leaving the
+    makes :meth:`start` raise with vehicle-sim's message); ``args`` are further
+    command-line arguments (``("--home", "LAT,LON,ALT")``). :meth:`stop` (or leaving the
     ``with`` block) terminates it and waits; it never leaves the process behind.
     """
 
     def __init__(self, count: int = 1, flavour: str = "ardupilot", sysid_base: int = 1,
-                 host: str = "127.0.0.1", **params: float) -> None:
+                 host: str = "127.0.0.1", args: tuple[str, ...] = (),
+                 **params: float) -> None:
         self.count = count
+        self.args = args
         self.flavour = flavour
         self.sysid_base = sysid_base
         self.host = host
@@ -302,7 +305,7 @@ class SimProcess:
         err = Path(self._dir.name) / "stderr"
         argv = [sys.executable, "-m", "vehicle_sim", "--count", str(self.count),
                 "--base-port", str(base), "--sysid-base", str(self.sysid_base),
-                "--flavour", self.flavour, "--bind", self.host]
+                "--flavour", self.flavour, "--bind", self.host, *self.args]
         for name, value in self.params.items():
             argv += ["--param", f"{name}={value}"]
         with out.open("wb") as fo, err.open("wb") as fe:

@@ -353,6 +353,8 @@ class Agent:
         link = self.link
         if link.fix is None or link.fix_time is None:
             return False
+        if self.phase in TAKING_CONTROL and self._too_far(link.fix.lat, link.fix.lon):
+            return False
         position, velocity = enu_state(link.fix, self.frame)
         if not plausible(position, velocity):
             self.log.every("own", 5.0, "implausible own telemetry (position %s, velocity %s): "
@@ -360,6 +362,21 @@ class Agent:
             return False
         self.position, self.velocity = position, velocity
         return link.fix_age() < self.acfg.max_age
+
+    def _too_far(self, lat: float, lon: float) -> bool:
+        """Fail the agent if the vehicle at (lat, lon) deg is farther than
+        ``agent.max_origin_distance`` from ``swarm.origin``: the config's origin is not the
+        vehicle's site, and no flock command would make sense."""
+        distance = self.frame.ground_distance(lat, lon)
+        limit = self.acfg.max_origin_distance
+        if distance <= limit:
+            return False
+        f = self.frame
+        self._fail(f"the vehicle at ({lat:.6f}, {lon:.6f}) is {distance / 1000.0:,.1f} km from "
+                   f"swarm.origin ({f.lat0:.6f}, {f.lon0:.6f}, {f.alt0:g}), farther than "
+                   f"agent.max_origin_distance = {limit / 1000.0:g} km: set swarm.origin to "
+                   f"the flying site")
+        return True
 
     def _tick(self, now: float) -> None:
         if not self._own_state():

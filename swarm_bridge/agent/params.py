@@ -19,6 +19,10 @@ class AgentConfig(Section):
     rate: Annotated[float, check("a rate 1 Hz <= rate <= 200 Hz", ge=1.0, le=200.0)] \
         = 20.0  # Hz: control loop rate
     max_age: Positive = 1.0  # s: neighbour states older than this are dropped
+    # s: while a neighbour state is older than this, a flocking agent brakes to a hover
+    neighbour_timeout: Positive = 1.0
+    # m: a vehicle farther than this from swarm.origin (ground distance) stops the agent
+    max_origin_distance: Positive = 10_000.0
     # s: neighbour positions advanced by v * min(age, this)
     max_extrapolation: Annotated[float, non_negative("a finite time >= 0 s")] = 0.5
     # flock on the swarm command start (command) or once airborne (immediately)
