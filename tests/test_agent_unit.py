@@ -420,3 +420,50 @@ def test_max_origin_distance_is_the_limit(limit: float, phase: AgentPhase) -> No
     if phase is AgentPhase.FAILED:
         assert agent.failure is not None and "3.0 km from swarm.origin" in agent.failure
     agent.shutdown()
+
+
+def test_stale_neighbour_states_brake_to_a_hover_and_fresh_ones_resume_the_flock(
+        flying: Flight, caplog: pytest.LogCaptureFixture) -> None:
+    flight = flying
+    timeout = flight.agent.acfg.neighbour_timeout
+    moving = (3.0, 0.0, 0.0)  # m/s east: a flock on the move
+
+    def tick(fresh: bool) -> np.ndarray:
+        flight.fix(tuple(flight.agent.position if flight.agent.position is not None
+                         else (0.0, 0.0, ALT)), moving)
+        if fresh:
+            flight.neighbour(7, (8.0, 0.0, ALT), moving, StatusFlags.FLOCKING)
+        flight.step()
+        return flight.sent[-1]
+
+    flocking = [tick(fresh=True) for _ in range(10)]
+    assert not flight.agent.controller.braking
+    # the router dies: the neighbour's last state ages; within the timeout the flock goes on
+    steps = int(timeout / flight.agent.period)
+    for _ in range(steps - 2):
+        tick(fresh=False)
+    assert not flight.agent.controller.braking
+    braking = [tick(fresh=False) for _ in range(10)]
+    assert flight.agent.controller.braking
+    assert "braking=stale-neighbours" in flight.agent.status()
+    assert any("braking to a hover" in r.getMessage() for r in caplog.records)
+    # braking opposes the motion (east = NED y), hovering where braking began
+    assert braking[-1][1] < 0.0
+    assert not np.allclose(braking[-1], flocking[-1])
+    assert flight.agent.phase is AgentPhase.FLOCKING
+    for _ in range(3):  # a step may fall just short of the next tick's deadline
+        tick(fresh=True)
+    assert not flight.agent.controller.braking
+    assert any("flocking resumed" in r.getMessage() for r in caplog.records)
+    assert flight.agent.stats.brakes == 1
+
+
+def test_a_lone_vehicle_swarm_never_brakes_for_neighbours() -> None:
+    flight = make_flight(**{"swarm.n": 1})
+    flight.bus.send("start")
+    for _ in range(60):
+        flight.fix((0.0, 0.0, ALT))
+        flight.step()
+    assert flight.agent.phase is AgentPhase.FLOCKING
+    assert not flight.agent.controller.braking
+    flight.agent.shutdown()

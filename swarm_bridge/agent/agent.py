@@ -94,7 +94,8 @@ class Agent:
                                      olfati_saber=config.olfati_saber, spaced=config.spaced,
                                      obstacles=config.obstacles)
         self.controller = ControlTick(link, law, self.acfg, self.dim, self.altitude,
-                                      self.stats, self.log)
+                                      self.stats, self.log,
+                                      neighbours_expected=config.swarm.n > 1)
         self.exit = ExitProcedure(link, self.acfg.exit_action, self.log)
         self.pilot = PilotWatch()
         self.impostors = ImpostorWatch()
@@ -191,6 +192,8 @@ class Agent:
                 f"neighbours={0 if neighbours is None else len(neighbours)} ticks={s.ticks} "
                 f"late={s.late_ticks} setpoints={s.setpoints_sent} skipped={s.setpoints_skipped}")
         control = self.control
+        if self.controller.braking and self.phase is AgentPhase.FLOCKING:
+            line += " braking=stale-neighbours"
         if self.phase in TAKING_CONTROL and control is not None:
             line += f" step={control.step.name.lower()}"
             if control.reason is not None:
@@ -304,7 +307,8 @@ class Agent:
             return
         self.log.info("connected: %s, mode %s, %s", link.flavour, link.mode,
                       "armed" if link.armed else "disarmed")
-        table = NeighbourTable(self.sysid, self.acfg.max_age, self.acfg.max_extrapolation)
+        table = NeighbourTable(self.sysid, min(self.acfg.max_age, self.acfg.neighbour_timeout),
+                               self.acfg.max_extrapolation)
         self.neighbourhood = Neighbourhood(table, self.bus, self.dim, self.stats)
         try:
             member = self.bus.member(self.sysid)

@@ -31,6 +31,8 @@ class AgentStats:
     stale_own: int = 0
     impostor_states: int = 0
     """States on this agent's own key that it did not publish (a duplicate sysid)."""
+    brakes: int = 0
+    """Times flocking braked to a hover for stale neighbour states."""
     commands: int = 0
     errors: int = 0
 
@@ -52,5 +54,5 @@ class AgentStats:
             "setpoints_sent": self.setpoints_sent, "setpoints_skipped": self.setpoints_skipped,
             "neighbours_dropped": self.neighbours_dropped, "published": self.published,
             "stale_own": self.stale_own, "impostor_states": self.impostor_states,
-            "commands": self.commands, "errors": self.errors,
+            "brakes": self.brakes, "commands": self.commands, "errors": self.errors,
         }

@@ -7,7 +7,9 @@
 - :class:`ControlTick`: flock or hold (:mod:`swarm_bridge.agent.control`), the altitude
   hold of a planar flock, and the setpoint sent in the form the autopilot follows
   (:mod:`swarm_bridge.link.setpoint_form`, chosen once the flavour is known); a non-finite
-  command is skipped and counted, never sent.
+  command is skipped and counted, never sent. While flocking with no neighbour state
+  newer than ``agent.neighbour_timeout`` (the Zenoh router gone, this agent cut off) it
+  brakes to a hover where it is, and flocks again when fresh states return.
 
 Frames: swarm ENU (m, m/s, m/s^2) inside, NED on the link; times UNIX epoch s.
 """
@@ -57,6 +59,8 @@ class Neighbourhood:
         self.stats = stats
         self.last: Neighbours | None = None
         """The neighbours of the last decision (for the status line)."""
+        self.heard: float | None = None
+        """UNIX time (s) of the newest neighbour state seen (None before any)."""
 
     def states(self, now: float) -> np.ndarray:
         """Fresh neighbour states (q, 2f) at UNIX time ``now``; non-finite rows dropped."""
@@ -67,8 +71,16 @@ class Neighbourhood:
             self.stats.neighbours_dropped += int(np.count_nonzero(~good))
             states = states[good]
         self.last = neighbours
+        if len(neighbours):
+            newest = now - float(np.min(neighbours.ages))
+            self.heard = newest if self.heard is None else max(self.heard, newest)
         self.stats.neighbour_ages.extend(neighbours.ages[good].tolist())
         return states
+
+    def silence(self, now: float, since: float) -> float:
+        """Seconds at UNIX time ``now`` since the newest neighbour state, or since ``since``
+        (s, UNIX) if that is later (no neighbour heard since then counts from ``since``)."""
+        return now - max(since, -np.inf if self.heard is None else self.heard)
 
 
 class ControlTick:
@@ -86,10 +98,14 @@ class ControlTick:
         The flock's dimension f (2: planar plus altitude hold, or 3).
     altitude:
         The flight altitude (m, ENU up).
+    neighbours_expected:
+        The swarm has other members (``swarm.n > 1``): flocking without fresh neighbour
+        states means braking.
     """
 
     def __init__(self, link: AutopilotLink, law: FlockLaw, config: AgentConfig, dim: int,
-                 altitude: float, stats: AgentStats, log: AgentLog) -> None:
+                 altitude: float, stats: AgentStats, log: AgentLog, *,
+                 neighbours_expected: bool = True) -> None:
         self.link = link
         self.law = law
         self.config = config
@@ -101,10 +117,20 @@ class ControlTick:
         """The law with its destination at the hold point (None until latched)."""
         self.form: SetpointForm | None = None
         """How the setpoint goes out (None until :meth:`use_form_for` is told the flavour)."""
+        self.neighbours_expected = neighbours_expected
+        self.brake_law: FlockLaw | None = None
+        """The law with its destination where braking began (None while not braking)."""
+        self.flocking_since: float | None = None
+        """UNIX time (s) the current stretch of flocking began."""
 
     def use_form_for(self, flavour: str, frame: SwarmFrame) -> None:
         """Choose the setpoint form of an autopilot of ``flavour`` in the swarm ``frame``."""
         self.form = setpoint_form_for(flavour, frame)
+
+    @property
+    def braking(self) -> bool:
+        """Flocking is suspended for stale neighbour states: hovering where it began."""
+        return self.brake_law is not None
 
     def goto(self, target: tuple[float, float]) -> None:
         """Move the flock's destination to ENU (x, y) m (at the flight altitude in 3-D)."""
@@ -126,7 +152,15 @@ class ControlTick:
         advance = min(max(now - fix_time, 0.0), self.config.max_extrapolation)
         position = position + velocity * advance
         own = np.concatenate([position[: self.dim], velocity[: self.dim]])
-        if flocking:
+        if not flocking:
+            self.flocking_since = None
+            self.brake_law = None
+        elif self.flocking_since is None:
+            self.flocking_since = now
+        if flocking and self._brake(now, position, neighbourhood):
+            assert self.brake_law is not None
+            command = hold_command(self.brake_law, own, neighbourhood.states(now))
+        elif flocking:
             command = horizontal_command(self.law, own, neighbourhood.states(now))
         else:
             if self.hold_law is None:
@@ -149,3 +183,23 @@ class ControlTick:
         except (LinkError, ValueError, OSError) as exc:
             self.stats.errors += 1
             self.log.every("send", 5.0, "setpoint not sent: %s", exc)
+
+    def _brake(self, now: float, position: np.ndarray, neighbourhood: Neighbourhood) -> bool:
+        """Start or end braking from the age of the newest neighbour state; True to brake."""
+        if not self.neighbours_expected:
+            return False
+        assert self.flocking_since is not None
+        silence = neighbourhood.silence(now, self.flocking_since)
+        timeout = self.config.neighbour_timeout
+        if silence > timeout:
+            if self.brake_law is None:
+                self.brake_law = law_with_goal(self.law, np.array(position[: self.dim]))
+                self.stats.brakes += 1
+                self.log.warning("no neighbour state newer than %.1f s (agent.neighbour_timeout"
+                                 " = %g s): braking to a hover at (%.1f, %.1f, %.1f)", silence,
+                                 timeout, *position)
+            return True
+        if self.brake_law is not None:
+            self.brake_law = None
+            self.log.warning("fresh neighbour states again: flocking resumed")
+        return False
