@@ -88,7 +88,8 @@ def fly_the_recipe(procs: Processes, folder: Path, config: Path = CONFIG) -> str
     sim = procs.start("vehicle-sim", [sys.executable, "-m", "vehicle_sim", "--count",
                                       str(COUNT), "--base-port", str(base), "--flavour", "px4"])
     wait_for(lambda: b"vehicle-sim ready" in sim.read_bytes(), 30, "vehicle-sim", folder)
-    procs.start("router", swarm_bridge_cmd("router", "--listen", endpoint))
+    router = procs.start("router", swarm_bridge_cmd("router", "--listen", endpoint))
+    wait_for(lambda: b"ready" in router.read_bytes(), 30, "the router", folder)
     for k in range(COUNT):
         procs.start(f"agent{k}", swarm_bridge_cmd(
             "agent", "--config", str(config), "--mavlink", f"udpout:127.0.0.1:{base + k}",
