@@ -25,13 +25,13 @@ REQUESTS = ["MISSION_REQUEST", "MISSION_REQUEST_INT"]
 
 @pytest.fixture(scope="module")
 def ap_pool() -> Iterator[VehiclePool]:
-    with running_fleet(9, "ardupilot", params={"WPNAV_SPEED_UP": 500.0}) as fleet:
+    with running_fleet(12, "ardupilot", params={"WPNAV_SPEED_UP": 500.0}) as fleet:
         yield VehiclePool(fleet)
 
 
 @pytest.fixture(scope="module")
 def px4_pool() -> Iterator[VehiclePool]:
-    with running_fleet(9, "px4") as fleet:
+    with running_fleet(12, "px4") as fleet:
         yield VehiclePool(fleet)
 
 
@@ -236,3 +236,73 @@ def test_guided_goto_with_mission_item(ap_pool: VehiclePool, px4_pool: VehiclePo
         c.mav.send(_item_msg(c, 0, _items(v, 1)[0], current=2))
         assert c.wait("MISSION_ACK").type == mavlink.MAV_MISSION_ERROR
         c.wait("STATUSTEXT", cond=lambda m: "IGN MISSION_ITEM" in m.text)
+
+
+def test_write_partial_list(link: tuple[Client, Vehicle]) -> None:
+    c, v = link
+    specs = _items(v, 3)
+    assert _upload(c, specs).type == mavlink.MAV_MISSION_ACCEPTED
+    c.mav.mission_write_partial_list_send(c.target_system, 1, 2, 2, 0)
+    if v.px4:  # mavlink_mission.cpp has no handler: the message is ignored
+        assert not c.collect(1.5, [*REQUESTS, "MISSION_ACK"])
+        assert [m.x for m in _download(c)] == [s[0] for s in specs]
+        return
+    # ArduPilot requests items start..end (inclusive) and writes them through
+    moved = (specs[2][0] + 900, specs[2][1], 12.0, WP)
+    assert c.wait(REQUESTS).seq == 2
+    c.mav.send(_item_msg(c, 2, moved))
+    assert c.wait("MISSION_ACK").type == mavlink.MAV_MISSION_ACCEPTED
+    got = _download(c)
+    assert len(got) == len(specs) and (got[2].x, got[2].z) == (moved[0], moved[2])
+    assert (got[3].x, got[1].x) == (specs[3][0], specs[1][0])
+    c.mav.mission_write_partial_list_send(c.target_system, 1, 2, len(specs) + 3, 0)
+    assert c.wait("MISSION_ACK").type == mavlink.MAV_MISSION_ERROR
+    c.wait("STATUSTEXT", cond=lambda m: "Flight plan update rejected" in m.text)
+    c.mav.mission_write_partial_list_send(c.target_system, 1, 0, 0,
+                                          mavlink.MAV_MISSION_TYPE_FENCE)
+    assert c.wait("MISSION_ACK").type == mavlink.MAV_MISSION_UNSUPPORTED
+
+
+def test_do_set_mission_current(link: tuple[Client, Vehicle]) -> None:
+    c, v = link
+    cmd = mavlink.MAV_CMD_DO_SET_MISSION_CURRENT
+    specs = _items(v, 3)
+    missing = mavlink.MAV_RESULT_FAILED if v.px4 else mavlink.MAV_RESULT_DENIED
+    assert c.command(cmd, 2) == missing  # no mission yet
+    _upload(c, specs)
+    assert c.command(cmd, 2) == mavlink.MAV_RESULT_ACCEPTED
+    c.wait("MISSION_CURRENT", cond=lambda m: m.seq == 2)
+    assert c.command(cmd, len(specs) + 4) == missing
+    if v.px4:  # navigator: param2 is a MAV_BOOL, param1 -1 keeps the current item
+        assert c.command(cmd, 1, 0.5) == mavlink.MAV_RESULT_DENIED
+        assert c.command(cmd, -1) == mavlink.MAV_RESULT_ACCEPTED
+    c.mav.mission_request_list_send(c.target_system, 1, 0)
+    c.wait("MISSION_COUNT")
+    c.mav.mission_request_int_send(c.target_system, 1, 2, 0)
+    if not v.px4:
+        assert c.wait("MISSION_ITEM_INT", cond=lambda m: m.seq == 2).seq == 2
+
+
+def test_mission_start_command(link: tuple[Client, Vehicle]) -> None:
+    c, v = link
+    cmd = mavlink.MAV_CMD_MISSION_START
+    lat0, lon0 = v.home.lat, v.home.lon
+    takeoff = (round(lat0 * 1e7), round(lon0 * 1e7), 5.0, mavlink.MAV_CMD_NAV_TAKEOFF)
+    specs = _items(v, 1)
+    first = 0 if v.px4 else 1
+    mission = [*specs[:first], takeoff, *specs[first:]]
+    if v.px4:  # commander: no valid mission, denied with its text
+        assert c.command(cmd, 0, 0) == mavlink.MAV_RESULT_DENIED
+        c.wait("STATUSTEXT", cond=lambda m: "Mission start denied" in m.text)
+        _upload(c, mission)
+        assert c.command(cmd, len(mission) + 2, 0) == mavlink.MAV_RESULT_DENIED
+        assert c.command(cmd, 0, 0) == mavlink.MAV_RESULT_ACCEPTED  # AUTO.MISSION, armed
+        assert v.armed and v.mode_name == "AUTO_MISSION"
+    else:  # ArduCopter: first / last item unsupported; AUTO, the mission started
+        assert c.command(cmd, 1, 0) == mavlink.MAV_RESULT_DENIED
+        _upload(c, mission)
+        assert c.set_mode_ardupilot(AP_GUIDED) == mavlink.MAV_RESULT_ACCEPTED
+        assert c.arm() == mavlink.MAV_RESULT_ACCEPTED
+        assert c.command(cmd, 0, 0) == mavlink.MAV_RESULT_ACCEPTED
+        assert v.mode_name == "AUTO"
+    assert _wait(c, "MISSION_ITEM_REACHED", 40).seq == first

@@ -69,10 +69,16 @@ class Client:
         self.conn = mavutil.mavlink_connection(f"udpout:{host}:{port}",
                                                source_system=source_system,
                                                source_component=source_component)
-        self.mav = self.conn.mav
         self.target_system = target_system
         self._backlog: deque[Any] = deque(maxlen=500)
         self.heartbeat()
+
+    @property
+    def mav(self) -> Any:
+        """The connection's encoder: pymavlink replaces it with a MAVLink 2 one once the
+        vehicle's first MAVLink 2 packet arrives (a kept reference would stay MAVLink 1 and
+        drop extension fields such as ``mission_type``)."""
+        return self.conn.mav
 
     def close(self) -> None:
         """Close the socket."""

@@ -65,7 +65,7 @@ _COMMANDS_BY_TYPE = {MISSION: MISSION_COMMANDS, FENCE: FENCE_COMMANDS, RALLY: RA
 _MSG_TYPES = frozenset((
     "MISSION_COUNT", "MISSION_REQUEST_LIST", "MISSION_REQUEST", "MISSION_REQUEST_INT",
     "MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_ACK", "MISSION_CLEAR_ALL",
-    "MISSION_SET_CURRENT",
+    "MISSION_SET_CURRENT", "MISSION_WRITE_PARTIAL_LIST",
 ))
 
 Peer = tuple[int, int]
@@ -85,6 +85,8 @@ class TransferPolicy:
     request_int : ask for items with MISSION_REQUEST_INT (PX4) or MISSION_REQUEST.
     write_through : ArduPilot stores each item as it arrives; PX4 swaps the whole
         mission in when the upload completes.
+    partial_write : MISSION_WRITE_PARTIAL_LIST is answered (ArduPilot); PX4's
+        mavlink_mission has no handler for it and ignores it.
     """
 
     name: str
@@ -96,16 +98,18 @@ class TransferPolicy:
     stateful_download: bool
     request_int: bool
     write_through: bool
+    partial_write: bool
 
 
 ARDUPILOT_TRANSFER = TransferPolicy(
     name="ardupilot", stored_types=frozenset((MISSION,)), home_item0=True,
     max_items={MISSION: 724}, retry_s=1.0, timeout_s=8.0, stateful_download=False,
-    request_int=False, write_through=True)
+    request_int=False, write_through=True, partial_write=True)
 PX4_TRANSFER = TransferPolicy(
     name="px4", stored_types=frozenset((MISSION, FENCE, RALLY)), home_item0=False,
     max_items={MISSION: 2000, FENCE: 64, RALLY: 8}, retry_s=0.25, timeout_s=5.0,
-    stateful_download=True, request_int=True, write_through=False)
+    stateful_download=True, request_int=True, write_through=False,
+    partial_write=False)
 
 
 @dataclass
@@ -409,6 +413,29 @@ class MissionProtocol:
             self._ack(peer, mavlink.MAV_MISSION_ERROR, mission_type)
         return False
 
+    def _on_mission_write_partial_list(self, msg: Any, peer: Peer, now: float) -> None:
+        """ArduPilot's ``MissionItemProtocol::handle_mission_write_partial_list``: items
+        ``start_index``..``end_index`` (inclusive; ``end_index`` may be the count, to append
+        one) are requested and written through; DENIED while an upload runs, ERROR for a
+        range outside the mission."""
+        if not self.policy.partial_write:
+            return
+        mission_type = int(getattr(msg, "mission_type", MISSION))
+        if not self._stored(mission_type):
+            self._unsupported_type(peer, mission_type, "MISSION_WRITE_PARTIAL_LIST")
+            return
+        if self.transfer is not None:
+            self._ack(peer, mavlink.MAV_MISSION_DENIED, mission_type)
+            return
+        start, end, count = int(msg.start_index), int(msg.end_index), self.count(mission_type)
+        if not (0 <= start <= count and end <= count and start <= end):
+            self._text("Flight plan update rejected", mavlink.MAV_SEVERITY_WARNING)
+            self._ack(peer, mavlink.MAV_MISSION_ERROR, mission_type)
+            return
+        self.transfer = _Transfer(peer, mission_type, end + 1, upload=True, seq=start,
+                                  last_recv=now)
+        self._request(self.transfer, now)
+
     def _on_mission_item(self, msg: Any, peer: Peer, now: float) -> None:
         self._take_item(msg, peer, now, int_form=False)
 
@@ -575,15 +602,22 @@ class MissionProtocol:
         if self.policy.stateful_download and self.transfer is not None:
             self._text("WPM: IGN WP CURR CMD: Busy", mavlink.MAV_SEVERITY_CRITICAL)
             return
-        if not 0 <= seq < self.count(MISSION) or (
-                self._set_current is not None and not self._set_current(seq)):
+        if not self.set_current(seq):
             if self.policy.stateful_download:
                 self._text("WPM: WP CURR CMD: Not in list", mavlink.MAV_SEVERITY_CRITICAL)
             return
-        self.mission.current = max(seq, 1) if self.policy.home_item0 else seq
         if not self.policy.stateful_download:
             # ArduPilot echoes the requested sequence: some GCSs take it as the answer
             self._send(self.mission_current(seq))
+
+    def set_current(self, seq: int) -> bool:
+        """Make ``seq`` the current mission item (MISSION_SET_CURRENT,
+        MAV_CMD_DO_SET_MISSION_CURRENT); False when it is not in the mission."""
+        if not 0 <= seq < self.count(MISSION) or (
+                self._set_current is not None and not self._set_current(seq)):
+            return False
+        self.mission.current = max(seq, 1) if self.policy.home_item0 else seq
+        return True
 
     def mission_current(self, seq: int | None = None) -> Any:
         """MISSION_CURRENT (``seq``, default the current item) with :attr:`mission_state`

@@ -83,10 +83,21 @@ class MissionService:
         """ArduPilot writes home to mission item 0 on arming."""
         self.protocol.write_home()
 
+    def set_current(self, seq: int) -> bool:
+        """Make ``seq`` the current item (MAV_CMD_DO_SET_MISSION_CURRENT, PX4's
+        MISSION_START first item); flown next when the mission mode runs. False when
+        ``seq`` is not in the mission."""
+        return self.protocol.set_current(seq)
+
     # ------------------------------------------------------------------ flying
     def ready(self) -> bool:
         """The mission has items to fly."""
         return self.executor.flown > 0
+
+    @property
+    def running(self) -> bool:
+        """The mission is being flown (MISSION_STATE_ACTIVE)."""
+        return self.executor.state == mavlink.MISSION_STATE_ACTIVE
 
     def entry_refusal(self, state: VehicleState) -> str | None:
         """Why the mission mode cannot be entered now (STATUSTEXT), or None."""

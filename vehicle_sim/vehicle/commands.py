@@ -52,6 +52,8 @@ class CommandTable:
             M.MAV_CMD_CONDITION_YAW: self.condition_yaw,
             M.MAV_CMD_DO_CHANGE_SPEED: self.change_speed,
             M.MAV_CMD_GET_HOME_POSITION: self.get_home_position,
+            M.MAV_CMD_MISSION_START: self.mission_start,
+            M.MAV_CMD_DO_SET_MISSION_CURRENT: self.set_mission_current,
         }
 
     # ------------------------------------------------------------ wire
@@ -196,3 +198,18 @@ class CommandTable:
         """MAV_CMD_GET_HOME_POSITION: HOME_POSITION, then the ACK."""
         self.v.telemetry.send_home_position()
         return M.MAV_RESULT_ACCEPTED
+
+    def mission_start(self, msg: Any, p: list[float], frame: int | None) -> int:
+        """MAV_CMD_MISSION_START: param1 first item, param2 last item; the flavour decides."""
+        return self.v.flavour.mission_start(self.v, p)
+
+    def set_mission_current(self, msg: Any, p: list[float], frame: int | None) -> int | None:
+        """MAV_CMD_DO_SET_MISSION_CURRENT: param1 sequence, param2 reset (1); ACK, then
+        MISSION_CURRENT where the flavour volunteers it (ArduPilot)."""
+        v = self.v
+        result = v.flavour.set_mission_current(v, p)
+        if result != M.MAV_RESULT_ACCEPTED or not v.flavour.echoes_mission_current:
+            return result
+        v.telemetry.ack(msg, M.MAV_CMD_DO_SET_MISSION_CURRENT, result)
+        v.missions.send_mission_current()
+        return None

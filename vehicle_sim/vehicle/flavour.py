@@ -26,7 +26,7 @@ from vehicle_sim.vehicle.failsafe import (
 )
 from vehicle_sim.vehicle.rc import RcInput, mode_switch_position
 from vehicle_sim.vehicle.setpoints import MASK_POSITION, Target
-from vehicle_sim.vehicle.state import wrap_pi
+from vehicle_sim.vehicle.state import finite, wrap_pi
 from vehicle_sim.vehicle.streams import AP_HEARTBEAT_INTERVAL, AP_STREAM_GROUPS, PX4_DEFAULT_RATES
 
 if TYPE_CHECKING:
@@ -194,6 +194,16 @@ class Flavour:
         """MAV_CMD_DO_CHANGE_SPEED: param1 speed type, param2 m/s; returns the MAV_RESULT."""
         raise NotImplementedError
 
+    echoes_mission_current: bool  # DO_SET_MISSION_CURRENT is followed by MISSION_CURRENT
+
+    def mission_start(self, v: Vehicle, p: list[float]) -> int:
+        """MAV_CMD_MISSION_START: param1 first item, param2 last item; the MAV_RESULT."""
+        raise NotImplementedError
+
+    def set_mission_current(self, v: Vehicle, p: list[float]) -> int:
+        """MAV_CMD_DO_SET_MISSION_CURRENT: param1 sequence, param2 reset; the MAV_RESULT."""
+        raise NotImplementedError
+
     def rc_override_timeout(self, params: ParamTable) -> float:
         """s after which RC_CHANNELS_OVERRIDE lapses (0 never, < 0 overrides ignored)."""
         return 1.0
@@ -357,6 +367,25 @@ class ArduPilot(Flavour):
         v.control.speed_override[axis] = speed
         return M.MAV_RESULT_ACCEPTED
 
+    echoes_mission_current = True
+
+    def mission_start(self, v: Vehicle, p: list[float]) -> int:
+        # GCS_MAVLINK_Copter::handle_MAV_CMD_MISSION_START: AUTO, the mission started or
+        # resumed unless it runs; first / last item are not supported
+        if p[0] != 0.0 or p[1] != 0.0:
+            return M.MAV_RESULT_DENIED
+        result = v.commands.switch_mode(fm.AP_AUTO)
+        service = v.missions.service
+        if result == M.MAV_RESULT_ACCEPTED and not service.running:
+            service.start(v.missions.state())
+        return result
+
+    def set_mission_current(self, v: Vehicle, p: list[float]) -> int:
+        # GCS_MAVLINK::handle_command_do_set_mission_current: AP_Mission::set_current_cmd;
+        # a sequence not in the mission is DENIED (checked against ArduCopter 4.7 SITL)
+        ok = finite(p[0]) and v.missions.service.set_current(int(p[0]))
+        return M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED
+
     def rc_override_timeout(self, params: ParamTable) -> float:
         return params["RC_OVERRIDE_TIME"]
 
@@ -511,6 +540,41 @@ class Px4(Flavour):
         if math.isfinite(speed) and speed > 0 and int(kind) in (SPEED_AIR, SPEED_GROUND):
             v.control.speed_override[0] = speed  # navigator: the cruise speed of auto modes
         return M.MAV_RESULT_ACCEPTED
+
+    echoes_mission_current = False
+
+    def mission_start(self, v: Vehicle, p: list[float]) -> int:
+        # commander's VEHICLE_CMD_MISSION_START: AUTO.MISSION and arm; navigator makes a
+        # first item >= 0 the current one
+        service = v.missions.service
+        if not service.ready():
+            v.telemetry.statustext("Mission start denied! No valid mission",
+                                   M.MAV_SEVERITY_CRITICAL)
+            return M.MAV_RESULT_DENIED
+        first = p[0]
+        if not (math.isfinite(first) and -1 <= first < service.protocol.count()):
+            return M.MAV_RESULT_DENIED
+        ok, text = v.set_mode(fm.PX4_MISSION)
+        if ok and not v.armed:
+            text = v.arm_refusal() or ""
+            ok = not text
+            if ok:
+                v.arm()
+        if not ok:
+            return v.commands.refused(text)
+        if first >= 0:
+            service.set_current(int(first))
+        return M.MAV_RESULT_ACCEPTED
+
+    def set_mission_current(self, v: Vehicle, p: list[float]) -> int:
+        # navigator's VEHICLE_CMD_DO_SET_MISSION_CURRENT: param1 >= -1 (-1 keeps the
+        # current item), param2 a MAV_BOOL; FAILED for a sequence not in the mission
+        seq, reset = p[0], p[1]
+        if not (finite(seq, reset) and seq >= -1 and reset in (0.0, 1.0)):
+            return M.MAV_RESULT_DENIED
+        service = v.missions.service
+        ok = service.ready() if seq == -1 else service.set_current(int(seq))
+        return M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
 
     def on_sticks(self, v: Vehicle, rc: RcInput) -> None:
         bits = int(v.params["COM_RC_OVERRIDE"])
