@@ -38,7 +38,7 @@ def test_sticks_put_the_agent_in_pilot_phase(flavour: str, params: dict[str, flo
     session = open_session(ZenohConfig())
     bus = SwarmBus(session, "sticks")
     with fleet(flavour, sysid_base=9, params=params) as sim:
-        agent = Agent(agent_config(**{"swarm.altitude": ALT}),
+        agent = Agent.connect(agent_config(**{"swarm.altitude": ALT}),
                       f"udpout:127.0.0.1:{sim.port(0)}", bus)
         gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim.port(0)}",
                                          source_system=255, source_component=190)
@@ -46,6 +46,9 @@ def test_sticks_put_the_agent_in_pilot_phase(flavour: str, params: dict[str, flo
             drive([agent], lambda: agent.phase is AgentPhase.READY, 60.0, "airborne")
             drive([agent], lambda: agent.stats.setpoints_sent > 10, 5.0)
             gcs.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS: the vehicle learns the peer
+            # its answer (MAVLink 2) switches pymavlink's encoder to MAVLink 2, which
+            # RC_CHANNELS_OVERRIDE's 18 channels need
+            assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None
             _take_over(gcs, flavour, 9)
             drive([agent], lambda: agent.phase is AgentPhase.PILOT, 10.0, "pilot phase")
             sent = agent.link.stats.sent_setpoints
