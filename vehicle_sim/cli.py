@@ -167,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bind", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--home", type=_home,
                    default=Home(DEFAULT_HOME.lat, DEFAULT_HOME.lon, DEFAULT_HOME.alt),
-                   help="swarm origin LAT,LON,ALT (deg, deg, m AMSL); default SITL CMAC")
+                   help="swarm origin LAT,LON,ALT (deg, deg, m AMSL); default SITL CMAC; "
+                        "a southern latitude needs the = form: --home=-35.36,149.17,584")
     p.add_argument("--out", type=_out, action="append", default=[], metavar="udp:HOST:PORT",
                    help="also stream every vehicle to this endpoint (repeatable)")
     p.add_argument("--positions", type=Path, metavar="CSV",

@@ -188,7 +188,7 @@ class SitlRun:
             write_positions_csv(csv_path, ids, positions)
             argv = [sys.executable, "-m", "vehicle_sim", "--count", str(len(ids)),
                     "--base-port", str(base), "--sysid-base", str(ids[0]),
-                    "--flavour", flavour, "--home", origin, "--positions", str(csv_path),
+                    "--flavour", flavour, f"--home={origin}", "--positions", str(csv_path),
                     "--seed", str(self.config.swarm.seed)]
             if self.config.sitl.tlogs:
                 argv += ["--tlog-dir", str(self.out / "tlogs")]
