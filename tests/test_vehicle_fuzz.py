@@ -15,13 +15,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v10 import ardupilotmega as mavlink1
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from vehicle_rig import PEER, SYSID, Transport
 
 from vehicle_sim import Vehicle
 from vehicle_sim.fleet import DEFAULT_HOME
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS
 
-SYSID = 7
-PEER = ("127.0.0.1", 14550)
 FUZZ = settings(deadline=None, max_examples=200,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
@@ -90,21 +89,13 @@ HANDLED = _handled_ids()
 MESSAGES = st.one_of([message_strategy(i) for i in HANDLED])
 
 
-class _Transport:
-    def __init__(self) -> None:
-        self.sent: list[bytes] = []
-
-    def sendto(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.sent.append(data)
-
-
 class Rig:
     """A vehicle on a fake clock and transport."""
 
     def __init__(self, flavour: str) -> None:
         self.t = 1000.0
         self.v = Vehicle(SYSID, flavour, DEFAULT_HOME, clock=lambda: self.t)
-        self.tr = _Transport()
+        self.tr = Transport()
         self.v.attach(self.tr, [])
         self.enc = mavlink.MAVLink(None, 255, 190)
         self.enc1 = mavlink1.MAVLink(None, 255, 190)

@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 from agent_support import agent_config, drive, fleet
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from vehicle_rig import PEER, SYSID, Transport
 
 import mavsign
 from swarm_bridge.agent.agent import Agent, AgentPhase
@@ -29,24 +30,14 @@ from vehicle_sim.fleet import DEFAULT_HOME
 from vehicle_sim.testing import free_udp_ports
 from vehicle_sim.vehicle import Vehicle
 
-SYSID = 7
-PEER = ("127.0.0.1", 14550)
 KEY = bytes.fromhex("c3" * 32)
 OTHER = bytes.fromhex("3c" * 32)
 N = 25
 
 
-class _Transport:
-    def __init__(self) -> None:
-        self.sent: list[bytes] = []
-
-    def sendto(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.sent.append(data)
-
-
 def _vehicle(flavour: str, key: bytes | None = None) -> Vehicle:
     v = Vehicle(SYSID, flavour, DEFAULT_HOME, signing_key=key)
-    v.attach(_Transport(), [])
+    v.attach(Transport(), [])
     return v
 
 

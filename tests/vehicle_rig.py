@@ -19,7 +19,9 @@ SYSID = 7
 PEER = ("127.0.0.1", 14550)
 
 
-class _Transport:
+class Transport:
+    """A transport that keeps every datagram the vehicle sends."""
+
     def __init__(self) -> None:
         self.sent: list[bytes] = []
 
@@ -33,7 +35,7 @@ class Rig:
     def __init__(self, flavour: str) -> None:
         self.t = 1000.0
         self.v = Vehicle(SYSID, flavour, DEFAULT_HOME, clock=lambda: self.t)
-        self.tr = _Transport()
+        self.tr = Transport()
         self.v.attach(self.tr, [])
         self.enc = mavlink.MAVLink(None, 255, 190)
         self._parser = mavlink.MAVLink(None)
