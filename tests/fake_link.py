@@ -49,6 +49,8 @@ class FakeLink:
         self.statustext: deque[str] = deque(maxlen=20)
         self.health = VehicleHealth()
         self.is_connected = True
+        self.reboots = 0
+        """Reboots the link has seen (a test raises it to reboot the vehicle)."""
         self.params: dict[str, float] = {"GUID_OPTIONS": 0.0}
         self.requests: list[PendingCommand | PendingParam] = []
         self.setpoints: list[np.ndarray] = []

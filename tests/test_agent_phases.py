@@ -42,9 +42,16 @@ def test_failure_only_while_taking_control() -> None:
         P.CONNECTING, P.CONFIGURING, P.TAKING_OFF}
 
 
-def test_terminal_phases_and_pilot_have_no_way_out() -> None:
-    for phase in TERMINAL | {P.PILOT}:
+def test_terminal_phases_have_no_way_out_and_pilot_only_a_reboot() -> None:
+    for phase in TERMINAL:
         assert TRANSITIONS[phase] == frozenset()
+    assert TRANSITIONS[P.PILOT] == {P.REBOOTED, P.CONFIGURING}
+
+
+@pytest.mark.parametrize("start", [P.CONFIGURING, P.TAKING_OFF, P.READY, P.FLOCKING,
+                                   P.HOLDING, P.LANDING, P.PILOT])
+def test_a_reboot_can_end_every_phase_in_control(start: AgentPhase) -> None:
+    assert P.REBOOTED in TRANSITIONS[start]
 
 
 @pytest.mark.parametrize("path", [(P.CONNECTING, P.FLOCKING), (P.CONNECTING, P.READY),

@@ -210,6 +210,12 @@ class Fleet:
         """The vehicle with system id ``sysid``."""
         return self.vehicles[sysid - self.config.sysid_base]
 
+    def reboot(self, sysid: int) -> None:
+        """Restart vehicle ``sysid``'s autopilot now, armed or not, in flight or not (a
+        test hook: a brown-out or watchdog reset; :meth:`Vehicle.reboot`)."""
+        vehicle = self.vehicle(sysid)
+        self.call(vehicle.reboot)
+
     def summary(self) -> dict[str, Any]:
         """Scheduler counters and every vehicle's receive/send counters summed (plain dict,
         JSON-ready): what a benchmark needs to see that physics kept up and what got through.

@@ -16,6 +16,20 @@ lifecycle and runs a control tick when one is due. The parts:
 ``start`` is the swarm command, or ``agent.start = immediately``; an agent that becomes
 READY after the command was sent (a late joiner) starts when a fresh neighbour's state
 says it is flocking. Times: UNIX epoch seconds.
+
+A vehicle that reboots (its boot clock, ``time_boot_ms`` of GLOBAL_POSITION_INT or
+SYSTEM_TIME, starts again: :mod:`swarm_bridge.link.boot_clock`) comes back disarmed, on
+the ground or falling, in its boot mode, with its streams reset. The heartbeat shows that
+first, so the agent stops commanding as for a pilot take-over (PILOT) and asks for
+SYSTEM_TIME again to tell the two apart. Once the reboot is seen, whatever the phase:
+
+- ``agent.on_reboot = "leave"`` (the default, what a ground station does: a vehicle that
+  restarted in flight needs a person to look at it): the error is logged with the boot
+  clock's jump, no setpoint or command is sent to the vehicle again, the agent leaves the
+  swarm at once (its liveliness token goes, so every neighbour drops it) and ends in
+  phase REBOOTED; ``swarm-bridge agent`` exits with status 1 and says so.
+- ``agent.on_reboot = "retake"``: the error is logged and the agent takes control again
+  from the start (streams, mode, arm, take-off), then rejoins the flock as a late joiner.
 """
 
 from __future__ import annotations
@@ -24,6 +38,7 @@ import logging
 import time
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import mavsign
 from swarm_bridge.agent.exit import ExitProcedure, Landing
@@ -112,6 +127,7 @@ class Agent:
         self._join_check = 0.0  # s (UNIX): when a READY agent next looks for a flying flock
         self._started = time.time()
         self._shut = False
+        self._reboots = link.reboots  # reboots of the vehicle already handled
 
     @classmethod
     def connect(cls, config: Config, connection: str, bus: SwarmBus, *,
@@ -212,6 +228,7 @@ class Agent:
         now = time.time() if now is None else now
         try:
             self.link.poll()
+            self._check_reboot()
             self._check_pilot()
             self._read_commands()
             self._advance(now)
@@ -241,6 +258,40 @@ class Agent:
         if why is not None:
             self.log.warning("stopping all commands: %s", why)
             self._set_phase(AgentPhase.PILOT, why)
+            # a rebooted autopilot looks the same and streams nothing yet: its boot clock
+            # tells (see the module docstring)
+            self.link.request_interval(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0)
+
+    def _check_reboot(self) -> None:
+        """Follow ``agent.on_reboot`` once the link sees the vehicle's boot clock restart."""
+        reboots = self.link.reboots
+        if reboots == self._reboots:
+            return
+        self._reboots = reboots
+        if self.sysid is None or self.finished or self.phase is AgentPhase.CONNECTING:
+            return
+        why = (f"vehicle {self.sysid} rebooted in phase {self.phase.value} (its boot clock "
+               f"restarted): it is disarmed and its streams are reset")
+        if self.phase is AgentPhase.LANDING and self.acfg.on_reboot == "retake":
+            self.log.error("%s; it was landing: done", why)
+            self._set_phase(AgentPhase.DONE, "the vehicle rebooted while landing")
+            return
+        if self.acfg.on_reboot == "retake":
+            self.log.error("%s; taking control again (agent.on_reboot = retake)", why)
+            self.control = take_control_for(self.link, self.acfg, self.altitude, self.log)
+            self.pilot = PilotWatch()
+            self.controller.hold_law = None
+            self._set_phase(AgentPhase.CONFIGURING, "the vehicle rebooted: agent.on_reboot = "
+                                                    "retake")
+            return
+        self.failure = (f"{why}; no setpoint or command goes to it again and the agent left "
+                        f"the swarm (agent.on_reboot = leave): check the vehicle, then restart "
+                        f"the agent, or set agent.on_reboot = \"retake\" to take off again")
+        self.log.error("%s", self.failure)
+        self._set_phase(AgentPhase.REBOOTED, "the vehicle rebooted: agent.on_reboot = leave")
+        if self.publisher is not None:
+            self.publisher.close()
+            self.publisher = None
 
     # ---------------------------------------------------------------- swarm commands
     def _read_commands(self) -> None:

@@ -10,6 +10,7 @@ from swarm_bridge.section import FLOAT_MAX, Section, check, non_negative, one_of
 Positive = Annotated[float, positive()]
 Start = one_of("command", "immediately")
 ExitAction = one_of("hold", "land")
+OnReboot = one_of("leave", "retake")
 GuidOptions = one_of("set", "check", "ignore")
 
 
@@ -28,6 +29,8 @@ class AgentConfig(Section):
     # flock on the swarm command start (command) or once airborne (immediately)
     start: Start = "command"
     exit_action: ExitAction = "hold"  # on exit leave the vehicle holding or land
+    # the vehicle rebooted: stop and leave the swarm (leave) or take off again (retake)
+    on_reboot: OnReboot = "leave"
     # ArduPilot GUID_OPTIONS bits 4+5 (raw accel): set, check or ignore
     guid_options: GuidOptions = "set"
     # Hz: GLOBAL_POSITION_INT stream rate requested

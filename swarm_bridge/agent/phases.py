@@ -6,6 +6,8 @@
                         \\-------(already airborne)--/  \\------- land ------> LANDING -> DONE
     any commanding phase -- vehicle leaves GUIDED/OFFBOARD or is disarmed --> PILOT
     a refused or timed-out step of taking control --> FAILED
+    the vehicle reboots (any phase in control, PILOT too) --> REBOOTED (agent.on_reboot =
+        leave), or back to CONFIGURING (agent.on_reboot = retake; DONE while LANDING)
 
 :data:`TRANSITIONS` is the whole table; :class:`Lifecycle` holds the current phase and
 raises :class:`PhaseError` on a move the table does not allow.
@@ -31,31 +33,38 @@ class AgentPhase(enum.Enum):
     PILOT = "pilot"
     DONE = "done"
     FAILED = "failed"
+    REBOOTED = "rebooted"
 
 
 P = AgentPhase
+_REBOOT = frozenset({P.REBOOTED, P.CONFIGURING})
 TRANSITIONS: Mapping[AgentPhase, frozenset[AgentPhase]] = {
     P.CONNECTING: frozenset({P.CONFIGURING, P.LANDING, P.DONE, P.FAILED}),
-    P.CONFIGURING: frozenset({P.TAKING_OFF, P.READY, P.LANDING, P.PILOT, P.DONE, P.FAILED}),
-    P.TAKING_OFF: frozenset({P.READY, P.LANDING, P.PILOT, P.DONE, P.FAILED}),
-    P.READY: frozenset({P.FLOCKING, P.HOLDING, P.LANDING, P.PILOT, P.DONE}),
-    P.FLOCKING: frozenset({P.HOLDING, P.LANDING, P.PILOT, P.DONE}),
-    P.HOLDING: frozenset({P.FLOCKING, P.LANDING, P.PILOT, P.DONE}),
-    P.LANDING: frozenset({P.DONE}),
-    P.PILOT: frozenset(),
+    P.CONFIGURING: frozenset({P.TAKING_OFF, P.READY, P.LANDING, P.PILOT, P.DONE, P.FAILED,
+                              P.REBOOTED}),
+    P.TAKING_OFF: frozenset({P.READY, P.LANDING, P.PILOT, P.DONE, P.FAILED}) | _REBOOT,
+    P.READY: frozenset({P.FLOCKING, P.HOLDING, P.LANDING, P.PILOT, P.DONE}) | _REBOOT,
+    P.FLOCKING: frozenset({P.HOLDING, P.LANDING, P.PILOT, P.DONE}) | _REBOOT,
+    P.HOLDING: frozenset({P.FLOCKING, P.LANDING, P.PILOT, P.DONE}) | _REBOOT,
+    P.LANDING: frozenset({P.DONE, P.REBOOTED}),
+    P.PILOT: _REBOOT,
     P.DONE: frozenset(),
     P.FAILED: frozenset(),
+    P.REBOOTED: frozenset(),
 }
 """Phase -> the phases it may move to. LANDING and DONE are reached from a swarm ``land``
-(DONE when the vehicle is on the ground), PILOT when someone else takes the vehicle."""
+(DONE when the vehicle is on the ground), PILOT when someone else takes the vehicle; a
+reboot of the vehicle is the only way out of PILOT (a rebooted vehicle shows the
+take-over's signs first: another mode, disarmed)."""
 
 TAKING_CONTROL = frozenset({P.CONFIGURING, P.TAKING_OFF})
 """Phases in which a take-control sequence runs (the climb included)."""
 AIRBORNE_CONTROL = frozenset({P.READY, P.FLOCKING, P.HOLDING})
 """Phases in which the agent flies the vehicle at the flight altitude."""
 COMMANDING = frozenset({P.TAKING_OFF}) | AIRBORNE_CONTROL
-TERMINAL = frozenset({P.DONE, P.FAILED})
-"""The agent has nothing left to do (PILOT has no way out either, but still publishes)."""
+TERMINAL = frozenset({P.DONE, P.FAILED, P.REBOOTED})
+"""The agent has nothing left to do (PILOT has no way out but a reboot, and still
+publishes)."""
 
 
 class PhaseError(RuntimeError):

@@ -40,7 +40,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from swarm_bridge.agent.logs import AgentLog
 from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.agent.readiness import not_ready, refusal_reason
-from swarm_bridge.link import CommandRejected, LinkError, PendingCommand, PendingParam
+from swarm_bridge.link import (
+    CommandRejected,
+    CommandTimeout,
+    LinkError,
+    PendingCommand,
+    PendingParam,
+)
 from swarm_bridge.link import modes as link_modes
 from swarm_bridge.link.interface import AutopilotLink
 
@@ -54,10 +60,13 @@ STREAMS: tuple[tuple[int, float | None], ...] = (
     (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0),
     (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
     (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
+    (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0),  # the boot clock: a reboot shows in it
 )
 """(message id, rate in Hz) requested with SET_MESSAGE_INTERVAL when the sequence starts."""
 ARM_INTERVAL = 2.0
 """s between two arming attempts: a refused arm is tried again no sooner."""
+TAKEOFF_GRACE = 2.0
+"""s a refused or unanswered take-off waits for the vehicle to show it is climbing anyway."""
 _RETRYABLE = (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_FAILED)
 """Arming refusals that clear as the autopilot gets ready (ArduPilot FAILED, PX4
 TEMPORARILY_REJECTED); any other refusal ends the sequence."""
@@ -249,7 +258,9 @@ class TakeControl:
             if pending.ok:
                 self.log.info("armed after %d attempt(s)", self.arm_attempts)
                 return True
-            if getattr(pending.error, "result", None) not in _RETRYABLE:
+            # a timeout is retried too: on a lossy link the command or its ack was lost
+            if getattr(pending.error, "result", None) not in _RETRYABLE \
+                    and not isinstance(pending.error, CommandTimeout):
                 pending.check()
             self._arm_refusal = pending.error
             self._pending = None
@@ -308,6 +319,7 @@ class ArduPilotTakeControl(TakeControl):
         super().__init__(link, config, altitude, log)
         self._handlers[Step.GUID_OPTIONS] = self._guid_options
         self._handlers[Step.TAKEOFF] = self._takeoff
+        self._refused_at: float | None = None  # UNIX s the take-off's refusal came
 
     def _guid_options(self, now: float, position: np.ndarray | None) -> bool:
         policy = self.config.guid_options
@@ -350,8 +362,24 @@ class ArduPilotTakeControl(TakeControl):
             self.log.info("take-off to %.1f m above home (%.1f m in the swarm frame)",
                           relative, self.altitude)
             self._pending = self.link.takeoff(relative)
+            self._refused_at = None
             return False
-        return self._answer() is not None
+        pending = self._pending
+        if not pending.done:
+            return False
+        if pending.ok:
+            return True
+        # on a lossy link the first attempt may have gone through with its ack lost: the
+        # retry is then refused ("already flying") or unanswered while the vehicle climbs
+        if self.link.airborne:
+            self.log.warning("%s, but the vehicle is climbing: an earlier attempt went "
+                             "through", pending.error)
+            return True
+        if self._refused_at is None:
+            self._refused_at = now
+        if now - self._refused_at > TAKEOFF_GRACE:
+            pending.check()
+        return False
 
 
 class Px4TakeControl(TakeControl):

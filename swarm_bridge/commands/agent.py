@@ -16,7 +16,8 @@ sends and drops every unsigned, forged or replayed one it receives (counted in t
 ``signature_rejected``); the vehicle needs the same key (``swarm-bridge keys provision``).
 The last signing timestamp is kept in ``FILE.timestamp``, so a restart never goes back.
 
-Exit codes: 0 after a clean stop, 1 if the agent could not take control (or failed),
+Exit codes: 0 after a clean stop, 1 if the agent could not take control (or failed, or
+the vehicle rebooted with ``agent.on_reboot = "leave"``),
 2 for a configuration error, 3 if the MAVLink connection or Zenoh could not be opened.
 """
 
@@ -122,5 +123,8 @@ def _fly(agent: Agent, status_every: float) -> int:
     log.info("%s", agent.status())
     if agent.phase is AgentPhase.FAILED:
         log.error("agent failed: %s", agent.failure)
+        return 1
+    if agent.phase is AgentPhase.REBOOTED:
+        log.error("agent stopped: %s", agent.failure)
         return 1
     return 0

@@ -46,6 +46,10 @@ class AutopilotLink(Protocol):
         """The autopilot's system id, once its heartbeat was heard."""
 
     @property
+    def reboots(self) -> int:
+        """How many times the autopilot's boot clock was seen to restart (a reboot)."""
+
+    @property
     def connected(self) -> bool:
         """An autopilot heartbeat arrived recently."""
 

@@ -5,7 +5,10 @@
 ``tcpin:HOST:PORT``, a serial ``/dev/ttyACM0,921600``), sends a companion HEARTBEAT at
 1 Hz (MAV_TYPE_ONBOARD_CONTROLLER, component 191), locks onto the autopilot's heartbeat
 (component 1; GCS and companion heartbeats are ignored), detects the flavour, and keeps
-the latest telemetry.
+the latest telemetry. Messages stamped with ``time_boot_ms`` go through a
+:class:`~swarm_bridge.link.boot_clock.BootClock`: a duplicated or reordered one (not newer
+than the last of its type) is dropped (stale fixes counted in ``stats.stale_fixes``), and a
+boot clock that restarts is a reboot (:attr:`MavlinkLink.reboots`, logged).
 
 Everything is driven by :meth:`MavlinkLink.poll`, which never blocks: it drains the
 socket (``recv_match(blocking=False)``), matches COMMAND_ACK and PARAM_VALUE to the
@@ -37,6 +40,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 import mavsign
 from swarm_bridge.frames import GlobalFix, global_position_from_msg
 from swarm_bridge.link import modes
+from swarm_bridge.link.boot_clock import BootClock, Stamp
 from swarm_bridge.link.errors import (
     CommandRejected,
     CommandTimeout,
@@ -66,6 +70,9 @@ _NOT_VEHICLE_TYPES = frozenset({
 _FINAL_WAIT_IN_PROGRESS = 30.0  # s an IN_PROGRESS command may take before its final ack
 _MAX_MESSAGES_PER_POLL = 2000
 _CLOCK_DRIFT = 2e-4  # s/s by which the autopilot clock offset estimate may relax
+_BOOT_STAMPED = frozenset({"GLOBAL_POSITION_INT", "SYSTEM_TIME", "ATTITUDE",
+                           "LOCAL_POSITION_NED"})
+"""Streamed messages whose ``time_boot_ms`` the link watches (:mod:`.boot_clock`)."""
 
 
 def _speak_mavlink2(master: Any) -> None:
@@ -153,6 +160,7 @@ class LinkStats:
     commands_refused: int = 0
     commands_timed_out: int = 0
     bad_fixes: int = 0
+    stale_fixes: int = 0
     mode_changes: int = 0
     counts: dict[str, int] = field(default_factory=dict)
 
@@ -216,6 +224,8 @@ class MavlinkLink:
         self._boot_offset: float | None = None  # epoch s - autopilot boot s
         self._boot_offset_at = 0.0
         self._last_boot = -1.0
+        self.boot_clock = BootClock()
+        """The autopilot's boot clock: stale (duplicated, reordered) messages and reboots."""
         self.statustext: deque[str] = deque(maxlen=20)
         self.health = VehicleHealth()
         self._commands: list[PendingCommand] = []
@@ -404,6 +414,11 @@ class MavlinkLink:
             self.stats.foreign += 1
             return
         self.stats.counts[kind] = self.stats.counts.get(kind, 0) + 1
+        if kind in _BOOT_STAMPED and comp == AUTOPILOT_COMPONENT \
+                and self._stamp(kind, msg, now) is Stamp.STALE:
+            if kind == "GLOBAL_POSITION_INT":
+                self.stats.stale_fixes += 1
+            return
         if kind == "GLOBAL_POSITION_INT":
             self._on_global_position(msg, now)
         elif kind == "COMMAND_ACK":
@@ -418,6 +433,21 @@ class MavlinkLink:
             text = str(msg.text).rstrip("\x00")
             self.statustext.append(text)
             log.info("vehicle %s says: %s", src, text)
+
+    def _stamp(self, kind: str, msg: Any, now: float) -> Stamp:
+        """Judge a message by its ``time_boot_ms`` (:mod:`.boot_clock`); log a reboot."""
+        stamp = self.boot_clock.stamp(kind, msg.time_boot_ms * 1e-3, now)
+        if stamp is Stamp.REBOOT:
+            reboot = self.boot_clock.reboots[-1]
+            log.warning("autopilot %s on %s rebooted: its boot clock went from %.1f s back "
+                        "to %.1f s (%s)", self.target_system, self.connection, reboot.before,
+                        reboot.after, kind)
+        return stamp
+
+    @property
+    def reboots(self) -> int:
+        """How many times the autopilot's boot clock was seen to restart."""
+        return len(self.boot_clock.reboots)
 
     def _on_heartbeat(self, msg: Any, src: int, comp: int, now: float) -> None:
         if comp != AUTOPILOT_COMPONENT or msg.type in _NOT_VEHICLE_TYPES \

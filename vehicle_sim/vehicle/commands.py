@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim.vehicle.flavour import FORCE_DISARM
+from vehicle_sim.vehicle.reboot import answer_reboot
 from vehicle_sim.vehicle.state import finite
 
 if TYPE_CHECKING:
@@ -54,6 +55,7 @@ class CommandTable:
             M.MAV_CMD_GET_HOME_POSITION: self.get_home_position,
             M.MAV_CMD_MISSION_START: self.mission_start,
             M.MAV_CMD_DO_SET_MISSION_CURRENT: self.set_mission_current,
+            M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self.reboot,
         }
 
     # ------------------------------------------------------------ wire
@@ -213,3 +215,8 @@ class CommandTable:
         v.telemetry.ack(msg, M.MAV_CMD_DO_SET_MISSION_CURRENT, result)
         v.missions.send_mission_current()
         return None
+
+    def reboot(self, msg: Any, p: list[float], frame: int | None) -> int:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: param1 1 (or 3) restarts the autopilot after
+        the ACK, refused while armed (:mod:`vehicle_sim.vehicle.reboot`)."""
+        return answer_reboot(self.v, p[0])

@@ -96,6 +96,8 @@ class Vehicle:
         self.yaw_target = 0.0
         self.cmd_acc = (0.0, 0.0, GRAVITY)
         self.sp_last = -1.0e9  # when the last valid setpoint arrived (PX4 offboard signal)
+        self.reboot_due: float | None = None  # clock time of an accepted reboot (s)
+        self.reboots = 0
         # parts
         self.control = PositionControl(self)
         self.land_detector = LandDetector(self)
@@ -208,6 +210,8 @@ class Vehicle:
     def service(self) -> None:
         """Send every stream message that is due, queued PARAM_VALUEs, housekeeping."""
         now = self.now = self.clock()
+        if self.reboot_due is not None and now >= self.reboot_due:
+            self.reboot()
         self.signing.tick()
         if self.param_protocol.queue:
             self.param_protocol.drain()
@@ -313,6 +317,48 @@ class Vehicle:
         COM_OF_LOSS_T (commander's offboardCheck); one setpoint is enough to switch, as
         MAVSDK's ``offboard.start()`` after a single ``set_*`` relies on."""
         return self.now - self.sp_last <= self.params["COM_OF_LOSS_T"]
+
+    # ------------------------------------------------------------------ reboot
+    def schedule_reboot(self, delay: float) -> None:
+        """Restart the autopilot ``delay`` s from now (after an accepted reboot command's
+        ACK has gone out)."""
+        self.reboot_due = self.now + delay
+
+    def reboot(self) -> None:
+        """Restart the autopilot now, as a power cycle or watchdog reset would.
+
+        The boot clock (``time_boot_ms``) and the simulated time start again from zero; the
+        vehicle is disarmed on the ground below where it was (one in flight falls: no
+        thrust), in the flavour's boot mode, with the default streams (SET_MESSAGE_INTERVAL
+        is not stored); parameters, home, missions, the signing key and the battery are
+        kept. The firmware refuses the reboot command while armed; a test that wants a
+        reboot in flight calls this directly.
+        """
+        self.now = self.boot = self.clock()
+        self.sim_time = 0.0
+        self.reboot_due = None
+        self.reboots += 1
+        self.armed = False
+        self.landed = True
+        pm = self.pm
+        pm.pos[2] = 0.0
+        pm.vel[:] = [0.0, 0.0, 0.0]
+        pm.acc[:] = [0.0, 0.0, 0.0]
+        pm.yaw_rate = 0.0
+        pm.on_ground = True
+        self.hold_target = [pm.pos[0], pm.pos[1], 0.0]
+        self.takeoff_alt = 0.0
+        self.target = Target()
+        self.cmd_acc = (0.0, 0.0, GRAVITY)
+        self.sp_last = -1.0e9
+        self.control = PositionControl(self)
+        self.land_detector = LandDetector(self)
+        self.failsafes = Failsafes(self)
+        self.modes = build_modes(self)
+        self.flight_mode = self.modes[self.flavour.initial_mode]
+        self.streams.overrides.clear()
+        self.streams.reset(self.now)
+        self._last_housekeeping = self.now
 
     # ------------------------------------------------------------------ physics tick
     def step(self) -> None:
