@@ -278,3 +278,26 @@ def test_a_refused_stream_request_does_not_stop_taking_control(caplog: Any) -> N
     with caplog.at_level(logging.WARNING):
         run(control, link, AT_ALTITUDE)
     assert control.done and "no EKF_STATUS_REPORT stream" in caplog.text
+
+
+# ---------------------------------------------------------------- a lossy link
+def test_an_arm_whose_ack_was_lost_is_tried_again() -> None:
+    control, link = setup(modes.ARDUPILOT)
+    link.answer = lambda pending: None if pending.command == ARM else 0
+    _, t = run(control, link, until=Step.ARM)
+    control.advance(t, GROUND)  # sends the arm
+    link.expire()  # every attempt unanswered: the command or its ack lost
+    link.answer = None
+    run(control, link, until=Step.TAKEOFF, t=t)
+    assert len(link.sent(ARM)) == 2 and link.armed
+
+
+def test_a_takeoff_refused_while_the_vehicle_climbs_goes_on() -> None:
+    # the first attempt went through, its ack was lost; the retry finds it flying
+    control, link = setup(modes.ARDUPILOT)
+    link.refuse(TAKEOFF, mavlink.MAV_RESULT_FAILED, text="Takeoff: already flying")
+    _, t = run(control, link, until=Step.TAKEOFF)
+    control.advance(t, GROUND)
+    link.landed_state = mavlink.MAV_LANDED_STATE_TAKEOFF
+    seen, _ = run(control, link, until=Step.CLIMB, t=t)
+    assert seen[-1] is Step.CLIMB
