@@ -9,6 +9,7 @@ from fake_link import STARTING_MODE
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_agent_unit import ALT, Flight, make_flight
 
+from swarm_bridge.agent.agent import PILOT_REBOOT_WINDOW
 from swarm_bridge.agent.phases import AgentPhase
 from swarm_bridge.link import modes
 from swarm_bridge.share.codec import StatusFlags
@@ -105,4 +106,18 @@ def test_retake_while_landing_ends_the_landing() -> None:
         flight.step()
     assert flight.agent.phase is AgentPhase.DONE
     assert len(flight.link.requests) == requests  # no take-off again after a land
+    flight.agent.shutdown()
+
+
+def test_retake_leaves_a_vehicle_a_pilot_had_before_it_rebooted() -> None:
+    flight = flocking(**{"agent.on_reboot": "retake"})
+    flight.link.custom_mode = flight.link.mode_number("LOITER")  # a pilot takes it
+    flight.step()
+    assert flight.agent.phase is AgentPhase.PILOT
+    for _ in range(round(2 * PILOT_REBOOT_WINDOW / flight.agent.period)):
+        flight.step()
+    reboot(flight)
+    flight.step()
+    assert flight.agent.phase is AgentPhase.REBOOTED
+    assert "a pilot had it" in (flight.agent.failure or "")
     flight.agent.shutdown()

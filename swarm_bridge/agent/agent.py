@@ -29,7 +29,9 @@ SYSTEM_TIME again to tell the two apart. Once the reboot is seen, whatever the p
   swarm at once (its liveliness token goes, so every neighbour drops it) and ends in
   phase REBOOTED; ``swarm-bridge agent`` exits with status 1 and says so.
 - ``agent.on_reboot = "retake"``: the error is logged and the agent takes control again
-  from the start (streams, mode, arm, take-off), then rejoins the flock as a late joiner.
+  from the start (streams, mode, arm, take-off), then rejoins the flock as a late joiner;
+  not while landing (it is done), nor when a pilot had the vehicle before the reboot
+  (PILOT for longer than :data:`PILOT_REBOOT_WINDOW`): then as ``leave``.
 """
 
 from __future__ import annotations
@@ -69,6 +71,10 @@ from swarm_bridge.share.codec import StatusFlags
 from swarm_bridge.share.neighbours import Neighbours, NeighbourTable
 
 log = logging.getLogger("swarm_bridge.agent")
+
+PILOT_REBOOT_WINDOW = 5.0
+"""s: a reboot seen this soon after the agent went to PILOT is what sent it there (the
+heartbeat shows a reboot before the boot clock does); later, a pilot had the vehicle."""
 
 
 class Agent:
@@ -128,6 +134,7 @@ class Agent:
         self._started = time.time()
         self._shut = False
         self._reboots = link.reboots  # reboots of the vehicle already handled
+        self._pilot_since = 0.0  # s (UNIX): when the agent went to PILOT
 
     @classmethod
     def connect(cls, config: Config, connection: str, bus: SwarmBus, *,
@@ -228,8 +235,8 @@ class Agent:
         now = time.time() if now is None else now
         try:
             self.link.poll()
-            self._check_reboot()
-            self._check_pilot()
+            self._check_reboot(now)
+            self._check_pilot(now)
             self._read_commands()
             self._advance(now)
             if self.clock.due(now):
@@ -250,7 +257,7 @@ class Agent:
         if self.link.armed:
             self.exit.begin("the agent failed", self.phase)
 
-    def _check_pilot(self) -> None:
+    def _check_pilot(self, now: float) -> None:
         """Once in GUIDED/OFFBOARD, any other mode (or a disarm) means someone else flies."""
         if not self.in_control or self.phase not in COMMANDING | {AgentPhase.CONFIGURING}:
             return
@@ -258,25 +265,31 @@ class Agent:
         if why is not None:
             self.log.warning("stopping all commands: %s", why)
             self._set_phase(AgentPhase.PILOT, why)
+            self._pilot_since = now
             # a rebooted autopilot looks the same and streams nothing yet: its boot clock
             # tells (see the module docstring)
             self.link.request_interval(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0)
 
-    def _check_reboot(self) -> None:
+    def _check_reboot(self, now: float) -> None:
         """Follow ``agent.on_reboot`` once the link sees the vehicle's boot clock restart."""
         reboots = self.link.reboots
         if reboots == self._reboots:
             return
         self._reboots = reboots
-        if self.sysid is None or self.finished or self.phase is AgentPhase.CONNECTING:
+        phase = self.phase
+        if self.sysid is None or self.finished or phase is AgentPhase.CONNECTING:
             return
-        why = (f"vehicle {self.sysid} rebooted in phase {self.phase.value} (its boot clock "
+        why = (f"vehicle {self.sysid} rebooted in phase {phase.value} (its boot clock "
                f"restarted): it is disarmed and its streams are reset")
-        if self.phase is AgentPhase.LANDING and self.acfg.on_reboot == "retake":
+        retake = self.acfg.on_reboot == "retake"
+        if retake and phase is AgentPhase.LANDING:
             self.log.error("%s; it was landing: done", why)
             self._set_phase(AgentPhase.DONE, "the vehicle rebooted while landing")
             return
-        if self.acfg.on_reboot == "retake":
+        if retake and phase is AgentPhase.PILOT and now - self._pilot_since > PILOT_REBOOT_WINDOW:
+            retake = False  # a pilot had the vehicle before it rebooted: not ours to take
+            why += f" (a pilot had it for {now - self._pilot_since:.0f} s: not taken again)"
+        if retake:
             self.log.error("%s; taking control again (agent.on_reboot = retake)", why)
             self.control = take_control_for(self.link, self.acfg, self.altitude, self.log)
             self.pilot = PilotWatch()
