@@ -2,7 +2,7 @@
 30 % of the datagrams lost, 10 % duplicated, 10 % held back and overtaken, both
 directions): they take control (the commands retried), take off, and the flock still
 converges by the flock metrics (one component, speeds matched, spacing near d, no
-collision). Duplicated and reordered position fixes are dropped as stale."""
+collision), and stays so for 2 s. Duplicated and reordered position fixes are dropped as stale."""
 
 from __future__ import annotations
 
@@ -15,7 +15,13 @@ from agent_support import agent_config, drive, fleet
 from swarm_bridge.agent.agent import Agent
 from swarm_bridge.agent.host import shutdown_agents
 from swarm_bridge.agent.phases import AgentPhase
-from swarm_bridge.metrics import flock_metrics
+from swarm_bridge.metrics import (
+    VELOCITY_TOLERANCE,
+    component_count,
+    flock_metrics,
+    spacing_mean,
+    velocity_mismatch,
+)
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.params import ZenohConfig
 from swarm_bridge.share.session import open_session
@@ -25,7 +31,9 @@ pytestmark = pytest.mark.protocol
 
 ALT = 5.0  # m: short climbs
 LOSSY = Faults(loss=0.3, duplicate=0.1, reorder=0.1, hold=0.05)
-FLOCK_TIME = 15.0  # s of flocking measured
+STEADY_MISMATCH = VELOCITY_TOLERANCE  # m/s: the metrics' converged velocity mismatch
+STEADY_TIME = 2.0  # s the flock stays converged (one component, spacing within 25 % of d)
+MAX_FLOCK_TIME = 90.0  # s: the flock must converge within this (generous: a loaded machine)
 PX4_PARAMS = {"COM_OF_LOSS_T": 5.0}
 """s: PX4's offboard-loss time as a lossy field link would set it (the default 1 s also
 trips when this loaded test machine stalls the process for a second)."""
@@ -49,23 +57,34 @@ def test_a_flock_converges_through_30_percent_mavlink_loss_with_duplicates_and_r
             airborne = drive(agents, lambda: all(a.phase is AgentPhase.READY for a in agents),
                              90.0, "three agents airborne through lossy links")
             bus.send_command("start", repeats=3)
-            times, states = [], []
+            times: list[float] = []
+            states: list[list[np.ndarray]] = []
+            steady: list[float] = []  # when the flock last became steady
             t0 = time.monotonic()
 
             def sample() -> bool:
                 now = time.monotonic() - t0
-                if not times or now - times[-1] >= 0.1:
-                    times.append(now)
-                    states.append([np.concatenate([a.position[:2], a.velocity[:2]])
-                                   for a in agents])
-                return now > FLOCK_TIME
+                if times and now - times[-1] < 0.1:
+                    return False
+                times.append(now)
+                states.append([np.concatenate([a.position[:2], a.velocity[:2]])
+                               for a in agents])
+                last = np.array(states[-1])
+                ok = (component_count(last[:, :2], config.flock.c) == 1
+                      and abs(spacing_mean(last[:, :2]) / config.flock.d - 1.0) < 0.25
+                      and velocity_mismatch(last[:, 2:]) < STEADY_MISMATCH)
+                if not ok:
+                    steady.clear()
+                elif not steady:
+                    steady.append(now)
+                return bool(steady) and now - steady[0] >= STEADY_TIME
 
-            drive(agents, sample, FLOCK_TIME + 30.0, "the flock's run")
+            drive(agents, sample, MAX_FLOCK_TIME, "the flock converged through lossy links")
             assert all(a.phase is AgentPhase.FLOCKING for a in agents)
             metrics = flock_metrics(config.flock, 2, np.array(times), np.array(states), None)
             links = [a.link.stats for a in agents]
             print(f"30 % loss, 10 % duplicated, 10 % reordered: airborne after {airborne:.1f} s; "
-                  f"{FLOCK_TIME:g} s flocking: "
+                  f"converged and steady after {times[-1]:.1f} s of flocking: "
                   f"{metrics.to_json()}; proxies "
                   f"{[(p.stats.to_target, p.stats.to_client) for p in proxies]}; "
                   f"stale fixes dropped {[s.stale_fixes for s in links]}, commands sent "
@@ -77,10 +96,10 @@ def test_a_flock_converges_through_30_percent_mavlink_loss_with_duplicates_and_r
                 proxy.stop()
             bus.close()
             session.close()
-    assert metrics.components == 1
-    assert metrics.velocity_mismatch < 0.5
+    assert metrics.components == 1 and metrics.convergence_time is not None
+    assert metrics.velocity_mismatch < STEADY_MISMATCH
     assert metrics.min_separation is not None and metrics.min_separation > 3.0
-    assert metrics.spacing_ratio is not None and 0.5 < metrics.spacing_ratio < 1.5
+    assert metrics.spacing_ratio is not None and 0.75 < metrics.spacing_ratio < 1.25
     for proxy in proxies:
         for direction in (proxy.stats.to_target, proxy.stats.to_client):
             assert direction.dropped > 0.2 * direction.received  # the loss really happened
