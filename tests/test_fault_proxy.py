@@ -1,9 +1,13 @@
 """``vehicle_sim.fault_proxy``: seeded loss, duplication and reordering of UDP datagrams in
-both directions, one upstream socket per client, bad settings refused."""
+both directions, one upstream socket per client, bad settings refused; the
+``python -m vehicle_sim.fault_proxy`` tool."""
 
 from __future__ import annotations
 
+import signal
 import socket
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 
@@ -104,3 +108,27 @@ def test_the_tool_refuses_a_bad_endpoint_and_probability(
     with pytest.raises(SystemExit):
         main(["--to", "127.0.0.1:14560", "--loss", "2"])
     assert "probability" in capsys.readouterr().err
+
+
+def test_the_tool_forwards_and_prints_its_counters_on_sigint(echo: socket.socket) -> None:
+    host, port = echo.getsockname()
+    child = subprocess.Popen(
+        [sys.executable, "-m", "vehicle_sim.fault_proxy", "--to", f"{host}:{port}",
+         "--duplicate", "1", "--hold", "0"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout is not None
+        ready = child.stdout.readline()
+        assert ready.startswith("fault-proxy ready: udpout:127.0.0.1:")
+        proxy_port = int(ready.split()[2].rsplit(":", 1)[1])
+        with client() as sender:
+            sender.sendto(b"hello", ("127.0.0.1", proxy_port))
+            assert receive_all(echo, quiet=1.0) == [b"hello", b"hello"]
+        child.send_signal(signal.SIGINT)
+        out, _ = child.communicate(timeout=20)
+        assert child.returncode == 0
+        assert "to_target=DirectionStats(received=1, dropped=0, reordered=0, duplicated=1" in out
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.communicate(timeout=10)
