@@ -5,6 +5,12 @@ its own (its workers and recorder connect to the Zenoh router at EP), vehicles n
 from ``--sysid-base K``, and the flight begins with the swarm's ``start`` (sent by
 ``swarm-bridge command start``, or by any other sender on the swarm's command key)
 instead of one it sends itself.
+
+The Zenoh options of every swarm command apply (``--swarm``, ``--zenoh-config``,
+``--zenoh-listen``, ``--zenoh-connect``): without ``--join`` they shape the run's embedded
+router (its base file, the endpoints it also listens on for ``monitor`` and ``command``,
+the routers it links to); with ``--join``, ``--zenoh-config`` is the base of its client
+sessions (see :mod:`swarm_bridge.sitl.zenoh_sessions`).
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from types import FrameType
 
 from rich.console import Console
 
+from swarm_bridge.commands.common import add_swarm_options, swarm_overrides
 from swarm_bridge.commands.run_options import add_run_options, initial_states, run_overrides
 from swarm_bridge.commands.sim import load_run_config
 from swarm_bridge.errors import ConfigError
@@ -48,6 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--secure", action="store_true",
                         help="keys in OUT/keys, signed MAVLink, mutual-TLS Zenoh with access "
                              "control")
+    add_swarm_options(parser, config=False)
     parser.set_defaults(func=run)
 
 
@@ -59,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     config = load_run_config(args, {"sitl.flavour": args.flavour, "sitl.workers": args.workers,
                                     "sitl.join": args.join, "sitl.sysid_base": args.sysid_base,
                                     "sitl.vehicles": args.vehicles,
-                                    "sitl.firmware": args.firmware})
+                                    "sitl.firmware": args.firmware, **swarm_overrides(args)})
     if args.secure and config.sitl.join:
         raise ConfigError("command line", "--secure", "a run with its own router (the keys of "
                           "a joined swarm come from its router's keys init), not with --join",
@@ -72,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     if args.initial is not None and args.sysid_base is not None and sysids[0] != args.sysid_base:
         raise ConfigError("command line", "--sysid-base", f"the first sysid of {args.initial}",
                           args.sysid_base)
-    overrides = {**run_overrides(args), "swarm.n": config.swarm.n,
+    overrides = {**run_overrides(args), **swarm_overrides(args), "swarm.n": config.swarm.n,
                  "sitl.flavour": config.sitl.flavour, "sitl.workers": config.sitl.workers,
                  "sitl.vehicles": config.sitl.vehicles, "sitl.firmware": config.sitl.firmware}
     # Explicit, also for SIGINT: a process started in the background by a shell inherits

@@ -34,6 +34,11 @@ class WorkerTelemetry:
         with self._lock:
             self._latest[worker] = data
 
+    def workers(self) -> list[dict[str, Any]]:
+        """Every worker's latest statistics (its agents and its bus counters)."""
+        with self._lock:
+            return list(self._latest.values())
+
     def agents(self) -> list[dict[str, Any]]:
         """Every agent's latest counters, over all workers."""
         with self._lock:

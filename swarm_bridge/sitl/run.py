@@ -69,6 +69,11 @@ from swarm_bridge.sitl.recorder import Recorder, Recording, all_flagged
 from swarm_bridge.sitl.tlog_tap import TlogTaps
 from swarm_bridge.sitl.vehicle_params import check_vehicle_params
 from swarm_bridge.sitl.worker import WORKER_GRACE
+from swarm_bridge.sitl.zenoh_sessions import (
+    check_run_zenoh,
+    client_session_config,
+    router_session_config,
+)
 
 READY_TIMEOUT = 60.0
 """s for vehicle-sim and the workers to print their ready lines."""
@@ -89,6 +94,23 @@ class Fleet:
     flavour: str
     sysids: list[int]
     base_port: int
+
+
+@dataclass(frozen=True)
+class FlightView:
+    """What an observer of a run (:class:`SitlRun` ``observer``) sees during the flight:
+    called every live period while the swarm flocks, and once more (``final``) when the
+    flight ends, before anything is torn down."""
+
+    elapsed: float
+    """s since t = 0 of the recording."""
+    children: list[Child]
+    """The run's child processes (vehicles, workers)."""
+    bus: SwarmBus
+    """The run's own swarm bus (the recorder's)."""
+    telemetry: WorkerTelemetry
+    """The workers' latest statistics."""
+    final: bool
 
 
 @dataclass(frozen=True)
@@ -143,7 +165,8 @@ class SitlRun:
     def __init__(self, config: Config, config_path: Path, overrides: dict[str, Any],
                  sysids: np.ndarray, initial: np.ndarray, out: Path, *, seed: int | None,
                  console: Console | None = None, live: bool = True,
-                 secure: bool = False) -> None:
+                 secure: bool = False,
+                 observer: Callable[[FlightView], None] | None = None) -> None:
         self.config = config
         self.config_path = config_path
         self.overrides = {k: v for k, v in overrides.items() if v is not None}
@@ -163,6 +186,7 @@ class SitlRun:
         """The swarm router's endpoint of a joined run, else ``None`` (own router)."""
         self.secure = secure
         self.keys: KeySet | None = None
+        self.observer = observer
 
     # ------------------------------------------------------------------ starting parts
     def _check_vehicle_params(self) -> None:
@@ -248,19 +272,14 @@ class SitlRun:
         loopback router (on mTLS with the access rules in a secure run), or a client of
         the swarm's router in a joined run."""
         if self.join is not None:
-            zcfg = msgspec.structs.replace(self.config.zenoh, mode="client",
-                                           connect=(self.join,), listen=(),
-                                           multicast_scouting=False)
-            return open_session(zcfg), self.join
+            return open_session(client_session_config(self.config.zenoh, self.join)), self.join
         if self.keys is not None:
             zcfg = msgspec.structs.replace(self.config.zenoh, mode="router",
                                            config=str(self.keys.router), listen=(),
                                            connect=(), multicast_scouting=False)
             return open_session(zcfg), ""
         endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-        zcfg = msgspec.structs.replace(self.config.zenoh, mode="router", listen=(endpoint,),
-                                       connect=(), multicast_scouting=False)
-        return open_session(zcfg), endpoint
+        return open_session(router_session_config(self.config.zenoh, endpoint)), endpoint
 
     def _start_workers(self, router: str) -> None:
         vehicles = self._vehicle_links()
@@ -276,6 +295,8 @@ class SitlRun:
                     "stats": str(stats)}
             if self.keys is not None:
                 spec["zenoh_config"] = str(self.keys.hosts[k])
+            elif self.join is not None:
+                spec["zenoh_config"] = self.config.zenoh.config
                 spec["signing_keys"] = {str(v["sysid"]): str(self.keys.mavlink[v["sysid"]])
                                         for v in spec["vehicles"]}
             spec_path = workers_dir / f"worker-{k}.spec.json"
@@ -299,6 +320,7 @@ class SitlRun:
         :class:`~swarm_bridge.errors.ConfigError` for a vehicle parameter that the simulated
         vehicle does not have."""
         self._check_vehicle_params()
+        check_run_zenoh(self.config, secure=self.secure, source=self.config.source)
         self.out.mkdir(parents=True, exist_ok=True)
         session = bus = telemetry = None
         try:
@@ -397,7 +419,9 @@ class SitlRun:
             while (elapsed := time.monotonic() - started) < cfg.sim.duration:
                 self._check_children()
                 refresh("flocking", elapsed)
+                self._observe(bus, telemetry, elapsed, final=False)
                 time.sleep(min(LIVE_PERIOD, max(cfg.sim.duration - elapsed, 0.0)))
+            self._observe(bus, telemetry, time.monotonic() - started, final=True)
             recording = recorder.stop()
             cpu_end = self._cpu_sample()
             refresh("done", cfg.sim.duration)
@@ -405,6 +429,11 @@ class SitlRun:
         cpu = {name: (cpu_end[name] - cpu_start[name]) / wall
                for name in cpu_start if name in cpu_end}
         return recording, cpu
+
+    def _observe(self, bus: SwarmBus, telemetry: WorkerTelemetry, elapsed: float, *,
+                 final: bool) -> None:
+        if self.observer is not None:
+            self.observer(FlightView(elapsed, list(self.children), bus, telemetry, final))
 
     def _wait_for_start(self, bus: SwarmBus, telemetry: WorkerTelemetry,
                         refresh: Callable[[], None]) -> float:

@@ -50,13 +50,22 @@ def agent_summary(agent: Agent) -> dict[str, Any]:
         "phase": agent.phase.name,
         "ticks": stats.ticks,
         "late_ticks": stats.late_ticks,
+        "missed_ticks": stats.missed_ticks,
+        "neighbours_dropped": stats.neighbours_dropped,
         "setpoints": stats.setpoints_sent,
     }
 
 
 def worker_summary(index: int, agents: list[Agent]) -> dict[str, Any]:
-    """Counters of every hosted agent (for the live view)."""
-    return {"worker": index, "agents": [agent_summary(a) for a in agents], "time": time.time()}
+    """Counters of every hosted agent and of the worker's shared bus: state samples
+    received and rejected, by reason (for the live view and ``bench soak``)."""
+    out: dict[str, Any] = {"worker": index, "agents": [agent_summary(a) for a in agents],
+                           "time": time.time()}
+    if agents:
+        share = agents[0].bus.stats
+        out["states_received"] = share.received
+        out["states_rejected"] = dict(share.rejected)
+    return out
 
 
 def final_statistics(index: int, agents: list[Agent]) -> dict[str, Any]:
@@ -68,17 +77,16 @@ def final_statistics(index: int, agents: list[Agent]) -> dict[str, Any]:
 
 
 def hosted_config(spec: dict[str, Any]) -> Config:
-    """The run's config, joined to the orchestrator's router as a Zenoh client (through
-    the spec's ``zenoh_config`` file, the worker's mTLS identity, in a secure run)."""
+    """The run's config, joined to the orchestrator's router (``spec["router"]``; empty in
+    a secure run, whose identity file names it) as a Zenoh client, on the spec's
+    ``zenoh_config`` file as base (the worker's mTLS identity in a secure run, the user's
+    file in a joined run) or on none (the loopback link to the run's own router)."""
     config = load_config(spec["config"], spec["overrides"])
-    if spec.get("zenoh_config"):
-        zenoh = msgspec.structs.replace(config.zenoh, mode="client",
-                                        config=spec["zenoh_config"], connect=(), listen=(),
-                                        multicast_scouting=False)
-    else:
-        zenoh = msgspec.structs.replace(config.zenoh, mode="client",
-                                        connect=(spec["router"],), listen=(),
-                                        multicast_scouting=False)
+    router = spec["router"]
+    zenoh = msgspec.structs.replace(config.zenoh, mode="client",
+                                    config=spec.get("zenoh_config", ""),
+                                    connect=(router,) if router else (), listen=(),
+                                    multicast_scouting=False)
     return msgspec.structs.replace(config, zenoh=zenoh)
 
 
