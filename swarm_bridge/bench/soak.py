@@ -34,6 +34,9 @@ from swarm_bridge.sitl.run import SitlRun
 
 RECORD_RATE = 10.0
 """Hz of the recorder's trajectory samples during a soak."""
+TAKEOFF_TIMEOUT = 300.0
+"""s for every vehicle to be airborne (``sitl.takeoff_timeout``): 50 take-offs on a
+machine loaded by other work can take longer than the 90 s default."""
 
 
 def register(kinds: argparse._SubParsersAction) -> None:
@@ -56,7 +59,8 @@ def register(kinds: argparse._SubParsersAction) -> None:
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     return {"swarm.n": args.n, "swarm.seed": args.seed, "sim.duration": args.duration,
-            "sim.sample_rate": RECORD_RATE, "sitl.flavour": args.flavour,
+            "sim.sample_rate": RECORD_RATE, "sitl.takeoff_timeout": TAKEOFF_TIMEOUT,
+            "sitl.flavour": args.flavour,
             "sitl.workers": args.workers, "agent.rate": args.rate}
 
 
