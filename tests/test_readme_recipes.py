@@ -136,7 +136,7 @@ def watch(procs: Processes, monitor_command: str) -> Path:
 
 
 def wait_ready(path: Path, text: bytes, what: str, folder: Path) -> None:
-    wait_for(lambda: text in path.read_bytes(), 60, what, folder)
+    wait_for(lambda: text in path.read_bytes(), 90, what, folder)
 
 
 # ------------------------------------------------------------------ one machine
@@ -218,14 +218,17 @@ def test_a_router_restarted_mid_flight_brakes_the_flock_then_it_resumes(
         wait_for(lambda: all_say("braking to a hover"), 10, "every agent braking", tmp_path)
         time.sleep(max(0.0, 3.0 - (time.monotonic() - killed)))
         restarted = time.monotonic() - killed
-        procs.start("router2", argv(router))
+        # a loaded machine may take many seconds to start a Python process
+        wait_ready(procs.start("router2", argv(router)), b"ready", "the restarted router",
+                   tmp_path)
+        ready = time.monotonic() - killed
         wait_for(lambda: all_say("flocking resumed"), 30, "every agent flocking again",
                  tmp_path)
     finally:
         procs.close()
     print(f"router killed at 0 s; every agent braking by {seen['braking to a hover']:.2f} s; "
-          f"router restarted at {restarted:.2f} s; every agent flocking again by "
-          f"{seen['flocking resumed']:.2f} s")
+          f"router restarted at {restarted:.2f} s, ready at {ready:.2f} s; every agent "
+          f"flocking again by {seen['flocking resumed']:.2f} s")
     for log in agent_logs(tmp_path):
         assert "Traceback" not in log
 
