@@ -295,10 +295,10 @@ class SitlRun:
                     "stats": str(stats)}
             if self.keys is not None:
                 spec["zenoh_config"] = str(self.keys.hosts[k])
-            elif self.join is not None:
-                spec["zenoh_config"] = self.config.zenoh.config
                 spec["signing_keys"] = {str(v["sysid"]): str(self.keys.mavlink[v["sysid"]])
                                         for v in spec["vehicles"]}
+            elif self.join is not None:
+                spec["zenoh_config"] = self.config.zenoh.config
             spec_path = workers_dir / f"worker-{k}.spec.json"
             spec_path.write_text(json.dumps(spec, indent=2))
             child = Child(f"worker {k}", [sys.executable, "-m", "swarm_bridge.sitl.worker",
