@@ -14,6 +14,7 @@ from share_util import free_port, subprocess_env, swarm_bridge_cmd
 
 from swarm_bridge.config import load_config
 from swarm_bridge.errors import ConfigError
+from swarm_bridge.sitl.worker import hosted_config
 from swarm_bridge.sitl.zenoh_sessions import (
     check_run_zenoh,
     client_session_config,
@@ -131,3 +132,18 @@ def test_a_local_swarm_is_reached_through_the_users_zenoh_config_and_listen_endp
             if proc.poll() is None:
                 proc.kill()
                 proc.wait(10)
+
+
+def test_workers_join_the_run_without_the_users_file_unless_the_run_is_joined(
+        tmp_path: Path, configs_dir: Path) -> None:
+    mine = json5(tmp_path, "mine.json5", '{ mode: "client" }')
+    spec = {"config": str(configs_dir / "aggregation.toml"),
+            "overrides": {"zenoh.config": str(mine), "swarm.id": "alpha"}}
+    own = hosted_config({**spec, "router": "tcp/127.0.0.1:7000"})
+    assert (own.zenoh.mode, own.zenoh.config, own.zenoh.connect) == (
+        "client", "", ("tcp/127.0.0.1:7000",))
+    assert own.swarm.id == "alpha"
+    joined = hosted_config({**spec, "router": "tcp/10.0.0.1:7447", "zenoh_config": str(mine)})
+    assert (joined.zenoh.config, joined.zenoh.connect) == (str(mine), ("tcp/10.0.0.1:7447",))
+    secure = hosted_config({**spec, "router": "", "zenoh_config": str(mine)})
+    assert (secure.zenoh.config, secure.zenoh.connect) == (str(mine), ())
