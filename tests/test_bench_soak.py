@@ -31,9 +31,11 @@ from swarm_bridge.bench.soak_samples import (
 
 def sample(t: float, processes: list[ProcessSample], *, ticks: int = 0, late: int = 0,
            missed: int = 0, dropped: int = 0, received: int = 0, rejected: int = 0,
-           members: int = 3, load: float = 1.0) -> Sample:
+           members: int = 3, load: float = 1.0, flocking: int = 3) -> Sample:
     return Sample(t=t, unix_time=1.8e9 + t, load=(load, load, load), processes=tuple(processes),
-                  members=members, ticks=ticks, late_ticks=late, missed_ticks=missed,
+                  members=members, airborne=flocking,
+                  phases={"FLOCKING": flocking, "PILOT": members - flocking},
+                  ticks=ticks, late_ticks=late, missed_ticks=missed,
                   neighbours_dropped=dropped, states_received=received,
                   states_rejected=rejected)
 
@@ -83,7 +85,8 @@ def test_the_summary_gives_memory_growth_cpu_on_time_and_drops() -> None:
         late = 40 * (k >= 3)
         missed = 10 * (k >= 3)
         samples.append(sample(t, processes, ticks=500 + 1000 * k, late=late, missed=missed,
-                              dropped=2 * k, received=10000 * k, rejected=k, load=1.0 + k))
+                              dropped=2 * k, received=10000 * k, rejected=k, load=1.0 + k,
+                              flocking=3 - (k == 4)))
     summary = summarise(samples)
     rows = {r["kind"]: r for r in summary["processes"]}
     assert list(rows) == [ORCHESTRATOR, "vehicle-sim", "worker"]
@@ -104,6 +107,10 @@ def test_the_summary_gives_memory_growth_cpu_on_time_and_drops() -> None:
     assert summary["states_received"] == 40000
     assert summary["load1_max"] == pytest.approx(5.0)
     assert summary["duration_s"] == pytest.approx(3600.0)
+    # one vehicle lost at the end: no longer airborne, its agent handed over to a pilot
+    assert (summary["airborne_min"], summary["airborne_end"], summary["flocking_min"]) == (
+        2, 2, 2)
+    assert summary["phases_end"] == {"FLOCKING": 2, "PILOT": 1}
 
 
 def test_a_process_that_died_is_flagged_and_a_single_sample_has_no_rates() -> None:
@@ -129,6 +136,7 @@ def test_samples_csv_has_a_row_per_sample_and_blanks_a_gone_process(tmp_path: Pa
     writer.close()
     rows = list(csv.DictReader(path.open()))
     assert [r["ticks"] for r in rows] == ["10", "20"]
+    assert [r["flocking"] for r in rows] == ["3", "3"]
     assert float(rows[0]["rss_mb:worker 0"]) == pytest.approx(100.0)
     assert rows[1]["rss_mb:worker 0"] == ""
     assert float(rows[1]["cpu_s:vehicle-sim (px4)"]) == pytest.approx(2.5)
@@ -154,6 +162,8 @@ def test_a_short_soak_samples_every_process_and_writes_its_files(tmp_path: Path,
     assert all(p["rss_bytes"] > 0 for s in samples for p in s["processes"])
     assert samples[-1]["ticks"] > samples[0]["ticks"]
     assert all(s["members"] == 3 for s in samples)
+    assert samples[-1]["phases"] == {"FLOCKING": 3}
+    assert samples[-1]["airborne"] == 3
     summary = result["summary"]
     assert summary["samples"] == len(samples)
     assert summary["ticks"] == samples[-1]["ticks"] - samples[0]["ticks"]

@@ -4,8 +4,9 @@
 ``swarm-bridge sitl``: vehicle-sim, the embedded router, the workers' agents; no live
 view) and every ``--sample-interval`` s (default 60) records each process's resident
 memory and CPU time, the agents' control ticks on time, late and missed, neighbour
-states dropped, state samples rejected by the buses, the swarm's members and the
-machine's load average (other work may share the machine: the load says how much).
+states dropped, state samples rejected by the buses, the swarm's members (how many
+airborne, how many agents flocking) and the machine's load average (other work may
+share the machine: the load says how much).
 
 Outputs in ``--out``: ``samples.csv`` (one row per sample, written as it is taken),
 ``soak.json`` (the summary and every sample) and ``sitl/`` (the run's own outputs). The
@@ -26,7 +27,14 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from swarm_bridge.bench.soak_samples import Sample, SampleCsv, Sampler, sample_json, summarise
+from swarm_bridge.bench.soak_samples import (
+    FLOCKING,
+    Sample,
+    SampleCsv,
+    Sampler,
+    sample_json,
+    summarise,
+)
 from swarm_bridge.config import load_config
 from swarm_bridge.scenario import draw_initial
 from swarm_bridge.sitl.processes import ChildFailedError
@@ -95,6 +103,9 @@ def swarm_lines(summary: dict[str, Any]) -> list[str]:
         f"neighbour states dropped: {summary['neighbours_dropped']}; state samples rejected: "
         f"{summary['states_rejected']} of {summary['states_received']}; fewest members seen: "
         f"{summary['members_min']}",
+        f"agents flocking: at least {summary['flocking_min']} at every sample; members "
+        f"airborne: fewest {summary['airborne_min']}, {summary['airborne_end']} at the end; "
+        f"phases at the end: {summary['phases_end']}",
         f"load average (1 min): mean {summary['load1_mean']:.2f}, max "
         f"{summary['load1_max']:.2f} on {summary['cpus']} CPUs",
     ]
@@ -104,7 +115,8 @@ def _progress(console: Console, sample: Sample) -> None:
     rss = sum(p.rss_bytes for p in sample.processes) / (1024 * 1024)
     console.print(f"soak t = {sample.t:6.0f} s: {len(sample.processes)} processes, "
                   f"RSS {rss:.0f} MB, ticks {sample.ticks} ({sample.late_ticks} late, "
-                  f"{sample.missed_ticks} missed), members {sample.members}, "
+                  f"{sample.missed_ticks} missed), members {sample.members}, airborne "
+                  f"{sample.airborne}, flocking {sample.phases.get(FLOCKING, 0)}, "
                   f"load {sample.load[0]:.2f}")
 
 

@@ -23,9 +23,12 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from swarm_bridge.share.codec import StatusFlags
 from swarm_bridge.sitl.processes import cpu_seconds
 from swarm_bridge.sitl.run import FlightView
 
+FLOCKING = "FLOCKING"
+"""The agent phase of a vehicle that flies the flock law."""
 ORCHESTRATOR = "orchestrator"
 """Name of the run's own process: the recorder and the embedded Zenoh router."""
 MB = 1024 * 1024
@@ -69,6 +72,11 @@ class Sample:
     processes: tuple[ProcessSample, ...]
     members: int
     """Swarm members with a live liveliness token, as the recorder sees them."""
+    airborne: int
+    """Members whose latest state carries the AIRBORNE flag."""
+    phases: dict[str, int]
+    """How many agents are in each phase (``FLOCKING``, ``PILOT`` ...), as their workers
+    last reported."""
     ticks: int
     late_ticks: int
     missed_ticks: int
@@ -97,9 +105,15 @@ def take_sample(view: FlightView) -> Sample:
     workers = view.telemetry.workers()
     agents = [a for w in workers for a in w.get("agents", [])]
     own = view.bus.stats
+    phases: dict[str, int] = {}
+    for a in agents:
+        phases[str(a.get("phase"))] = phases.get(str(a.get("phase")), 0) + 1
     return Sample(
         t=view.elapsed, unix_time=time.time(), load=os.getloadavg(),
         processes=probe_processes(processes), members=len(view.bus.members()),
+        airborne=sum(StatusFlags.AIRBORNE in r.record.flags
+                     for r in view.bus.latest().values()),
+        phases=dict(sorted(phases.items())),
         ticks=sum(int(a.get("ticks", 0)) for a in agents),
         late_ticks=sum(int(a.get("late_ticks", 0)) for a in agents),
         missed_ticks=sum(int(a.get("missed_ticks", 0)) for a in agents),
@@ -201,6 +215,10 @@ def summarise(samples: Sequence[Sample]) -> dict[str, Any]:
         "states_received": last.states_received - first.states_received,
         "states_rejected": last.states_rejected - first.states_rejected,
         "members_min": min(s.members for s in samples),
+        "airborne_min": min(s.airborne for s in samples),
+        "airborne_end": last.airborne,
+        "flocking_min": min(s.phases.get(FLOCKING, 0) for s in samples),
+        "phases_end": last.phases,
         "load1_mean": float(load1.mean()), "load1_max": float(load1.max()),
         "cpus": os.cpu_count(),
     }
@@ -212,9 +230,9 @@ class SampleCsv:
     its rows). Columns: the counters, then ``rss_mb`` and ``cpu_s`` of each process of
     the first sample (empty once a process is gone)."""
 
-    COUNTERS = ("t_s", "unix_time", "load1", "load5", "load15", "members", "ticks",
-                "late_ticks", "missed_ticks", "neighbours_dropped", "states_received",
-                "states_rejected")
+    COUNTERS = ("t_s", "unix_time", "load1", "load5", "load15", "members", "airborne",
+                "flocking", "ticks", "late_ticks", "missed_ticks", "neighbours_dropped",
+                "states_received", "states_rejected")
 
     def __init__(self, path: Path) -> None:
         self._fh: TextIO = open(path, "w", newline="")  # noqa: SIM115 - closed by close()
@@ -229,7 +247,8 @@ class SampleCsv:
                                      for col in ("rss_mb", "cpu_s"))])
         procs = {p.name: p for p in sample.processes}
         row: list[Any] = [f"{sample.t:.1f}", f"{sample.unix_time:.1f}",
-                          *(f"{v:.2f}" for v in sample.load), sample.members, sample.ticks,
+                          *(f"{v:.2f}" for v in sample.load), sample.members,
+                          sample.airborne, sample.phases.get(FLOCKING, 0), sample.ticks,
                           sample.late_ticks, sample.missed_ticks, sample.neighbours_dropped,
                           sample.states_received, sample.states_rejected]
         for name in self._names:
