@@ -4,8 +4,11 @@ orchestrator gives a worker before SIGKILL, the exit requests of all agents toge
 from __future__ import annotations
 
 import time
+from collections import deque
 from typing import Any
 
+import numpy as np
+import pytest
 from fake_bus import FakeBus
 from fake_link import FakeLink
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -65,3 +68,18 @@ def test_the_shutdown_fits_in_the_grace_period(monkeypatch: Any) -> None:
     worker.leave_safe(agents)
     assert agents[0].shutdown_timeout > worker.WORKER_GRACE  # 20 s of exit requests asked for
     assert budgets == [worker.WORKER_GRACE - worker.CLOSING]
+
+
+def test_the_final_statistics_keep_an_even_share_of_a_long_runs_samples() -> None:
+    # 25 agents' worth of full sample buffers (200,000 each) from a long run
+    rng = np.random.default_rng(1)
+    full = [deque(rng.exponential(0.01, 200_000).tolist(), maxlen=200_000) for _ in range(25)]
+    kept = worker.thinned(full, worker.STATS_SAMPLES)
+    assert 0.9 * worker.STATS_SAMPLES <= len(kept) <= worker.STATS_SAMPLES
+    everything = np.concatenate([np.asarray(d) for d in full])
+    assert kept[0] == everything[0]
+    for q in (50, 99):
+        assert np.percentile(kept, q) == pytest.approx(np.percentile(everything, q), rel=0.05)
+    short = [deque([0.1, 0.2]), deque([0.3])]
+    assert worker.thinned(short, worker.STATS_SAMPLES) == [0.1, 0.2, 0.3]
+    assert worker.thinned([], worker.STATS_SAMPLES) == []

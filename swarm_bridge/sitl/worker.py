@@ -13,14 +13,17 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import signal
 import sys
 import threading
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
 import msgspec
+import numpy as np
 
 from swarm_bridge.agent.agent import Agent
 from swarm_bridge.agent.host import run_agents, shutdown_agents
@@ -35,6 +38,12 @@ WORKER_GRACE = 15.0
 """s the orchestrator waits after SIGTERM before it SIGKILLs a worker."""
 CLOSING = 3.0
 """s of the grace period kept for closing the telemetry thread and Zenoh."""
+STATS_SAMPLES = 20_000
+"""Most lateness and most neighbour-age samples a worker writes in its final statistics.
+Each agent keeps the last 200,000 of each; 25 agents' full sets took 13.6 CPU-s to encode
+as JSON, longer than :data:`WORKER_GRACE` on a loaded machine, so after an hour the
+worker was killed before it left its vehicles safe. 20,000 evenly spaced samples give
+the p50 and p99 as well and encode in milliseconds."""
 
 
 def worker_key(prefix: str, swarm: str, index: int) -> str:
@@ -68,11 +77,20 @@ def worker_summary(index: int, agents: list[Agent]) -> dict[str, Any]:
     return out
 
 
+def thinned(samples: list[deque[float]], most: int) -> list[float]:
+    """At most ``most`` of the samples of all the deques, evenly spaced (every k-th)."""
+    if not samples:
+        return []
+    data = np.concatenate([np.fromiter(s, float, count=len(s)) for s in samples])
+    return data[::max(1, math.ceil(data.size / most))].tolist()
+
+
 def final_statistics(index: int, agents: list[Agent]) -> dict[str, Any]:
-    """Counters plus the raw lateness and neighbour-age samples (s) for p50/p99."""
+    """Counters plus lateness and neighbour-age samples (s) for p50/p99, at most
+    :data:`STATS_SAMPLES` of each, evenly spaced over the agents' samples."""
     out = worker_summary(index, agents)
-    out["lateness"] = [float(x) for a in agents for x in a.stats.lateness]
-    out["neighbour_ages"] = [float(x) for a in agents for x in a.stats.neighbour_ages]
+    out["lateness"] = thinned([a.stats.lateness for a in agents], STATS_SAMPLES)
+    out["neighbour_ages"] = thinned([a.stats.neighbour_ages for a in agents], STATS_SAMPLES)
     return out
 
 
