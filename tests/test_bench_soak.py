@@ -31,9 +31,10 @@ from swarm_bridge.bench.soak_samples import (
 
 def sample(t: float, processes: list[ProcessSample], *, ticks: int = 0, late: int = 0,
            missed: int = 0, dropped: int = 0, received: int = 0, rejected: int = 0,
-           members: int = 3, load: float = 1.0, flocking: int = 3) -> Sample:
+           members: int = 3, load: float = 1.0, flocking: int = 3,
+           airborne: int = 3) -> Sample:
     return Sample(t=t, unix_time=1.8e9 + t, load=(load, load, load), processes=tuple(processes),
-                  members=members, airborne=flocking,
+                  members=members, airborne=airborne,
                   phases={"FLOCKING": flocking, "PILOT": members - flocking},
                   ticks=ticks, late_ticks=late, missed_ticks=missed,
                   neighbours_dropped=dropped, states_received=received,
@@ -86,7 +87,8 @@ def test_the_summary_gives_memory_growth_cpu_on_time_and_drops() -> None:
         missed = 10 * (k >= 3)
         samples.append(sample(t, processes, ticks=500 + 1000 * k, late=late, missed=missed,
                               dropped=2 * k, received=10000 * k, rejected=k, load=1.0 + k,
-                              flocking=3 - (k == 4)))
+                              flocking=0 if k == 0 else 3 - (k == 4),
+                              airborne=3 - (k == 4)))
     summary = summarise(samples)
     rows = {r["kind"]: r for r in summary["processes"]}
     assert list(rows) == [ORCHESTRATOR, "vehicle-sim", "worker"]
@@ -107,7 +109,8 @@ def test_the_summary_gives_memory_growth_cpu_on_time_and_drops() -> None:
     assert summary["states_received"] == 40000
     assert summary["load1_max"] == pytest.approx(5.0)
     assert summary["duration_s"] == pytest.approx(3600.0)
-    # one vehicle lost at the end: no longer airborne, its agent handed over to a pilot
+    # none flocking yet at the first sample (start just sent); one vehicle lost at the end:
+    # no longer airborne, its agent handed over to a pilot
     assert (summary["airborne_min"], summary["airborne_end"], summary["flocking_min"]) == (
         2, 2, 2)
     assert summary["phases_end"] == {"FLOCKING": 2, "PILOT": 1}

@@ -21,7 +21,9 @@ import argparse
 import json
 import math
 import os
+import signal
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from rich.console import Console
@@ -120,6 +122,10 @@ def _progress(console: Console, sample: Sample) -> None:
                   f"load {sample.load[0]:.2f}")
 
 
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
 def run(args: argparse.Namespace) -> int:
     console = Console()
     if not console.is_terminal:  # a log file (nohup): wide enough for the table
@@ -143,12 +149,17 @@ def run(args: argparse.Namespace) -> int:
     error = None
     sitl = SitlRun(config, args.config, overrides, sysids, initial, args.out / "sitl",
                    seed=args.seed, console=console, live=False, observer=sampler)
+    # Explicit, also for SIGINT: a soak started in the background (nohup ... &) inherits
+    # SIGINT ignored. Either signal ends the flight; the samples so far are summarised.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _interrupt)
     try:
         outcome = sitl.run()
         result["sitl_capacity"] = outcome.capacity
         result["metrics"] = outcome.metrics.to_json()
-    except (ChildFailedError, TimeoutError, RuntimeError, OSError) as exc:
-        error = f"{type(exc).__name__}: {exc}"
+    except (ChildFailedError, TimeoutError, RuntimeError, OSError, KeyboardInterrupt) as exc:
+        error = "interrupted" if isinstance(exc, KeyboardInterrupt) else \
+            f"{type(exc).__name__}: {exc}"
         console.print(f"swarm-bridge bench soak: the run failed: {error}")
     finally:
         writer.close()

@@ -191,7 +191,8 @@ def summarise(samples: Sequence[Sample]) -> dict[str, Any]:
 
     Differences of cumulative counters are taken between the first and last sample, so
     take-off is not counted; ``on_time_worst_interval`` is the lowest share of ticks on
-    time between two consecutive samples.
+    time between two consecutive samples; ``flocking_min`` the fewest agents flocking at
+    any sample after the first.
     """
     if not samples:
         raise ValueError("no samples to summarise")
@@ -217,7 +218,8 @@ def summarise(samples: Sequence[Sample]) -> dict[str, Any]:
         "members_min": min(s.members for s in samples),
         "airborne_min": min(s.airborne for s in samples),
         "airborne_end": last.airborne,
-        "flocking_min": min(s.phases.get(FLOCKING, 0) for s in samples),
+        # the first sample is taken as ``start`` goes out, before any agent reports FLOCKING
+        "flocking_min": min(s.phases.get(FLOCKING, 0) for s in samples[1:] or samples),
         "phases_end": last.phases,
         "load1_mean": float(load1.mean()), "load1_max": float(load1.max()),
         "cpus": os.cpu_count(),
