@@ -82,8 +82,7 @@ def test_guided_takeoff_and_telemetry_frames(ap: tuple[Client, Vehicle]) -> None
 def test_takeoff_refused_unless_guided_and_armed(ap: tuple[Client, Vehicle]) -> None:
     c, v = ap
     assert c.set_mode_ardupilot(GUIDED) == ACCEPTED
-    assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5) == FAILED
-    c.wait("STATUSTEXT", 3, lambda m: "not armed" in m.text)
+    assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5) == FAILED  # no text
     assert c.set_mode_ardupilot(LOITER) == ACCEPTED
     assert c.arm() == ACCEPTED
     assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5) == FAILED
@@ -92,7 +91,7 @@ def test_takeoff_refused_unless_guided_and_armed(ap: tuple[Client, Vehicle]) -> 
     assert c.disarm() == ACCEPTED
     assert c.set_mode_ardupilot(LAND) == ACCEPTED
     assert c.arm() == FAILED
-    c.wait("STATUSTEXT", 3, lambda m: "Mode not armable" in m.text)
+    c.wait("STATUSTEXT", 3, lambda m: "LAND mode not armable" in m.text)
     assert c.arm(force=True) == ACCEPTED
 
 

@@ -11,6 +11,7 @@ from vehicle_rig import Rig
 from vehicle_sim import modes as fm
 
 ACCEPTED, FAILED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_FAILED
+DENIED = mavlink.MAV_RESULT_DENIED
 POS_YAW = 0xDF8 & ~0x400  # position and yaw
 VEL_YAW_RATE = 0xDC7 & ~0x800  # velocity and yaw rate
 
@@ -90,7 +91,7 @@ def test_ekf_status_report_turns_healthy_and_streams_in_extra3() -> None:
     # DroneKit's is_armable and ekf_ok
     assert good & mavlink.EKF_PRED_POS_HORIZ_ABS and good & mavlink.EKF_POS_HORIZ_ABS
     assert not good & mavlink.EKF_CONST_POS_MODE
-    assert Rig("px4").command(mavlink.MAV_CMD_REQUEST_MESSAGE, 193) == FAILED
+    assert Rig("px4").command(mavlink.MAV_CMD_REQUEST_MESSAGE, 193) == DENIED
 
 
 def test_sys_status_health_bits() -> None:

@@ -24,6 +24,7 @@ pytestmark = pytest.mark.protocol
 N = 16
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+FAILED = mavlink.MAV_RESULT_FAILED
 AP_GUIDED = 4
 PX4_HOLD = (4 << 16) | (3 << 24)
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
@@ -111,11 +112,16 @@ def test_set_message_interval_disable_and_default(rig: Rig) -> None:
     assert counts(c, 1.0)["GLOBAL_POSITION_INT"] == 0
     assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 0) == ACCEPTED  # 0 = default
     assert interval_us(c, 33) == (200_000 if rig.px4 else -1)
-    # HEARTBEAT's rate can be changed like any other; a message it cannot send is refused
-    assert c.set_interval(0, 5) == ACCEPTED
-    assert 4 <= counts(c, 1.0)["HEARTBEAT"] <= 6
-    assert c.set_interval(0, 1) == ACCEPTED
-    assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1e5) != ACCEPTED
+    # ArduPilot changes HEARTBEAT's rate like any other, PX4 refuses (FAILED); a message
+    # it cannot send is refused: DENIED by ArduPilot, FAILED by PX4
+    if rig.px4:
+        assert c.set_interval(0, 5) == FAILED
+    else:
+        assert c.set_interval(0, 5) == ACCEPTED
+        assert 4 <= counts(c, 1.0)["HEARTBEAT"] <= 6
+        assert c.set_interval(0, 1) == ACCEPTED
+    assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1e5) == (
+        FAILED if rig.px4 else mavlink.MAV_RESULT_DENIED)
     assert c.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 9999) != ACCEPTED
 
 
@@ -134,8 +140,10 @@ def test_request_data_stream(rig: Rig) -> None:
     time.sleep(0.2)
     n = counts(c, 1.0)
     for name in ("SYS_STATUS", "ATTITUDE", "VFR_HUD", "BATTERY_STATUS", "GPS_RAW_INT",
-                 "EXTENDED_SYS_STATE", "POSITION_TARGET_LOCAL_NED", "GLOBAL_POSITION_INT"):
+                 "GLOBAL_POSITION_INT"):
         assert 3 <= n[name] <= 5, (name, n)
+    # Copter streams these only when asked for with SET_MESSAGE_INTERVAL
+    assert "EXTENDED_SYS_STATE" not in n and "POSITION_TARGET_LOCAL_NED" not in n, n
     c.mav.request_data_stream_send(rig.v.sysid, 1, mavlink.MAV_DATA_STREAM_ALL, 0, 0)
     time.sleep(0.2)
     assert set(counts(c, 1.2)) <= {"HEARTBEAT"}
@@ -148,9 +156,12 @@ def test_request_message_autopilot_version_and_home(rig: Rig) -> None:
     for cap in (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
                 mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
                 mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
-                mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if rig.px4
-                else mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST):
+                mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT):
         assert av.capabilities & cap, cap
+    # PX4 says it encodes parameters byte-wise; ArduCopter 4.7 claims no encoding bit
+    assert bool(av.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) \
+        == rig.px4
+    assert not av.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     assert av.flight_sw_version >> 24 == (1 if rig.px4 else 4)
     assert c.command(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1) == ACCEPTED
     c.wait("AUTOPILOT_VERSION", 3)
@@ -231,21 +242,30 @@ def test_param_read_by_name_and_index_set_echo_and_unknown(rig: Rig) -> None:
     name = "MPC_XY_VEL_MAX" if rig.px4 else "GUID_TIMEOUT"
     m = c.param_get(name)
     assert m.param_value == next(s.default for s in table if s.name == name)
-    assert m.param_index == [s.name for s in table].index(name)
+    # PX4 answers a request by name with the list index, ArduPilot with 65535
+    named = [s.name for s in table].index(name) if rig.px4 else 65535
+    assert m.param_index == named
     echo = c.param_set(name, 7.5)
-    assert echo.param_value == 7.5 and echo.param_type == REAL32
+    assert echo.param_value == 7.5 and echo.param_type == REAL32 and echo.param_index == named
     assert c.param_get(name).param_value == 7.5 and rig.v.params[name] == 7.5
-    # an unknown name is not answered with a PARAM_VALUE, by read or by set
+    # an unknown name is not answered at all, by read or by set (as both firmwares)
+    c.drain()
     c.mav.param_request_read_send(rig.v.sysid, 1, b"NO_SUCH_PARAM", -1)
     c.mav.param_request_read_send(rig.v.sysid, 1, b"", len(table) + 5)
     c.mav.param_set_send(rig.v.sysid, 1, b"NO_SUCH_PARAM", 1.0, REAL32)
-    c.wait("STATUSTEXT", 3, lambda m: "NO_SUCH_PARAM" in m.text)
     with pytest.raises(AssertionError, match="no PARAM_VALUE"):
         c.wait("PARAM_VALUE", 0.7)
-    # NaN is refused and the value stays
+    with pytest.raises(AssertionError, match="no STATUSTEXT"):
+        c.wait("STATUSTEXT", 0.3)
+    assert rig.v.stats.params_refused == 1
+    # NaN is refused and the value stays: silently (ArduPilot), or PX4 echoes the kept value
     c.mav.param_set_send(rig.v.sysid, 1, name.encode(), math.nan, REAL32)
-    c.wait("STATUSTEXT", 3, lambda m: "invalid value" in m.text)
-    assert rig.v.params[name] == 7.5
+    if rig.px4:
+        assert c.wait("PARAM_VALUE", 3, lambda m: m.param_id == name).param_value == 7.5
+    else:
+        with pytest.raises(AssertionError, match="no PARAM_VALUE"):
+            c.wait("PARAM_VALUE", 0.7)
+    assert rig.v.params[name] == 7.5 and rig.v.stats.params_refused == 2
 
 
 def test_mission_request_list_and_timesync(rig: Rig) -> None:

@@ -89,6 +89,13 @@ def test_heartbeat_and_default_streams(px4: tuple[Client, Vehicle]) -> None:
 
 def test_offboard_needs_a_live_setpoint_signal(px4: tuple[Client, Vehicle]) -> None:
     c, _v = px4
+    # disarmed, PX4 enters any mode (UserModeIntention); arming then needs the signal
+    assert c.set_mode_px4(6) == ACCEPTED
+    assert c.wait("HEARTBEAT", 3).custom_mode == OFFBOARD
+    assert c.arm() == REJECTED
+    c.wait("STATUSTEXT", 3, lambda m: "no offboard signal" in m.text)
+    assert c.set_mode_px4(4, 3) == ACCEPTED
+    assert c.arm() == ACCEPTED  # armed in HOLD: now OFFBOARD needs a live signal
     assert c.set_mode_px4(6) == REJECTED
     c.wait("STATUSTEXT", 3, lambda m: "Offboard" in m.text)
     c.accel_setpoint(0.0, 0.0, 0.0)  # one setpoint is a signal for COM_OF_LOSS_T (1 s)
@@ -176,7 +183,9 @@ def test_arming_refusals_and_disarm_in_flight(px4: tuple[Client, Vehicle]) -> No
     assert c.arm() == REJECTED
     c.wait("STATUSTEXT", 3, lambda m: "Arming denied" in m.text)
     assert c.set_mode_px4(4, 3) == ACCEPTED
-    assert c.set_mode_px4(9) == mavlink.MAV_RESULT_UNSUPPORTED
+    # a main mode PX4 does not have changes nothing and is ACCEPTED (commander)
+    assert c.set_mode_px4(9) == ACCEPTED
+    assert c.wait("HEARTBEAT", 3).custom_mode == HOLD
     takeoff(c, 2.0)
     assert c.disarm() == REJECTED
     c.wait("STATUSTEXT", 3, lambda m: "not landed" in m.text)

@@ -135,10 +135,13 @@ class CommandTable:
         return self.switch_mode(self.v.flavour.rtl_mode)
 
     def set_message_interval(self, msg: Any, p: list[float], frame: int | None) -> int:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: param1 message id, param2 interval µs."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL: param1 message id, param2 interval µs; a message
+        whose interval is fixed is FAILED, one that cannot be streamed the flavour's way."""
         v = self.v
-        ok = finite(p[0], p[1]) and v.streams.set_interval(int(p[0]), p[1], v.now)
-        return M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
+        if not finite(p[0], p[1]) or int(p[0]) in v.flavour.fixed_interval_messages:
+            return M.MAV_RESULT_FAILED
+        ok = v.streams.set_interval(int(p[0]), p[1], v.now)
+        return M.MAV_RESULT_ACCEPTED if ok else v.flavour.unknown_interval_result
 
     def get_message_interval(self, msg: Any, p: list[float], frame: int | None) -> int | None:
         """MAV_CMD_GET_MESSAGE_INTERVAL: ACK, then MESSAGE_INTERVAL (µs, -1 off)."""
@@ -152,12 +155,13 @@ class CommandTable:
         return None
 
     def request_message(self, msg: Any, p: list[float], frame: int | None) -> int | None:
-        """MAV_CMD_REQUEST_MESSAGE: param1 message id; ACK, then the message."""
+        """MAV_CMD_REQUEST_MESSAGE: param1 message id; ACK, then the message (one it cannot
+        send is refused the flavour's way)."""
         v = self.v
         mid = int(p[0]) if finite(p[0]) else -1
         sender = v.telemetry.senders.get(mid)
         if sender is None:
-            return M.MAV_RESULT_FAILED
+            return v.flavour.unknown_request_result
         v.telemetry.ack(msg, M.MAV_CMD_REQUEST_MESSAGE, M.MAV_RESULT_ACCEPTED)
         sender()
         return None

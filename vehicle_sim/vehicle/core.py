@@ -283,11 +283,12 @@ class Vehicle:
         mode = self.modes.get(custom_mode)
         if mode is None:
             return False, "Unknown mode"
-        if mode.needs_offboard_signal and not self.offboard_signal_ok():
+        checked = self.armed or not self.flavour.free_mode_change_disarmed
+        if checked and mode.needs_offboard_signal and not self.offboard_signal_ok():
             return False, "Switching to Offboard is currently not available"
         if mode is self.flight_mode:
             return True, ""
-        refusal = mode.entry_refusal()
+        refusal = mode.entry_refusal() if checked else None
         if refusal is not None:
             return False, refusal
         self.flight_mode.exit()

@@ -39,6 +39,7 @@ class VehicleStats:
     setpoints_accepted: int = 0
     setpoints_rejected: int = 0
     setpoints_ignored: int = 0
+    params_refused: int = 0  # PARAM_SET of an unknown name, the wrong type or a NaN
     tx_messages: int = 0
     tx_bytes: int = 0
     tx_errors: int = 0

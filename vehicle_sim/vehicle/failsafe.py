@@ -63,7 +63,7 @@ class Failsafes:
         v = self.v
         if self.offboard_failsafe and (v.offboard_signal_ok() or not v.armed):
             self.offboard_failsafe = False
-        if v.flight_mode.needs_offboard_signal and not v.offboard_signal_ok():
+        if v.armed and v.flight_mode.needs_offboard_signal and not v.offboard_signal_ok():
             self.offboard_failsafe = True
             v.telemetry.statustext("Failsafe: offboard signal lost",
                                    mavlink.MAV_SEVERITY_CRITICAL)

@@ -85,8 +85,15 @@ class Flavour:
     force_arm: float
     refused: int  # MAV_RESULT of a refused command
     not_flying_result: int  # DO_REPOSITION while on the ground
-    set_mode_ack_command: int  # the ``command`` of the COMMAND_ACK answering SET_MODE
+    set_mode_ack_command: int | None  # COMMAND_ACK.command answering SET_MODE (None: no ack)
     unknown_set_mode_result: int  # SET_MODE with a custom_mode not in the table
+    free_mode_change_disarmed: bool  # while disarmed every known mode is entered at once
+    unknown_interval_result: int  # SET_MESSAGE_INTERVAL of a message it cannot stream
+    fixed_interval_messages: frozenset[int]  # SET_MESSAGE_INTERVAL refused (FAILED) for these
+    unknown_request_result: int  # MAV_CMD_REQUEST_MESSAGE of a message it cannot send
+    named_param_index: int | None  # PARAM_VALUE.param_index answering by name (None: its own)
+    param_type_must_match: bool  # PARAM_SET whose param_type is not the parameter's: ignored
+    echoes_refused_param: bool  # a refused PARAM_SET (NaN) gets PARAM_VALUE of the kept value
     armed_text: str
     disarm_flying_text: str
     low_battery_text: str
@@ -158,6 +165,9 @@ class Flavour:
                           sub: float) -> tuple[int | None, int]:
         """(custom_mode, result if None) for MAV_CMD_DO_SET_MODE params 1..3."""
         raise NotImplementedError
+
+    def unknown_mode(self, v: Vehicle, custom_mode: int) -> None:
+        """Say so when SET_MODE / DO_SET_MODE asks for a custom_mode not in the table."""
 
     def takeoff(self, v: Vehicle, p: list[float], frame: int | None) -> int:
         """MAV_CMD_NAV_TAKEOFF; returns the MAV_RESULT."""
@@ -236,14 +246,21 @@ class ArduPilot(Flavour):
     land_mode = fm.AP_LAND
     rtl_mode = fm.AP_RTL
     hold_mode = fm.AP_LOITER
-    capabilities = (_CAPS_COMMON | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
-                    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+    capabilities = _CAPS_COMMON | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
     sw_version = sw_version(4, 5, 7)
     force_arm = AP_FORCE_ARM
     refused = M.MAV_RESULT_FAILED
     not_flying_result = M.MAV_RESULT_DENIED
-    set_mode_ack_command = M.MAVLINK_MSG_ID_SET_MODE
+    # ArduCopter 4.7 (checked against its SITL): SET_MODE is obeyed without a COMMAND_ACK
+    set_mode_ack_command = None
     unknown_set_mode_result = M.MAV_RESULT_FAILED
+    free_mode_change_disarmed = False
+    unknown_interval_result = M.MAV_RESULT_DENIED
+    fixed_interval_messages = frozenset()
+    unknown_request_result = M.MAV_RESULT_FAILED
+    named_param_index = 65535  # GCS_Param: a value not sent from the list has index -1
+    param_type_must_match = False
+    echoes_refused_param = False
     armed_text = "Arming motors"
     disarm_flying_text = "Disarm: vehicle is flying"
     low_battery_text = "PreArm: Battery below minimum"
@@ -295,30 +312,28 @@ class ArduPilot(Flavour):
         return bool(msg.get_srcSystem() == int(params["SYSID_MYGCS"]))
 
     def not_armable_text(self, spec: fm.ModeSpec) -> str:
-        return "Arm: Mode not armable"
+        return f"Arm: {spec.name} mode not armable"
 
     def mode_from_command(self, v: Vehicle, base_mode: float, custom: float,
                           sub: float) -> tuple[int | None, int]:
         cm = int(custom)
-        return (cm, M.MAV_RESULT_ACCEPTED) if cm in self.modes else (None, M.MAV_RESULT_FAILED)
+        if cm in self.modes:
+            return cm, M.MAV_RESULT_ACCEPTED
+        self.unknown_mode(v, cm)
+        return None, M.MAV_RESULT_FAILED
+
+    def unknown_mode(self, v: Vehicle, custom_mode: int) -> None:
+        # GCS_MAVLINK::_set_mode_common: the mode number is not one of Copter's
+        v.telemetry.statustext(f"No such mode {custom_mode}", M.MAV_SEVERITY_WARNING)
 
     def takeoff(self, v: Vehicle, p: list[float], frame: int | None) -> int:
         if frame is not None and frame not in _RELATIVE_FRAMES:
             return M.MAV_RESULT_DENIED
+        # Copter's do_user_takeoff: refused with FAILED and no STATUSTEXT when disarmed, not
+        # in GUIDED, already flying or asked for a height below the current one
         alt = p[6]
-        reason = None
-        if not math.isfinite(alt):
-            reason = "Takeoff: bad altitude"
-        elif not v.armed:
-            reason = "Takeoff: not armed"
-        elif v.mode != fm.AP_GUIDED:
-            reason = f"Takeoff: not supported in {v.mode_name}"
-        elif not v.landed:
-            reason = "Takeoff: already flying"
-        elif alt <= v.altitude:
-            reason = "Takeoff: altitude below current"
-        if reason is not None:
-            v.telemetry.statustext(reason, M.MAV_SEVERITY_WARNING)
+        if (not math.isfinite(alt) or not v.armed or v.mode != fm.AP_GUIDED or not v.landed
+                or alt <= v.altitude):
             return M.MAV_RESULT_FAILED
         v.start_takeoff(alt)
         return M.MAV_RESULT_ACCEPTED
@@ -438,7 +453,16 @@ class Px4(Flavour):
     refused = M.MAV_RESULT_TEMPORARILY_REJECTED
     not_flying_result = M.MAV_RESULT_TEMPORARILY_REJECTED
     set_mode_ack_command = M.MAV_CMD_DO_SET_MODE
-    unknown_set_mode_result = M.MAV_RESULT_UNSUPPORTED
+    # commander's DO_SET_MODE: a main mode it does not know changes nothing and is ACCEPTED
+    unknown_set_mode_result = M.MAV_RESULT_ACCEPTED
+    free_mode_change_disarmed = True  # UserModeIntention: always allowed while disarmed
+    unknown_interval_result = M.MAV_RESULT_FAILED
+    # MavlinkReceiver::set_message_interval: the HEARTBEAT's interval is not configurable
+    fixed_interval_messages = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT})
+    unknown_request_result = M.MAV_RESULT_DENIED
+    named_param_index = None
+    param_type_must_match = True  # MavlinkParametersManager: "param types mismatch"
+    echoes_refused_param = True
     armed_text = "Armed by external command"
     disarm_flying_text = "Disarming denied: not landed"
     low_battery_text = "Arming denied: battery low"
@@ -495,10 +519,7 @@ class Px4(Flavour):
     def mode_from_command(self, v: Vehicle, base_mode: float, custom: float,
                           sub: float) -> tuple[int | None, int]:
         cm = fm.px4_from_set_mode(base_mode, custom, sub)
-        if cm is None:
-            v.telemetry.statustext("Unsupported mode", M.MAV_SEVERITY_CRITICAL)
-            return None, M.MAV_RESULT_UNSUPPORTED
-        return cm, M.MAV_RESULT_ACCEPTED
+        return cm, self.unknown_set_mode_result
 
     def takeoff(self, v: Vehicle, p: list[float], frame: int | None) -> int:
         alt = minimum = v.params["MIS_TAKEOFF_ALT"]

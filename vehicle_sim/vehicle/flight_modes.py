@@ -63,8 +63,9 @@ class FlightMode:
         return None
 
     def arming_refusal(self) -> str | None:
-        """A mode-specific reason to refuse arming now, or None."""
-        return None
+        """A mode-specific reason to refuse arming now, or None: what would keep the mode
+        from being entered (PX4 enters any mode while disarmed and checks at arming)."""
+        return self.entry_refusal()
 
     def is_landing(self) -> bool:
         """The mode is descending to land (MAV_LANDED_STATE_LANDING)."""

@@ -42,8 +42,13 @@ class MessageHandlers:
         v = self.v
         f = v.flavour
         cm = msg.custom_mode
-        result = v.commands.switch_mode(cm) if cm in f.modes else f.unknown_set_mode_result
-        v.telemetry.ack(msg, f.set_mode_ack_command, result)
+        if cm in f.modes:
+            result = v.commands.switch_mode(cm)
+        else:
+            f.unknown_mode(v, cm)
+            result = f.unknown_set_mode_result
+        if f.set_mode_ack_command is not None:
+            v.telemetry.ack(msg, f.set_mode_ack_command, result)
 
     def on_request_data_stream(self, msg: Any) -> None:
         """REQUEST_DATA_STREAM: sets the SR0_* rate of one group or all (ArduPilot)."""

@@ -1,8 +1,12 @@
 """The parameter protocol: PARAM_REQUEST_LIST / _READ / PARAM_SET and PARAM_VALUE.
 
 A full list is queued and drained a batch per service call (:data:`PARAMS_PER_SERVICE`),
-as the real autopilots pace theirs. A PARAM_SET of an unknown name or a non-finite value
-gets a STATUSTEXT and no PARAM_VALUE.
+as the real autopilots pace theirs. As both firmwares do (checked against their SITL), a
+PARAM_REQUEST_READ or PARAM_SET of an unknown name is not answered, and PX4 ignores a
+PARAM_SET whose type is not the parameter's. A non-finite value is refused (unlike PX4,
+which stores it): silently on ArduPilot, as it does; PX4 answers with the kept value.
+Every refused PARAM_SET counts in ``VehicleStats.params_refused``. ArduPilot answers a
+request by name and a PARAM_SET with ``param_index`` 65535 (not the list's index).
 """
 
 from __future__ import annotations
@@ -30,12 +34,15 @@ class ParamProtocol:
         self.v = vehicle
         self.queue: list[int] = []
 
-    def send(self, i: int) -> None:
-        """PARAM_VALUE of the parameter at index ``i``."""
+    def send(self, i: int, by_name: bool = False) -> None:
+        """PARAM_VALUE of the parameter at index ``i``; ``by_name``: answering a request by
+        name or a PARAM_SET (the flavour's index for those)."""
         params = self.v.params
         spec = params.spec(i)
         value, ptype = params.encode(spec.name)
-        self.v.telemetry.mav.param_value_send(spec.name.encode(), value, ptype, len(params), i)
+        index = self.v.flavour.named_param_index if by_name else None
+        self.v.telemetry.mav.param_value_send(spec.name.encode(), value, ptype, len(params),
+                                              i if index is None else index)
 
     def drain(self) -> None:
         """Send the next batch of a requested list."""
@@ -56,20 +63,24 @@ class ParamProtocol:
             return
         name = param_name(msg.param_id)
         if name in params:
-            self.send(params.index(name))
+            self.send(params.index(name), by_name=True)
 
     def on_set(self, msg: Any) -> None:
         """PARAM_SET: store (the flavour's encoding), apply, echo PARAM_VALUE."""
         v = self.v
+        f = v.flavour
+        params = v.params
         name = param_name(msg.param_id)
-        if name not in v.params:
-            v.telemetry.statustext(f"Unknown parameter {name}"[:50], key="param",
-                                   min_interval=0.5)
+        if name not in params or (f.param_type_must_match
+                                  and msg.param_type != params.spec(params.index(name)).ptype):
+            v.endpoint.stats.params_refused += 1
             return
-        value = v.params.decode(name, msg.param_value, msg.param_type)
+        value = params.decode(name, msg.param_value, msg.param_type)
         if not math.isfinite(value):
-            v.telemetry.statustext(f"{name}: invalid value", key="param", min_interval=0.5)
+            v.endpoint.stats.params_refused += 1
+            if f.echoes_refused_param:
+                self.send(params.index(name), by_name=True)
             return
         # like the real ones, a new MAV_SYS_ID/SYSID_THISMAV acts after a reboot only
         v.set_param(name, value)
-        self.send(v.params.index(name))
+        self.send(params.index(name), by_name=True)
