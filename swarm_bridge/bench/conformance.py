@@ -34,13 +34,14 @@ import struct
 import tempfile
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_bridge.bench.exchange import REPLY_SEVERITY, Exchange, statustexts
+from swarm_bridge.bench.exchange import GRACE, REPLY_SEVERITY, Exchange, statustexts
 from swarm_bridge.sitl.firmware import ARDUCOPTER, PX4, Home, missing_reason, running_firmware
 
 M = mavlink
@@ -53,6 +54,7 @@ NO_INDEX = 65535  # PARAM_VALUE.param_index of a value not sent as part of the l
 PROTOCOL_VERSION = 300  # message id; pymavlink's ardupilotmega dialect lacks it
 PROTOCOL_VERSION_TYPE = f"UNKNOWN_{PROTOCOL_VERSION}"  # how pymavlink names it then
 CONNECT_TIMEOUT = 30.0  # s for a booting firmware's TCP port to open
+SIM_GRACE = 0.3  # s: vehicle_sim's texts come with the answer
 ARM_EVERY = 2.0  # s between arm attempts while waiting for the autopilot to be ready
 ARM_TIMEOUT = 120.0  # s
 SETPOINT_RATE = 10.0  # Hz
@@ -500,12 +502,13 @@ def modelled_types(flavour: str) -> frozenset[str]:
     return frozenset(M.mavlink_map[mid].msgname for mid in vehicle.telemetry.senders)
 
 
-def exchange(connection: str, sysid: int, kind: str) -> Transcript:
-    """Run the script over ``connection`` against autopilot ``sysid`` of ``kind``."""
+def exchange(connection: str, sysid: int, kind: str, grace: float = GRACE) -> Transcript:
+    """Run the script over ``connection`` against autopilot ``sysid`` of ``kind``
+    (``grace``: s waited for more replies after each answer)."""
     deadline = time.monotonic() + CONNECT_TIMEOUT
     while True:
         try:
-            ex = Exchange(connection, sysid)
+            ex = Exchange(connection, sysid, grace)
             break
         except OSError:
             if time.monotonic() > deadline:
@@ -532,7 +535,16 @@ def sim_transcript(kind: str, **config: Any) -> Transcript:
 
     with running_fleet(1, FLAVOUR[kind], 1, home=SimHome(HOME.lat, HOME.lon, HOME.alt),
                        **config) as sim:
-        return exchange(f"udpout:127.0.0.1:{sim.port(0)}", 1, kind)
+        return exchange(f"udpout:127.0.0.1:{sim.port(0)}", 1, kind, SIM_GRACE)
+
+
+def compare(kind: str, folder: Path) -> tuple[Transcript, Transcript]:
+    """(firmware, vehicle_sim) transcripts of ``kind``, both exchanges run at once (each
+    in real time; a firmware working directory under ``folder``)."""
+    with ThreadPoolExecutor(2) as pool:
+        firmware = pool.submit(firmware_transcript, kind, folder)
+        sim = pool.submit(sim_transcript, kind)
+        return firmware.result(), sim.result()
 
 
 @dataclass(frozen=True)
@@ -602,8 +614,7 @@ def run_bench(args: argparse.Namespace) -> int:
             if reason is not None:
                 print(f"== {kind}: skipped: {reason}")
                 continue
-            firmware = firmware_transcript(kind, Path(tmp))
-            sim = sim_transcript(kind)
+            firmware, sim = compare(kind, Path(tmp))
             differences = diff(kind, firmware, sim)
             new += len(unexplained(differences))
             print(format_report(kind, differences))

@@ -23,7 +23,8 @@ GCS_SYSID = 255
 GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 HEARTBEAT_EVERY = 1.0  # s
 ACK_TIMEOUT = 3.0  # s a command's COMMAND_ACK may take
-GRACE = 1.0  # s after an answer during which further replies (STATUSTEXT) are kept
+GRACE = 1.2  # s after an answer during which further replies (STATUSTEXT) are kept: PX4
+# sends its texts about a second after the COMMAND_ACK
 RECEIVE_BUFFER = 4 << 20  # bytes: PX4's onboard link streams fast; no datagram is lost
 REPLY_SEVERITY = mavlink.MAV_SEVERITY_WARNING
 """STATUSTEXTs at this severity or worse count as answers (refusals are WARNING /
@@ -69,11 +70,12 @@ def source_system(msg: Any) -> int:
 class Exchange:
     """One GCS session with an autopilot (``connection``: any pymavlink string).
 
-    ``target`` is the autopilot's system id (component 1). :attr:`latest` keeps the
-    newest message of every type seen.
+    ``target`` is the autopilot's system id (component 1); ``grace`` (s) how long after
+    an answer further replies are waited for. :attr:`latest` keeps the newest message of
+    every type seen.
     """
 
-    def __init__(self, connection: str, target: int) -> None:
+    def __init__(self, connection: str, target: int, grace: float = GRACE) -> None:
         self.conn = mavutil.mavlink_connection(connection, source_system=GCS_SYSID,
                                                source_component=GCS_COMPONENT,
                                                robust_parsing=True)
@@ -86,6 +88,7 @@ class Exchange:
         if isinstance(port, socket.socket) and port.type == socket.SOCK_DGRAM:
             port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
         self.target = target
+        self.grace = grace
         self.latest: dict[str, Any] = {}
         self._next_heartbeat = 0.0
 
@@ -139,12 +142,11 @@ class Exchange:
             return last
         return None
 
-    def answer(self, until: Callable[[Any], bool], timeout: float = ACK_TIMEOUT,
-               grace: float = GRACE) -> list[Any]:
-        """Messages up to the one satisfying ``until`` (or ``timeout``), then ``grace``
-        s more."""
+    def answer(self, until: Callable[[Any], bool], timeout: float = ACK_TIMEOUT) -> list[Any]:
+        """Messages up to the one satisfying ``until`` (or ``timeout``), then
+        :attr:`grace` s more."""
         got = self.collect(timeout, until)
-        return got + self.collect(grace)
+        return got + self.collect(self.grace)
 
     def command(self, command: int, params: tuple[float, ...] = (), *, use_int: bool = False,
                 frame: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim.vehicle.flavour import FORCE_DISARM
+from vehicle_sim.vehicle.protocol_version import PROTOCOL_VERSION_ID, ProtocolVersionMessage
 from vehicle_sim.vehicle.reboot import answer_reboot
 from vehicle_sim.vehicle.state import finite
 
@@ -32,6 +33,7 @@ GLOBAL_FRAMES = frozenset({
 })
 AMSL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT)
 ARM, DISARM = 1.0, 0.0  # MAV_CMD_COMPONENT_ARM_DISARM param1
+MIN_PROTOCOL_VERSION = 100  # PROTOCOL_VERSION.min_version: MAVLink 1 understood too
 
 
 class CommandTable:
@@ -49,6 +51,7 @@ class CommandTable:
             M.MAV_CMD_GET_MESSAGE_INTERVAL: self.get_message_interval,
             M.MAV_CMD_REQUEST_MESSAGE: self.request_message,
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self.request_autopilot_capabilities,
+            M.MAV_CMD_REQUEST_PROTOCOL_VERSION: self.request_protocol_version,
             M.MAV_CMD_DO_REPOSITION: self.reposition,
             M.MAV_CMD_CONDITION_YAW: self.condition_yaw,
             M.MAV_CMD_DO_CHANGE_SPEED: self.change_speed,
@@ -159,6 +162,8 @@ class CommandTable:
         send is refused the flavour's way)."""
         v = self.v
         mid = int(p[0]) if finite(p[0]) else -1
+        if mid == PROTOCOL_VERSION_ID:
+            return self.request_protocol_version(msg, p, frame, M.MAV_CMD_REQUEST_MESSAGE)
         sender = v.telemetry.senders.get(mid)
         if sender is None:
             return v.flavour.unknown_request_result
@@ -172,6 +177,21 @@ class CommandTable:
         v = self.v
         v.telemetry.ack(msg, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_RESULT_ACCEPTED)
         v.telemetry.send_autopilot_version()
+        return None
+
+    def request_protocol_version(self, msg: Any, p: list[float], frame: int | None,
+                                 command: int = M.MAV_CMD_REQUEST_PROTOCOL_VERSION,
+                                 ) -> int | None:
+        """MAV_CMD_REQUEST_PROTOCOL_VERSION (or REQUEST_MESSAGE 300): ACK, then
+        PROTOCOL_VERSION where the flavour sends it (PX4); ArduPilot refuses (UNSUPPORTED,
+        REQUEST_MESSAGE: its unknown-message result)."""
+        v = self.v
+        version = v.flavour.protocol_version
+        if version is None:
+            return (M.MAV_RESULT_UNSUPPORTED if command == M.MAV_CMD_REQUEST_PROTOCOL_VERSION
+                    else v.flavour.unknown_request_result)
+        v.telemetry.ack(msg, command, M.MAV_RESULT_ACCEPTED)
+        v.telemetry.mav.send(ProtocolVersionMessage(version, MIN_PROTOCOL_VERSION, version))
         return None
 
     def reposition(self, msg: Any, p: list[float], frame: int | None) -> int:

@@ -94,6 +94,7 @@ class Flavour:
     named_param_index: int | None  # PARAM_VALUE.param_index answering by name (None: its own)
     param_type_must_match: bool  # PARAM_SET whose param_type is not the parameter's: ignored
     echoes_refused_param: bool  # a refused PARAM_SET (NaN) gets PARAM_VALUE of the kept value
+    protocol_version: int | None  # PROTOCOL_VERSION.version sent on request (None: refused)
     armed_text: str
     disarm_flying_text: str
     low_battery_text: str
@@ -261,6 +262,7 @@ class ArduPilot(Flavour):
     named_param_index = 65535  # GCS_Param: a value not sent from the list has index -1
     param_type_must_match = False
     echoes_refused_param = False
+    protocol_version = None
     armed_text = "Arming motors"
     disarm_flying_text = "Disarm: vehicle is flying"
     low_battery_text = "PreArm: Battery below minimum"
@@ -463,6 +465,7 @@ class Px4(Flavour):
     named_param_index = None
     param_type_must_match = True  # MavlinkParametersManager: "param types mismatch"
     echoes_refused_param = True
+    protocol_version = 200
     armed_text = "Armed by external command"
     disarm_flying_text = "Disarming denied: not landed"
     low_battery_text = "Arming denied: battery low"
