@@ -111,8 +111,38 @@ AGENT_STREAMS = (
 CAPABILITY_BITS = ("MAVLINK2", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED",
                    "MISSION_INT", "PARAM_ENCODE_BYTEWISE", "PARAM_ENCODE_C_CAST")
 
-KNOWN_DIFFERENCES: dict[str, dict[tuple[str, str], str]] = {ARDUCOPTER: {}, PX4: {}}
-"""(step, field) -> why vehicle_sim answers differently from that firmware, by firmware."""
+_BOOT = ("vehicle_sim is ready to arm at once; the firmware refuses while it boots (20-30 s "
+         "ArduCopter, about 5 s PX4): the boot delay of issue 13 item 3")
+_ORIGIN = ("ArduCopter sends LOCAL_POSITION_NED only once its EKF has an origin (20-30 s "
+           "after boot); vehicle_sim's origin is its home from the start")
+_ONBOARD = ("vehicle_sim streams PX4's normal-mode set (its one port serves a GCS); the "
+            "firmware's port 14540 is an onboard-mode link: ATTITUDE_QUATERNION, no "
+            "RC_CHANNELS, GPS_GLOBAL_ORIGIN only when the origin changes")
+KNOWN_DIFFERENCES: dict[str, dict[tuple[str, str], str]] = {
+    ARDUCOPTER: {
+        ("arm while not ready", "ack"): _BOOT,
+        ("arm while not ready", "text"): _BOOT,
+        ("REQUEST_DATA_STREAM all 4 Hz", "types"): _ORIGIN,
+        ("requested streams flowing", "types"): _ORIGIN,
+    },
+    PX4: {
+        ("arm while not ready", "ack"): _BOOT,
+        ("arm while not ready", "text"): _BOOT,
+        ("unrequested streams", "types"): _ONBOARD,
+        ("REQUEST_DATA_STREAM all 4 Hz", "types"): _ONBOARD,
+        ("PARAM_SET valid", "param_values"): (
+            "PX4 sends the new value twice (the answer, then its parameter-change "
+            "broadcast); vehicle_sim once"),
+        ("PARAM_SET out of range", "param_values"): (
+            "PX4 sends the new value twice (the answer, then its parameter-change "
+            "broadcast); vehicle_sim once"),
+        ("PARAM_SET NaN", "read_back"): (
+            "PX4 stores a NaN; vehicle_sim refuses non-finite values (the project's rule: "
+            "bad input never reaches a controller) and answers with the kept value"),
+    },
+}
+"""(step, field) -> why vehicle_sim answers differently from that firmware, by firmware:
+the README's "Conformance with the firmware" table lists the same."""
 
 Record = dict[str, Any]
 Transcript = dict[str, Record]
