@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from swarm_bridge.bench import answers
 from swarm_bridge.bench import conformance as conf
 from swarm_bridge.bench.exchange import statustexts
 from swarm_bridge.cli import build_parser
@@ -23,9 +24,9 @@ def _statustext(severity: int, text: str, ident: int = 0, seq: int = 0) -> objec
 
 
 def test_text_kind_keeps_what_is_said_not_the_numbers() -> None:
-    assert conf.text_kind("No such mode 99") == "No such mode #"
-    assert conf.text_kind("Arm: LAND mode not armable") == "Arm"
-    assert conf.text_kind("Arming denied: not in AUTO_LAND") == "Arming denied"
+    assert answers.text_kind("No such mode 99") == "No such mode #"
+    assert answers.text_kind("Arm: LAND mode not armable") == "Arm"
+    assert answers.text_kind("Arming denied: not in AUTO_LAND") == "Arming denied"
 
 
 def test_chunked_statustext_is_joined_and_readiness_kept_apart() -> None:
@@ -35,17 +36,17 @@ def test_chunked_statustext_is_joined_and_readiness_kept_apart() -> None:
             _statustext(4, "No such mode 99")]
     assert statustexts(msgs) == [(2, "Arming denied: Resolve system health failures first"),
                                  (6, "EKF3 IMU0 initialised"), (4, "No such mode 99")]
-    assert conf.texts(msgs) == ["No such mode 99"]  # INFO and readiness left out
-    assert conf.texts(msgs, readiness=True)[0].endswith("failures first")
+    assert answers.texts(msgs) == ["No such mode 99"]  # INFO and readiness left out
+    assert answers.texts(msgs, readiness=True)[0].endswith("failures first")
 
 
 def test_param_record_keeps_only_the_answer_asked_for() -> None:
     spontaneous = mavlink.MAVLink_param_value_message(b"INS_GYROFFS_X", 0.1, 9, 1349, 65535)
     answer = mavlink.MAVLink_param_value_message(b"GUID_TIMEOUT", 3.0, 9, 1349, 65535)
-    record = conf.param_record([spontaneous, answer], "GUID_TIMEOUT")
+    record = answers.param_record([spontaneous, answer], "GUID_TIMEOUT")
     assert record["param_values"] == 1 and record["name"] == "GUID_TIMEOUT"
     assert record["index"] == "by_name" and record["_value"] == 3.0
-    assert conf.param_record([spontaneous], "NO_SUCH_PARAM")["param_values"] == 0
+    assert answers.param_record([spontaneous], "NO_SUCH_PARAM")["param_values"] == 0
 
 
 def test_diff_compares_key_fields_and_names_the_known_ones() -> None:

@@ -2,7 +2,7 @@
 firmware and to vehicle_sim's matching flavour, the answers diffed.
 
 Per autopilot (ArduCopter SITL vs vehicle_sim ``ardupilot``, PX4 SIH vs vehicle_sim
-``px4``) one vehicle gets the same script (:func:`script`): arming while not ready,
+``px4``) one vehicle gets the same script (:class:`Script`): arming while not ready,
 streams (unrequested, REQUEST_DATA_STREAM, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL,
 MAV_CMD_REQUEST_MESSAGE of AUTOPILOT_VERSION, PROTOCOL_VERSION, an unknown id),
 parameters (PARAM_REQUEST_READ by name, index, unknown name and index, the whole list;
@@ -12,16 +12,15 @@ count, then, once the autopilot arms: an arm refused by the mode, takeoff, a sec
 takeoff in the air, SET_POSITION_TARGET_LOCAL_NED velocity and acceleration setpoints,
 LAND.
 
-Each step's answer is a record of key fields: the COMMAND_ACK result, the message types
-that came back, PARAM_VALUE name / type / index, the STATUSTEXT kind (the text before its
-first ``:``, digits as ``#``), the mode, whether the vehicle moved as told. Fields whose
-name starts with ``_`` are shown but never compared (values that legitimately differ:
-version numbers, parameter counts, full texts, timings). :func:`diff` lists the
+Each step's answer is a record of key fields (:mod:`swarm_bridge.bench.answers`): the
+COMMAND_ACK result, the message types that came back, PARAM_VALUE name / type / index,
+the STATUSTEXT kind (the text before its first ``:``, digits as ``#``), the mode, whether
+the vehicle moved as told; ``_`` fields are shown, never compared. :func:`diff` lists the
 compared fields that differ; :data:`KNOWN_DIFFERENCES` says why those that remain do
 (the README's "Conformance with the firmware" table is the same list).
 
-Both backends run at real time, one vehicle each, one after the other; a firmware boot
-takes 20-30 s (ArduCopter) or 5 s (PX4) before it arms.
+Both backends run at real time and at once (:func:`compare`), one vehicle each; a
+firmware boot takes 20-30 s (ArduCopter) or 5 s (PX4) before it arms.
 """
 
 from __future__ import annotations
@@ -29,11 +28,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import struct
 import tempfile
 import time
-from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +38,20 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_bridge.bench.exchange import GRACE, REPLY_SEVERITY, Exchange, statustexts
+from swarm_bridge.bench.answers import (
+    Difference,
+    Record,
+    Transcript,
+    decoded,
+    format_report,
+    param_record,
+    reply,
+    result_name,
+    types_of,
+    unexplained,
+)
+from swarm_bridge.bench.answers import diff as answers_diff
+from swarm_bridge.bench.exchange import GRACE, Exchange
 from swarm_bridge.sitl.firmware import ARDUCOPTER, PX4, Home, missing_reason, running_firmware
 
 M = mavlink
@@ -50,7 +60,6 @@ FLAVOUR = {ARDUCOPTER: "ardupilot", PX4: "px4"}
 UNKNOWN_COMMAND = 32123  # no MAV_CMD has this number
 UNKNOWN_MESSAGE = 12999  # no message has this id
 UNKNOWN_CUSTOM_MODE = 99
-NO_INDEX = 65535  # PARAM_VALUE.param_index of a value not sent as part of the list
 PROTOCOL_VERSION = 300  # message id; pymavlink's ardupilotmega dialect lacks it
 PROTOCOL_VERSION_TYPE = f"UNKNOWN_{PROTOCOL_VERSION}"  # how pymavlink names it then
 CONNECT_TIMEOUT = 30.0  # s for a booting firmware's TCP port to open
@@ -60,9 +69,6 @@ ARM_TIMEOUT = 120.0  # s
 SETPOINT_RATE = 10.0  # Hz
 MASK_VELOCITY = 0b0000_1101_1100_0111  # 3527: velocity only, yaw ignored
 MASK_ACCEL = 0b0000_1100_0011_1111  # 3135: acceleration only, yaw ignored
-READINESS_PREFIXES = ("PreArm", "Arm", "Preflight Fail", "Preflight fail", "Arming denied")
-"""STATUSTEXT kinds that say why the autopilot will not arm: compared only in the arming
-steps (the firmware repeats them on its own while it is not ready)."""
 
 
 @dataclass(frozen=True)
@@ -143,70 +149,6 @@ KNOWN_DIFFERENCES: dict[str, dict[tuple[str, str], str]] = {
 }
 """(step, field) -> why vehicle_sim answers differently from that firmware, by firmware:
 the README's "Conformance with the firmware" table lists the same."""
-
-Record = dict[str, Any]
-Transcript = dict[str, Record]
-
-
-# ---------------------------------------------------------------- answer summaries
-def result_name(result: int | None) -> str | None:
-    """``MAV_RESULT_ACCEPTED`` for 0, ...; None stays None (no COMMAND_ACK)."""
-    if result is None:
-        return None
-    entry = M.enums["MAV_RESULT"].get(result)
-    return entry.name if entry is not None else str(result)
-
-
-def text_kind(text: str) -> str:
-    """What a STATUSTEXT says, for comparison: the text before its first ``:`` (all of
-    it without one), digits as ``#``."""
-    head = text.split(":", 1)[0].strip()
-    return re.sub(r"\d+", "#", head)
-
-
-def texts(msgs: list[Any], readiness: bool = False) -> list[str]:
-    """The STATUSTEXTs among ``msgs`` at :data:`REPLY_SEVERITY` or worse; readiness
-    complaints only when ``readiness``."""
-    return [text for severity, text in statustexts(msgs) if severity <= REPLY_SEVERITY
-            and (readiness or not text_kind(text).startswith(READINESS_PREFIXES))]
-
-
-def reply(msgs: list[Any], command: int | None = None, readiness: bool = False) -> Record:
-    """The ack of ``command`` (if any) and the STATUSTEXTs among ``msgs``."""
-    record: Record = {}
-    if command is not None:
-        ack = next((m for m in msgs if m.get_type() == "COMMAND_ACK" and m.command == command),
-                   None)
-        record["ack"] = result_name(None if ack is None else ack.result)
-    said = texts(msgs, readiness)
-    record["text"] = sorted({text_kind(t) for t in said})
-    record["_text"] = said
-    return record
-
-
-def types_of(msgs: list[Any], among: frozenset[str]) -> list[str]:
-    """The sorted message types of ``msgs`` that are in ``among``."""
-    return sorted({m.get_type() for m in msgs} & among)
-
-
-def param_record(msgs: list[Any], name: str | None = None, index: int | None = None,
-                 ) -> Record:
-    """The PARAM_VALUEs among ``msgs`` answering for ``name`` (or ``index``): how many,
-    the first one's name, type and index (``by_name``: 65535, ArduPilot's answer to a
-    request by name; ``table``: its place in the list), and the STATUSTEXTs. Other
-    PARAM_VALUEs (ArduPilot saves calibration values on its own at boot) are left out."""
-    values = [m for m in msgs if m.get_type() == "PARAM_VALUE"
-              and (name is None or m.param_id == name)
-              and (index is None or m.param_index == index)]
-    record: Record = {"param_values": len(values)}
-    if values:
-        first = values[0]
-        record.update(name=first.param_id, type=first.param_type,
-                      index="by_name" if first.param_index == NO_INDEX else "table",
-                      _value=first.param_value, _index=first.param_index,
-                      _count=first.param_count)
-    record.update(reply(msgs))
-    return record
 
 
 # ---------------------------------------------------------------- the script
@@ -507,14 +449,6 @@ class Script:
         ex.collect(0.5)
 
 
-def decoded(msg: Any, bytewise: bool) -> float:
-    """A PARAM_VALUE's value; with ``bytewise`` (PX4) an integer's bytes are the float's."""
-    value = float(msg.param_value)
-    if bytewise and msg.param_type in (I8, I16, I32):
-        return float(struct.unpack("<i", struct.pack("<f", value))[0])
-    return value
-
-
 def custom_mode(kind: str, main: float, sub: float) -> int:
     """The HEARTBEAT custom_mode DO_SET_MODE params 2, 3 ask for."""
     if kind == PX4:
@@ -577,50 +511,9 @@ def compare(kind: str, folder: Path) -> tuple[Transcript, Transcript]:
         return firmware.result(), sim.result()
 
 
-@dataclass(frozen=True)
-class Difference:
-    """One compared field that differs: ``step``, ``field``, both answers, and the
-    reason when it is a known difference."""
-
-    step: str
-    field: str
-    firmware: Any
-    vehicle_sim: Any
-    known: str | None = None
-
-
-def _fields(record: Record) -> Iterator[str]:
-    return (k for k in record if not k.startswith("_"))
-
-
 def diff(kind: str, firmware: Transcript, sim: Transcript) -> list[Difference]:
-    """Every compared field of every step whose answers differ (a step or field one side
-    lacks included), in script order."""
-    known = KNOWN_DIFFERENCES[kind]
-    out = []
-    for step in dict.fromkeys([*firmware, *sim]):
-        a, b = firmware.get(step, {}), sim.get(step, {})
-        for name in dict.fromkeys([*_fields(a), *_fields(b)]):
-            if a.get(name, "-") != b.get(name, "-"):
-                out.append(Difference(step, name, a.get(name, "-"), b.get(name, "-"),
-                                      known.get((step, name))))
-    return out
-
-
-def unexplained(differences: list[Difference]) -> list[Difference]:
-    """The differences :data:`KNOWN_DIFFERENCES` does not explain."""
-    return [d for d in differences if d.known is None]
-
-
-def format_report(kind: str, differences: list[Difference]) -> str:
-    """A table of one firmware's differences for the terminal."""
-    lines = [f"== {kind}: {len(differences)} differences, "
-             f"{len(unexplained(differences))} not known"]
-    for d in differences:
-        tag = "known" if d.known else "NEW"
-        lines.append(f"  [{tag:5s}] {d.step} / {d.field}: firmware {d.firmware!r} | "
-                     f"vehicle_sim {d.vehicle_sim!r}")
-    return "\n".join(lines)
+    """:func:`swarm_bridge.bench.answers.diff` with ``kind``'s known differences."""
+    return answers_diff(firmware, sim, KNOWN_DIFFERENCES[kind])
 
 
 def register(kinds: argparse._SubParsersAction) -> None:
