@@ -72,26 +72,26 @@ def test_ardupilot_guided_arm_takeoff_and_guid_options() -> None:
             link.close()
 
 
-def test_px4_offboard_without_setpoints_is_refused_then_accepted() -> None:
+def test_px4_offboard_without_setpoints_refuses_arming_then_arms() -> None:
     with fleet("px4", sysid_base=9) as sim:
         link = MavlinkLink(f"udpout:127.0.0.1:{sim.port(0)}", command_timeout=0.5)
         try:
             link.wait_heartbeat(10.0)
-            with pytest.raises(CommandRejected, match=r"MAV_CMD_DO_SET_MODE refused by "
-                                                      r"vehicle 9: MAV_RESULT_"):
-                link.wait(link.set_mode("OFFBOARD"))
+            link.wait(link.set_mode("OFFBOARD"))  # disarmed, PX4 enters any mode
+            with pytest.raises(CommandRejected, match=r"MAV_CMD_COMPONENT_ARM_DISARM refused "
+                                                      r"by vehicle 9: MAV_RESULT_"):
+                link.wait(link.arm())
             end = time.monotonic() + 1.5  # the agent's prestream (PX4 itself needs a live signal)
             while time.monotonic() < end:
                 link.send_accel_ned([0.0, 0.0, 0.0])
                 link.poll()
                 time.sleep(0.05)
-            pending = link.set_mode("OFFBOARD")
+            pending = link.arm()
             while not pending.done:
                 link.send_accel_ned([0.0, 0.0, 0.0])
                 link.poll()
                 time.sleep(0.05)
             pending.check()
-            link.wait(link.arm())
             wait_until(lambda: (link.poll(), link.armed and link.in_control_mode)[1], 5.0)
             assert link.mode == "OFFBOARD"
         finally:

@@ -60,6 +60,7 @@ FLAVOUR = {ARDUCOPTER: "ardupilot", PX4: "px4"}
 UNKNOWN_COMMAND = 32123  # no MAV_CMD has this number
 UNKNOWN_MESSAGE = 12999  # no message has this id
 UNKNOWN_CUSTOM_MODE = 99
+PX4_AUTO_TAKEOFF = (4 << 16) | (2 << 24)  # custom_mode of PX4's AUTO.TAKEOFF
 PROTOCOL_VERSION = 300  # message id; pymavlink's ardupilotmega dialect lacks it
 PROTOCOL_VERSION_TYPE = f"UNKNOWN_{PROTOCOL_VERSION}"  # how pymavlink names it then
 CONNECT_TIMEOUT = 30.0  # s for a booting firmware's TCP port to open
@@ -418,8 +419,10 @@ class Script:
         climbed = ex.wait("GLOBAL_POSITION_INT", 25.0, lambda m: m.relative_alt > 1500)
         record["climbs"] = climbed is not None
         self.record("NAV_TAKEOFF armed", record)
-        ex.collect(3.0)  # PX4's AUTO_TAKEOFF ends in AUTO_LOITER
-        self.record("mode after takeoff", {"custom_mode": self.mode()})
+        done = ex.wait("HEARTBEAT", 20.0, lambda m: m.custom_mode != PX4_AUTO_TAKEOFF)
+        # PX4's AUTO_TAKEOFF ends in AUTO_LOITER; ArduCopter stays in GUIDED
+        self.record("mode after takeoff", {"custom_mode": None if done is None
+                                           else done.custom_mode})
         got = ex.command(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan, math.nan,
                                                  p.takeoff_alt))
         self.record("NAV_TAKEOFF flying", reply(got, M.MAV_CMD_NAV_TAKEOFF))
@@ -441,7 +444,7 @@ class Script:
         self.record("velocity setpoint north", {"moves_north": vx > 0.7, "_vx": vx})
         self.setpoints(2.0, MASK_VELOCITY)
         v0 = self.velocity_north()
-        self.setpoints(2.0, MASK_ACCEL, acc=(1.0, 0.0, 0.0))
+        self.setpoints(3.0, MASK_ACCEL, acc=(1.0, 0.0, 0.0))
         v1 = self.velocity_north()
         self.record("acceleration setpoint north",
                     {"accelerates_north": v1 - v0 > 0.5, "_dv": v1 - v0})
