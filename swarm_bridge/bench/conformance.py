@@ -38,6 +38,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from swarm_bridge.agent.params import AgentConfig
+from swarm_bridge.agent.take_control import STREAMS, ArduPilotTakeControl
 from swarm_bridge.bench.answers import (
     Difference,
     Record,
@@ -68,6 +70,7 @@ SIM_GRACE = 0.3  # s: vehicle_sim's texts come with the answer
 ARM_EVERY = 2.0  # s between arm attempts while waiting for the autopilot to be ready
 ARM_TIMEOUT = 120.0  # s
 SETPOINT_RATE = 10.0  # Hz
+PARAM_TIMEOUT = 3.0  # s a PARAM_VALUE (or MISSION_COUNT) may take; silence is an answer too
 MASK_VELOCITY = 0b0000_1101_1100_0111  # 3527: velocity only, yaw ignored
 MASK_ACCEL = 0b0000_1100_0011_1111  # 3135: acceleration only, yaw ignored
 
@@ -110,11 +113,11 @@ PROFILES = {
         unknown_mode=(UNKNOWN_CUSTOM_MODE, 0), legacy_mode=(3 << 16),
         extra_modes={"OFFBOARD without setpoints": (6, 0)}),
 }
-AGENT_STREAMS = (
-    ("GLOBAL_POSITION_INT", 10.0), ("HEARTBEAT", 1.0), ("EXTENDED_SYS_STATE", 5.0),
-    ("ATTITUDE", 10.0), ("LOCAL_POSITION_NED", 10.0), ("SYS_STATUS", 1.0),
-    ("GPS_RAW_INT", 1.0), ("EKF_STATUS_REPORT", 1.0))
-"""The messages ``swarm-bridge agent`` asks for with SET_MESSAGE_INTERVAL, and rates (Hz)."""
+AGENT_STREAMS = tuple((M.mavlink_map[mid].msgname, rate or AgentConfig().stream_rate)
+                      for mid, rate
+                      in (*STREAMS, *ArduPilotTakeControl.EXTRA_STREAMS))
+"""The messages ``swarm-bridge agent`` asks for with SET_MESSAGE_INTERVAL (EKF_STATUS_REPORT
+of ArduPilot only; PX4 is asked too), and their rates (Hz)."""
 CAPABILITY_BITS = ("MAVLINK2", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED",
                    "MISSION_INT", "PARAM_ENCODE_BYTEWISE", "PARAM_ENCODE_C_CAST")
 
@@ -185,12 +188,12 @@ class Script:
     def param(self, name: str, value: float, ptype: int) -> list[Any]:
         self.ex.mav.param_set_send(self.ex.target, 1, name.encode(), value, ptype)
         return self.ex.answer(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name,
-                              timeout=2.0)
+                              timeout=PARAM_TIMEOUT)
 
     def read(self, name: str = "", index: int = -1) -> list[Any]:
         self.ex.mav.param_request_read_send(self.ex.target, 1, name.encode(), index)
         return self.ex.answer(lambda m: m.get_type() == "PARAM_VALUE" and (
-            m.param_id == name if index < 0 else m.param_index == index), timeout=2.0)
+            m.param_id == name if index < 0 else m.param_index == index), timeout=PARAM_TIMEOUT)
 
     def setpoints(self, seconds: float, mask: int, vel: tuple[float, float, float] = (0, 0, 0),
                   acc: tuple[float, float, float] = (0, 0, 0)) -> list[Any]:
@@ -232,7 +235,7 @@ class Script:
         self.modes()
         self.unknown_commands()
         ex.mav.mission_request_list_send(ex.target, 1, M.MAV_MISSION_TYPE_MISSION)
-        got = ex.answer(lambda m: m.get_type() == "MISSION_COUNT", timeout=2.0)
+        got = ex.answer(lambda m: m.get_type() == "MISSION_COUNT", timeout=PARAM_TIMEOUT)
         count = next((m.count for m in got if m.get_type() == "MISSION_COUNT"), None)
         ex.mav.mission_ack_send(ex.target, 1, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION)
         self.record("MISSION_REQUEST_LIST", {"count": count})
@@ -494,15 +497,15 @@ def firmware_transcript(kind: str, folder: Path) -> Transcript:
         return exchange(vehicle.connection, vehicle.sysid, kind)
 
 
-def sim_transcript(kind: str, **config: Any) -> Transcript:
-    """The script's answers from vehicle_sim's flavour matching ``kind`` (``config``:
-    further :class:`vehicle_sim.fleet.FleetConfig` fields)."""
-    from vehicle_sim import Home as SimHome
-    from vehicle_sim.testing import running_fleet
+def sim_transcript(kind: str, *args: str) -> Transcript:
+    """The script's answers from vehicle_sim's flavour matching ``kind``, a ``vehicle-sim``
+    process of its own (``args``: further command-line arguments) so that it keeps its
+    pace whatever this process does."""
+    from vehicle_sim.testing import SimProcess
 
-    with running_fleet(1, FLAVOUR[kind], 1, home=SimHome(HOME.lat, HOME.lon, HOME.alt),
-                       **config) as sim:
-        return exchange(f"udpout:127.0.0.1:{sim.port(0)}", 1, kind, SIM_GRACE)
+    home = f"--home={HOME.lat},{HOME.lon},{HOME.alt}"
+    with SimProcess(1, FLAVOUR[kind], 1, args=(home, *args)) as vehicles:
+        return exchange(vehicles[0].connection, vehicles[0].sysid, kind, SIM_GRACE)
 
 
 def compare(kind: str, folder: Path) -> tuple[Transcript, Transcript]:

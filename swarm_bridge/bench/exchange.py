@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 GCS_SYSID = 255
 GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 HEARTBEAT_EVERY = 1.0  # s
-ACK_TIMEOUT = 3.0  # s a command's COMMAND_ACK may take
+ACK_TIMEOUT = 5.0  # s a command's COMMAND_ACK may take (a loaded PX4 SITL is slow)
 GRACE = 1.2  # s after an answer during which further replies (STATUSTEXT) are kept: PX4
 # sends its texts about a second after the COMMAND_ACK
 RECEIVE_BUFFER = 4 << 20  # bytes: PX4's onboard link streams fast; no datagram is lost
