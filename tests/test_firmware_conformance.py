@@ -22,7 +22,10 @@ def test_vehicle_sim_answers_the_exchange_as_the_firmware(kind: str, tmp_path: P
         pytest.skip(reason)
     firmware, sim = conf.compare(kind, tmp_path)
     differences = conf.diff(kind, firmware, sim)
-    assert not conf.unexplained(differences), conf.format_report(kind, differences)
+    new = conf.unexplained(differences)
+    steps = "\n".join(f"{d.step}: firmware {firmware.get(d.step)} | vehicle_sim {sim.get(d.step)}"
+                      for d in new)
+    assert not new, f"{conf.format_report(kind, differences)}\n{steps}"
     for transcript in (firmware, sim):  # the whole script ran on both, flight included
         assert transcript["NAV_TAKEOFF armed"]["climbs"], transcript["NAV_TAKEOFF armed"]
         assert transcript["velocity setpoint north"]["moves_north"]

@@ -442,17 +442,25 @@ class Script:
                                      M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0, 0, 0, 0, 0)
             got = self.setpoints(1.5, MASK_VELOCITY, vel=north)
             self.record("DO_SET_MODE OFFBOARD with setpoints", reply(got, M.MAV_CMD_DO_SET_MODE))
-        self.setpoints(3.0, MASK_VELOCITY, vel=north)
-        vx = self.velocity_north()
-        self.record("velocity setpoint north", {"moves_north": vx > 0.7, "_vx": vx})
+        got = self.setpoints(3.0, MASK_VELOCITY, vel=north)
+        vx = fastest_north(got)
+        self.record("velocity setpoint north", {"moves_north": vx > 0.7, "_vx_max": vx,
+                                                "_mode": self.mode()})
         self.setpoints(2.0, MASK_VELOCITY)
         v0 = self.velocity_north()
-        self.setpoints(3.0, MASK_ACCEL, acc=(1.0, 0.0, 0.0))
-        v1 = self.velocity_north()
-        self.record("acceleration setpoint north",
-                    {"accelerates_north": v1 - v0 > 0.5, "_dv": v1 - v0})
+        got = self.setpoints(3.0, MASK_ACCEL, acc=(1.0, 0.0, 0.0))
+        dv = fastest_north(got) - v0
+        self.record("acceleration setpoint north", {"accelerates_north": dv > 0.5,
+                                                    "_dv_max": dv, "_mode": self.mode()})
         self.setpoints(2.0, MASK_VELOCITY)
         ex.collect(0.5)
+
+
+def fastest_north(msgs: list[Any]) -> float:
+    """The highest north velocity (m/s, NED) of the LOCAL_POSITION_NEDs among ``msgs``
+    (NaN without one): how far a setpoint got the vehicle, whatever a stall later did."""
+    return max((float(m.vx) for m in msgs if m.get_type() == "LOCAL_POSITION_NED"),
+               default=math.nan)
 
 
 def custom_mode(kind: str, main: float, sub: float) -> int:
