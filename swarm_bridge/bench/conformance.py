@@ -70,6 +70,7 @@ SIM_GRACE = 0.3  # s: vehicle_sim's texts come with the answer
 ARM_EVERY = 2.0  # s between arm attempts while waiting for the autopilot to be ready
 ARM_TIMEOUT = 120.0  # s
 SETPOINT_RATE = 10.0  # Hz
+HEARTBEAT_TIMEOUT = 6.0  # s: a loaded SITL can miss its 1 Hz HEARTBEAT for seconds
 PARAM_TIMEOUT = 3.0  # s a PARAM_VALUE (or MISSION_COUNT) may take; silence is an answer too
 MASK_VELOCITY = 0b0000_1101_1100_0111  # 3527: velocity only, yaw ignored
 MASK_ACCEL = 0b0000_1100_0011_1111  # 3135: acceleration only, yaw ignored
@@ -174,7 +175,7 @@ class Script:
                                (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub))
 
     def mode(self) -> int | None:
-        hb = self.ex.wait("HEARTBEAT", 3.0)
+        hb = self.ex.wait("HEARTBEAT", HEARTBEAT_TIMEOUT)
         return None if hb is None else int(hb.custom_mode)
 
     def arm(self, arm: bool = True, force: bool = False) -> list[Any]:
@@ -182,7 +183,7 @@ class Script:
         return self.ex.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, magic))
 
     def armed(self) -> bool:
-        hb = self.ex.wait("HEARTBEAT", 3.0)
+        hb = self.ex.wait("HEARTBEAT", HEARTBEAT_TIMEOUT)
         return bool(hb is not None and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
 
     def param(self, name: str, value: float, ptype: int) -> list[Any]:
