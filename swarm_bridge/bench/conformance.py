@@ -208,10 +208,6 @@ class Script:
             got += self.ex.collect(1.0 / SETPOINT_RATE)
         return got
 
-    def velocity_north(self) -> float:
-        msg = self.ex.wait("LOCAL_POSITION_NED", 2.0)
-        return math.nan if msg is None else float(msg.vx)
-
     # steps -----------------------------------------------------------
     def run(self) -> Transcript:
         ex = self.ex
@@ -446,15 +442,22 @@ class Script:
         got = self.setpoints(3.0, MASK_VELOCITY, vel=north)
         vx = fastest_north(got)
         self.record("velocity setpoint north", {"moves_north": vx > 0.7, "_vx_max": vx,
-                                                "_mode": self.mode()})
-        self.setpoints(2.0, MASK_VELOCITY)
-        v0 = self.velocity_north()
+                                                "_mode": last_mode(got)})
+        got = self.setpoints(2.0, MASK_VELOCITY)  # no pause: PX4 would leave OFFBOARD
+        v0 = next((float(m.vx) for m in reversed(got) if m.get_type() == "LOCAL_POSITION_NED"),
+                  math.nan)
         got = self.setpoints(3.0, MASK_ACCEL, acc=(1.0, 0.0, 0.0))
         dv = fastest_north(got) - v0
         self.record("acceleration setpoint north", {"accelerates_north": dv > 0.5,
-                                                    "_dv_max": dv, "_mode": self.mode()})
+                                                    "_dv_max": dv, "_mode": last_mode(got)})
         self.setpoints(2.0, MASK_VELOCITY)
         ex.collect(0.5)
+
+
+def last_mode(msgs: list[Any]) -> int | None:
+    """The custom_mode of the last HEARTBEAT among ``msgs`` (None without one)."""
+    beats = [m for m in msgs if m.get_type() == "HEARTBEAT"]
+    return int(beats[-1].custom_mode) if beats else None
 
 
 def fastest_north(msgs: list[Any]) -> float:
