@@ -70,6 +70,8 @@ SIM_GRACE = 0.3  # s: vehicle_sim's texts come with the answer
 ARM_EVERY = 2.0  # s between arm attempts while waiting for the autopilot to be ready
 ARM_TIMEOUT = 120.0  # s
 SETPOINT_RATE = 10.0  # Hz
+MIN_DV = 0.2  # m/s gained in 3 s of 1 m/s^2 north that counts as following it: PX4 gains
+# only 0.5-1.0 (its acceleration-only response, issue 13 item 2; sizes are bench firmware's)
 HEARTBEAT_TIMEOUT = 6.0  # s: a loaded SITL can miss its 1 Hz HEARTBEAT for seconds
 PARAM_TIMEOUT = 3.0  # s a PARAM_VALUE (or MISSION_COUNT) may take; silence is an answer too
 MASK_VELOCITY = 0b0000_1101_1100_0111  # 3527: velocity only, yaw ignored
@@ -448,7 +450,7 @@ class Script:
                   math.nan)
         got = self.setpoints(3.0, MASK_ACCEL, acc=(1.0, 0.0, 0.0))
         dv = fastest_north(got) - v0
-        self.record("acceleration setpoint north", {"accelerates_north": dv > 0.5,
+        self.record("acceleration setpoint north", {"accelerates_north": dv > MIN_DV,
                                                     "_dv_max": dv, "_mode": last_mode(got)})
         self.setpoints(2.0, MASK_VELOCITY)
         ex.collect(0.5)
