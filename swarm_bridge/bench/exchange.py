@@ -48,8 +48,8 @@ def statustexts(msgs: list[Any]) -> list[tuple[int, str]]:
         if m.get_type() != "STATUSTEXT":
             continue
         chunk = statustext_of(m)
-        if m.chunk_seq and (m.id in by_id or out):
-            by_id.get(m.id, out[-1] if out else [0, ""])[1] += chunk
+        if m.chunk_seq and (m.id in by_id or out):  # a lost first chunk: the last text's
+            (by_id.get(m.id) or out[-1])[1] += chunk
             continue
         entry = [m.severity, chunk]
         out.append(entry)
