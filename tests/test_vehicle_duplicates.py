@@ -35,6 +35,6 @@ def test_ardupilot_a_repeated_takeoff_is_refused_and_the_first_flies_on() -> Non
     assert rig.command(M.MAV_CMD_NAV_TAKEOFF, *takeoff) == ACCEPTED
     rig.run(1.0)
     assert rig.command(M.MAV_CMD_NAV_TAKEOFF, *takeoff) == M.MAV_RESULT_FAILED
-    assert "Takeoff: already flying" in rig.texts()
+    assert not [t for t in rig.texts() if "Takeoff" in t]  # no STATUSTEXT, as ArduCopter 4.7
     rig.run(6.0)
     assert rig.v.altitude == pytest.approx(5.0, abs=0.3)  # the first take-off flew on
