@@ -13,11 +13,11 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim.physics import clamp
 from vehicle_sim.vehicle.flavour import LOW_BATTERY_SOC
+from vehicle_sim.vehicle.geodesy import LocalToGeodetic
 from vehicle_sim.vehicle.rc import RSSI_UNKNOWN, UNUSED
 from vehicle_sim.vehicle.state import TAKEOFF
 
@@ -64,6 +64,8 @@ class Telemetry:
         self.v = vehicle
         self.mav = vehicle.endpoint.mav
         self._statustext_last: dict[str, float] = {}
+        h = vehicle.home
+        self._to_geodetic = LocalToGeodetic(h.lat, h.lon, h.alt)
         self.senders: dict[int, Callable[[], None]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self.send_heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self.send_sys_status,
@@ -102,10 +104,7 @@ class Telemetry:
                                   msg.get_srcComponent())
 
     def _geodetic(self) -> tuple[float, float, float]:
-        n, e, d = self.v.estimated_position()
-        h = self.v.home
-        lat, lon, alt = pymap3d.ned2geodetic(n, e, d, h.lat, h.lon, h.alt)
-        return float(lat), float(lon), float(alt)
+        return self._to_geodetic(*self.v.estimated_position())
 
     def send_heartbeat(self) -> None:
         """HEARTBEAT: quadrotor, flavour autopilot, true mode and armed flags."""
