@@ -15,6 +15,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from vehicle_sim.vehicle.framing import FrameWriter
+
 AUTOPILOT_COMPONENT = 1  # the only component a simulated vehicle has
 
 
@@ -74,9 +76,10 @@ class _Sink:
 class Endpoint:
     """The UDP side of one vehicle (system ``sysid``, component 1).
 
-    ``mav`` is the encoder every telemetry message goes through; what it packs is sent
-    to every live peer and every ``--out`` endpoint and written to the tlog. At most
-    ``max_peers`` peers are answered; one silent for ``peer_timeout`` s is forgotten.
+    ``mav`` is the pymavlink encoder and ``frames`` its fast stand-in for ``*_send`` (one
+    sequence and signing state); what either packs is sent to every live peer and every
+    ``--out`` endpoint and written to the tlog. At most ``max_peers`` peers are answered;
+    one silent for ``peer_timeout`` s is forgotten.
     """
 
     def __init__(self, sysid: int, handlers: dict[int, Callable[[Any], None]],
@@ -88,6 +91,7 @@ class Endpoint:
         self.stats = VehicleStats()
         self.mav = mavlink.MAVLink(_Sink(self._emit), srcSystem=sysid,
                                    srcComponent=AUTOPILOT_COMPONENT)
+        self.frames = FrameWriter(self.mav, self._emit)
         self.peers: dict[tuple[str, int], _Peer] = {}
         self.outs: list[tuple[str, int]] = []
         self.transport: Any = None

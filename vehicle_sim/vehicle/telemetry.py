@@ -1,8 +1,9 @@
 """Telemetry encoders: one method per outgoing message, and STATUSTEXT.
 
 Each ``send_*`` packs one message from the vehicle's state through the endpoint's
-encoder. :attr:`Telemetry.senders` (message id -> encoder) is what the stream scheduler
-and MAV_CMD_REQUEST_MESSAGE use; adding a message is one method and one table entry.
+frame writer (:mod:`.framing`; STATUSTEXT and COMMAND_ACK through pymavlink's encoder).
+:attr:`Telemetry.senders` (message id -> encoder) is what the stream scheduler and
+MAV_CMD_REQUEST_MESSAGE use; adding a message is one method and one table entry.
 Units are those of the MAVLink definitions (given per method).
 """
 
@@ -63,6 +64,7 @@ class Telemetry:
     def __init__(self, vehicle: Vehicle) -> None:
         self.v = vehicle
         self.mav = vehicle.endpoint.mav
+        self.frames = vehicle.endpoint.frames
         self._statustext_last: dict[str, float] = {}
         h = vehicle.home
         self._to_geodetic = LocalToGeodetic(h.lat, h.lon, h.alt)
@@ -114,8 +116,8 @@ class Telemetry:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
         state = (M.MAV_STATE_CRITICAL if v.failsafes.active
                  else v.flavour.system_state(v.armed, v.landed))
-        self.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, v.flavour.autopilot, base,
-                                v.flight_mode.custom_mode, state)
+        self.frames.heartbeat_send(M.MAV_TYPE_QUADROTOR, v.flavour.autopilot, base,
+                                   v.flight_mode.custom_mode, state)
 
     def sensor_health(self) -> int:
         """SYS_STATUS onboard_control_sensors_health: every sensor healthy, except the
@@ -135,13 +137,13 @@ class Telemetry:
         """SYS_STATUS: sensors present / enabled / healthy (see :meth:`sensor_health`),
         battery voltage (mV), current (cA), remaining (%)."""
         b = self.v.battery
-        self.mav.sys_status_send(SENSORS, SENSORS, self.sensor_health(), CPU_LOAD,
-                                 int(b.voltage * 1000), int(b.current * 100),
-                                 round(b.soc * 100), 0, 0, 0, 0, 0, 0)
+        self.frames.sys_status_send(SENSORS, SENSORS, self.sensor_health(), CPU_LOAD,
+                                    int(b.voltage * 1000), int(b.current * 100),
+                                    round(b.soc * 100), 0, 0, 0, 0, 0, 0)
 
     def send_system_time(self) -> None:
         """SYSTEM_TIME: Unix time (µs) and boot time (ms)."""
-        self.mav.system_time_send(int(time.time() * 1e6), self.v.time_boot_ms())
+        self.frames.system_time_send(int(time.time() * 1e6), self.v.time_boot_ms())
 
     def send_global_position_int(self) -> None:
         """GLOBAL_POSITION_INT: lat/lon degE7, alt AMSL mm, relative_alt mm, v cm/s NED."""
@@ -149,7 +151,7 @@ class Telemetry:
         v = self.v
         vel = v.pm.vel
         hdg = int(math.degrees(v.pm.yaw) % 360.0 * 100) % 36000
-        self.mav.global_position_int_send(
+        self.frames.global_position_int_send(
             v.time_boot_ms(), round(lat * 1e7), round(lon * 1e7),
             round(alt * 1000), round((alt - v.home.alt) * 1000),
             round(clamp(vel[0] * 100, -32767, 32767)),
@@ -161,7 +163,7 @@ class Telemetry:
         v = self.v
         x, y, z = v.estimated_position()
         vel = v.pm.vel
-        self.mav.local_position_ned_send(v.time_boot_ms(), x, y, z, vel[0], vel[1], vel[2])
+        self.frames.local_position_ned_send(v.time_boot_ms(), x, y, z, vel[0], vel[1], vel[2])
 
     def send_gps_raw_int(self) -> None:
         """GPS_RAW_INT: 3-D fix, 10 satellites, ground speed cm/s, course cdeg."""
@@ -171,22 +173,22 @@ class Telemetry:
         gs = math.hypot(vel[0], vel[1])
         cog = (int(math.degrees(math.atan2(vel[1], vel[0])) % 360.0 * 100) % 36000
                if gs > MIN_COURSE_SPEED else COURSE_UNKNOWN)
-        self.mav.gps_raw_int_send(int((v.now - v.boot) * 1e6), GPS_FIX_3D, round(lat * 1e7),
-                                  round(lon * 1e7), round(alt * 1000), GPS_EPH, GPS_EPV,
-                                  int(gs * 100), cog, GPS_SATELLITES)
+        self.frames.gps_raw_int_send(int((v.now - v.boot) * 1e6), GPS_FIX_3D, round(lat * 1e7),
+                                     round(lon * 1e7), round(alt * 1000), GPS_EPH, GPS_EPV,
+                                     int(gs * 100), cog, GPS_SATELLITES)
 
     def send_gps_global_origin(self) -> None:
         """GPS_GLOBAL_ORIGIN: the local origin (= home)."""
         h = self.v.home
-        self.mav.gps_global_origin_send(round(h.lat * 1e7), round(h.lon * 1e7),
-                                        round(h.alt * 1000))
+        self.frames.gps_global_origin_send(round(h.lat * 1e7), round(h.lon * 1e7),
+                                           round(h.alt * 1000))
 
     def send_attitude(self) -> None:
         """ATTITUDE: roll, pitch, yaw (rad) and rates (rad/s)."""
         pm = self.v.pm
         roll, pitch = pm.attitude()
-        self.mav.attitude_send(self.v.time_boot_ms(), roll, pitch, pm.yaw, 0.0, 0.0,
-                               pm.yaw_rate)
+        self.frames.attitude_send(self.v.time_boot_ms(), roll, pitch, pm.yaw, 0.0, 0.0,
+                                  pm.yaw_rate)
 
     def send_attitude_quaternion(self) -> None:
         """ATTITUDE_QUATERNION: the same attitude as a quaternion (w, x, y, z)."""
@@ -196,7 +198,7 @@ class Telemetry:
         cr, sr = math.cos(roll / 2), math.sin(roll / 2)
         cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
         cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-        self.mav.attitude_quaternion_send(
+        self.frames.attitude_quaternion_send(
             self.v.time_boot_ms(), cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy, 0.0, 0.0, pm.yaw_rate)
 
@@ -206,14 +208,14 @@ class Telemetry:
         vel = v.pm.vel
         gs = math.hypot(vel[0], vel[1])
         thr = 0 if not v.armed else int(clamp(50 - 5 * v.pm.acc[2], 0, 100))
-        self.mav.vfr_hud_send(gs, gs, int(math.degrees(v.pm.yaw) % 360), thr,
-                              v.home.alt - v.estimated_position()[2], -vel[2])
+        self.frames.vfr_hud_send(gs, gs, int(math.degrees(v.pm.yaw) % 360), thr,
+                                 v.home.alt - v.estimated_position()[2], -vel[2])
 
     def send_position_target_local_ned(self) -> None:
         """POSITION_TARGET_LOCAL_NED: the active external target (NED)."""
         t = self.v.target
         p = t.pos or [0.0, 0.0, 0.0]
-        self.mav.position_target_local_ned_send(
+        self.frames.position_target_local_ned_send(
             self.v.time_boot_ms(), M.MAV_FRAME_LOCAL_NED, t.type_mask, p[0], p[1], p[2],
             t.vel[0], t.vel[1], t.vel[2], t.acc[0], t.acc[1], t.acc[2],
             t.yaw if t.yaw is not None else 0.0, t.yaw_rate if t.yaw_rate is not None else 0.0)
@@ -222,14 +224,14 @@ class Telemetry:
         """BATTERY_STATUS: total voltage in voltages[0] (mV), current cA, consumed mAh."""
         b = self.v.battery
         volts = [int(b.voltage * 1000)] + [CELL_UNUSED] * 9
-        self.mav.battery_status_send(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO,
-                                     BATTERY_TEMPERATURE, volts, int(b.current * 100),
-                                     int(b.consumed_mah), -1, round(b.soc * 100))
+        self.frames.battery_status_send(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO,
+                                        BATTERY_TEMPERATURE, volts, int(b.current * 100),
+                                        int(b.consumed_mah), -1, round(b.soc * 100))
 
     def send_autopilot_version(self) -> None:
         """AUTOPILOT_VERSION: capabilities of the flavour, version, uid."""
         f = self.v.flavour
-        self.mav.autopilot_version_send(
+        self.frames.autopilot_version_send(
             f.capabilities, f.sw_version, 0, 0, 0, b"\x00" * 8, b"\x00" * 8, b"\x00" * 8,
             USB_VENDOR, USB_PRODUCT, UID_BASE + self.v.sysid)
 
@@ -237,9 +239,9 @@ class Telemetry:
         """HOME_POSITION: lat/lon degE7, alt AMSL mm; local x, y, z = 0 (home is the origin)."""
         v = self.v
         h = v.home
-        self.mav.home_position_send(round(h.lat * 1e7), round(h.lon * 1e7),
-                                    round(h.alt * 1000), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                    0.0, 0.0, 0.0, int((v.now - v.boot) * 1e6))
+        self.frames.home_position_send(round(h.lat * 1e7), round(h.lon * 1e7),
+                                       round(h.alt * 1000), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+                                       0.0, 0.0, 0.0, int((v.now - v.boot) * 1e6))
 
     def landed_state(self) -> int:
         """MAV_LANDED_STATE from the flight state."""
@@ -254,18 +256,18 @@ class Telemetry:
 
     def send_extended_sys_state(self) -> None:
         """EXTENDED_SYS_STATE: VTOL undefined, landed state."""
-        self.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self.landed_state())
+        self.frames.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self.landed_state())
 
     def send_ekf_status_report(self) -> None:
         """EKF_STATUS_REPORT (ArduPilot): healthy flags once the position estimate is
         good (DroneKit's ``is_armable`` / ``ekf_ok`` wait for them), small variances."""
         ok = self.v.position_estimate_ok()
         var = EKF_VARIANCE if ok else 1.0
-        self.mav.ekf_status_report_send(EKF_HEALTHY if ok else EKF_ALIGNING, var, var, var, var,
-                                        0.0, 0.0)
+        self.frames.ekf_status_report_send(EKF_HEALTHY if ok else EKF_ALIGNING, var, var, var, var,
+                                           0.0, 0.0)
 
     def send_rc_channels(self) -> None:
         """RC_CHANNELS: pulse widths (µs) of the overridden or resting channels."""
         ch = self.v.rc.channels()
-        self.mav.rc_channels_send(self.v.time_boot_ms(), len(ch), *ch,
-                                  *([UNUSED] * (18 - len(ch))), RSSI_UNKNOWN)
+        self.frames.rc_channels_send(self.v.time_boot_ms(), len(ch), *ch,
+                                     *([UNUSED] * (18 - len(ch))), RSSI_UNKNOWN)
