@@ -103,6 +103,13 @@ def test_cli_ready_line_positions_params_tlogs_and_sigterm(tmp_path: Path) -> No
     (["--count", "1", "--base-port", "1", "--wind", "-3"], "SPEED, GUST >= 0"),
     (["--count", "1", "--base-port", "1", "--physics-rate", "5"], "physics rate must be 10..1000"),
     (["--count", "1", "--base-port", "1", "--bogus"], "unrecognized arguments: --bogus"),
+    (["--count", "1", "--base-port", "1", "--stream", "NO_SUCH=1"],
+     "stream NO_SUCH: not a message the ardupilot vehicle streams"),
+    (["--count", "1", "--base-port", "1", "--stream", "AUTOPILOT_VERSION=1"],
+     "stream AUTOPILOT_VERSION: not a message the ardupilot vehicle streams"),
+    (["--count", "1", "--base-port", "1", "--stream", "ATTITUDE=-1"],
+     "stream ATTITUDE: rate must be 0..1000 Hz"),
+    (["--count", "1", "--base-port", "1", "--stream", "ATTITUDE"], "expected NAME=VALUE"),
 ])
 def test_cli_bad_flags_give_clear_errors(args: list[str], message: str,
                                          capsys: pytest.CaptureFixture[str]) -> None:

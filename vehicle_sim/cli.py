@@ -6,7 +6,7 @@
                 [--bind 127.0.0.1] [--home LAT,LON,ALT] [--out udp:HOST:PORT ...]
                 [--positions CSV] [--tlog-dir DIR] [--seed S] [--wind SPEED[,DIR[,GUST]]]
                 [--gps-noise M] [--physics-rate HZ] [--param NAME=VALUE ...] [--duration T]
-                [--signing-key FILE] [--stats FILE]
+                [--signing-key FILE] [--stream NAME=HZ ...] [--stats FILE]
     vehicle-sim --list-params ardupilot|px4
 
 Vehicle k (0-based) listens on UDP BIND:(P + k) with sysid (sysid-base + k). Once every
@@ -15,7 +15,9 @@ stdout. SIGINT/SIGTERM close the sockets, flush the tlogs and exit 0. ``--list-p
 prints the parameters of a flavour, one ``NAME DEFAULT UNIT`` line each, and exits: what
 ``--param`` accepts, for tools that check a NAME before launching vehicles. With
 ``--signing-key FILE`` every vehicle boots signing (vehicle_sim.vehicle.signing); the
-``--stats`` counters include what it rejected unsigned or badly signed.
+``--stats`` counters include what it rejected unsigned or badly signed. ``--stream
+NAME=HZ`` sets the boot-time rate of one message (0 off) on every vehicle, as PX4's
+``mavlink stream`` does; a client's SET_MESSAGE_INTERVAL still overrides it.
 """
 
 from __future__ import annotations
@@ -194,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing key file (64 hex characters): vehicles boot with "
                         "signing on; {sysid} in FILE gives each vehicle its own key")
+    p.add_argument("--stream", type=_param, action="append", default=[], metavar="NAME=HZ",
+                   help="boot-time stream rate of message NAME on every vehicle, e.g. "
+                        "RC_CHANNELS=0 (off) or ATTITUDE=4 (repeatable)")
     p.add_argument("--stats", type=Path, metavar="FILE",
                    help="on exit, write scheduler and message counters as JSON to FILE")
     return p
@@ -208,7 +213,7 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
                       seed=args.seed, wind=args.wind, gps_noise=args.gps_noise,
                       physics_rate=args.physics_rate, max_peers=args.max_peers,
                       peer_timeout=args.peer_timeout, params=dict(args.param),
-                      signing_key=args.signing_key)
+                      signing_key=args.signing_key, streams=dict(args.stream))
     cfg.validate()
     return cfg
 

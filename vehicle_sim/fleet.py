@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import math
 import random
+import socket
 import struct
 import threading
 import time
@@ -44,6 +45,8 @@ class FleetConfig:
     ``params`` are parameter values set on every vehicle at boot (as PARAM_SET would).
     ``signing_key`` is a MAVLink 2 key file (64 hex characters) every vehicle boots with,
     signing on; ``{sysid}`` in it is replaced by each vehicle's sysid (one key each).
+    ``streams`` maps a message name to its boot-time stream rate in Hz (0 off), replacing
+    the flavour's default (:meth:`Vehicle.set_stream_rate`).
     """
 
     count: int = 1
@@ -65,6 +68,7 @@ class FleetConfig:
     peer_timeout: float = 10.0
     params: dict[str, float] = field(default_factory=dict)
     signing_key: str | None = None
+    streams: dict[str, float] = field(default_factory=dict)
 
     def signing_key_of(self, sysid: int) -> bytes | None:
         """Vehicle ``sysid``'s signing key (``None`` without ``signing_key``).
@@ -152,15 +156,46 @@ class TlogWriter:
             self._f.close()
 
 
-class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, vehicle: Vehicle) -> None:
-        self.vehicle = vehicle
+MAX_DATAGRAM = 65535  # bytes: the largest UDP payload read
+READS_PER_WAKE = 64  # datagrams read from one socket per readiness event (fairness)
+RCVBUF = 1 << 18  # bytes of receive buffer per vehicle socket
 
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.vehicle.on_datagram(data, addr)
 
-    def error_received(self, exc: Exception) -> None:
-        self.vehicle.stats.tx_errors += 1
+class _VehicleSocket:
+    """Vehicle ``v``'s bound non-blocking UDP socket, read by the event loop.
+
+    The vehicle sends with ``sock.sendto`` directly (no asyncio transport: a full send
+    buffer is a dropped datagram, counted in ``tx_errors``); :meth:`read` drains up to
+    :data:`READS_PER_WAKE` datagrams per readiness event into ``v.on_datagram``. An ICMP
+    error from an earlier send (``ConnectionRefusedError`` on Linux) is counted as a tx
+    error, as the transport's ``error_received`` did.
+    """
+
+    def __init__(self, v: Vehicle, bind: str, port: int) -> None:
+        family, kind, proto, _, addr = socket.getaddrinfo(bind, port, type=socket.SOCK_DGRAM)[0]
+        self.vehicle = v
+        self.sock = socket.socket(family, kind, proto)
+        try:
+            self.sock.setblocking(False)
+            with contextlib.suppress(OSError):
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
+            self.sock.bind(addr)
+        except OSError:
+            self.sock.close()
+            raise
+
+    def read(self) -> None:
+        recvfrom = self.sock.recvfrom
+        v = self.vehicle
+        for _ in range(READS_PER_WAKE):
+            try:
+                data, addr = recvfrom(MAX_DATAGRAM)
+            except BlockingIOError:
+                return
+            except OSError:
+                v.stats.tx_errors += 1
+                continue
+            v.on_datagram(data, addr)
 
 
 @dataclass
@@ -196,7 +231,9 @@ class Fleet:
                                              config.sysid_base + k)))
             for name, value in config.params.items():
                 self.vehicles[-1].set_param(name, value)
-        self._transports: list[asyncio.DatagramTransport] = []
+            for name, rate in config.streams.items():
+                self.vehicles[-1].set_stream_rate(name, rate)
+        self._sockets: list[_VehicleSocket] = []
         self._tlogs: list[TlogWriter] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop_event: asyncio.Event | None = None
@@ -249,19 +286,22 @@ class Fleet:
         if c.tlog_dir is not None:
             c.tlog_dir.mkdir(parents=True, exist_ok=True)
         for k, v in enumerate(self.vehicles):
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda v=v: _Protocol(v), local_addr=(c.bind, c.base_port + k))
-            self._transports.append(transport)
+            vs = _VehicleSocket(v, c.bind, c.base_port + k)
+            self._sockets.append(vs)
+            loop.add_reader(vs.sock.fileno(), vs.read)
             tlog = None
             if c.tlog_dir is not None:
                 tlog = TlogWriter(c.tlog_dir / f"vehicle_{v.sysid}.tlog")
                 self._tlogs.append(tlog)
-            v.attach(transport, c.outs, tlog)
+            v.attach(vs.sock, c.outs, tlog)
 
     def _close(self) -> None:
-        for t in self._transports:
-            t.close()
-        self._transports.clear()
+        loop = self._loop
+        for vs in self._sockets:
+            if loop is not None and not loop.is_closed():
+                loop.remove_reader(vs.sock.fileno())
+            vs.sock.close()
+        self._sockets.clear()
         for v in self.vehicles:
             v.detach()
         for tl in self._tlogs:

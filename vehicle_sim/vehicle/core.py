@@ -35,7 +35,7 @@ from vehicle_sim.vehicle.rc import RcInput
 from vehicle_sim.vehicle.setpoints import SetpointDecoder
 from vehicle_sim.vehicle.signing import VehicleSigning
 from vehicle_sim.vehicle.state import Home, Target
-from vehicle_sim.vehicle.streams import StreamScheduler
+from vehicle_sim.vehicle.streams import MAX_RATE, StreamScheduler
 from vehicle_sim.vehicle.telemetry import Telemetry
 
 M = mavlink
@@ -241,6 +241,18 @@ class Vehicle:
             self.streams.reset(self.now)
         self._apply_limits()
         return stored
+
+    def set_stream_rate(self, name: str, rate: float) -> None:
+        """Make ``rate`` (Hz, 0 off) the default rate of message ``name`` (e.g.
+        ``ATTITUDE``), as ``mavlink stream -s NAME -r HZ`` in a PX4 startup script does;
+        SET_MESSAGE_INTERVAL still overrides it. Raises ``ValueError`` for a message this
+        vehicle cannot stream or a rate outside 0..MAX_RATE."""
+        msg_id = getattr(M, f"MAVLINK_MSG_ID_{name}", None)
+        if not (math.isfinite(rate) and 0.0 <= rate <= MAX_RATE):
+            raise ValueError(f"stream {name}: rate must be 0..{MAX_RATE:g} Hz, got {rate!r}")
+        if msg_id is None or not self.streams.set_boot_rate(msg_id, rate, self.now):
+            raise ValueError(f"stream {name}: not a message the {self.flavour.name} vehicle "
+                             "streams")
 
     # ------------------------------------------------------------------ arming and modes
     def arm_refusal(self) -> str | None:

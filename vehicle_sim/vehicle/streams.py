@@ -2,7 +2,10 @@
 
 ArduPilot streams in groups whose rates are the SR0_* parameters (0 by default: a GCS
 asks with REQUEST_DATA_STREAM); PX4 streams a fixed default set on a normal-mode UDP
-link. MAV_CMD_SET_MESSAGE_INTERVAL overrides one message on top of either.
+link. A boot-time rate (``vehicle-sim --stream NAME=HZ``, as a PX4 startup script's
+``mavlink stream -s NAME -r HZ``) replaces the flavour's default of one message, and
+MAV_CMD_SET_MESSAGE_INTERVAL overrides one message on top of all that (its "default"
+returns to the boot-time rate).
 """
 
 from __future__ import annotations
@@ -58,13 +61,15 @@ PX4_DEFAULT_RATES: dict[int, float] = {
 NOT_STREAMED = frozenset({M.MAVLINK_MSG_ID_AUTOPILOT_VERSION})
 
 MIN_INTERVAL = 0.001  # s: the fastest a SET_MESSAGE_INTERVAL stream runs
+MAX_RATE = 1.0 / MIN_INTERVAL  # Hz
 
 
 class StreamScheduler:
     """Per-message intervals (s, 0 = off) and next due times, and the loop that sends.
 
     ``senders`` maps message id -> encoder; ``defaults`` gives the flavour's intervals
-    (it is asked again on every :meth:`reset`, after a stream-rate parameter changed).
+    (it is asked again on every :meth:`reset`, after a stream-rate parameter changed);
+    ``boot`` are the intervals set by :meth:`set_boot_rate` on top of them.
     """
 
     def __init__(self, senders: dict[int, Callable[[], None]],
@@ -72,6 +77,7 @@ class StreamScheduler:
         self.senders = senders
         self.defaults = defaults
         self.intervals: dict[int, float] = {}
+        self.boot: dict[int, float] = {}
         self.overrides: dict[int, float] = {}
         self.next_due: dict[int, float] = {}
         self._old_intervals: dict[int, float] = {}
@@ -81,6 +87,7 @@ class StreamScheduler:
     def reset(self, now: float) -> None:
         """Recompute every interval; streams whose rate did not change keep their phase."""
         intervals = self.defaults()
+        intervals.update(self.boot)
         intervals.update(self.overrides)
         self.intervals = intervals
         old = self.next_due
@@ -90,10 +97,23 @@ class StreamScheduler:
         self._old_intervals = dict(intervals)
         self._next_any = now
 
+    def streamable(self, msg_id: int) -> bool:
+        """``msg_id`` can be streamed (it has an encoder and is not request-only)."""
+        return msg_id in self.senders and msg_id not in NOT_STREAMED
+
+    def set_boot_rate(self, msg_id: int, rate: float, now: float) -> bool:
+        """Make ``rate`` (Hz, 0 off, at most :data:`MAX_RATE`) the default of ``msg_id``.
+        False for a message that cannot be streamed."""
+        if not self.streamable(msg_id):
+            return False
+        self.boot[msg_id] = 1.0 / rate if rate > 0 else 0.0
+        self.reset(now)
+        return True
+
     def set_interval(self, msg_id: int, interval_us: float, now: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL: ``interval_us`` -1 off, 0 default, else µs.
         False for a message that cannot be streamed."""
-        if msg_id not in self.senders or msg_id in NOT_STREAMED:
+        if not self.streamable(msg_id):
             return False
         if interval_us == 0:
             self.overrides.pop(msg_id, None)
