@@ -17,6 +17,10 @@ from ``/proc/PID/stat``, so the clients in this process are not counted):
   ``setpoint`` (SET_POSITION_TARGET_LOCAL_NED, velocity) has no reply and is counted by
   the vehicle (``--stats``). A rate is sustained when under 1 % is lost; the sweep stops
   after the first rate that is not.
+- **cost**: ``--count`` vehicles in this process on a simulated clock, flown as a swarm
+  agent flies them (its streams and setpoints), unsigned and signed: vehicle-sim CPU
+  seconds per vehicle per simulated second, a figure other processes' load does not
+  change (:mod:`swarm_bridge.bench.vehicle_cost`).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from rich.console import Console
 from rich.table import Table
 
+from swarm_bridge.bench.vehicle_cost import bench_cost
 from swarm_bridge.sitl.processes import Child, ChildFailedError, cpu_seconds
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS
 from vehicle_sim.testing import free_udp_ports
@@ -66,7 +71,9 @@ def register(kinds: argparse._SubParsersAction) -> None:
                                  64000],
                         help="offered msgs/s, in increasing order")
     parser.add_argument("--step", type=float, default=3.0, help="s per offered rate")
-    parser.add_argument("--skip", nargs="*", choices=("fleet", "rate"), default=[],
+    parser.add_argument("--cost-seconds", type=float, default=10.0,
+                        help="simulated seconds timed by the cost measurement")
+    parser.add_argument("--skip", nargs="*", choices=("fleet", "rate", "cost"), default=[],
                         help="leave a measurement out")
     parser.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     parser.set_defaults(func=run)
@@ -315,6 +322,19 @@ def _rate_table(result: dict[str, Any]) -> Table:
     return t
 
 
+def _cost_table(results: list[dict[str, Any]]) -> Table:
+    t = Table(title="vehicle-sim cost: agent streams and setpoints, simulated clock")
+    t.add_column("flavour", no_wrap=True)
+    for col in ("vehicles", "signed", "CPU ms per vehicle-s", "% of a core per vehicle",
+                "sent msg/s per vehicle", "received msg/s per vehicle"):
+        t.add_column(col, justify="right")
+    for r in results:
+        t.add_row(r["flavour"], str(r["vehicles"]), "yes" if r["signed"] else "no",
+                  f"{r['cpu_ms_per_vehicle_s']:.2f}", f"{r['cpu_ms_per_vehicle_s'] / 10:.2f}",
+                  f"{r['tx_msgs_per_vehicle_s']:.0f}", f"{r['rx_msgs_per_vehicle_s']:.0f}")
+    return t
+
+
 def run(args: argparse.Namespace) -> int:
     console = Console()
     out: dict[str, Any] = {"load_before": os.getloadavg(), "cpus": os.cpu_count()}
@@ -336,6 +356,14 @@ def run(args: argparse.Namespace) -> int:
                     rate.append(bench_rate(kind, args.rates, args.step, args.flavour[0], tmp))
                 console.print(_rate_table(rate[-1]))
             out["rate"] = rate
+        if "cost" not in args.skip:
+            cost = []
+            for flavour in args.flavour:
+                for signed in (False, True):
+                    with console.status(f"cost of {args.count} {flavour} vehicles ..."):
+                        cost.append(bench_cost(args.count, flavour, args.cost_seconds, signed))
+            out["cost"] = cost
+            console.print(_cost_table(cost))
     out["load_after"] = os.getloadavg()
     console.print(f"load average before {out['load_before'][0]:.2f}, after "
                   f"{out['load_after'][0]:.2f} ({out['cpus']} CPUs)")
