@@ -1,7 +1,9 @@
 """A vehicle's MAVLink endpoint: UDP peers, one parser per peer, the receive filter.
 
 Every datagram is parsed by the parser of the peer it came from (a datagram is a whole
-number of frames; a leftover is a truncated frame and is dropped). A message addressed to
+number of frames; a leftover is a truncated frame and is dropped), except that one
+unsigned frame of a type an agent sends at rate (heartbeat, setpoints) is decoded by
+:class:`~.fast_decode.FrameDecoder` while the vehicle does not sign. A message addressed to
 another system or component is dropped; the rest go to the message table
 (``handlers``: message id -> callable). Whatever arrives, the endpoint never raises:
 each drop moves a counter in :class:`VehicleStats`.
@@ -15,9 +17,11 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from vehicle_sim.vehicle.fast_decode import FrameDecoder
 from vehicle_sim.vehicle.framing import FrameWriter
 
 AUTOPILOT_COMPONENT = 1  # the only component a simulated vehicle has
+_FAST = FrameDecoder()
 
 
 @dataclass
@@ -139,6 +143,13 @@ class Endpoint:
                 self.peers[addr] = peer
         peer.last_seen = now
         parser = peer.parser
+        if self.signing is None or not self.signing.enabled:
+            msg = _FAST.decode(data)
+            if msg is not None:
+                parser.total_bytes_received += len(data)
+                parser.total_packets_received += 1
+                self.dispatch(msg)
+                return
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:

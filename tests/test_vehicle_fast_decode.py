@@ -1,0 +1,97 @@
+"""The receive fast path decodes exactly what pymavlink decodes, and leaves the rest to it."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from vehicle_sim.vehicle.fast_decode import FAST_MESSAGES, FrameDecoder
+
+INT_RANGES = {"int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1),
+              "int16_t": (-2**15, 2**15 - 1), "uint16_t": (0, 2**16 - 1),
+              "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
+              "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
+DECODER = FrameDecoder()
+CLASSES = [mavlink.mavlink_map[i] for i in FAST_MESSAGES]
+
+
+def _fields(cls: type[mavlink.MAVLink_message]) -> st.SearchStrategy:
+    return st.tuples(*(st.floats(width=32, allow_nan=False) if t == "float"
+                       else st.integers(*INT_RANGES[t]) for t in cls.fieldtypes))
+
+
+def _frame(cls, fields, seq, sysid, compid) -> bytes:
+    enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    enc.seq = seq
+    return bytes(cls(*fields).pack(enc))
+
+
+def _reference(data: bytes) -> mavlink.MAVLink_message:
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    (msg,) = parser.parse_buffer(data)
+    return msg
+
+
+def _same(a: mavlink.MAVLink_message, b: mavlink.MAVLink_message) -> None:
+    assert type(a) is type(b)
+    assert a.to_dict() == b.to_dict()
+    assert vars(a.get_header()) == vars(b.get_header())
+    assert a.get_msgbuf() == b.get_msgbuf() and a.get_payload() == b.get_payload()
+    assert a.get_crc() == b.get_crc() and a.get_signed() == b.get_signed()
+    assert (a.get_srcSystem(), a.get_srcComponent(), a.get_seq()) == (
+        b.get_srcSystem(), b.get_srcComponent(), b.get_seq())
+
+
+@pytest.mark.parametrize("cls", CLASSES, ids=lambda c: c.msgname)
+@settings(deadline=None, max_examples=25)
+@given(data=st.data(), seq=st.integers(0, 255), sysid=st.integers(1, 255),
+       compid=st.integers(0, 255))
+def test_decodes_as_pymavlink(cls, data, seq, sysid, compid):
+    frame = _frame(cls, data.draw(_fields(cls)), seq, sysid, compid)
+    msg = DECODER.decode(frame)
+    assert msg is not None
+    _same(msg, _reference(frame))
+
+
+@settings(deadline=None, max_examples=80)
+@given(fields=_fields(mavlink.MAVLink_set_position_target_local_ned_message),
+       flip=st.integers(0, 10_000), bit=st.integers(0, 7))
+def test_a_damaged_frame_is_left_to_pymavlink(fields, flip, bit):
+    """Any one flipped bit (in the header, payload or CRC) fails the length, flags, type
+    or CRC check (CRC-16 catches every single-bit error): pymavlink's parser decides."""
+    frame = bytearray(_frame(mavlink.MAVLink_set_position_target_local_ned_message, fields,
+                             1, 255, 190))
+    frame[flip % len(frame)] ^= 1 << bit
+    assert DECODER.decode(bytes(frame)) is None
+
+
+@pytest.mark.parametrize("make", [
+    lambda f: f[:-1],  # truncated
+    lambda f: f + f,  # two frames in one datagram
+    lambda f: f + b"\x00",  # trailing garbage
+    lambda f: b"",
+    lambda f: b"\xfd",
+])
+def test_anything_but_one_whole_frame_is_left_to_pymavlink(make):
+    enc = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    frame = bytes(enc.heartbeat_encode(6, 8, 0, 0, 0).pack(enc))
+    assert DECODER.decode(make(frame)) is None
+
+
+def test_other_messages_signed_frames_and_mavlink1_are_left_to_pymavlink():
+    enc = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    assert DECODER.decode(bytes(enc.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+                                .pack(enc))) is None
+    assert DECODER.decode(bytes(enc.heartbeat_encode(6, 8, 0, 0, 0).pack(
+        enc, force_mavlink1=True))) is None
+    enc.signing.secret_key = bytes(32)
+    enc.signing.sign_outgoing = True
+    assert DECODER.decode(bytes(enc.heartbeat_encode(6, 8, 0, 0, 0).pack(enc))) is None
+
+
+def test_a_message_with_arrays_is_refused_at_construction():
+    with pytest.raises(ValueError, match="HOME_POSITION"):
+        FrameDecoder([mavlink.MAVLINK_MSG_ID_HOME_POSITION])

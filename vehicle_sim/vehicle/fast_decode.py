@@ -1,0 +1,84 @@
+"""A decoder for the few messages a vehicle receives at rate (the receive hot path).
+
+An agent sends each vehicle a setpoint per control tick and a heartbeat a second; through
+pymavlink's byte-by-byte parser each costs several times the handling of it.
+:class:`FrameDecoder` takes a datagram that is exactly one unsigned MAVLink 2 frame of one
+of a few message types, checks its length and CRC-16/MCRF4XX (with CRC_EXTRA), and builds
+the same pymavlink message object ``MAVLink.decode`` would (fields, header, buffer, CRC).
+Anything else - another type, a signed or malformed frame, several frames, a bad CRC -
+gives ``None``, and the caller parses the datagram with pymavlink as before, so every
+error path and its counter stay pymavlink's.
+"""
+
+from __future__ import annotations
+
+import operator
+import struct
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from fastcrc import crc16
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
+_CRC = struct.Struct("<H")
+HEADER_LEN = mavlink.HEADER_LEN_V2
+_X25_INIT = 0xFFFF
+_mcrf4xx = crc16.mcrf4xx
+FAST_MESSAGES = (mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+                 mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+                 mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT)
+"""What an agent sends at rate: heartbeats and setpoints."""
+
+
+class _Type:
+    """One message type: its class, struct, CRC_EXTRA and field order."""
+
+    __slots__ = ("cls", "extra", "order", "size", "unpack")
+
+    def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
+        if any(n != 1 for n in cls.lengths) or "char" in cls.fieldtypes:
+            raise ValueError(f"{cls.msgname}: only messages without arrays are decoded here")
+        self.cls = cls
+        self.unpack = cls.unpacker.unpack
+        self.size = cls.unpacker.size
+        self.extra = bytes([cls.crc_extra])
+        orders = list(cls.orders)
+        self.order: Callable[[tuple[Any, ...]], Any] = (
+            operator.itemgetter(*orders) if len(orders) > 1 else (lambda t: (t[orders[0]],)))
+
+
+class FrameDecoder:
+    """Decodes single unsigned MAVLink 2 frames of the message ids ``ids``."""
+
+    def __init__(self, ids: Iterable[int] = FAST_MESSAGES) -> None:
+        self._types = {mid: _Type(mavlink.mavlink_map[mid]) for mid in ids}
+
+    def decode(self, data: bytes) -> mavlink.MAVLink_message | None:
+        """The message ``data`` holds, or ``None`` when it is not one unsigned frame of
+        these types with a good length and CRC (pymavlink's parser decides then)."""
+        n = len(data)
+        if n < HEADER_LEN + 3 or data[0] != mavlink.PROTOCOL_MARKER_V2:
+            return None
+        _, mlen, incompat, compat, seq, src_system, src_component, id_low, id_high = (
+            _HEADER.unpack_from(data))
+        msg_id = id_low | (id_high << 16)
+        kind = self._types.get(msg_id)
+        if kind is None or incompat != 0 or n != HEADER_LEN + mlen + 2:
+            return None
+        body = data[1:HEADER_LEN + mlen]
+        crc = _CRC.unpack_from(data, HEADER_LEN + mlen)[0]
+        if _mcrf4xx(body + kind.extra, _X25_INIT) != crc:
+            return None
+        payload = data[HEADER_LEN:HEADER_LEN + mlen]
+        if mlen < kind.size:
+            payload += bytes(kind.size - mlen)
+        m = kind.cls(*kind.order(kind.unpack(payload[:kind.size])))
+        m._signed = False
+        msgbuf = bytearray(data)
+        m._msgbuf = msgbuf
+        m._payload = msgbuf[6:-2]  # as pymavlink's decode slices it
+        m._crc = crc
+        m._header = mavlink.MAVLink_header(msg_id, incompat, compat, mlen, seq, src_system,
+                                           src_component)
+        return m
