@@ -17,6 +17,7 @@ both interleave as one stream.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import operator
@@ -37,6 +38,7 @@ _mcrf4xx = crc16.mcrf4xx
 _sha256 = hashlib.sha256
 
 
+@functools.cache
 def _defaults(msg_class: type[mavlink.MAVLink_message]) -> tuple[Any, ...]:
     """Default values of ``<name>_encode``'s arguments (``None`` where one is required)."""
     encode = getattr(mavlink.MAVLink, f"{msg_class.msgname.lower()}_encode")
@@ -46,6 +48,7 @@ def _defaults(msg_class: type[mavlink.MAVLink_message]) -> tuple[Any, ...]:
     return tuple(None if p.default is inspect.Parameter.empty else p.default for p in params)
 
 
+@functools.cache
 def _wire_order(msg_class: type[mavlink.MAVLink_message]) -> Callable[[tuple[Any, ...]],
                                                                          tuple[Any, ...]]:
     """A function from the fields in ``fieldnames`` order to the struct's items in wire
