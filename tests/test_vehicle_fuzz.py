@@ -95,6 +95,7 @@ class Rig:
     def __init__(self, flavour: str) -> None:
         self.t = 1000.0
         self.v = Vehicle(SYSID, flavour, DEFAULT_HOME, clock=lambda: self.t)
+        self.v.set_param("SIM_BOOT_TIME", 0.0)
         self.tr = Transport()
         self.v.attach(self.tr, [])
         self.enc = mavlink.MAVLink(None, 255, 190)

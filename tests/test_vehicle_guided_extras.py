@@ -77,13 +77,13 @@ def test_setpoint_yaw_and_yaw_rate_respect_the_ignore_bits() -> None:
 
 
 def test_ekf_status_report_turns_healthy_and_streams_in_extra3() -> None:
-    rig = Rig("ardupilot")
+    rig = Rig("ardupilot", boot_time=1.0)
     rig.gcs_heartbeat()
     assert rig.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 193) == ACCEPTED
     early = [m for m in rig.received() if m.get_type() == "EKF_STATUS_REPORT"]
     rig.send(mavlink.MAVLink_request_data_stream_message(
         7, 1, mavlink.MAV_DATA_STREAM_EXTRA3, 2, 1))
-    rig.run(2.0)
+    rig.run(3.0)  # the EKF uses the GPS at 1.8 x the boot time, as ArduCopter's
     reports = [m for m in rig.received() if m.get_type() == "EKF_STATUS_REPORT"]
     assert len(reports) >= 3
     assert early and not early[0].flags & mavlink.EKF_PRED_POS_HORIZ_ABS
@@ -95,12 +95,13 @@ def test_ekf_status_report_turns_healthy_and_streams_in_extra3() -> None:
 
 
 def test_sys_status_health_bits() -> None:
-    rig = Rig("ardupilot")
+    rig = Rig("ardupilot", boot_time=1.0)
     rig.gcs_heartbeat()
     rig.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 1)
     early = [m for m in rig.received() if m.get_type() == "SYS_STATUS"][-1]
     assert not early.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_AHRS
-    rig.run(1.5)
+    assert not early.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    rig.run(2.0)
     rig.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 1)
     ss = [m for m in rig.received() if m.get_type() == "SYS_STATUS"][-1]
     prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK

@@ -129,6 +129,7 @@ def _flying_vehicle(dt: float) -> tuple[Vehicle, list[float], _Sink]:
     """A Copter on a fake clock, told over its receive path to take off to 4 m."""
     clock = [100.0]
     v = Vehicle(1, "ardupilot", DEFAULT_HOME, dt=dt, clock=lambda: clock[0])
+    v.set_param("SIM_BOOT_TIME", 0.0)
     sink = _Sink()
     v.attach(sink, [])
     enc = mavlink.MAVLink(None, 255, 190)

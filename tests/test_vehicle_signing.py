@@ -37,6 +37,7 @@ N = 25
 
 def _vehicle(flavour: str, key: bytes | None = None) -> Vehicle:
     v = Vehicle(SYSID, flavour, DEFAULT_HOME, signing_key=key)
+    v.set_param("SIM_BOOT_TIME", 0.0)
     v.attach(Transport(), [])
     return v
 

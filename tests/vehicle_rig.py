@@ -30,11 +30,13 @@ class Transport:
 
 
 class Rig:
-    """One vehicle of ``flavour`` on a fake clock (s) starting at 1000."""
+    """One vehicle of ``flavour`` on a fake clock (s) starting at 1000, armable after
+    ``boot_time`` s of physics (SIM_BOOT_TIME; 0: at once)."""
 
-    def __init__(self, flavour: str) -> None:
+    def __init__(self, flavour: str, boot_time: float = 0.0) -> None:
         self.t = 1000.0
         self.v = Vehicle(SYSID, flavour, DEFAULT_HOME, clock=lambda: self.t)
+        self.v.set_param("SIM_BOOT_TIME", boot_time)
         self.tr = Transport()
         self.v.attach(self.tr, [])
         self.enc = mavlink.MAVLink(None, 255, 190)

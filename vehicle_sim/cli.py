@@ -6,7 +6,7 @@
                 [--bind 127.0.0.1] [--home LAT,LON,ALT] [--out udp:HOST:PORT ...]
                 [--positions CSV] [--tlog-dir DIR] [--seed S] [--wind SPEED[,DIR[,GUST]]]
                 [--gps-noise M] [--physics-rate HZ] [--param NAME=VALUE ...] [--duration T]
-                [--signing-key FILE] [--stream NAME=HZ ...] [--stats FILE]
+                [--boot-time S] [--signing-key FILE] [--stream NAME=HZ ...] [--stats FILE]
     vehicle-sim --list-params ardupilot|px4
 
 Vehicle k (0-based) listens on UDP BIND:(P + k) with sysid (sysid-base + k). Once every
@@ -17,7 +17,10 @@ prints the parameters of a flavour, one ``NAME DEFAULT UNIT`` line each, and exi
 ``--signing-key FILE`` every vehicle boots signing (vehicle_sim.vehicle.signing); the
 ``--stats`` counters include what it rejected unsigned or badly signed. ``--stream
 NAME=HZ`` sets the boot-time rate of one message (0 off) on every vehicle, as PX4's
-``mavlink stream`` does; a client's SET_MESSAGE_INTERVAL still overrides it.
+``mavlink stream`` does; a client's SET_MESSAGE_INTERVAL still overrides it. ``--boot-time S``
+(the parameter ``SIM_BOOT_TIME``) keeps every vehicle unarmable for S seconds after start,
+as the firmware boots (vehicle_sim.vehicle.boot); the default is the firmware's own
+(ArduCopter 23 s, PX4 5 s), 0 is ready at once.
 """
 
 from __future__ import annotations
@@ -191,6 +194,10 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="S", help="forget a peer silent this long (default 10 s)")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                    help="set a parameter on every vehicle at boot, e.g. SIM_DRAG=0 (repeatable)")
+    p.add_argument("--boot-time", type=_positive(float, "--boot-time", 0.0, inclusive=True),
+                   metavar="S", help="seconds after start before a vehicle can arm, as the "
+                   "firmware boots (default: ardupilot 23, px4 5; 0 = at once); the "
+                   "parameter SIM_BOOT_TIME")
     p.add_argument("--duration", type=_positive(float, "--duration"), metavar="T",
                    help="exit after T seconds (default: run until signalled)")
     p.add_argument("--signing-key", metavar="FILE",
@@ -207,12 +214,17 @@ def build_parser() -> argparse.ArgumentParser:
 def config_from_args(args: argparse.Namespace) -> FleetConfig:
     """A validated :class:`FleetConfig` from parsed arguments (raises ``ValueError``)."""
     positions = read_positions(args.positions) if args.positions is not None else {}
+    params = dict(args.param)
+    if args.boot_time is not None:
+        if "SIM_BOOT_TIME" in params:
+            raise ValueError("give the boot time once: --boot-time or --param SIM_BOOT_TIME")
+        params["SIM_BOOT_TIME"] = args.boot_time
     cfg = FleetConfig(count=args.count, base_port=args.base_port, sysid_base=args.sysid_base,
                       flavour=args.flavour, bind=args.bind, home=args.home, outs=args.out,
                       positions=positions, spacing=args.spacing, tlog_dir=args.tlog_dir,
                       seed=args.seed, wind=args.wind, gps_noise=args.gps_noise,
                       physics_rate=args.physics_rate, max_peers=args.max_peers,
-                      peer_timeout=args.peer_timeout, params=dict(args.param),
+                      peer_timeout=args.peer_timeout, params=params,
                       signing_key=args.signing_key, streams=dict(args.stream))
     cfg.validate()
     return cfg

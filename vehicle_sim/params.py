@@ -82,6 +82,8 @@ ARDUPILOT_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("SIM_ACC_TC", REAL32, 0.15, "s", "first-order acceleration response time constant"),
     ParamSpec("SIM_DRAG", REAL32, 0.25, "1/s", "linear air drag coefficient"),
     ParamSpec("SIM_SPEED_MAX", REAL32, 25.0, "m/s", "physical speed limit"),
+    ParamSpec("SIM_BOOT_TIME", REAL32, 23.0, "s",
+              "boot: not armable for this long after start (ArduCopter SITL: 23-24 s)"),
     *_stream_params(),
 )
 
@@ -107,6 +109,12 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_TKO_SPEED", REAL32, 1.5, "m/s", "takeoff climb speed"),
     ParamSpec("MPC_ACC_HOR", REAL32, 3.0, "m/s^2", "horizontal acceleration of auto modes"),
     ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, "m/s", "landing descent speed"),
+    ParamSpec("MPC_XY_P", REAL32, 0.95, "1/s", "horizontal position P gain"),
+    ParamSpec("MPC_XY_VEL_P_ACC", REAL32, 1.8, "1/s", "horizontal velocity P gain"),
+    ParamSpec("MPC_XY_VEL_I_ACC", REAL32, 0.4, "1/s^2", "horizontal velocity I gain"),
+    ParamSpec("MPC_Z_P", REAL32, 1.0, "1/s", "vertical position P gain"),
+    ParamSpec("MPC_Z_VEL_P_ACC", REAL32, 4.0, "1/s", "vertical velocity P gain"),
+    ParamSpec("MPC_Z_VEL_I_ACC", REAL32, 2.0, "1/s^2", "vertical velocity I gain"),
     ParamSpec("RTL_RETURN_ALT", REAL32, 60.0, "m", "RTL return altitude above home"),
     ParamSpec("COM_RC_OVERRIDE", INT32, 1, "",
               "stick override of: 1 auto modes, 2 offboard (bitmask) -> POSCTL"),
@@ -115,6 +123,8 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("SIM_ACC_TC", REAL32, 0.15, "s", "first-order acceleration response time constant"),
     ParamSpec("SIM_DRAG", REAL32, 0.25, "1/s", "linear air drag coefficient"),
     ParamSpec("SIM_SPEED_MAX", REAL32, 25.0, "m/s", "physical speed limit"),
+    ParamSpec("SIM_BOOT_TIME", REAL32, 5.0, "s",
+              "boot: not armable for this long after start (PX4 SIH: 5 s)"),
 )
 
 

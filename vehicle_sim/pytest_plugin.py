@@ -7,7 +7,9 @@ in any project that has swarm-bridge installed:
   :class:`vehicle_sim.testing.SimVehicle` (``.connection`` = ``"udpout:127.0.0.1:<port>"``,
   ``.port``, ``.sysid``, ``.flavour``);
 - ``mavlink_fleet``: a factory, ``mavlink_fleet(count=3, flavour="px4", **params)``
-  returns a list of those; parameters (``MIS_TAKEOFF_ALT=5``) are set on every vehicle.
+  returns a list of those; parameters (``MIS_TAKEOFF_ALT=5``) are set on every vehicle;
+  ``boot_time=S`` keeps them unarmable for S s as the firmware boots (default 0: ready
+  at once).
 
 Each vehicle-sim process runs beside the test and is stopped when the test ends.
 """
@@ -18,7 +20,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from vehicle_sim.testing import SimProcess, SimVehicle
+from vehicle_sim.testing import TEST_BOOT_TIME, SimProcess, SimVehicle
 
 FleetFactory = Callable[..., list[SimVehicle]]
 
@@ -29,8 +31,8 @@ def mavlink_fleet() -> Iterator[FleetFactory]:
     processes: list[SimProcess] = []
 
     def start(count: int = 3, flavour: str = "px4", sysid_base: int = 1,
-              **params: float) -> list[SimVehicle]:
-        sim = SimProcess(count, flavour, sysid_base, **params)
+              boot_time: float = TEST_BOOT_TIME, **params: float) -> list[SimVehicle]:
+        sim = SimProcess(count, flavour, sysid_base, boot_time=boot_time, **params)
         processes.append(sim)
         return sim.start()
 

@@ -30,6 +30,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from vehicle_sim.fleet import Fleet, FleetConfig
 from vehicle_sim.vehicle import Vehicle
 
+TEST_BOOT_TIME = 0.0
+"""s of boot the test helpers give a vehicle (SIM_BOOT_TIME): ready at once, unless a test
+asks for the firmware's boot."""
 _REPLIES = frozenset({"COMMAND_ACK", "STATUSTEXT", "PARAM_VALUE", "MISSION_COUNT", "MISSION_ACK",
                       "AUTOPILOT_VERSION", "TIMESYNC", "MESSAGE_INTERVAL", "HOME_POSITION"})
 
@@ -220,9 +223,11 @@ class Client:
 
 @contextlib.contextmanager
 def running_fleet(count: int, flavour: str, sysid_base: int = 1,
-                  **config: Any) -> Iterator[Fleet]:
+                  boot_time: float = TEST_BOOT_TIME, **config: Any) -> Iterator[Fleet]:
     """``count`` vehicles on free ports, running in a background thread, stopped on exit;
+    ``boot_time`` s before they can arm (SIM_BOOT_TIME, unless ``params`` sets it);
     ``config`` holds further :class:`FleetConfig` fields."""
+    config["params"] = {"SIM_BOOT_TIME": boot_time, **config.get("params", {})}
     fleet = Fleet(FleetConfig(count=count, base_port=free_udp_ports(count), flavour=flavour,
                               sysid_base=sysid_base, **config))
     fleet.start()
@@ -275,14 +280,17 @@ class SimProcess:
 
     ``params`` are set on every vehicle at boot (``--param NAME=VALUE``; an unknown name
     makes :meth:`start` raise with vehicle-sim's message); ``args`` are further
-    command-line arguments (``("--home", "LAT,LON,ALT")``). :meth:`stop` (or leaving the
-    ``with`` block) terminates it and waits; it never leaves the process behind.
+    command-line arguments (``("--home", "LAT,LON,ALT")``); ``boot_time`` is
+    ``--boot-time`` (s before a vehicle can arm; a ``SIM_BOOT_TIME`` param replaces it).
+    :meth:`stop` (or leaving the ``with`` block) terminates it and waits; it never leaves
+    the process behind.
     """
 
     def __init__(self, count: int = 1, flavour: str = "ardupilot", sysid_base: int = 1,
                  host: str = "127.0.0.1", args: tuple[str, ...] = (),
-                 **params: float) -> None:
+                 boot_time: float = TEST_BOOT_TIME, **params: float) -> None:
         self.count = count
+        self.boot_time = boot_time
         self.args = args
         self.flavour = flavour
         self.sysid_base = sysid_base
@@ -312,6 +320,8 @@ class SimProcess:
         argv = [sys.executable, "-m", "vehicle_sim", "--count", str(self.count),
                 "--base-port", str(base), "--sysid-base", str(self.sysid_base),
                 "--flavour", self.flavour, "--bind", self.host, *self.args]
+        if "SIM_BOOT_TIME" not in self.params:
+            argv += ["--boot-time", f"{self.boot_time:g}"]
         for name, value in self.params.items():
             argv += ["--param", f"{name}={value}"]
         with out.open("wb") as fo, err.open("wb") as fe:

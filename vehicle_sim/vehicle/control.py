@@ -7,6 +7,7 @@ parameters (``WPNAV_*`` or ``MPC_*``).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from vehicle_sim.physics import GRAVITY, clamp, pos_vel_control
@@ -25,11 +26,31 @@ YAW_RATE_MAX = 1.5  # rad/s toward a yaw target
 YAW_RATE_CMD_MAX = 3.0  # rad/s of a commanded yaw rate
 
 
+INTEGRAL_MAX_XY = 3.0  # m/s^2: anti-windup limit of the horizontal velocity integral
+INTEGRAL_MAX_Z = 3.0  # m/s^2: of the vertical one
+
+
+@dataclass(frozen=True)
+class Gains:
+    """The position controller's gains: position P (1/s), velocity P (1/s) and velocity I
+    (1/s^2), horizontal and vertical. An I of 0 leaves the integral out (the flavour's
+    choice: PX4's MPC_*_VEL_I_ACC cancel SIH's drag, ArduPilot SITL's is negligible)."""
+
+    kp_xy: float = 1.0
+    kv_xy: float = 2.5
+    ki_xy: float = 0.0
+    kp_z: float = 2.0
+    kv_z: float = 4.0
+    ki_z: float = 0.0
+
+
 class PositionControl:
     """The controllers of one vehicle."""
 
     def __init__(self, vehicle: Vehicle) -> None:
         self.v = vehicle
+        self.gains = vehicle.flavour.gains(vehicle.params)
+        self.integral = [0.0, 0.0, 0.0]  # m/s^2 NED: the velocity loop's integral
         # MAV_CMD_DO_CHANGE_SPEED: (horizontal, climb, descent) m/s, None = the parameter's
         self.speed_override: list[float | None] = [None, None, None]
         self.yaw_slew = YAW_RATE_MAX  # rad/s toward the yaw target (CONDITION_YAW's rate)
@@ -53,19 +74,43 @@ class PositionControl:
         return [p[0] + vel[0] * abs(vel[0]) / (2 * a), p[1] + vel[1] * abs(vel[1]) / (2 * a),
                 p[2] + vel[2] * abs(vel[2]) / (2 * a)]
 
+    def control(self, pos: tuple[float, float, float] | None,
+                vel: tuple[float, float, float], acc: tuple[float, float, float],
+                v_xy: float, v_up: float, v_dn: float) -> Accel:
+        """:func:`~vehicle_sim.physics.pos_vel_control` with the flavour's :class:`Gains`,
+        plus the velocity error's integral when the gains have one (one call per step)."""
+        v = self.v
+        g = self.gains
+        cmd = pos_vel_control(list(v.estimated_position()), v.pm.vel, pos, vel, acc, v_xy,
+                              v_up, v_dn, g.kp_xy, g.kv_xy, g.kp_z, g.kv_z)
+        if g.ki_xy <= 0.0 and g.ki_z <= 0.0:
+            return cmd
+        i = self.integral
+        dt = v.dt
+        # the velocity error is the command's feedback part over the velocity gain
+        i[0] = clamp(i[0] + g.ki_xy * (cmd[0] - acc[0]) / g.kv_xy * dt,
+                     -INTEGRAL_MAX_XY, INTEGRAL_MAX_XY)
+        i[1] = clamp(i[1] + g.ki_xy * (cmd[1] - acc[1]) / g.kv_xy * dt,
+                     -INTEGRAL_MAX_XY, INTEGRAL_MAX_XY)
+        i[2] = clamp(i[2] + g.ki_z * (cmd[2] - acc[2]) / g.kv_z * dt,
+                     -INTEGRAL_MAX_Z, INTEGRAL_MAX_Z)
+        return cmd[0] + i[0], cmd[1] + i[1], cmd[2] + i[2]
+
+    def reset_integral(self) -> None:
+        """Start the velocity integral afresh (at arming)."""
+        self.integral = [0.0, 0.0, 0.0]
+
     def hold(self, target: list[float], v_xy: float | None = None) -> Accel:
         """Fly to and hold ``target`` (NED m) at up to ``v_xy`` m/s (default: the limit)."""
         vxy, vup, vdn = self.speeds()
-        est = list(self.v.estimated_position())
-        return pos_vel_control(est, self.v.pm.vel, (target[0], target[1], target[2]),
-                               ZERO, ZERO, v_xy or vxy, vup, vdn)
+        return self.control((target[0], target[1], target[2]), ZERO, ZERO, v_xy or vxy,
+                            vup, vdn)
 
     def to(self, pos: tuple[float, float, float] | None, vel: tuple[float, float, float],
            acc: tuple[float, float, float]) -> Accel:
         """Track ``pos`` (None: velocity only) with feed-forward ``vel`` and ``acc``."""
         vxy, vup, vdn = self.speeds()
-        return pos_vel_control(list(self.v.estimated_position()), self.v.pm.vel, pos, vel,
-                               acc, vxy, vup, vdn)
+        return self.control(pos, vel, acc, vxy, vup, vdn)
 
     def land(self, xy: list[float]) -> Accel:
         """Descend at the flavour's landing speed over ``xy`` (NED m)."""
@@ -73,8 +118,8 @@ class PositionControl:
         vxy, vup, vdn = self.speeds()
         vland = v.flavour.land_speed(v.params, v.altitude, vdn)
         est = v.estimated_position()
-        return pos_vel_control(list(est), v.pm.vel, (xy[0], xy[1], est[2]),
-                               (0.0, 0.0, vland), ZERO, vxy, vup, max(vdn, vland))
+        return self.control((xy[0], xy[1], est[2]), (0.0, 0.0, vland), ZERO, vxy, vup,
+                            max(vdn, vland))
 
     def takeoff(self) -> tuple[bool, Accel]:
         """Climb to the takeoff altitude over the takeoff point; (reached, command)."""
@@ -85,16 +130,14 @@ class PositionControl:
         if v.altitude >= v.takeoff_alt - TAKEOFF_REACHED:
             v.hold_target = tgt
             return True, self.hold(tgt)
-        return False, pos_vel_control(list(v.estimated_position()), v.pm.vel,
-                                      (tgt[0], tgt[1], tgt[2]), ZERO, ZERO, vxy, vup, vdn)
+        return False, self.control((tgt[0], tgt[1], tgt[2]), ZERO, ZERO, vxy, vup, vdn)
 
     def climb_to(self, target: tuple[float, float, float], v_xy: float | None = None) -> Accel:
         """Fly to ``target`` (NED m) at the flavour's takeoff climb speed (missions)."""
         v = self.v
         vxy, vup, vdn = self.speeds()
         vup = v.flavour.takeoff_climb_speed(v.params, vup)
-        return pos_vel_control(list(v.estimated_position()), v.pm.vel, target, ZERO, ZERO,
-                               v_xy or vxy, vup, vdn)
+        return self.control(target, ZERO, ZERO, v_xy or vxy, vup, vdn)
 
     def yaw(self) -> None:
         """Set the airframe's yaw rate: the target's yaw rate, or toward the yaw target."""

@@ -20,6 +20,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim.physics import GRAVITY, Battery, GpsNoise, Limits, PointMass, Wind
+from vehicle_sim.vehicle.boot import Boot
 from vehicle_sim.vehicle.commands import CommandTable
 from vehicle_sim.vehicle.control import PositionControl
 from vehicle_sim.vehicle.endpoint import Endpoint, VehicleStats
@@ -40,7 +41,6 @@ from vehicle_sim.vehicle.telemetry import Telemetry
 
 M = mavlink
 HOUSEKEEPING_INTERVAL = 0.5  # s between peer expiry / tlog flushes
-EKF_SETTLE = 1.0  # s of simulated time before the position estimate is good
 CURRENT_HOVER = 15.0  # A in the air
 CURRENT_PER_ACCEL = 2.0  # A per m/s^2 of horizontal acceleration
 CURRENT_ARMED_IDLE = 2.0  # A armed on the ground
@@ -100,6 +100,7 @@ class Vehicle:
         self.reboots = 0
         # parts
         self.control = PositionControl(self)
+        self.boot_state = Boot(self)
         self.land_detector = LandDetector(self)
         self.failsafes = Failsafes(self)
         self.modes: dict[int, FlightMode] = build_modes(self)
@@ -229,6 +230,7 @@ class Vehicle:
         lim.speed = max(p["SIM_SPEED_MAX"], 0.1)
         self.pm.tau = max(p["SIM_ACC_TC"], 0.0)
         self.pm.drag = max(p["SIM_DRAG"], 0.0)
+        self.control.gains = self.flavour.gains(p)
         # a new capacity keeps the charge state: the pack is swapped for a full-size one
         self.battery.capacity = max(p[self.flavour.battery_capacity_param], 1.0)
 
@@ -265,18 +267,22 @@ class Vehicle:
 
     def prearm_failure(self) -> str | None:
         """The failing pre-arm check (the flavour's STATUSTEXT), or None."""
+        booting = self.boot_state.reason()
+        if booting is not None:
+            return booting
         if self.battery.soc <= LOW_BATTERY_SOC:
             return self.flavour.low_battery_text
         return None
 
     def position_estimate_ok(self) -> bool:
-        """The estimator has converged: :data:`EKF_SETTLE` s of simulated time after boot."""
-        return self.sim_time >= EKF_SETTLE
+        """The estimator has its global position (a stage of :mod:`vehicle_sim.vehicle.boot`)."""
+        return self.boot_state.current().position
 
     def arm(self) -> None:
         """Arm the motors (no checks)."""
         self.armed = True
         self.armed_at = self.sim_time
+        self.control.reset_integral()
         self.land_detector.armed()
         self.missions.service.write_home()
         self.telemetry.statustext(self.flavour.armed_text, M.MAV_SEVERITY_INFO)
@@ -385,6 +391,8 @@ class Vehicle:
         self.now = self.clock()
         self.sim_time += dt
         self.failsafes.check(self.now)
+        if not self.boot_state.done:
+            self.boot_state.update()
         cmd = self.flight_mode.run(dt) if self.armed else (0.0, 0.0, GRAVITY)
         self.cmd_acc = cmd
         self.wind.step(dt)

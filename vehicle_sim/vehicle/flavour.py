@@ -17,7 +17,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from vehicle_sim import modes as fm
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS, ParamSpec, ParamTable
 from vehicle_sim.physics import clamp
-from vehicle_sim.vehicle.control import YAW_RATE_MAX
+from vehicle_sim.vehicle.boot import ARDUPILOT_BOOT, PX4_BOOT, BootStage
+from vehicle_sim.vehicle.control import YAW_RATE_MAX, Gains
 from vehicle_sim.vehicle.failsafe import (
     AP_GCS_ACTIONS,
     PX4_LINK_LOSS_ACTIONS,
@@ -112,6 +113,12 @@ class Flavour:
     disarms_on_landing: bool  # LAND / RTL disarm at touchdown
     reposition_long_alt_amsl: bool  # DO_REPOSITION by COMMAND_LONG: param7 is AMSL
     requests_data_streams: bool  # REQUEST_DATA_STREAM sets the stream rates
+    # boot (vehicle.boot)
+    boot_stages: tuple[BootStage, ...]  # the stages of the boot, in order
+    boot_mav_state: int  # HEARTBEAT system_status (MAV_STATE) until the init ends
+    zeroes_unknown_position: bool  # GLOBAL_POSITION_INT of 0s before the fix (else none)
+    init_resets_mode: bool  # the end of the init replaces a mode set during it
+    prearm_display_text: str  # prefix of the periodic failing-check text ("" = none)
     # signing (vehicle.signing)
     unsigned_accepted: frozenset[int]  # message ids accepted unsigned while signing is on
     setup_signing_while_armed: bool  # SETUP_SIGNING obeyed while armed
@@ -133,6 +140,14 @@ class Flavour:
     def tilt_limit(self, params: ParamTable) -> float:
         """Maximum lean angle, rad."""
         raise NotImplementedError
+
+    def boot_refusal_text(self, reason: str) -> str:
+        """STATUSTEXT of an arming request refused while the boot check ``reason`` fails."""
+        raise NotImplementedError
+
+    def gains(self, params: ParamTable) -> Gains:
+        """The position controller's gains."""
+        return Gains()
 
     def default_intervals(self, params: ParamTable) -> dict[int, float]:
         """Stream intervals (s, 0 = off) by message id before any SET_MESSAGE_INTERVAL."""
@@ -280,6 +295,14 @@ class ArduPilot(Flavour):
     disarms_on_landing = True
     reposition_long_alt_amsl = False
     requests_data_streams = True
+    boot_stages = ARDUPILOT_BOOT
+    boot_mav_state = M.MAV_STATE_BOOT
+    zeroes_unknown_position = True
+    init_resets_mode = True
+    prearm_display_text = "PreArm: "
+
+    def boot_refusal_text(self, reason: str) -> str:
+        return f"Arm: {reason}"
 
     def base_flags(self, spec: fm.ModeSpec, manual: bool) -> int:
         flags = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
@@ -482,6 +505,19 @@ class Px4(Flavour):
     disarms_on_landing = False
     reposition_long_alt_amsl = True
     requests_data_streams = False
+    boot_stages = PX4_BOOT
+    boot_mav_state = M.MAV_STATE_UNINIT
+    zeroes_unknown_position = False
+    init_resets_mode = False
+    prearm_display_text = ""
+
+    def boot_refusal_text(self, reason: str) -> str:
+        return f"Arming denied: {reason}"
+
+    def gains(self, params: ParamTable) -> Gains:
+        # mc_pos_control's PositionControl: P on position, PID on velocity (no D here)
+        return Gains(params["MPC_XY_P"], params["MPC_XY_VEL_P_ACC"], params["MPC_XY_VEL_I_ACC"],
+                     params["MPC_Z_P"], params["MPC_Z_VEL_P_ACC"], params["MPC_Z_VEL_I_ACC"])
 
     # PX4 main modes whose HEARTBEAT carries MAV_MODE_FLAG_AUTO_ENABLED
     AUTO_MAIN_MODES = (4, 6)

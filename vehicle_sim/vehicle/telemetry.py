@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim.physics import clamp
+from vehicle_sim.vehicle.boot import GPS_FIX_3D
 from vehicle_sim.vehicle.flavour import LOW_BATTERY_SOC
 from vehicle_sim.vehicle.geodesy import LocalToGeodetic
 from vehicle_sim.vehicle.rc import RSSI_UNKNOWN, UNUSED
@@ -39,22 +40,16 @@ SENSORS = (
     | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
 )
 CPU_LOAD = 150  # SYS_STATUS.load, per mille
-GPS_FIX_3D = 3
 GPS_EPH, GPS_EPV = 80, 120  # cm
 GPS_SATELLITES = 10
 COURSE_UNKNOWN = 65535
+UINT16_UNKNOWN = 65535  # GPS_RAW_INT eph / epv unknown
 MIN_COURSE_SPEED = 0.2  # m/s: below it GPS_RAW_INT gives no course
 BATTERY_TEMPERATURE = 2500  # cdegC
 CELL_UNUSED = 65535
 USB_VENDOR, USB_PRODUCT = 0x1209, 0x5741
 UID_BASE = 0x5357000000000000  # AUTOPILOT_VERSION.uid = UID_BASE + sysid
 STATUSTEXT_LEN = 50
-EKF_HEALTHY = (M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT
-               | M.EKF_POS_HORIZ_REL | M.EKF_POS_HORIZ_ABS | M.EKF_POS_VERT_ABS
-               | M.EKF_PRED_POS_HORIZ_REL | M.EKF_PRED_POS_HORIZ_ABS)
-# before the position estimate is good: what ArduCopter 4.7 SITL reports before GPS (0xA7)
-EKF_ALIGNING = (M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT
-                | M.EKF_POS_VERT_ABS | M.EKF_CONST_POS_MODE)
 EKF_VARIANCE = 0.02  # of a healthy EKF (the real ones report 0..1, < 0.5 good)
 
 
@@ -114,8 +109,12 @@ class Telemetry:
         base = v.flight_mode.base_flags
         if v.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        state = (M.MAV_STATE_CRITICAL if v.failsafes.active
-                 else v.flavour.system_state(v.armed, v.landed))
+        if v.failsafes.active:
+            state = M.MAV_STATE_CRITICAL
+        elif v.boot_state.done or v.boot_state.current().initialised:
+            state = v.flavour.system_state(v.armed, v.landed)
+        else:
+            state = v.flavour.boot_mav_state
         self.frames.heartbeat_send(M.MAV_TYPE_QUADROTOR, v.flavour.autopilot, base,
                                    v.flight_mode.custom_mode, state)
 
@@ -146,9 +145,15 @@ class Telemetry:
         self.frames.system_time_send(int(time.time() * 1e6), self.v.time_boot_ms())
 
     def send_global_position_int(self) -> None:
-        """GLOBAL_POSITION_INT: lat/lon degE7, alt AMSL mm, relative_alt mm, v cm/s NED."""
-        lat, lon, alt = self._geodetic()
+        """GLOBAL_POSITION_INT: lat/lon degE7, alt AMSL mm, relative_alt mm, v cm/s NED.
+
+        Before the boot's global position: ArduPilot sends zeros, PX4 nothing."""
         v = self.v
+        if not v.boot_state.done and not v.position_estimate_ok():
+            if v.flavour.zeroes_unknown_position:
+                self.frames.global_position_int_send(v.time_boot_ms(), 0, 0, 0, 0, 0, 0, 0, 0)
+            return
+        lat, lon, alt = self._geodetic()
         vel = v.pm.vel
         hdg = int(math.degrees(v.pm.yaw) % 360.0 * 100) % 36000
         self.frames.global_position_int_send(
@@ -166,14 +171,20 @@ class Telemetry:
         self.frames.local_position_ned_send(v.time_boot_ms(), x, y, z, vel[0], vel[1], vel[2])
 
     def send_gps_raw_int(self) -> None:
-        """GPS_RAW_INT: 3-D fix, 10 satellites, ground speed cm/s, course cdeg."""
-        lat, lon, alt = self._geodetic()
+        """GPS_RAW_INT: 3-D fix, 10 satellites, ground speed cm/s, course cdeg; during the
+        boot the stage's fix type (no fix: position 0, no satellites, eph unknown)."""
         v = self.v
+        fix = v.boot_state.current().gps_fix
+        if fix < GPS_FIX_3D:
+            self.frames.gps_raw_int_send(int((v.now - v.boot) * 1e6), fix, 0, 0, 0,
+                                         UINT16_UNKNOWN, UINT16_UNKNOWN, 0, COURSE_UNKNOWN, 0)
+            return
+        lat, lon, alt = self._geodetic()
         vel = v.pm.vel
         gs = math.hypot(vel[0], vel[1])
         cog = (int(math.degrees(math.atan2(vel[1], vel[0])) % 360.0 * 100) % 36000
                if gs > MIN_COURSE_SPEED else COURSE_UNKNOWN)
-        self.frames.gps_raw_int_send(int((v.now - v.boot) * 1e6), GPS_FIX_3D, round(lat * 1e7),
+        self.frames.gps_raw_int_send(int((v.now - v.boot) * 1e6), fix, round(lat * 1e7),
                                      round(lon * 1e7), round(alt * 1000), GPS_EPH, GPS_EPV,
                                      int(gs * 100), cog, GPS_SATELLITES)
 
@@ -259,12 +270,12 @@ class Telemetry:
         self.frames.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self.landed_state())
 
     def send_ekf_status_report(self) -> None:
-        """EKF_STATUS_REPORT (ArduPilot): healthy flags once the position estimate is
-        good (DroneKit's ``is_armable`` / ``ekf_ok`` wait for them), small variances."""
-        ok = self.v.position_estimate_ok()
-        var = EKF_VARIANCE if ok else 1.0
-        self.frames.ekf_status_report_send(EKF_HEALTHY if ok else EKF_ALIGNING, var, var, var, var,
-                                           0.0, 0.0)
+        """EKF_STATUS_REPORT (ArduPilot): the boot stage's flags, healthy once the position
+        estimate is good (DroneKit's ``is_armable`` / ``ekf_ok`` wait for them), small
+        variances then."""
+        stage = self.v.boot_state.current()
+        var = EKF_VARIANCE if stage.position else 1.0
+        self.frames.ekf_status_report_send(stage.ekf_flags, var, var, var, var, 0.0, 0.0)
 
     def send_rc_channels(self) -> None:
         """RC_CHANNELS: pulse widths (µs) of the overridden or resting channels."""
