@@ -19,7 +19,9 @@ from pathlib import Path
 import pytest
 
 from vehicle_sim import Fleet, FleetConfig
-from vehicle_sim.testing import free_udp_ports
+from vehicle_sim.testing import TEST_BOOT_TIME, free_udp_ports
+
+NO_BOOT = {"SIM_BOOT_TIME": TEST_BOOT_TIME}  # armable at once (the default boots as the firmware)
 
 pytestmark = pytest.mark.protocol
 
@@ -80,7 +82,7 @@ class MavproxyProcess:
 @pytest.fixture
 def ardupilot_fleet() -> Iterator[Fleet]:
     with Fleet(FleetConfig(count=1, base_port=free_udp_ports(1), flavour="ardupilot",
-                           params={"WPNAV_SPEED_UP": 500.0})) as fleet:
+                           params={"WPNAV_SPEED_UP": 500.0, **NO_BOOT})) as fleet:
         yield fleet
 
 
@@ -175,7 +177,7 @@ async def _mavsdk_flight(port: int, fleet: Fleet) -> dict[str, float]:
 
 def test_mavsdk_discovers_px4_arms_takes_off_and_flies_offboard_acceleration() -> None:
     with Fleet(FleetConfig(count=1, base_port=free_udp_ports(1), flavour="px4",
-                           params={"MPC_TKO_SPEED": 3.0})) as fleet:
+                           params={"MPC_TKO_SPEED": 3.0, **NO_BOOT})) as fleet:
         v = fleet.vehicles[0]
         out = asyncio.run(asyncio.wait_for(_mavsdk_flight(fleet.port(0), fleet), 120))
     assert 3.7 < out["alt"] < 4.3

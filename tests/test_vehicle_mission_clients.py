@@ -15,7 +15,9 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim import Fleet, FleetConfig, Vehicle
-from vehicle_sim.testing import free_udp_ports
+from vehicle_sim.testing import TEST_BOOT_TIME, free_udp_ports
+
+NO_BOOT = {"SIM_BOOT_TIME": TEST_BOOT_TIME}  # armable at once (the default boots as the firmware)
 
 pytestmark = pytest.mark.protocol
 
@@ -78,7 +80,8 @@ async def _px4_mission(port: int, v: Vehicle) -> dict[str, object]:
 
 
 def test_mavsdk_mission_plugin_px4_upload_start_progress_to_last_item() -> None:
-    with Fleet(FleetConfig(count=1, base_port=free_udp_ports(1), flavour="px4")) as fleet:
+    with Fleet(FleetConfig(count=1, base_port=free_udp_ports(1), flavour="px4",
+                           params=NO_BOOT)) as fleet:
         v = fleet.vehicles[0]
         out = asyncio.run(asyncio.wait_for(_px4_mission(fleet.port(0), v), 150))
     lat = [round(v.home.lat + NORTH * (i + 1), 6) for i in range(3)]
@@ -112,7 +115,8 @@ async def _ardupilot_mission_raw(port: int, v: Vehicle) -> dict[str, object]:
 
 
 def test_mavsdk_mission_raw_ardupilot_round_trip_keeps_home_as_item_zero() -> None:
-    with Fleet(FleetConfig(count=1, base_port=free_udp_ports(1), flavour="ardupilot")) as fleet:
+    with Fleet(FleetConfig(count=1, base_port=free_udp_ports(1), flavour="ardupilot",
+                           params=NO_BOOT)) as fleet:
         v = fleet.vehicles[0]
         out = asyncio.run(asyncio.wait_for(_ardupilot_mission_raw(fleet.port(0), v), 90))
     got = out["downloaded"]
@@ -127,7 +131,7 @@ def test_dronekit_standard_script_guided_goto_mission_rtl() -> None:
     from dronekit import Command, LocationGlobalRelative, VehicleMode
 
     with Fleet(FleetConfig(count=1, base_port=free_udp_ports(1), flavour="ardupilot",
-                           params={"WPNAV_SPEED_UP": 500.0})) as fleet:
+                           params={"WPNAV_SPEED_UP": 500.0, **NO_BOOT})) as fleet:
         v = fleet.vehicles[0]
         dk = dronekit.connect(f"udpout:127.0.0.1:{fleet.port(0)}", wait_ready=True, timeout=60,
                               heartbeat_timeout=30)

@@ -33,6 +33,9 @@ class SitlConfig(Section):
     # s: time for every vehicle to be airborne and ready
     takeoff_timeout: Annotated[float, positive("a time > 0 s")] = 90.0
     tlogs: bool = True  # write one tlog per vehicle
+    # s a simulated vehicle boots before it can arm (vehicle-sim --boot-time); 0 = at once,
+    # for a quick start; the firmware's own boot is about 23 s (ArduCopter) / 5 s (PX4)
+    boot_time: Annotated[float, check("a time >= 0 s", ge=0)] = 0.0
     # NAME=VALUE parameters set on every vehicle at boot, e.g. "SIM_DRAG=0" (vehicle-sim's
     # or the firmware's own parameter names)
     vehicle_params: tuple[Annotated[str, check(

@@ -218,6 +218,9 @@ class SitlRun:
                 argv += ["--tlog-dir", str(self.out / "tlogs")]
             for param in self.config.sitl.vehicle_params:
                 argv += ["--param", param]
+            if not any(p.split("=")[0].strip().upper() == "SIM_BOOT_TIME"
+                       for p in self.config.sitl.vehicle_params):
+                argv += ["--boot-time", f"{self.config.sitl.boot_time:g}"]
             if self.keys is not None:
                 argv += ["--signing-key", str(self.keys.directory / "mavlink-{sysid}.key")]
             child = Child(f"vehicle-sim ({flavour})", argv, self.out / f"vehicle-sim-{flavour}.log")
