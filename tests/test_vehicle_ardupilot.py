@@ -116,8 +116,9 @@ def test_acceleration_setpoint_raw_with_guid_options(ap: tuple[Client, Vehicle])
         c.accel_setpoint(2.0, 0.0, 0.0)
         time.sleep(0.05)
     vn = v.velocity_ned[0]
-    # raw 2 m/s^2 for 1.5 s through a 0.15 s lag and drag: about 2.4 m/s north
-    assert 1.8 < vn < 3.2, vn
+    # raw 2 m/s^2 for 1.5 s behind the lag fitted to ArduCopter SITL (SIM_ACC_TC +
+    # SIM_AIN_TC) and drag: 1-2 m/s north, under the ideal 3 m/s
+    assert 0.8 < vn < 3.0, vn
     assert abs(v.altitude - 3.0) < 0.3  # vertical stays stabilised
     assert v.stats.setpoints_accepted >= 25
 

@@ -55,14 +55,19 @@ def test_ardupilot_boot_refuses_arming_with_copters_texts_until_the_boot_time() 
     assert gpi.lat != 0
     assert rig.command(ARM, 1) == M.MAV_RESULT_FAILED
     assert "Arm: AHRS: waiting for home" in rig.texts()
-    rig.run(5.1)
+    rig.run(5.1)  # booted: STABILIZE arms, GUIDED still needs the EKF's GPS position
+    assert rig.command(ARM, 1) == M.MAV_RESULT_FAILED
+    assert "Arm: Need Position Estimate" in rig.texts()
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 1, 0) == M.MAV_RESULT_ACCEPTED  # STABILIZE
     assert _signals(rig)[3]
     assert rig.command(ARM, 1) == M.MAV_RESULT_ACCEPTED and rig.v.armed
     rig.command(ARM, 0)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 1, 4) == M.MAV_RESULT_ACCEPTED
     rig.run(9.0)  # the EKF uses the GPS at 1.8 x the boot time
     assert "EKF3 IMU0 is using GPS" in rig.texts()
     flags = _signals(rig)[2]
     assert flags & M.EKF_POS_HORIZ_ABS and not flags & M.EKF_CONST_POS_MODE
+    assert rig.command(ARM, 1) == M.MAV_RESULT_ACCEPTED
 
 
 def test_px4_boot_refuses_arming_temporarily_and_sends_no_position_before_its_estimate() -> None:

@@ -23,12 +23,12 @@ def test_offboard_failsafe_clears_when_the_signal_returns() -> None:
     _offboard(rig)
     rig.run(1.5)  # no setpoints for longer than COM_OF_LOSS_T
     hb = rig.heartbeat()
-    assert hb.custom_mode == fm.PX4_HOLD and hb.system_status == mavlink.MAV_STATE_CRITICAL
+    assert hb.custom_mode == fm.PX4_POSCTL and hb.system_status == mavlink.MAV_STATE_CRITICAL
     for _ in range(5):
         rig.setpoint(OFFBOARD_VEL)
         rig.run(0.1)
     hb = rig.heartbeat()
-    assert hb.custom_mode == fm.PX4_HOLD  # the failsafe action is not undone
+    assert hb.custom_mode == fm.PX4_POSCTL  # the failsafe action is not undone
     assert hb.system_status == mavlink.MAV_STATE_ACTIVE
 
 

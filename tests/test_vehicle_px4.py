@@ -19,6 +19,7 @@ pytestmark = pytest.mark.protocol
 
 N = 12
 OFFBOARD = 6 << 16
+POSCTL = 3 << 16
 HOLD = (4 << 16) | (3 << 24)
 TAKEOFF = (4 << 16) | (2 << 24)
 LAND = (4 << 16) | (6 << 24)
@@ -128,8 +129,9 @@ def test_takeoff_uses_mis_takeoff_alt_then_raw_acceleration(px4: tuple[Client, V
     while time.monotonic() - t0 < 1.5:
         c.accel_setpoint(0.0, 2.0, 0.0)
         time.sleep(0.05)
-    # raw: east velocity grows about a*t, vertical acceleration 0 keeps the altitude
-    assert 2.0 < v.velocity_ned[1] < 3.3, v.velocity_ned
+    # open loop, as PX4 SIH: the east velocity rises toward a / SIM_DRAG (2 m/s) behind the
+    # setpoint's lag, well under a*t (3 m/s); vertical acceleration 0 keeps the altitude
+    assert 0.3 < v.velocity_ned[1] < 2.0, v.velocity_ned
     assert abs(v.altitude - 3.5) < 0.3
 
 
@@ -143,7 +145,7 @@ def test_offboard_loss_falls_back_to_com_obl_rc_act(px4: tuple[Client, Vehicle])
     t0 = time.monotonic()
     hb = c.wait("HEARTBEAT", 4, lambda m: m.custom_mode != OFFBOARD)
     assert time.monotonic() - t0 < 2.5
-    assert hb.custom_mode == HOLD  # COM_OBL_RC_ACT 0 (Position) -> Hold without RC
+    assert hb.custom_mode == POSCTL  # COM_OBL_RC_ACT 0 (Position), as PX4 1.16 SIH
     c.wait("STATUSTEXT", 3, lambda m: "offboard" in m.text.lower())
     # action 4 = Land
     pv = c.param_set("COM_OBL_RC_ACT", 4, INT32, bytewise=True)

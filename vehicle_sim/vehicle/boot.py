@@ -43,7 +43,8 @@ EKF_HEALTHY = (M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT
 class BootStage:
     """One stage of a boot, from ``start`` (fraction of the boot time) to the next.
 
-    ``reason`` is the failing arming check ("" once none fails); ``texts`` the
+    ``reason`` is the failing arming check ("" once none fails); ``position_reason`` the
+    one of a mode that needs a position estimate once ``reason`` is ""; ``texts`` the
     STATUSTEXTs (INFO) sent as it begins; ``initialised`` false keeps the HEARTBEAT at
     the flavour's boot state; ``ekf_flags`` are EKF_STATUS_REPORT's; ``gps_fix`` is
     GPS_RAW_INT's fix type; ``position`` says the estimate has its global position
@@ -53,6 +54,7 @@ class BootStage:
     start: float
     reason: str
     texts: tuple[str, ...] = ()
+    position_reason: str = ""
     initialised: bool = True
     ekf_flags: int = EKF_UNINITIALISED
     gps_fix: int = GPS_NO_FIX
@@ -63,8 +65,8 @@ class BootStage:
 # init to 1.8 s ("Arm: System not initialised", MAV_STATE_BOOT), EKF3 at 3.8 s, tilt and
 # yaw aligned at 5.2 s (flags 0x00a7, constant-position mode), GPS detected at 9.2 s
 # (GLOBAL_POSITION_INT no longer 0), EKF origin set at 19.4 s, the pre-arm bit and arming
-# at 23 s -- still in constant-position mode: "EKF3 IMU0 is using GPS" and flags 0x033f
-# only at 41 s.
+# in STABILIZE at 23 s -- still in constant-position mode: "EKF3 IMU0 is using GPS" and
+# flags 0x033f only at 41 s, and GUIDED ("Need Position Estimate" till then) at 41-44 s.
 ARDUPILOT_BOOT: tuple[BootStage, ...] = (
     BootStage(0.0, "System not initialised", initialised=False),
     BootStage(0.08, "AHRS: not using configured AHRS type",
@@ -79,7 +81,8 @@ ARDUPILOT_BOOT: tuple[BootStage, ...] = (
               ekf_flags=EKF_ALIGNED, gps_fix=GPS_FIX_3D, position=True),
     BootStage(0.84, "Gyros inconsistent", ("EKF3 IMU0 origin set", "EKF3 IMU1 origin set"),
               ekf_flags=EKF_ALIGNED, gps_fix=GPS_FIX_3D, position=True),
-    BootStage(1.0, "", ekf_flags=EKF_ALIGNED, gps_fix=GPS_FIX_3D, position=True),
+    BootStage(1.0, "", ekf_flags=EKF_ALIGNED, gps_fix=GPS_FIX_3D, position=True,
+              position_reason="Need Position Estimate"),
     BootStage(1.8, "", ("EKF3 IMU0 is using GPS", "EKF3 IMU1 is using GPS"),
               ekf_flags=EKF_HEALTHY, gps_fix=GPS_FIX_3D, position=True),
 )
@@ -123,11 +126,15 @@ class Boot:
             return self.stages[-1]
         return self.stage
 
-    def reason(self) -> str | None:
-        """The failing boot check's STATUSTEXT for an arming request, or None."""
-        if self.done or self.v.sim_time >= self.duration:
+    def reason(self, needs_position: bool = False) -> str | None:
+        """The failing boot check's STATUSTEXT for an arming request (in a mode that
+        ``needs_position``: one that flies to positions), or None."""
+        if self.done:
             return None
-        reason = self.stage.reason
+        stage = self.stage
+        reason = stage.reason if self.v.sim_time < self.duration else ""
+        if not reason and needs_position:
+            reason = stage.position_reason
         return self.v.flavour.boot_refusal_text(reason) if reason else None
 
     def update(self) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from vehicle_sim.physics import GRAVITY, clamp, pos_vel_control
+from vehicle_sim.physics import GRAVITY, clamp, limit_norm2, pos_vel_control
 from vehicle_sim.vehicle.state import wrap_pi
 
 if TYPE_CHECKING:
@@ -51,6 +51,10 @@ class PositionControl:
         self.v = vehicle
         self.gains = vehicle.flavour.gains(vehicle.params)
         self.integral = [0.0, 0.0, 0.0]  # m/s^2 NED: the velocity loop's integral
+        self.input_tc = 0.0  # s: SIM_AIN_TC
+        self.input_jerk = 0.0  # m/s^3: SIM_AIN_JERK (0 = no limit)
+        self.shaped = [0.0, 0.0]  # m/s^2 NED: the external acceleration target as passed on
+        self._shaped_at = -1.0  # sim s of the last shaping step
         # MAV_CMD_DO_CHANGE_SPEED: (horizontal, climb, descent) m/s, None = the parameter's
         self.speed_override: list[float | None] = [None, None, None]
         self.yaw_slew = YAW_RATE_MAX  # rad/s toward the yaw target (CONDITION_YAW's rate)
@@ -95,6 +99,25 @@ class PositionControl:
         i[2] = clamp(i[2] + g.ki_z * (cmd[2] - acc[2]) / g.kv_z * dt,
                      -INTEGRAL_MAX_Z, INTEGRAL_MAX_Z)
         return cmd[0] + i[0], cmd[1] + i[1], cmd[2] + i[2]
+
+    def shape_accel(self, ax: float, ay: float) -> tuple[float, float]:
+        """A horizontal external acceleration target (NED m/s^2) as the autopilot passes it
+        to its attitude control: through a first-order lag (SIM_AIN_TC s) and changing at
+        most SIM_AIN_JERK m/s^3 (ArduCopter's jerk-limited shaping; PX4's open-loop path).
+        Measured on the firmware by ``swarm-bridge bench firmware``; restarts from the
+        achieved acceleration when the previous step did not shape."""
+        v = self.v
+        s = self.shaped
+        if v.sim_time - self._shaped_at > 1.5 * v.dt:
+            s[0], s[1] = v.pm.acc[0], v.pm.acc[1]
+        self._shaped_at = v.sim_time
+        k = v.dt / max(self.input_tc, v.dt)
+        dx, dy = (ax - s[0]) * k, (ay - s[1]) * k
+        if self.input_jerk > 0.0:
+            dx, dy = limit_norm2(dx, dy, self.input_jerk * v.dt)
+        s[0] += dx
+        s[1] += dy
+        return s[0], s[1]
 
     def reset_integral(self) -> None:
         """Start the velocity integral afresh (at arming)."""

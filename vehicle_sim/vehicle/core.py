@@ -230,6 +230,8 @@ class Vehicle:
         lim.speed = max(p["SIM_SPEED_MAX"], 0.1)
         self.pm.tau = max(p["SIM_ACC_TC"], 0.0)
         self.pm.drag = max(p["SIM_DRAG"], 0.0)
+        self.control.input_tc = max(p["SIM_AIN_TC"], 0.0)
+        self.control.input_jerk = max(p["SIM_AIN_JERK"], 0.0)
         self.control.gains = self.flavour.gains(p)
         # a new capacity keeps the charge state: the pack is swapped for a full-size one
         self.battery.capacity = max(p[self.flavour.battery_capacity_param], 1.0)
@@ -267,7 +269,7 @@ class Vehicle:
 
     def prearm_failure(self) -> str | None:
         """The failing pre-arm check (the flavour's STATUSTEXT), or None."""
-        booting = self.boot_state.reason()
+        booting = self.boot_state.reason(not self.flight_mode.manual)
         if booting is not None:
             return booting
         if self.battery.soc <= LOW_BATTERY_SOC:

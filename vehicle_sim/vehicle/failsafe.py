@@ -2,8 +2,9 @@
 
 The parameters that choose an action are integers whose meaning each autopilot defines;
 the maps below turn them into a :class:`FailsafeAction` (PX4 ``NAV_DLL_ACT`` and
-``COM_OBL_RC_ACT``, ArduPilot ``FS_GCS_ENABLE``). Without RC, PX4's "Position",
-"Altitude" and "Manual" offboard-loss actions all hold position.
+``COM_OBL_RC_ACT``, ArduPilot ``FS_GCS_ENABLE``). PX4's "Position" offboard-loss action
+switches to POSCTL (PX4 1.16 SIH without RC does so, and holds there); "Altitude" and
+"Manual" hold position (no sticks).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ class FailsafeAction(enum.Enum):
     """What a failsafe does."""
 
     HOLD = "hold"
+    POSITION = "position"  # the flavour's position-control stick mode (PX4 POSCTL)
     RTL = "rtl"
     LAND = "land"
     TERMINATE = "terminate"
@@ -30,8 +32,9 @@ class FailsafeAction(enum.Enum):
 A = FailsafeAction
 # PX4 NAV_DLL_ACT: 1 Hold, 2 RTL, 3 Land, 5 Terminate, 6 Disarm (others: Hold)
 PX4_LINK_LOSS_ACTIONS = {1: A.HOLD, 2: A.RTL, 3: A.LAND, 5: A.TERMINATE, 6: A.DISARM}
-# PX4 COM_OBL_RC_ACT: 3 RTL, 4 Land, 6 Terminate, 7 Lockdown (0-2, 5: Hold)
-PX4_OFFBOARD_LOSS_ACTIONS = {3: A.RTL, 4: A.LAND, 6: A.TERMINATE, 7: A.DISARM}
+# PX4 COM_OBL_RC_ACT: 0 Position, 3 RTL, 4 Land, 6 Terminate, 7 Lockdown (1, 2, 5: Hold)
+PX4_OFFBOARD_LOSS_ACTIONS = {0: A.POSITION, 3: A.RTL, 4: A.LAND, 6: A.TERMINATE,
+                             7: A.DISARM}
 # ArduPilot FS_GCS_ENABLE: 1-3 RTL (no SmartRTL path here), 4-5 Land
 AP_GCS_ACTIONS = {1: A.RTL, 2: A.RTL, 3: A.RTL, 4: A.LAND, 5: A.LAND}
 
@@ -87,6 +90,8 @@ class Failsafes:
             v.set_mode(f.land_mode)
         elif action is A.HOLD:
             v.set_mode(f.hold_mode)
+        elif action is A.POSITION:
+            v.set_mode(f.position_mode)
         else:
             if not v.landed:
                 v.set_mode(f.hold_mode)

@@ -81,6 +81,7 @@ class Flavour:
     land_mode: int
     rtl_mode: int
     hold_mode: int
+    position_mode: int  # the stick mode that holds position (a failsafe's fallback)
     capabilities: int
     sw_version: int
     force_arm: float
@@ -262,6 +263,7 @@ class ArduPilot(Flavour):
     land_mode = fm.AP_LAND
     rtl_mode = fm.AP_RTL
     hold_mode = fm.AP_LOITER
+    position_mode = fm.AP_LOITER
     capabilities = _CAPS_COMMON | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
     sw_version = sw_version(4, 5, 7)
     force_arm = AP_FORCE_ARM
@@ -470,6 +472,7 @@ class Px4(Flavour):
     land_mode = fm.PX4_LAND
     rtl_mode = fm.PX4_RTL
     hold_mode = fm.PX4_HOLD
+    position_mode = fm.PX4_POSCTL
     capabilities = (_CAPS_COMMON | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                     | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                     | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)

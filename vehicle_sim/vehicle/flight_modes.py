@@ -188,7 +188,7 @@ class Guided(FlightMode):
         if opts & GUID_OPTION_NO_VEL_XY:
             pp[0], pp[1] = est[0], est[1]
             pv[0], pv[1] = v.pm.vel[0], v.pm.vel[1]
-            return (a[0], a[1], cz)
+            return (*ctl.shape_accel(a[0], a[1]), cz)
         if opts & GUID_OPTION_NO_POS_XY:
             pp[0], pp[1] = est[0], est[1]
         c = ctl.to((pp[0], pp[1], pp[2]), (pv[0], pv[1], 0.0), (a[0], a[1], 0.0))
@@ -226,8 +226,8 @@ class Offboard(FlightMode):
     def fly(self, dt: float) -> Accel:
         v = self.v
         t = v.target
-        if t.kind == ACCELERATION:
-            return (t.acc[0], t.acc[1], t.acc[2])
+        if t.kind == ACCELERATION:  # open loop: PX4 adds no position or velocity feedback
+            return (*v.control.shape_accel(t.acc[0], t.acc[1]), t.acc[2])
         if t.kind in (POSITION, POSITION_VELOCITY, YAW_ONLY):
             est = v.estimated_position()
             return v.control.to(tuple(t.pos or est), tuple(t.vel), tuple(t.acc))  # type: ignore[arg-type]
