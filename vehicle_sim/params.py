@@ -82,7 +82,7 @@ ARDUPILOT_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("SIM_ACC_TC", REAL32, 0.15, "s", "first-order acceleration response time constant"),
     ParamSpec("SIM_DRAG", REAL32, 0.1, "1/s",
               "linear air drag coefficient (fitted to ArduCopter SITL, bench firmware)"),
-    ParamSpec("SIM_AIN_TC", REAL32, 0.85, "s",
+    ParamSpec("SIM_AIN_TC", REAL32, 0.45, "s",
               "lag of a GUIDED acceleration target before attitude control (fitted)"),
     ParamSpec("SIM_AIN_JERK", REAL32, 0.0, "m/s^3",
               "jerk limit of a GUIDED acceleration target (0 = none)"),
