@@ -182,7 +182,9 @@ def test_mavsdk_discovers_px4_arms_takes_off_and_flies_offboard_acceleration() -
         out = asyncio.run(asyncio.wait_for(_mavsdk_flight(fleet.port(0), fleet), 120))
     assert 3.7 < out["alt"] < 4.3
     # 1.5 m/s^2 north for 2 s: MAVSDK's telemetry and the simulator agree on the response
-    assert out["vn"] > out["vn0"] + 1.5 and out["vn"] > 1.8, out
+    # open loop as on PX4 SIH: the velocity rises toward a / SIM_DRAG (1.5 m/s), about
+    # 0.9 m/s after 2 s (the firmware: 0.95 m/s after 1 m/s^2 for 3 s)
+    assert out["vn"] > out["vn0"] + 0.5 and out["vn"] > 0.6, out
     assert abs(out["sim_vn"] - out["vn"]) < 0.8, out
     assert abs(out["sim_alt"] - 4.0) < 0.5, out
     assert out["mode_after"] == (4 << 16) | (3 << 24)  # offboard.stop() leaves for HOLD
