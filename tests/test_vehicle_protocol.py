@@ -348,7 +348,8 @@ def test_mavlink1_packets_are_accepted(rig: Rig) -> None:
     c.wait("AUTOPILOT_VERSION", 3)
     c.send_raw(mavlink1.MAVLink_param_request_read_message(v.sysid, 1, b"SIM_DRAG", -1)
                .pack(enc))
-    assert c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "SIM_DRAG").param_value == 0.25
+    drag = c.wait("PARAM_VALUE", 3, lambda m: m.param_id == "SIM_DRAG").param_value
+    assert drag == pytest.approx(v.params["SIM_DRAG"], rel=1e-6)
     assert v.stats.by_type["PARAM_REQUEST_READ"] >= 1
 
 
