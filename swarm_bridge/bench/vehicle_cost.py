@@ -88,6 +88,8 @@ def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
     cfg = FleetConfig(count=count, flavour=flavour)
     vehicles = [Vehicle(1 + k, flavour, cfg.vehicle_home(k), dt=STEP, clock=lambda: clock[0],
                         signing_key=KEY if signed else None) for k in range(count)]
+    for v in vehicles:
+        v.set_param("SIM_BOOT_TIME", 0.0)  # the cost of flying, not of the boot's wait
     agents = _Agents(signed)
     sink = _Sink()
     tick = max(1, round(1.0 / (agent.rate * STEP)))
