@@ -4,13 +4,13 @@ A publisher subprocess hosts ``--members`` agents on one Zenoh session (as a SIT
 does) and publishes each one's state at ``--rate`` Hz over loopback TCP to this process,
 whose :class:`~swarm_bridge.share.bus.SwarmBus` receives them. Reported:
 
-- callback: wall time of the bus's state callback body (key lookup, decode, checks,
-  locked store), per sample, p50/p99 in microseconds;
+- callback: wall time of the bus's per-sample work (key lookup, decode, checks, locked
+  store), done when a read of the bus drains Zenoh's queue, p50/p99 in microseconds;
 - cpu per sample: this process's CPU time (all threads, Zenoh's included) during the
   run, less the idle rate measured before it, divided by the samples received;
-- latency: arrival time (``time.time()`` in the callback) minus the record's time,
-  stamped just before ``put`` in the publisher, p50/p99/max in milliseconds (same host
-  clock).
+- latency: the time the sample was taken from the queue minus the record's time, stamped
+  just before ``put`` in the publisher, p50/p99/max in milliseconds (same host clock);
+  this process reads the bus every :data:`READ_PERIOD` s, as a busy control loop would.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -35,6 +36,8 @@ from swarm_bridge.share.params import ZenohConfig
 from swarm_bridge.share.session import open_session
 
 SWARM = "bench"
+READ_PERIOD = 0.001
+"""s between two reads of the bus while the publisher runs."""
 
 
 class _TimedBus(SwarmBus):
@@ -50,7 +53,7 @@ class _TimedBus(SwarmBus):
         super()._on_state(sample)
         t1 = time.perf_counter_ns()
         self.costs_ns.append(t1 - t0)
-        arrived = time.time()  # within a microsecond of the bus's own stamp
+        arrived = time.time()  # within a few microseconds of the bus's own stamp
         self.latencies.append(arrived - struct.unpack_from("<d", sample.payload.to_bytes(), 9)[0])
 
 
@@ -99,7 +102,13 @@ def bench_once(members: int, rate: float, duration: float) -> dict[str, float]:
             bus.costs_ns.clear()
             bus.latencies.clear()
             c1, t1 = _cpu(), time.monotonic()
-            proc.stdout.readline()                       # "done"
+            done = threading.Event()
+            reader = threading.Thread(target=lambda: (proc.stdout.readline(), done.set()),
+                                      daemon=True)  # "done"
+            reader.start()
+            while not done.wait(READ_PERIOD):
+                bus.latest()
+            bus.latest()
             c2, t2 = _cpu(), time.monotonic()
             samples = len(bus.costs_ns)
             proc.wait(timeout=30)

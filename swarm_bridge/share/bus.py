@@ -7,9 +7,15 @@ joined earlier are known) and ``PREFIX/<swarm>/command``, and every hosted agent
 what it received. Agents still learn about each other only through Zenoh: a hosted
 agent's own publications come back through the same session like anyone else's.
 
-The Zenoh callbacks only decode and store under a lock (STYLE.md: no work, no Zenoh calls
-inside callbacks). Rejected state samples are counted by reason in :attr:`SwarmBus.stats`
-and never reach :meth:`SwarmBus.latest`.
+State samples, the traffic that grows with the swarm (N x 20 Hz), are not handed to a
+Python callback: Zenoh queues them in a ring channel (:data:`STATE_RING` samples, the
+oldest dropped when full) and every reader (:meth:`SwarmBus.latest`, :meth:`SwarmBus.state`,
+:attr:`SwarmBus.stats`) first drains it in its own thread, decoding and storing under the
+lock. So a process's control loop holds the GIL without a Zenoh thread waking for every
+sample of every member. The rare liveliness and command samples keep callbacks, which
+only decode and store under the lock (STYLE.md: no work, no Zenoh calls inside
+callbacks). Rejected state samples are counted by reason in :attr:`SwarmBus.stats` and
+never reach :meth:`SwarmBus.latest`.
 
 Membership is the liveliness token: a sysid is in :meth:`SwarmBus.latest` only while its
 token ``PREFIX/<swarm>/alive/<sysid>`` is alive, and it is removed the moment Zenoh
@@ -47,6 +53,9 @@ from swarm_bridge.share.keys import (
 
 COMMAND_HISTORY = 1024
 """Commands a bus keeps for :meth:`SwarmBus.commands_since`; older ones are forgotten."""
+STATE_RING = 16384
+"""State samples Zenoh keeps for the next read of the bus (about 3 s of a 250-member swarm
+at 20 Hz); older ones are dropped unseen."""
 
 
 @dataclass(frozen=True)
@@ -56,7 +65,8 @@ class Received:
     Attributes
     ----------
     record: the decoded :class:`~swarm_bridge.share.codec.StateRecord`.
-    received: s, UNIX epoch (``time.time()``) when the sample reached this process.
+    received: s, UNIX epoch (``time.time()``) when the sample was taken from Zenoh's queue
+        by a read of the bus (within a control period of its arrival).
     """
 
     record: StateRecord
@@ -130,7 +140,8 @@ class SwarmBus:
     prefix:
         First key segment(s), default ``swarm``.
 
-    Thread-safe: Zenoh callbacks store under a lock; every reader takes a copy.
+    Thread-safe: readers drain the state queue one at a time and store under a lock; every
+    reader takes a copy.
     """
 
     def __init__(self, session: zenoh.Session, swarm: str, prefix: str = "swarm") -> None:
@@ -138,6 +149,7 @@ class SwarmBus:
         self.swarm = swarm
         self.prefix = prefix
         self._lock = threading.Lock()
+        self._drain_lock = threading.Lock()
         self._states: dict[int, Received] = {}
         self._alive: set[int] = set()
         self._counters = _Counters()
@@ -152,15 +164,27 @@ class SwarmBus:
         self._command_key = command_key(prefix, swarm)
         # States and commands first: by the time the liveliness history has answered, the
         # state subscription has (most likely) reached the other sessions as well.
+        self._state_subscriber = session.declare_subscriber(
+            state_wildcard(prefix, swarm), zenoh.handlers.RingChannel(STATE_RING))
         self._subscribers = [
-            session.declare_subscriber(state_wildcard(prefix, swarm), self._on_state),
+            self._state_subscriber,
             session.declare_subscriber(self._command_key, self._on_command),
             session.liveliness().declare_subscriber(
                 alive_wildcard(prefix, swarm), self._on_alive, history=True),
         ]
         self._command_publisher = session.declare_publisher(self._command_key)
 
-    # ----------------------------------------------------------------- Zenoh callbacks
+    # ----------------------------------------------------------------- Zenoh samples
+    def _drain(self) -> None:
+        """Decode and store every state sample Zenoh queued since the last read (in the
+        caller's thread; one drainer at a time, so samples are stored in arrival order)."""
+        with self._drain_lock:
+            if self._closed:
+                return
+            receive = self._state_subscriber.try_recv
+            while (sample := receive()) is not None:
+                self._on_state(sample)
+
     def _on_state(self, sample: zenoh.Sample) -> None:
         arrived = time.time()
         try:
@@ -189,7 +213,7 @@ class SwarmBus:
                     return
                 self._states[sysid] = Received(record, arrived)
                 self._counters.accepted += 1
-        except Exception:  # a bug must not kill Zenoh's thread; it is counted
+        except Exception:  # a bug must not kill the reader; it is counted
             self._reject("error")
 
     def _reject(self, reason: str) -> None:
@@ -206,6 +230,8 @@ class SwarmBus:
         except Exception:  # a bug must not kill Zenoh's thread; it is counted
             self._reject("error")
             return
+        if not put:
+            self._drain()  # a leaver's queued states are stored before it is forgotten
         with self._lock:
             if put:
                 if sysid not in self._alive:
@@ -246,11 +272,13 @@ class SwarmBus:
 
         A copy (cheap: one dict of references); thread-safe.
         """
+        self._drain()
         with self._lock:
             return {s: r for s, r in self._states.items() if s in self._alive}
 
     def state(self, sysid: int) -> Received | None:
         """The latest valid state of one live member, or None (no copy of the table)."""
+        self._drain()
         with self._lock:
             return self._states.get(sysid) if sysid in self._alive else None
 
@@ -279,6 +307,7 @@ class SwarmBus:
     @property
     def stats(self) -> ShareStats:
         """A snapshot of the counters."""
+        self._drain()
         with self._lock:
             return self._counters.snapshot()
 
@@ -330,7 +359,8 @@ class SwarmBus:
         """Close every member (tokens, publishers) and undeclare the subscriptions."""
         if self._closed:
             return
-        self._closed = True
+        with self._drain_lock:
+            self._closed = True
         for member in list(self._members.values()):
             member.close()
         for sub in self._subscribers:
