@@ -11,8 +11,10 @@ than the last of its type) is dropped (stale fixes counted in ``stats.stale_fixe
 boot clock that restarts is a reboot (:attr:`MavlinkLink.reboots`, logged).
 
 Everything is driven by :meth:`MavlinkLink.poll`, which never blocks: it drains the
-socket (``recv_match(blocking=False)``), matches COMMAND_ACK and PARAM_VALUE to the
-pending requests, and retries or times them out. Commands return a
+socket (``recv_match(blocking=False)``; on UDP, the datagrams of the messages received at
+rate are decoded by :mod:`swarm_bridge.link.light` instead, with pymavlink for the rest),
+matches COMMAND_ACK and PARAM_VALUE to the pending requests, and retries or times them
+out. Commands return a
 :class:`PendingCommand`; a refused ack becomes :class:`CommandRejected`. The blocking
 helpers (:meth:`MavlinkLink.wait`, :meth:`MavlinkLink.wait_heartbeat`) are for scripts
 and tests; the agent only polls.
@@ -50,6 +52,7 @@ from swarm_bridge.link.errors import (
     command_name,
 )
 from swarm_bridge.link.health import HEALTH_MESSAGES, VehicleHealth
+from swarm_bridge.link.light import decode_datagram
 
 log = logging.getLogger("swarm_bridge.link")
 
@@ -242,6 +245,7 @@ class MavlinkLink:
         except (OSError, ValueError, mavlink.MAVError) as exc:
             raise ConnectError(f"cannot open MAVLink connection {connection!r}: {exc}") from exc
         _speak_mavlink2(self.master)
+        self._datagrams = isinstance(self.master, mavutil.mavudp)
         self._timestamps = signing_timestamps
         self._next_timestamp_save = 0.0
         if signing_key is not None:
@@ -348,7 +352,7 @@ class MavlinkLink:
         handled = 0
         while handled < _MAX_MESSAGES_PER_POLL:
             try:
-                msg = self.master.recv_match(blocking=False)
+                msg = self._next_message()
             except (OSError, struct.error, ValueError, IndexError, TypeError,
                     mavutil.mavlink.MAVError) as exc:
                 self.stats.recv_errors += 1
@@ -373,6 +377,29 @@ class MavlinkLink:
             self._next_heartbeat = now + 1.0
         self._service_requests(now)
         return handled
+
+    def _next_message(self) -> Any:
+        """The next message received, or None: on a datagram link, with the parser holding
+        nothing, a datagram of one message :mod:`.light` decodes is decoded there (and the
+        signature link id adopted as pymavlink does); anything else goes to pymavlink."""
+        master = self.master
+        if not self._datagrams or master.first_byte or master.mav.buf_len() > 0:
+            return master.recv_match(blocking=False)
+        data = master.recv()
+        if not data:
+            return None
+        msg = decode_datagram(data, master.mav)
+        if msg is None:
+            msg = master.mav.parse_char(data)
+            if msg is not None:
+                master.post_message(msg)
+            return msg
+        signing = master.mav.signing
+        if (msg.get_signed() and signing.link_id == 0 and msg.get_link_id() != 0
+                and master.target_system == msg.get_srcSystem()
+                and master.target_component == msg.get_srcComponent()):
+            signing.link_id = msg.get_link_id()
+        return msg
 
     def _drop_partial(self) -> None:
         """On a datagram link, drop an incomplete message left over once the socket is empty.

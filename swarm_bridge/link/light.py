@@ -1,0 +1,186 @@
+"""A light decoder for the few MAVLink messages an agent receives at rate.
+
+pymavlink decodes every message in Python: a byte-buffer state machine, the X.25 CRC one
+byte at a time, field reordering and a message object with bookkeeping. An agent
+receives GLOBAL_POSITION_INT at 50 Hz plus ATTITUDE, LOCAL_POSITION_NED and
+EXTENDED_SYS_STATE at 5-10 Hz and HEARTBEAT at 1 Hz, for one 20 Hz control tick; at a
+hundred agents per process that was a third of the process's time.
+
+:func:`decode_datagram` takes one UDP datagram that holds exactly one whole frame of a
+:data:`LIGHT_MESSAGES` type (MAVLink 1 or 2, a MAVLink 2 payload truncated of its trailing
+zeros, signed or not) and returns a :class:`LightMessage` with the same field values and
+the same accessors the link uses as pymavlink's message (property-tested against
+pymavlink's own decoding in ``tests/test_link_light.py``). Everything else (another type,
+two frames in one datagram, a bad CRC, unknown incompatibility flags, an unsigned or
+unauthentic frame on a signing link) returns None, and the link hands the bytes to
+pymavlink, which decodes or rejects them as before. The CRC is computed in C
+(:func:`binascii.crc_hqx` on bit-reversed bytes, see :func:`x25_crc`); the message layouts
+(wire order, CRC extra byte, sizes) are read from pymavlink's own message classes.
+
+Signing: on a link with a key, only a signed frame whose signature the link's own
+check accepts (``mav.check_signature``, the jam-safe :func:`mavsign.check_signature` the
+link installs) is decoded here, with pymavlink's signing counters updated as pymavlink
+would; a frame that fails goes to pymavlink, which checks it again and rejects it (the
+jam-safe check leaves no trace of a rejected frame, so the second check sees the same
+state).
+"""
+
+from __future__ import annotations
+
+import binascii
+import struct
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+import mavsign
+
+LIGHT_MESSAGES = (
+    mavlink.MAVLink_heartbeat_message,
+    mavlink.MAVLink_global_position_int_message,
+    mavlink.MAVLink_attitude_message,
+    mavlink.MAVLink_local_position_ned_message,
+    mavlink.MAVLink_extended_sys_state_message,
+)
+"""The pymavlink message classes decoded here (fixed-size: no arrays, no strings)."""
+
+V1_MARKER = mavlink.PROTOCOL_MARKER_V1
+V2_MARKER = mavlink.PROTOCOL_MARKER_V2
+SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+
+_REVERSED = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
+"""Each byte with its bits in reverse order."""
+
+
+def x25_crc(data: bytes) -> int:
+    """MAVLink's checksum of ``data``: CRC-16/MCRF4XX (X.25: polynomial 0x1021 reflected,
+    initial 0xFFFF, no final XOR), as pymavlink's ``x25crc``.
+
+    A reflected CRC is the bit reversal of the plain CRC (``crc_hqx``, CCITT) of the
+    bit-reversed bytes, so the loop runs in C.
+    """
+    plain = binascii.crc_hqx(data.translate(_REVERSED), 0xFFFF)
+    return (_REVERSED[plain & 0xFF] << 8) | _REVERSED[plain >> 8]
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """One message type on the wire, from pymavlink's class."""
+
+    cls: Any
+    name: str
+    fields: tuple[str, ...]
+    """Field names in wire order (pymavlink's ``ordered_fieldnames``)."""
+    unpacker: struct.Struct
+    crc_extra: bytes
+
+
+def _layout(cls: Any) -> _Layout:
+    if sum(cls.lengths) != len(cls.lengths) or "s" in cls.unpacker.format:
+        raise ValueError(f"{cls.msgname}: arrays and strings are left to pymavlink")
+    return _Layout(cls, cls.msgname, tuple(cls.ordered_fieldnames), cls.unpacker,
+                   bytes((cls.crc_extra,)))
+
+
+_LAYOUTS: dict[int, _Layout] = {cls.id: _layout(cls) for cls in LIGHT_MESSAGES}
+
+
+class LightMessage:
+    """A decoded message: the fields as attributes (pymavlink's names and values) and the
+    accessors of a pymavlink message that the link reads."""
+
+    def __init__(self, layout: _Layout, values: tuple[Any, ...], seq: int, src: int,
+                 comp: int, buf: bytes, signed: bool) -> None:
+        self._name = layout.name
+        self._msgid = layout.cls.id
+        self._seq = seq
+        self._src = src
+        self._comp = comp
+        self._buf = buf
+        self._signed = signed
+        self.__dict__.update(zip(layout.fields, values, strict=True))
+
+    def get_type(self) -> str:
+        return self._name
+
+    def get_msgId(self) -> int:  # noqa: N802 (pymavlink's name)
+        return self._msgid
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._src
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._comp
+
+    def get_seq(self) -> int:
+        return self._seq
+
+    def get_msgbuf(self) -> bytearray:
+        """The whole frame as received (header, payload, CRC, signature)."""
+        return bytearray(self._buf)
+
+    def get_signed(self) -> bool:
+        return self._signed
+
+    def get_link_id(self) -> int | None:
+        """The signature's link id (None for an unsigned frame)."""
+        return self._buf[-SIGNATURE_LEN] if self._signed else None
+
+    def __repr__(self) -> str:
+        fields = {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
+        return f"{self._name} {fields}"
+
+
+def decode_datagram(data: bytes, mav: Any) -> LightMessage | None:
+    """The message in ``data`` (one datagram), or None to leave it to pymavlink.
+
+    ``mav`` is the link's pymavlink ``MAVLink`` object, for its signing state. See the
+    module docstring for what is decoded here.
+    """
+    size = len(data)
+    if size < 8:
+        return None
+    marker = data[0]
+    if marker == V2_MARKER:
+        if size < 12:
+            return None
+        length, flags = data[1], data[2]
+        if flags & ~SIGNED:
+            return None
+        signed = bool(flags & SIGNED)
+        end = 10 + length
+        if size != end + 2 + (SIGNATURE_LEN if signed else 0):
+            return None
+        layout = _LAYOUTS.get(data[7] | (data[8] << 8) | (data[9] << 16))
+        seq, src, comp, start = data[4], data[5], data[6], 10
+    elif marker == V1_MARKER:
+        length = data[1]
+        end = 6 + length
+        if size != end + 2:
+            return None
+        signed = False
+        layout = _LAYOUTS.get(data[5])
+        seq, src, comp, start = data[2], data[3], data[4], 6
+    else:
+        return None
+    if layout is None:
+        return None
+    if x25_crc(data[1:end] + layout.crc_extra) != data[end] | (data[end + 1] << 8):
+        return None
+    signing = mav.signing
+    if signing.secret_key is not None:
+        if not signed or not getattr(mav, mavsign.JAM_SAFE, False) \
+                or not mav.check_signature(bytearray(data), src, comp):
+            return None
+        signing.sig_count += 1
+        signing.goodsig_count += 1
+    elif signed:
+        signing.sig_count += 1
+    payload = data[start:end]
+    need = layout.unpacker.size
+    if len(payload) < need:
+        payload += bytes(need - len(payload))
+    return LightMessage(layout, layout.unpacker.unpack(payload[:need]), seq, src, comp,
+                        bytes(data), signed)
