@@ -44,7 +44,7 @@ class _Hosted:
     def fileno(self) -> int | None:
         return self.sock.fileno() if self.selectable else None
 
-    def step(self, now: float | None = None) -> None:
+    def step(self, now: float | None = None, batch: object = None) -> None:
         self.steps += 1
         self._drain()
         self.clock.due(time.time() if now is None else now)

@@ -43,6 +43,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import mavsign
+from swarm_bridge.agent.batch import LawBatch
 from swarm_bridge.agent.exit import ExitProcedure, Landing
 from swarm_bridge.agent.host import shutdown_agents
 from swarm_bridge.agent.impostor import ImpostorWatch
@@ -60,7 +61,7 @@ from swarm_bridge.agent.publish import StatePublisher, status_flags
 from swarm_bridge.agent.schedule import TickClock
 from swarm_bridge.agent.stats import AgentStats
 from swarm_bridge.agent.take_control import TakeControl, TakeControlError, take_control_for
-from swarm_bridge.agent.tick import ControlTick, Neighbourhood, enu_state, plausible
+from swarm_bridge.agent.tick import ControlTick, Decision, Neighbourhood, enu_state, plausible
 from swarm_bridge.config import Config
 from swarm_bridge.flock.law import FlockLaw
 from swarm_bridge.frames import SwarmFrame
@@ -92,10 +93,14 @@ class Agent:
     tick_offset:
         Seconds from the first step to the first control tick (hosts spread their
         agents' ticks, :func:`~swarm_bridge.agent.schedule.spread_offset`).
+    law:
+        The flock law, default :meth:`build_law` of ``config``; agents hosted together
+        share one so that their commands are computed in one batch
+        (:mod:`swarm_bridge.agent.batch`).
     """
 
     def __init__(self, config: Config, link: AutopilotLink, bus: SwarmBus, *,
-                 tick_offset: float = 0.0) -> None:
+                 tick_offset: float = 0.0, law: FlockLaw | None = None) -> None:
         self.config = config
         self.acfg = config.agent
         self.link = link
@@ -111,11 +116,8 @@ class Agent:
         self.altitude = config.swarm.altitude
         self.period = 1.0 / self.acfg.rate
         self.clock = TickClock(self.period, self.stats, tick_offset)
-        law = FlockLaw.from_sections(config.flock, self.dim, safety=config.safety,
-                                     olfati_saber=config.olfati_saber, spaced=config.spaced,
-                                     obstacles=config.obstacles)
-        self.controller = ControlTick(link, law, self.acfg, self.dim, self.altitude,
-                                      self.stats, self.log,
+        self.controller = ControlTick(link, law or self.build_law(config), self.acfg,
+                                      self.dim, self.altitude, self.stats, self.log,
                                       neighbours_expected=config.swarm.n > 1)
         self.exit = ExitProcedure(link, self.acfg.exit_action, self.log)
         self.pilot = PilotWatch()
@@ -136,9 +138,18 @@ class Agent:
         self._reboots = link.reboots  # reboots of the vehicle already handled
         self._pilot_since = 0.0  # s (UNIX): when the agent went to PILOT
 
+    @staticmethod
+    def build_law(config: Config) -> FlockLaw:
+        """The flock law of ``config`` (``[flock]``, ``[safety]``, the strategies' sections,
+        the obstacles) for its ``swarm.dim``."""
+        return FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
+                                      olfati_saber=config.olfati_saber, spaced=config.spaced,
+                                      obstacles=config.obstacles)
+
     @classmethod
     def connect(cls, config: Config, connection: str, bus: SwarmBus, *,
-                sysid: int | None = None, tick_offset: float = 0.0) -> Agent:
+                sysid: int | None = None, tick_offset: float = 0.0,
+                law: FlockLaw | None = None) -> Agent:
         """An agent on a new :class:`MavlinkLink` to ``connection`` (a pymavlink string).
 
         ``sysid`` is the vehicle to fly; default ``agent.sysid``, and 0 there takes the
@@ -158,7 +169,7 @@ class Agent:
         link = MavlinkLink(connection, sysid=want, command_timeout=acfg.command_timeout,
                            command_retries=acfg.command_retries,
                            heartbeat_timeout=acfg.heartbeat_timeout, **signing)
-        return cls(config, link, bus, tick_offset=tick_offset)
+        return cls(config, link, bus, tick_offset=tick_offset, law=law)
 
     # ---------------------------------------------------------------- properties
     @property
@@ -240,11 +251,12 @@ class Agent:
             self.log.exception("unexpected error polling the link (phase %s)",
                                self.phase.value)
 
-    def step(self, now: float | None = None) -> None:
+    def step(self, now: float | None = None, batch: LawBatch | None = None) -> None:
         """Drain MAVLink, advance the lifecycle, run a control tick when due. Never blocks.
 
-        ``now`` is UNIX time in seconds (default ``time.time()``). Never raises: an
-        unexpected error is logged and counted, and the agent goes on.
+        ``now`` is UNIX time in seconds (default ``time.time()``). With a ``batch``, a
+        flock command is left in it, and sent when the host runs the batch. Never raises:
+        an unexpected error is logged and counted, and the agent goes on.
         """
         if self._shut:
             return
@@ -256,7 +268,7 @@ class Agent:
             self._read_commands()
             self._advance(now)
             if self.clock.due(now):
-                self._tick(now)
+                self._tick(now, batch)
         except Exception:  # the loop must survive a bug; it is logged with its traceback
             self.stats.errors += 1
             self.log.exception("unexpected error in step (phase %s)", self.phase.value)
@@ -462,7 +474,7 @@ class Agent:
                    f"the flying site")
         return True
 
-    def _tick(self, now: float) -> None:
+    def _tick(self, now: float, batch: LawBatch | None) -> None:
         if not self._own_state():
             if self.sysid is not None:
                 self.stats.stale_own += 1
@@ -474,9 +486,24 @@ class Agent:
         if not self.commanding:
             return
         assert self.neighbourhood is not None and self.link.fix_time is not None
-        self.controller.fly(now, self.position, self.velocity, self.link.fix_time,
-                      self.neighbourhood, flocking=self.phase is AgentPhase.FLOCKING,
-                      climbing=self.phase in TAKING_CONTROL)
+        decision = self.controller.decide(now, self.position, self.velocity,
+                                          self.link.fix_time, self.neighbourhood,
+                                          flocking=self.phase is AgentPhase.FLOCKING,
+                                          climbing=self.phase in TAKING_CONTROL)
+        if batch is not None and decision.law is not None:
+            batch.add(self._send, decision)
+        else:
+            self.controller.send(decision, self.controller.command_of(decision))
+
+    def _send(self, decision: Decision, command: np.ndarray | None) -> None:
+        """Send a command computed in a batch (None: compute this agent's own); never raises."""
+        try:
+            if command is None:
+                command = self.controller.command_of(decision)
+            self.controller.send(decision, command)
+        except Exception:  # the loop must survive a bug; it is logged with its traceback
+            self.stats.errors += 1
+            self.log.exception("unexpected error sending the flock command")
 
     def _publish(self) -> None:
         publisher = self.publisher

@@ -16,6 +16,7 @@ Frames: swarm ENU (m, m/s, m/s^2).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -32,8 +33,18 @@ def altitude_hold(z: float, vz: float, z_target: float, kp: float, kd: float,
 
 
 def law_with_goal(law: FlockLaw, point: np.ndarray) -> FlockLaw:
-    """``law`` with its navigation destination at ``point`` (f,) ENU m, velocity 0."""
-    goal = np.concatenate([np.asarray(point, dtype=float), np.zeros(law.dim)])
+    """``law`` with its navigation destination at ``point`` (f,) ENU m, velocity 0.
+
+    The same law object for the same ``law`` and point (laws are immutable): agents that
+    share a law and receive one ``goto`` share the new one, and their commands stay in
+    one batch (:mod:`swarm_bridge.agent.batch`).
+    """
+    return _with_goal(law, tuple(float(v) for v in np.asarray(point, dtype=float).reshape(-1)))
+
+
+@functools.lru_cache(maxsize=256)
+def _with_goal(law: FlockLaw, point: tuple[float, ...]) -> FlockLaw:
+    goal = np.concatenate([np.array(point), np.zeros(law.dim)])
     return dataclasses.replace(law, goal=goal)
 
 

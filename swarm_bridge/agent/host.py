@@ -2,7 +2,8 @@
 
 :func:`run_agents` steps one or many agents at their control rate (a standalone agent,
 or the agents of a SITL worker) from one selector loop: an agent is stepped when its
-control tick is due, and in between its link is drained when its socket has something to
+control tick is due (the flock commands of the agents due together computed in one
+batched call, :mod:`.batch`), and in between its link is drained when its socket has something to
 read (at most once per :data:`COALESCE` s, so a 50 Hz telemetry stream costs a few wake-ups
 per tick, not one per message). Nothing is polled that has nothing to say: a worker of N
 agents costs N steps per control period, not N per wake-up. :func:`shutdown_agents`
@@ -19,6 +20,8 @@ import threading
 import time
 from collections.abc import Sequence
 from typing import Protocol
+
+from swarm_bridge.agent.batch import LawBatch
 
 log = logging.getLogger("swarm_bridge.agent")
 
@@ -47,7 +50,7 @@ class Hosted(Protocol):
 
     def fileno(self) -> int | None: ...
 
-    def step(self, now: float | None = None) -> None: ...
+    def step(self, now: float | None = None, batch: LawBatch | None = None) -> None: ...
 
     def poll_link(self) -> None: ...
 
@@ -94,12 +97,14 @@ def run_agents(agents: Sequence[Hosted], stop: threading.Event) -> None:
     try:
         while not stop.is_set():
             now = time.time()
+            batch = LawBatch()
             while queue and queue[0][0] <= now:
                 _, k = heapq.heappop(queue)
-                agents[k].step(now)
+                agents[k].step(batch=batch)  # its own clock: lateness as the agent sees it
                 heapq.heappush(queue, (agents[k].next_deadline, k))
             for agent in blind:
-                agent.step(now)
+                agent.step(batch=batch)
+            batch.run()
             if all(a.finished for a in agents):
                 return
             delay = min(queue[0][0] - time.time(), period)

@@ -16,6 +16,8 @@ Frames: swarm ENU (m, m/s, m/s^2) inside, NED on the link; times UNIX epoch s.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from swarm_bridge.agent.control import full_accel, hold_command, horizontal_command, law_with_goal
@@ -81,6 +83,26 @@ class Neighbourhood:
         """Seconds at UNIX time ``now`` since the newest neighbour state, or since ``since``
         (s, UNIX) if that is later (no neighbour heard since then counts from ``since``)."""
         return now - max(since, -np.inf if self.heard is None else self.heard)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One tick's command, or what it is computed from.
+
+    ``own`` (2f,) is the state the command is for (ENU m, m/s, extrapolated to ``now``),
+    ``position``/``velocity`` (3,) the same in full. When ``law`` is set the command is
+    the flock law's for ``own`` among ``neighbours`` (q, 2f), still to compute (a host
+    computes those of many agents in one batched call, :mod:`swarm_bridge.agent.batch`);
+    otherwise ``command`` (f,) m/s^2 is already known (hold, brake).
+    """
+
+    now: float
+    position: np.ndarray
+    velocity: np.ndarray
+    own: np.ndarray
+    law: FlockLaw | None = None
+    neighbours: np.ndarray | None = None
+    command: np.ndarray | None = None
 
 
 class ControlTick:
@@ -149,6 +171,23 @@ class ControlTick:
         """Compute this tick's command from the own state (ENU, measured at ``fix_time``)
         and send it: the flock law when ``flocking``, else hold (latched at the position,
         at the flight altitude when ``climbing``, if no hold point is set)."""
+        decision = self.decide(now, position, velocity, fix_time, neighbourhood, flocking,
+                               climbing)
+        self.send(decision, self.command_of(decision))
+
+    @staticmethod
+    def command_of(decision: Decision) -> np.ndarray:
+        """The decision's command (f,) m/s^2 ENU, computed alone if it is the law's."""
+        if decision.law is None:
+            assert decision.command is not None
+            return decision.command
+        assert decision.neighbours is not None
+        return horizontal_command(decision.law, decision.own, decision.neighbours)
+
+    def decide(self, now: float, position: np.ndarray, velocity: np.ndarray, fix_time: float,
+               neighbourhood: Neighbourhood, flocking: bool, climbing: bool) -> Decision:
+        """This tick's :class:`Decision` (see :meth:`fly`): hold and brake commands are
+        computed here, the flock law's is left to compute."""
         advance = min(max(now - fix_time, 0.0), self.config.max_extrapolation)
         position = position + velocity * advance
         own = np.concatenate([position[: self.dim], velocity[: self.dim]])
@@ -161,7 +200,8 @@ class ControlTick:
             assert self.brake_law is not None
             command = hold_command(self.brake_law, own, neighbourhood.states(now))
         elif flocking:
-            command = horizontal_command(self.law, own, neighbourhood.states(now))
+            return Decision(now, position, velocity, own, law=self.law,
+                            neighbours=neighbourhood.states(now))
         else:
             if self.hold_law is None:
                 self.hold_at(position, climb=climbing)
@@ -169,6 +209,12 @@ class ControlTick:
             others = (neighbourhood.states(now) if self.law.safety is not None
                       else np.empty((0, own.shape[0])))  # the filter alone uses them
             command = hold_command(self.hold_law, own, others)
+        return Decision(now, position, velocity, own, command=command)
+
+    def send(self, decision: Decision, command: np.ndarray) -> None:
+        """Send ``command`` (f,) m/s^2 ENU, with the altitude hold of a planar flock, in
+        the autopilot's setpoint form; a non-finite one is skipped and counted."""
+        position, velocity, now = decision.position, decision.velocity, decision.now
         cfg = self.config
         accel = full_accel(self.dim, command, float(position[2]), float(velocity[2]),
                            self.altitude, cfg.alt_kp, cfg.alt_kd, cfg.alt_max_accel)

@@ -4,9 +4,10 @@
 orchestrator) names the config file and overrides, the router endpoint, the vehicles
 (sysid and pymavlink connection string) and where to write the agents' statistics.
 The agents are exactly the standalone agent's class; only the session is shared
-(DESIGN section 3). SIGTERM or SIGINT ends the run: the statistics are written, then
-every agent leaves its vehicle in a safe mode, all at once, within the
-:data:`WORKER_GRACE` the orchestrator gives a worker before SIGKILL.
+(DESIGN section 3), and the flock law: the agents tick in groups of :data:`BATCH`, whose
+flock commands the host computes in one batched call. SIGTERM or SIGINT ends the run: the
+statistics are written, then every agent leaves its vehicle in a safe mode, all at once,
+within the :data:`WORKER_GRACE` the orchestrator gives a worker before SIGKILL.
 """
 
 from __future__ import annotations
@@ -44,6 +45,9 @@ Each agent keeps the last 200,000 of each; 25 agents' full sets took 13.6 CPU-s 
 as JSON, longer than :data:`WORKER_GRACE` on a loaded machine, so after an hour the
 worker was killed before it left its vehicles safe. 20,000 evenly spaced samples give
 the p50 and p99 as well and encode in milliseconds."""
+BATCH = 16
+"""Hosted agents whose ticks fall due together (one batched flock command); the groups'
+ticks are spread over the period."""
 
 
 def worker_key(prefix: str, swarm: str, index: int) -> str:
@@ -138,8 +142,10 @@ def main(argv: list[str] | None = None) -> int:
     session = open_session(config.zenoh)
     bus = SwarmBus(session, config.swarm.id, config.zenoh.prefix)
     period = 1.0 / config.agent.rate
+    law = Agent.build_law(config)
     agents = [Agent.connect(agent_config(config, spec, int(v["sysid"])), v["connection"], bus,
-                            sysid=int(v["sysid"]), tick_offset=spread_offset(k, period))
+                            sysid=int(v["sysid"]), law=law,
+                            tick_offset=spread_offset(k // BATCH, period))
               for k, v in enumerate(spec["vehicles"])]
     publisher = session.declare_publisher(worker_key(config.zenoh.prefix, config.swarm.id,
                                                      index))

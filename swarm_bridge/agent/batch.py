@@ -1,0 +1,82 @@
+"""The flock commands of several agents in one vectorised call.
+
+A host steps the agents whose ticks fall due together with one :class:`LawBatch`: an agent
+whose tick needs the flock law leaves its :class:`~swarm_bridge.agent.tick.Decision` in the
+batch instead of computing it, and :meth:`LawBatch.run` computes the commands of all the
+agents that share one law object (a worker's agents share theirs, and a ``goto`` gives
+them one new law, :func:`~swarm_bridge.agent.control.law_with_goal`) with one
+:func:`~swarm_bridge.flock.law.flock_command` call, own states (M, 2f) among neighbours
+padded to (M, Q, 2f) with invalid slots, the safety filter's QPs batched as it does them.
+Then each agent sends its own. A batch of one is the standalone agent's.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+import numpy as np
+
+from swarm_bridge.agent.tick import ControlTick, Decision
+from swarm_bridge.flock.law import FlockLaw, flock_command
+
+log = logging.getLogger("swarm_bridge.agent")
+
+Sender = Callable[[Decision, np.ndarray | None], None]
+"""Sends one agent's command (f,) m/s^2 ENU for its decision (None: the batched call
+failed, the agent computes its own); never raises."""
+
+
+def padded(decisions: list[Decision]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Own states (M, 2f), neighbour states (M, Q, 2f) and their validity (M, Q) of
+    ``decisions`` for one call; an empty slot holds the agent's own state (as the diagonal
+    of :func:`~swarm_bridge.flock.law.swarm_command`), marked invalid."""
+    own = np.stack([d.own for d in decisions])
+    counts = [0 if d.neighbours is None else len(d.neighbours) for d in decisions]
+    slots = max(counts, default=0)
+    others = np.repeat(own[:, None, :], slots, axis=1)
+    valid = np.zeros((len(decisions), slots), dtype=bool)
+    for k, (decision, count) in enumerate(zip(decisions, counts, strict=True)):
+        if count:
+            others[k, :count] = decision.neighbours
+            valid[k, :count] = True
+    return own, others, valid
+
+
+class LawBatch:
+    """Decisions waiting for the flock law, computed together by :meth:`run`."""
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[Sender, Decision]] = []
+
+    def add(self, send: Sender, decision: Decision) -> None:
+        """Leave ``decision`` (its ``law`` set) to compute; ``send`` gets the command."""
+        assert decision.law is not None and decision.neighbours is not None
+        self._pending.append((send, decision))
+
+    def run(self) -> None:
+        """Compute every pending command, one call per law, and send each; never raises
+        (after a failed batched call each agent computes its own, so an error is counted
+        by the agent it belongs to)."""
+        pending, self._pending = self._pending, []
+        groups: dict[int, list[tuple[Sender, Decision]]] = {}
+        for item in pending:
+            groups.setdefault(id(item[1].law), []).append(item)
+        for items in groups.values():
+            law = items[0][1].law
+            assert law is not None
+            try:
+                commands = _commands(law, [d for _, d in items])
+            except Exception:
+                log.exception("batched flock command of %d agents failed: one by one",
+                              len(items))
+                commands = None
+            for k, (send, decision) in enumerate(items):
+                send(decision, None if commands is None else commands[k])
+
+
+def _commands(law: FlockLaw, decisions: list[Decision]) -> np.ndarray:
+    if len(decisions) == 1:
+        return ControlTick.command_of(decisions[0])[None, :]
+    own, others, valid = padded(decisions)
+    return np.asarray(flock_command(law, own, others, valid), dtype=float)

@@ -1,0 +1,75 @@
+"""Batched flock commands equal the ones computed agent by agent."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_bridge.agent.batch import LawBatch
+from swarm_bridge.agent.control import horizontal_command, law_with_goal
+from swarm_bridge.agent.tick import Decision
+from swarm_bridge.config import load_config
+from swarm_bridge.flock.law import FlockLaw
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+def _law(name: str, dim: int = 2) -> FlockLaw:
+    config = load_config(CONFIGS / name, {"swarm.dim": dim} if dim == 3 else None)
+    return FlockLaw.from_sections(config.flock, dim, safety=config.safety,
+                                  olfati_saber=config.olfati_saber, spaced=config.spaced,
+                                  obstacles=config.obstacles)
+
+
+def _decisions(law: FlockLaw, rng: np.random.Generator, count: int) -> list[Decision]:
+    """Agents of one flock in a 60 m square, each seeing a different number of the others."""
+    f = law.dim
+    states = np.hstack([rng.uniform(-30.0, 30.0, (count, f)), rng.normal(0.0, 1.0, (count, f))])
+    out = []
+    for k in range(count):
+        seen = [j for j in range(count) if j != k and rng.random() < 0.7]
+        pad = np.zeros(3 - f)
+        out.append(Decision(0.0, np.concatenate([states[k, :f], pad]),
+                            np.concatenate([states[k, f:], pad]), states[k], law=law,
+                            neighbours=states[seen].reshape(-1, 2 * f)))
+    return out
+
+
+@pytest.mark.parametrize(("config", "dim"), [("spaced.toml", 2), ("aggregation.toml", 2),
+                                             ("spaced.toml", 3)])
+def test_a_batch_gives_every_agent_its_own_command(config: str, dim: int) -> None:
+    law = _law(config, dim)
+    decisions = _decisions(law, np.random.default_rng(7), 12)
+    sent: dict[int, np.ndarray] = {}
+    batch = LawBatch()
+    for k, decision in enumerate(decisions):
+        batch.add(lambda d, c, k=k: sent.__setitem__(k, c), decision)
+    batch.run()
+    for k, decision in enumerate(decisions):
+        alone = horizontal_command(law, decision.own, decision.neighbours)
+        np.testing.assert_allclose(sent[k], alone, rtol=1e-9, atol=1e-9)
+
+
+def test_agents_with_other_laws_are_computed_apart_and_a_failure_is_theirs() -> None:
+    law = _law("spaced.toml")
+    rng = np.random.default_rng(3)
+    moved = law_with_goal(law, np.array([100.0, 0.0]))
+    assert law_with_goal(law, np.array([100.0, 0.0])) is moved  # one goto, one shared law
+    decisions = _decisions(law, rng, 4) + _decisions(moved, rng, 3)
+    broken = Decision(0.0, np.zeros(3), np.zeros(3), np.zeros(3), law=moved,  # (2f,) is 4
+                      neighbours=np.zeros((1, 4)))
+    got: list[tuple[Decision, np.ndarray | None]] = []
+    batch = LawBatch()
+    for decision in [*decisions, broken]:
+        batch.add(lambda d, c: got.append((d, c)), decision)
+    batch.run()
+    assert len(got) == 8
+    for decision, command in got:
+        if decision.law is law:
+            np.testing.assert_allclose(command, horizontal_command(law, decision.own,
+                                                                   decision.neighbours),
+                                       rtol=1e-9, atol=1e-9)
+        else:
+            assert command is None  # the moved group's call failed: each computes its own
