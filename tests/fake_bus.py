@@ -7,6 +7,7 @@ import time
 from swarm_bridge.share.bus import Received
 from swarm_bridge.share.codec import StateRecord
 from swarm_bridge.share.command import SwarmCommand
+from swarm_bridge.share.neighbours import StateTable
 
 
 class FakeMember:
@@ -38,6 +39,9 @@ class FakeBus:
 
     def latest(self) -> dict[int, Received]:
         return dict(self.records)
+
+    def table(self) -> StateTable:
+        return StateTable.of(self.records)
 
     def state(self, sysid: int) -> Received | None:
         return self.records.get(sysid)

@@ -66,7 +66,7 @@ class Neighbourhood:
 
     def states(self, now: float) -> np.ndarray:
         """Fresh neighbour states (q, 2f) at UNIX time ``now``; non-finite rows dropped."""
-        neighbours = self.table.states(self.bus.latest(), now, self.dim)
+        neighbours = self.table.select(self.bus.table(), now, self.dim)
         states = neighbours.states
         good = np.all(np.isfinite(states), axis=1) if len(neighbours) else np.zeros(0, bool)
         if not np.all(good):

@@ -50,6 +50,7 @@ from swarm_bridge.share.keys import (
     state_wildcard,
     sysid_from_key,
 )
+from swarm_bridge.share.neighbours import StateTable
 
 COMMAND_HISTORY = 1024
 """Commands a bus keeps for :meth:`SwarmBus.commands_since`; older ones are forgotten."""
@@ -151,6 +152,7 @@ class SwarmBus:
         self._lock = threading.Lock()
         self._drain_lock = threading.Lock()
         self._states: dict[int, Received] = {}
+        self._table = StateTable.empty()  # the live members' states, by sysid row
         self._alive: set[int] = set()
         self._counters = _Counters()
         self._key_sysid: dict[str, int] = {}
@@ -212,6 +214,8 @@ class SwarmBus:
                     self._counters.rejected["stale"] = self._counters.rejected.get("stale", 0) + 1
                     return
                 self._states[sysid] = Received(record, arrived)
+                if sysid in self._alive:
+                    self._table.put(sysid, record.time, record.position, record.velocity)
                 self._counters.accepted += 1
         except Exception:  # a bug must not kill the reader; it is counted
             self._reject("error")
@@ -237,9 +241,14 @@ class SwarmBus:
                 if sysid not in self._alive:
                     self._alive.add(sysid)
                     self._counters.joins += 1
+                    held = self._states.get(sysid)
+                    if held is not None:
+                        self._table.put(sysid, held.record.time, held.record.position,
+                                        held.record.velocity)
             elif sysid in self._alive:
                 self._alive.discard(sysid)
                 self._states.pop(sysid, None)
+                self._table.drop(sysid)
                 self._counters.leaves += 1
 
     def _on_command(self, sample: zenoh.Sample) -> None:
@@ -275,6 +284,13 @@ class SwarmBus:
         self._drain()
         with self._lock:
             return {s: r for s, r in self._states.items() if s in self._alive}
+
+    def table(self) -> StateTable:
+        """:meth:`latest` as arrays by sysid row (a snapshot; thread-safe), for
+        :meth:`~swarm_bridge.share.neighbours.NeighbourTable.select`."""
+        self._drain()
+        with self._lock:
+            return self._table.copy()
 
     def state(self, sysid: int) -> Received | None:
         """The latest valid state of one live member, or None (no copy of the table)."""

@@ -1,13 +1,16 @@
 """The neighbour table: the bus's latest states turned into the control law's input.
 
-Pure logic, no Zenoh, so it is unit-tested on its own. Frames: ENU metres and m/s in the
+Pure logic, no Zenoh, so it is unit-tested on its own. :class:`StateTable` holds the
+latest states as arrays indexed by sysid (the bus updates one row per sample, so a read
+costs no Python loop over the swarm); :class:`NeighbourTable` selects and extrapolates an
+agent's neighbours from it in a few array operations. Frames: ENU metres and m/s in the
 swarm frame; times in UNIX seconds.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -15,6 +18,59 @@ import numpy as np
 
 if TYPE_CHECKING:
     from swarm_bridge.share.bus import Received
+
+
+SYSIDS = 256
+"""Rows of a :class:`StateTable`: one per MAVLink sysid 0..255 (0 never holds a state)."""
+
+
+@dataclass(frozen=True)
+class StateTable:
+    """The latest state of each live member, by sysid row.
+
+    Attributes
+    ----------
+    present: (256,) bool, the row holds a live member's state.
+    time: (256,) float, s, UNIX epoch of each state's measurement.
+    position: (256, 3) float, m, swarm ENU.
+    velocity: (256, 3) float, m/s, swarm ENU.
+    """
+
+    present: np.ndarray
+    time: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+
+    @classmethod
+    def empty(cls) -> StateTable:
+        """A table with no state (its arrays are written in place by :meth:`put`)."""
+        return cls(np.zeros(SYSIDS, dtype=bool), np.zeros(SYSIDS), np.zeros((SYSIDS, 3)),
+                   np.zeros((SYSIDS, 3)))
+
+    @classmethod
+    def of(cls, latest: Mapping[int, Received]) -> StateTable:
+        """The table of a sysid -> :class:`~swarm_bridge.share.bus.Received` mapping."""
+        table = cls.empty()
+        for sysid, got in latest.items():
+            table.put(sysid, got.record.time, got.record.position, got.record.velocity)
+        return table
+
+    def put(self, sysid: int, time: float, position: Sequence[float],
+            velocity: Sequence[float]) -> None:
+        """Hold the state of ``sysid`` (UNIX s, ENU m, ENU m/s)."""
+        self.present[sysid] = True
+        self.time[sysid] = time
+        self.position[sysid] = position
+        self.velocity[sysid] = velocity
+
+    def drop(self, sysid: int) -> None:
+        """Forget the state of ``sysid``."""
+        self.present[sysid] = False
+
+    def copy(self) -> StateTable:
+        """A snapshot that later :meth:`put` calls on this table do not change."""
+        return StateTable(self.present.copy(), self.time.copy(), self.position.copy(),
+                          self.velocity.copy())
 
 
 @dataclass(frozen=True)
@@ -68,24 +124,19 @@ class NeighbourTable:
         For ``dim == 2`` the columns are ``x, y, vx, vy``; for ``dim == 3``
         ``x, y, z, vx, vy, vz``.
         """
+        return self.select(StateTable.of(latest), now, dim)
+
+    def select(self, table: StateTable, now: float, dim: int) -> Neighbours:
+        """:meth:`states` from a :class:`StateTable` (what an agent reads at its tick)."""
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
-        picked = []
-        for sysid in sorted(latest):
-            if sysid == self.own_sysid:
-                continue
-            record = latest[sysid].record
-            age = now - record.time
-            if age > self.max_age:
-                continue
-            picked.append((sysid, age, record.position, record.velocity))
-        q = len(picked)
-        sysids = np.fromiter((p[0] for p in picked), dtype=np.int64, count=q)
-        ages = np.fromiter((p[1] for p in picked), dtype=float, count=q)
-        if q == 0:
-            return Neighbours(sysids, np.zeros((0, 2 * dim)), ages)
-        pos = np.array([p[2][:dim] for p in picked], dtype=float)
-        vel = np.array([p[3][:dim] for p in picked], dtype=float)
+        all_ages = now - table.time
+        keep = table.present & ~(all_ages > self.max_age)
+        keep[self.own_sysid] = False
+        rows = np.flatnonzero(keep)
+        ages = all_ages[rows]
+        pos = table.position[rows, :dim]
+        vel = table.velocity[rows, :dim]
         dt = np.clip(ages, 0.0, self.max_extrapolation)
         pos = pos + vel * dt[:, None]
-        return Neighbours(sysids, np.hstack([pos, vel]), ages)
+        return Neighbours(rows.astype(np.int64), np.hstack([pos, vel]), ages)
