@@ -110,7 +110,7 @@ def global_position_from_msg(msg: Any) -> GlobalFix | None:
         lon = msg.lon * 1e-7
         alt = msg.alt * 1e-3
         rel = msg.relative_alt * 1e-3
-        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float) * 1e-2
+        vx, vy, vz = float(msg.vx) * 1e-2, float(msg.vy) * 1e-2, float(msg.vz) * 1e-2
         boot = msg.time_boot_ms * 1e-3
     except (AttributeError, TypeError, ValueError):
         return None
@@ -118,7 +118,8 @@ def global_position_from_msg(msg: Any) -> GlobalFix | None:
         return None
     if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
         return None
-    if not (math.isfinite(alt) and math.isfinite(rel) and np.all(np.isfinite(vel))):
+    if not (math.isfinite(alt) and math.isfinite(rel) and math.isfinite(vx)
+            and math.isfinite(vy) and math.isfinite(vz)):
         return None
-    return GlobalFix(lat=lat, lon=lon, alt=alt, relative_alt=rel, velocity_ned=vel,
-                     time_boot=boot)
+    return GlobalFix(lat=lat, lon=lon, alt=alt, relative_alt=rel,
+                     velocity_ned=np.array((vx, vy, vz)), time_boot=boot)

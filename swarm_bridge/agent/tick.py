@@ -16,6 +16,7 @@ Frames: swarm ENU (m, m/s, m/s^2) inside, NED on the link; times UNIX epoch s.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,10 +45,11 @@ def enu_state(fix: GlobalFix, frame: SwarmFrame) -> tuple[np.ndarray, np.ndarray
 
 
 def plausible(position: np.ndarray, velocity: np.ndarray) -> bool:
-    """Finite, and within :data:`MAX_POSITION` of the origin and :data:`MAX_SPEED`."""
-    return bool(np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))
-                and np.all(np.abs(position) < MAX_POSITION)
-                and np.linalg.norm(velocity) < MAX_SPEED)
+    """Finite, and within :data:`MAX_POSITION` of the origin and :data:`MAX_SPEED`
+    (scalar checks: two three-vectors a tick)."""
+    p, v = position.tolist(), velocity.tolist()
+    return (all(math.isfinite(x) and abs(x) < MAX_POSITION for x in p)
+            and all(math.isfinite(x) for x in v) and math.hypot(*v) < MAX_SPEED)
 
 
 class Neighbourhood:
