@@ -1,9 +1,8 @@
-"""The host loop: agents stepped at their deadlines, links drained only when readable."""
+"""The host loop: each agent stepped at its own deadline, not at every wake-up."""
 
 from __future__ import annotations
 
 import logging
-import socket
 import threading
 import time
 
@@ -15,21 +14,16 @@ PERIOD = 0.05
 
 
 class _Hosted:
-    """An agent stand-in: a tick clock and a UDP socket (or none), counting calls."""
+    """An agent stand-in: a tick clock, counting its steps and those given a batch."""
 
-    def __init__(self, index: int, selectable: bool = True, ticks_to_finish: int = 0) -> None:
+    def __init__(self, index: int, ticks_to_finish: int = 0) -> None:
         self.period = PERIOD
         self.log = logging.LoggerAdapter(logging.getLogger("test"), {})
         self.stats = AgentStats()
         self.clock = TickClock(PERIOD, self.stats, spread_offset(index, PERIOD))
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.setblocking(False)
-        self.selectable = selectable
         self.ticks_to_finish = ticks_to_finish
         self.steps = 0
-        self.polls = 0
-        self.received = 0
+        self.batched = 0
         self.shut = False
         self.shutdown_timeout = 0.0
 
@@ -41,44 +35,15 @@ class _Hosted:
     def next_deadline(self) -> float:
         return self.clock.next_deadline(time.time())
 
-    def fileno(self) -> int | None:
-        return self.sock.fileno() if self.selectable else None
-
     def step(self, now: float | None = None, batch: object = None) -> None:
         self.steps += 1
-        self._drain()
+        if batch is not None:
+            self.batched += 1
         self.clock.due(time.time() if now is None else now)
 
-    def poll_link(self) -> None:
-        self.polls += 1
-        self._drain()
 
-    def _drain(self) -> None:
-        try:
-            while True:
-                self.sock.recv(64)
-                self.received += 1
-        except BlockingIOError:
-            pass
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-def _run(agents: list[_Hosted], seconds: float, feed: _Hosted | None = None) -> None:
+def _run(agents: list[_Hosted], seconds: float) -> None:
     stop = threading.Event()
-    sent = threading.Event()
-
-    def send() -> None:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
-            while not stop.is_set():
-                if feed is not None:
-                    tx.sendto(b"x" * 40, feed.sock.getsockname())
-                    sent.set()
-                time.sleep(0.005)
-
-    sender = threading.Thread(target=send)
-    sender.start()
     timer = threading.Timer(seconds, stop.set)
     timer.start()
     try:
@@ -86,28 +51,16 @@ def _run(agents: list[_Hosted], seconds: float, feed: _Hosted | None = None) -> 
     finally:
         stop.set()
         timer.cancel()
-        sender.join()
-        for agent in agents:
-            agent.close()
 
 
-def test_only_the_readable_link_is_drained_between_ticks() -> None:
-    agents = [_Hosted(k) for k in range(3)]
-    _run(agents, 1.0, feed=agents[0])
-    assert all(a.stats.ticks > 0 for a in agents)
-    assert agents[0].polls > 0 and agents[0].received > 0
-    assert agents[1].polls == 0 and agents[2].polls == 0
-    # every agent is stepped once per tick (and once to start), not at every wake-up
-    for agent in agents[1:]:
+def test_each_agent_is_stepped_at_its_deadlines_with_a_batch() -> None:
+    agents = [_Hosted(k) for k in range(5)]
+    _run(agents, 1.0)
+    for agent in agents:
+        assert agent.stats.ticks > 0
+        # once to start, then once per tick (or skipped deadline), not at every wake-up
         assert agent.steps <= agent.stats.ticks + agent.stats.missed_ticks + 2
-
-
-def test_an_agent_without_a_descriptor_is_stepped_at_every_wake_up() -> None:
-    blind = _Hosted(0, selectable=False)
-    other = _Hosted(1)
-    _run([blind, other], 0.6)
-    assert blind.stats.ticks > 0 and other.stats.ticks > 0
-    assert blind.steps > other.steps
+        assert agent.batched == agent.steps - 1  # every step after the first one
 
 
 def test_the_loop_returns_when_every_agent_has_finished() -> None:

@@ -66,7 +66,7 @@ from swarm_bridge.config import Config
 from swarm_bridge.flock.law import FlockLaw
 from swarm_bridge.frames import SwarmFrame
 from swarm_bridge.link import LinkError, MavlinkLink
-from swarm_bridge.link.interface import AutopilotLink, Selectable
+from swarm_bridge.link.interface import AutopilotLink
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import StatusFlags
 from swarm_bridge.share.neighbours import Neighbours, NeighbourTable
@@ -234,23 +234,7 @@ class Agent:
                 line += f' reason="{control.reason}"'
         return line
 
-    def fileno(self) -> int | None:
-        """The link's file descriptor for the host's selector (None: the link has none)."""
-        return self.link.fileno() if isinstance(self.link, Selectable) else None
-
     # ---------------------------------------------------------------- the step
-    def poll_link(self) -> None:
-        """Drain the link between control ticks (the host calls it when the socket is
-        readable). Never blocks, never raises."""
-        if self._shut:
-            return
-        try:
-            self.link.poll()
-        except Exception:  # the loop must survive a bug; it is logged with its traceback
-            self.stats.errors += 1
-            self.log.exception("unexpected error polling the link (phase %s)",
-                               self.phase.value)
-
     def step(self, now: float | None = None, batch: LawBatch | None = None) -> None:
         """Drain MAVLink, advance the lifecycle, run a control tick when due. Never blocks.
 

@@ -103,12 +103,3 @@ class AutopilotLink(Protocol):
 
     def close(self) -> None:
         """Close the session (idempotent, never raises)."""
-
-
-@runtime_checkable
-class Selectable(Protocol):
-    """A link with a file descriptor that a selector can wait on (a host drains it only
-    when it is readable); :class:`~swarm_bridge.link.MavlinkLink` is one."""
-
-    def fileno(self) -> int | None:
-        """The descriptor, or None (closed, or nothing to wait on)."""

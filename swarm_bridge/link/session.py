@@ -796,14 +796,6 @@ class MavlinkLink:
             time.sleep(0.005)
         return int(self.sysid)
 
-    def fileno(self) -> int | None:
-        """The connection's file descriptor, for a selector to wait on (None once closed,
-        or for a connection without one)."""
-        if self._closed:
-            return None
-        fd = getattr(self.master, "fd", None)
-        return fd if isinstance(fd, int) and fd >= 0 else None
-
     def close(self) -> None:
         """Close the connection (idempotent, never raises)."""
         if self._closed:
