@@ -45,7 +45,7 @@ Each agent keeps the last 200,000 of each; 25 agents' full sets took 13.6 CPU-s 
 as JSON, longer than :data:`WORKER_GRACE` on a loaded machine, so after an hour the
 worker was killed before it left its vehicles safe. 20,000 evenly spaced samples give
 the p50 and p99 as well and encode in milliseconds."""
-BATCH = 16
+BATCH = 8
 """Hosted agents whose ticks fall due together (one batched flock command); the groups'
 ticks are spread over the period."""
 
