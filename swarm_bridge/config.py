@@ -76,6 +76,20 @@ class Config(Section):
         """The obstacles as ``(east, north, radius)`` triples, m, swarm ENU."""
         return triples(self.obstacle)
 
+    @property
+    def altitude_bounds(self) -> tuple[float, float] | None:
+        """``(swarm.min_altitude, swarm.max_altitude)``, m ENU up, for a 3-D flock (the
+        safety filter's floor and ceiling); ``None`` for a planar one (altitude held)."""
+        if self.swarm.dim != 3:
+            return None
+        return self.swarm.min_altitude, self.swarm.max_altitude
+
+    @property
+    def initial_altitudes(self) -> tuple[float, float]:
+        """The range (m, ENU up) of a 3-D flock's drawn initial altitudes:
+        ``scenario.altitudes``, else the altitude bounds."""
+        return self.scenario.altitudes or (self.swarm.min_altitude, self.swarm.max_altitude)
+
 
 SECTIONS: tuple[str, ...] = tuple(f.name for f in msgspec.structs.fields(Config)
                                   if f.name != "source")
@@ -300,6 +314,7 @@ def _broken_rules(cfg: Config) -> Iterator[tuple[str, str, Any]]:
     lo, hi = cfg.scenario.square
     if not lo < hi:
         yield "scenario.square", "[lo, hi] with lo < hi", list(cfg.scenario.square)
+    yield from _altitude_rules(cfg)
     yield from _flock_rules(cfg.flock, cfg.swarm.dim)
     sim = cfg.sim
     if not 10.0 <= sim.sample_rate <= 1.0 / sim.dt:
@@ -321,6 +336,36 @@ def _broken_rules(cfg: Config) -> Iterator[tuple[str, str, Any]]:
         except mavsign.KeyFileError as exc:
             yield ("mavlink.signing_key", f"a key file of 64 hex characters ({exc})",
                    cfg.mavlink.signing_key)
+
+
+def _altitude_rules(cfg: Config) -> Iterator[tuple[str, str, Any]]:
+    swarm = cfg.swarm
+    lo, hi = swarm.min_altitude, swarm.max_altitude
+    if not lo < hi:
+        yield ("swarm.min_altitude", f"min_altitude < max_altitude (max_altitude = {hi:g} m)",
+               lo)
+        return
+    if cfg.scenario.altitudes is not None:
+        a0, a1 = cfg.scenario.altitudes
+        if not lo <= a0 < a1 <= hi:
+            yield ("scenario.altitudes", f"[lo, hi] with {lo:g} <= lo < hi <= {hi:g} m "
+                   "(swarm.min_altitude, swarm.max_altitude)", list(cfg.scenario.altitudes))
+    if swarm.dim != 3:
+        if cfg.agent.altitude:
+            yield ("agent.altitude", "0 in a planar flock (swarm.dim = 2 flies at "
+                   "swarm.altitude)", cfg.agent.altitude)
+        return
+    if not lo <= swarm.altitude <= hi:
+        yield ("swarm.altitude", f"an altitude between swarm.min_altitude = {lo:g} m and "
+               f"swarm.max_altitude = {hi:g} m", swarm.altitude)
+    if cfg.agent.altitude and not lo <= cfg.agent.altitude <= hi:
+        yield ("agent.altitude", f"0 (swarm.altitude) or an altitude between "
+               f"swarm.min_altitude = {lo:g} m and swarm.max_altitude = {hi:g} m",
+               cfg.agent.altitude)
+    if cfg.flock.destination is not None and len(cfg.flock.destination) == 3 \
+            and not lo <= cfg.flock.destination[2] <= hi:
+        yield ("flock.destination", f"a destination altitude between {lo:g} m and {hi:g} m "
+               "(swarm.min_altitude, swarm.max_altitude)", list(cfg.flock.destination))
 
 
 def _flock_rules(flock: FlockConfig, dim: int) -> Iterator[tuple[str, str, Any]]:

@@ -27,7 +27,9 @@ class Metrics:
     """The metrics of one run, as written to ``metrics.json`` (``None`` where not defined).
 
     ``obstacle_clearance``: the smallest distance (m) of any agent to any obstacle surface
-    at any sample, negative inside one; ``None`` without obstacles.
+    at any sample, negative inside one; ``None`` without obstacles. ``altitude_min`` and
+    ``altitude_max``: the lowest and highest altitude (m, ENU up) of any agent at any
+    sample of a 3-D flock; ``None`` for a planar one (its altitude is held apart).
     """
 
     n: int
@@ -42,6 +44,8 @@ class Metrics:
     convergence_time: float | None
     navigation_error: float | None
     obstacle_clearance: float | None = None
+    altitude_min: float | None = None
+    altitude_max: float | None = None
 
     def to_json(self) -> dict[str, object]:
         """A JSON-ready dict; non-finite floats become ``None``."""
@@ -152,6 +156,8 @@ def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float
         navigation_error=nav,
         obstacle_clearance=(clearance(states[..., :dim], Cylinders.of(obstacles))
                             if obstacles else None),
+        altitude_min=float(states[..., 2].min()) if dim == 3 else None,
+        altitude_max=float(states[..., 2].max()) if dim == 3 else None,
     )
 
 

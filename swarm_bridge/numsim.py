@@ -70,7 +70,8 @@ def simulate(config: Config, sysids: np.ndarray, initial: np.ndarray,
     if law is None:
         law = FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
                                      olfati_saber=config.olfati_saber, spaced=config.spaced,
-                                     obstacles=config.obstacles)
+                                     obstacles=config.obstacles,
+                                     altitudes=config.altitude_bounds)
     dim = config.swarm.dim
     if initial.ndim != 2 or initial.shape[1] != 2 * dim:
         raise ValueError(f"initial states must be (N, {2 * dim}); got {initial.shape}")

@@ -81,6 +81,9 @@ def metrics_table(metrics: Metrics, d: float, title: str) -> Table:
     table.add_row("velocity mismatch", fmt(metrics.velocity_mismatch, " m/s", 3))
     table.add_row("convergence time", fmt(metrics.convergence_time, " s", 1))
     table.add_row("navigation error", fmt(metrics.navigation_error, " m"))
+    if metrics.altitude_min is not None and metrics.altitude_max is not None:
+        table.add_row("altitudes (3-D)",
+                      f"{metrics.altitude_min:.1f} to {metrics.altitude_max:.1f} m")
     return table
 
 

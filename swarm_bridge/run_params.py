@@ -1,8 +1,10 @@
 """The run's own sections: ``[swarm]`` (who flies and where the frame is), ``[scenario]``
 (how initial states are drawn) and ``[sim]`` (the numerical simulator and run length).
 
-Frames: positions in the swarm frame are ENU metres around ``swarm.origin``. The rule
-``sim.sample_rate <= 1 / sim.dt`` and ``scenario.square``'s order are checked by the loader.
+Frames: positions in the swarm frame are ENU metres around ``swarm.origin``. The rules
+``sim.sample_rate <= 1 / sim.dt``, ``scenario.square``'s order and the altitude bounds
+(min < max, the take-off and initial altitudes of a 3-D flock inside them) are checked by
+the loader.
 """
 
 from __future__ import annotations
@@ -24,8 +26,13 @@ class SwarmConfig(Section):
     n: Annotated[int, check("an integer >= 1", ge=1)] = 10  # number of vehicles
     seed: Annotated[int, check("an integer >= 0", ge=0)] = 0  # random seed of the scenario
     dim: Annotated[int, check("2 or 3", ge=2, le=3)] = 2  # flock dimension f: 2 (planar) or 3
-    # m: flight altitude above the origin (planar flocks), above the ground
+    # m: flight altitude above the origin (planar flocks; a 3-D flock's destination
+    # altitude for goto), above the ground
     altitude: Annotated[float, positive("an altitude > 0 m")] = 10.0
+    # m above the origin (ENU up): a 3-D flock's safety filter keeps every vehicle
+    # between these (barrier constraints); min < max, the take-off altitudes inside
+    min_altitude: Annotated[float, positive("an altitude > 0 m")] = 2.0
+    max_altitude: Annotated[float, positive("an altitude > 0 m")] = 120.0
     # deg, deg, m: swarm frame origin: latitude, longitude, WGS-84 altitude (default
     # vehicle-sim's default home, ArduPilot SITL's CMAC)
     origin: tuple[Annotated[float, check(ORIGIN, ge=-90.0, le=90.0)],
@@ -38,6 +45,9 @@ class ScenarioConfig(Section):
     """How initial states are drawn when no ``--initial`` CSV is given."""
 
     square: tuple[Finite, Finite] = (-60.0, 60.0)  # m: initial positions uniform in [lo, hi]^f
+    # m: a 3-D flock's initial altitudes (ENU up) uniform in [lo, hi] instead of the
+    # square; default [swarm.min_altitude, swarm.max_altitude]
+    altitudes: tuple[Finite, Finite] | None = None
     # m: smallest distance between two drawn initial positions
     min_spacing: Annotated[float, non_negative("a distance >= 0")] = 0.0
 

@@ -27,8 +27,9 @@ class ScenarioError(ValueError):
 
 def draw_initial(config: Config, seed: int | None = None,
                  sysid_base: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Positions uniform in ``scenario.square``^f, zero velocity, sysids
-    ``sysid_base .. sysid_base + N - 1``.
+    """Positions uniform in ``scenario.square``^f (a 3-D flock's altitudes uniform in
+    ``scenario.altitudes``, by default between the altitude bounds), zero velocity,
+    sysids ``sysid_base .. sysid_base + N - 1``.
 
     A position closer than the safety distance Ds (``[safety]``, d / 2 by default,
     whether or not the filter is on) or ``scenario.min_spacing`` (m), whichever is
@@ -47,10 +48,13 @@ def draw_initial(config: Config, seed: int | None = None,
     spacing = max(config.scenario.min_spacing, config.safety.safety_distance(config.flock))
     rng = np.random.default_rng(config.swarm.seed if seed is None else seed)
     cylinders = Cylinders.of(config.obstacles)
+    low, high = np.full(dim, lo), np.full(dim, hi)
+    if dim == 3:
+        low[2], high[2] = config.initial_altitudes
     positions = np.zeros((total, dim))
     for i in range(total):
         for _ in range(MAX_DRAWS):
-            candidate = rng.uniform(lo, hi, dim)
+            candidate = rng.uniform(low, high)
             if clearance(candidate[None, :], cylinders) < spacing:
                 continue
             if i == 0 or np.min(np.linalg.norm(positions[:i] - candidate, axis=1)) >= spacing:
@@ -59,7 +63,8 @@ def draw_initial(config: Config, seed: int | None = None,
         else:
             raise ScenarioError(
                 f"cannot place {total} agents {spacing} m apart (and from the obstacles) in "
-                f"the square [{lo}, {hi}]^{dim}")
+                f"the square [{lo}, {hi}]^{dim}"
+                + (f" (altitudes {low[2]:g}..{high[2]:g} m)" if dim == 3 else ""))
     states = np.concatenate([positions[total - n:], np.zeros((n, dim))], axis=1)
     return np.arange(sysid_base, sysid_base + n), states
 

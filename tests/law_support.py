@@ -10,4 +10,5 @@ def config_law(config: Config) -> FlockLaw:
     """:meth:`FlockLaw.from_sections` with every section of ``config`` that the law reads."""
     return FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
                                   olfati_saber=config.olfati_saber, spaced=config.spaced,
-                                  obstacles=config.obstacles)
+                                  obstacles=config.obstacles,
+                                  altitudes=config.altitude_bounds)

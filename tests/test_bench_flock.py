@@ -10,7 +10,7 @@ from swarm_bridge.cli import main
 
 METRIC_KEYS = {"n", "seed", "strategy", "duration", "components", "min_separation",
                "spacing_mean", "spacing_ratio", "velocity_mismatch", "convergence_time",
-               "navigation_error", "obstacle_clearance"}
+               "navigation_error", "obstacle_clearance", "altitude_min", "altitude_max"}
 
 
 def test_tiny_bench_writes_results_and_summary(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ from swarm_bridge.scenario import read_initial_csv
 
 METRIC_KEYS = {"n", "seed", "strategy", "duration", "components", "min_separation",
                "spacing_mean", "spacing_ratio", "velocity_mismatch", "convergence_time",
-               "navigation_error", "obstacle_clearance"}
+               "navigation_error", "obstacle_clearance", "altitude_min", "altitude_max"}
 
 
 def test_sim_writes_every_file(tmp_path: Path, configs_dir: Path) -> None:

@@ -65,7 +65,8 @@ def test_compute_metrics_reports_every_field() -> None:
     assert set(m.to_json()) == {"n", "seed", "strategy", "duration", "components",
                                 "min_separation", "spacing_mean", "spacing_ratio",
                                 "velocity_mismatch", "convergence_time", "navigation_error",
-                                "obstacle_clearance"}
+                                "obstacle_clearance", "altitude_min", "altitude_max"}
+    assert m.altitude_min is None and m.altitude_max is None  # planar: altitude held apart
 
 
 def test_single_agent_has_no_separation_or_spacing() -> None:

@@ -113,12 +113,16 @@ class Agent:
         self.lifecycle = Lifecycle(self.log)
         self.frame = SwarmFrame.from_origin(config.swarm.origin)
         self.dim = config.swarm.dim
-        self.altitude = config.swarm.altitude
+        self.altitude = (config.agent.altitude if self.dim == 3 and config.agent.altitude
+                         else config.swarm.altitude)
+        """The take-off altitude (m, ENU up): ``agent.altitude`` in a 3-D flock, else
+        ``swarm.altitude``."""
         self.period = 1.0 / self.acfg.rate
         self.clock = TickClock(self.period, self.stats, tick_offset)
         self.controller = ControlTick(link, law or self.build_law(config), self.acfg,
-                                      self.dim, self.altitude, self.stats, self.log,
-                                      neighbours_expected=config.swarm.n > 1)
+                                      self.dim, config.swarm.altitude, self.stats, self.log,
+                                      neighbours_expected=config.swarm.n > 1,
+                                      takeoff_altitude=self.altitude)
         self.exit = ExitProcedure(link, self.acfg.exit_action, self.log)
         self.pilot = PilotWatch()
         self.impostors = ImpostorWatch()
@@ -141,10 +145,11 @@ class Agent:
     @staticmethod
     def build_law(config: Config) -> FlockLaw:
         """The flock law of ``config`` (``[flock]``, ``[safety]``, the strategies' sections,
-        the obstacles) for its ``swarm.dim``."""
+        the obstacles, a 3-D flock's altitude bounds) for its ``swarm.dim``."""
         return FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
                                       olfati_saber=config.olfati_saber, spaced=config.spaced,
-                                      obstacles=config.obstacles)
+                                      obstacles=config.obstacles,
+                                      altitudes=config.altitude_bounds)
 
     @classmethod
     def connect(cls, config: Config, connection: str, bus: SwarmBus, *,

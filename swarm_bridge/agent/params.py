@@ -41,6 +41,9 @@ class AgentConfig(Section):
     # retries of a command or parameter request
     command_retries: Annotated[int, check("an integer >= 0", ge=0)] = 3
     arm_timeout: Positive = 120.0  # s: keep trying to arm (every ~2 s, once ready) this long
+    # m above the origin (ENU up): this vehicle's take-off altitude, where it waits for
+    # start; 0 means swarm.altitude (sitl gives each vehicle of a 3-D flock its own)
+    altitude: Annotated[float, non_negative("an altitude >= 0 m (0: swarm.altitude)")] = 0.0
     takeoff_timeout: Positive = 60.0  # s: from arming to reaching the flight altitude
     takeoff_tolerance: Positive = 0.5  # m: airborne once within this of the altitude
     # s: PX4: setpoints streamed before OFFBOARD

@@ -121,20 +121,26 @@ class ControlTick:
     dim:
         The flock's dimension f (2: planar plus altitude hold, or 3).
     altitude:
-        The flight altitude (m, ENU up).
+        The flight altitude (m, ENU up): a planar flock's held altitude, a 3-D flock's
+        ``goto`` altitude.
     neighbours_expected:
         The swarm has other members (``swarm.n > 1``): flocking without fresh neighbour
         states means braking.
+    takeoff_altitude:
+        Where the climb ends (m, ENU up; default ``altitude``): each vehicle of a 3-D
+        flock may have its own (``agent.altitude``).
     """
 
     def __init__(self, link: AutopilotLink, law: FlockLaw, config: AgentConfig, dim: int,
                  altitude: float, stats: AgentStats, log: AgentLog, *,
-                 neighbours_expected: bool = True) -> None:
+                 neighbours_expected: bool = True,
+                 takeoff_altitude: float | None = None) -> None:
         self.link = link
         self.law = law
         self.config = config
         self.dim = dim
         self.altitude = altitude
+        self.takeoff_altitude = altitude if takeoff_altitude is None else takeoff_altitude
         self.stats = stats
         self.log = log
         self.hold_law: FlockLaw | None = None
@@ -162,10 +168,10 @@ class ControlTick:
         self.law = law_with_goal(self.law, point)
 
     def hold_at(self, position: np.ndarray, climb: bool = False) -> None:
-        """Hold at ``position`` (ENU m); with ``climb``, at the flight altitude above it."""
+        """Hold at ``position`` (ENU m); with ``climb``, at the take-off altitude above it."""
         point = np.array(position[: self.dim], dtype=float)
         if self.dim == 3 and climb:
-            point[2] = self.altitude
+            point[2] = self.takeoff_altitude
         self.hold_law = law_with_goal(self.law, point)
 
     def fly(self, now: float, position: np.ndarray, velocity: np.ndarray, fix_time: float,

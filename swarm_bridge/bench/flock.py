@@ -105,7 +105,8 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
         "safety.enabled": task["filter"], "sim.duration": task["duration"]})
     law = FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
                                  olfati_saber=config.olfati_saber, spaced=config.spaced,
-                                 obstacles=config.obstacles)
+                                 obstacles=config.obstacles,
+                                 altitudes=config.altitude_bounds)
     sysids, initial = draw_initial(config)
     started = time.perf_counter()
     result = simulate(config, sysids, initial, law=law, sampled=True)

@@ -63,4 +63,13 @@ def initial_states(config: Config, initial: Path | None,
     if sysids.size != config.swarm.n:
         raise ConfigError("command line", "--initial",
                           f"{config.swarm.n} agents (swarm.n)", f"{sysids.size} in {initial}")
+    bounds = config.altitude_bounds
+    if bounds is not None:
+        outside = [int(s) for s, z in zip(sysids, states[:, 2], strict=True)
+                   if not bounds[0] <= z <= bounds[1]]
+        if outside:
+            raise ConfigError("command line", "--initial",
+                              f"initial altitudes z between swarm.min_altitude = {bounds[0]:g} m"
+                              f" and swarm.max_altitude = {bounds[1]:g} m",
+                              f"sysids {outside} outside in {initial}")
     return sysids, states

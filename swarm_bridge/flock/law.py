@@ -48,11 +48,14 @@ class FlockLaw:
                       safety: SafetyConfig | None = None,
                       olfati_saber: OlfatiSaberConfig | None = None,
                       spaced: SpacedConfig | None = None,
-                      obstacles: tuple[tuple[float, float, float], ...] = ()) -> FlockLaw:
+                      obstacles: tuple[tuple[float, float, float], ...] = (),
+                      altitudes: tuple[float, float] | None = None) -> FlockLaw:
         """Build the law from validated sections: ``[flock]``, the flock dimension f
         (``swarm.dim``), and optionally ``[safety]`` (the filter when it is enabled),
-        the strategies' own sections (their defaults where not given) and the obstacles
-        ``(east, north, radius)``, m (``Config.obstacles``)."""
+        the strategies' own sections (their defaults where not given), the obstacles
+        ``(east, north, radius)``, m (``Config.obstacles``) and a 3-D flock's altitude
+        bounds ``(floor, ceiling)``, m ENU up (``Config.altitude_bounds``: barriers of
+        the filter)."""
         get_strategy(flock.strategy)
         Q = weight_matrix(flock.Q, 2 * dim)
         R = weight_matrix(flock.R, dim)
@@ -72,7 +75,7 @@ class FlockLaw:
             b=flock.b,
             aggregation=flock.aggregation,
             max_accel=flock.max_accel,
-            safety=SafetyFilter.from_sections(safety, flock, dim, obstacles)
+            safety=SafetyFilter.from_sections(safety, flock, dim, obstacles, altitudes)
             if safety is not None and safety.enabled else None,
             olfati_saber=olfati_saber or OlfatiSaberConfig(),
             spaced=spaced or SpacedConfig(),

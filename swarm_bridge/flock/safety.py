@@ -34,9 +34,12 @@ brake_ratio x`` the bound's inscribed radius, 1/2 by default. The margin (0.25 m
 absorbs what the 20 Hz zero-order hold and squeezed ticks lose.
 
 Static barriers of the same form keep each agent inside the geofence (a box and/or a
-circle, horizontal) and outside every obstacle (a vertical cylinder, see
+circle, horizontal), outside every obstacle (a vertical cylinder, see
 :mod:`swarm_bridge.flock.obstacles`: one row per obstacle, keeping ``margin`` from its
-surface); the speed barrier is the first-order ``d/dt (V^2 - |v|^2) >=
+surface) and, in a 3-D flock, between the altitude bounds (``swarm.min_altitude`` and
+``swarm.max_altitude``: a floor and a ceiling, flat walls on the up axis, each kept
+``margin`` away, so that the held command of a 20 Hz tick does not carry an agent
+through one); the speed barrier is the first-order ``d/dt (V^2 - |v|^2) >=
 -gamma_v (V^2 - |v|^2)``. The acceleration bound is the regular polygon with ``sides``
 vertices on the circle of radius ``a`` (for f = 3: that polygon scaled by 1/sqrt(2)
 horizontally and ``|u_z| <= a / sqrt(2)``), so the filtered command never exceeds ``a``
@@ -141,6 +144,7 @@ class SafetyFilter:
     box : ENU geofence box ``(east_min, east_max, north_min, north_max)``, m, or None.
     circle : ENU geofence circle ``(east, north, radius)``, m, or None.
     obstacles : vertical cylinders ``(east, north, radius)``, m, to stay out of.
+    altitudes : ``(floor, ceiling)``, m ENU up, to stay between (f = 3), or None.
     sides : polygon sides of the acceleration bound; ``brake_ratio`` the share of its
         inscribed radius that the barriers assume for braking.
     margin : extra distance the pairwise barriers keep beyond Ds, m.
@@ -157,6 +161,7 @@ class SafetyFilter:
     box: tuple[float, float, float, float] | None = None
     circle: tuple[float, float, float] | None = None
     obstacles: tuple[tuple[float, float, float], ...] = ()
+    altitudes: tuple[float, float] | None = None
     sides: int = 16
     brake_ratio: float = 0.5
     margin: float = 0.25
@@ -164,6 +169,8 @@ class SafetyFilter:
     stats: FilterStats = field(default_factory=FilterStats)
 
     def __post_init__(self) -> None:
+        if self.altitudes is not None and self.dim != 3:
+            raise ValueError("altitude bounds need a 3-D flock (dim = 3)")
         normals, offsets, alpha = polygon_bound(self.dim, self.max_accel, self.sides)
         object.__setattr__(self, "_normals", normals)
         object.__setattr__(self, "_offsets", offsets)
@@ -177,9 +184,11 @@ class SafetyFilter:
 
     @classmethod
     def from_sections(cls, safety: SafetyConfig, flock: FlockConfig, dim: int,
-                      obstacles: tuple[tuple[float, float, float], ...] = ()) -> SafetyFilter:
+                      obstacles: tuple[tuple[float, float, float], ...] = (),
+                      altitudes: tuple[float, float] | None = None) -> SafetyFilter:
         """Build from ``[safety]`` (Ds = d/2 and a = flock.max_accel where given as 0) for
-        a flock of dimension ``dim``, with the obstacles ``(east, north, radius)``, m."""
+        a flock of dimension ``dim``, with the obstacles ``(east, north, radius)``, m, and
+        a 3-D flock's altitude bounds ``(floor, ceiling)``, m (``Config.altitude_bounds``)."""
         return cls(
             dim=dim,
             distance=safety.safety_distance(flock),
@@ -190,6 +199,7 @@ class SafetyFilter:
             box=safety.geofence_box,
             circle=safety.geofence_circle,
             obstacles=obstacles,
+            altitudes=altitudes,
             sides=safety.sides,
             brake_ratio=safety.brake_ratio,
             margin=safety.margin,
@@ -244,6 +254,12 @@ class SafetyFilter:
                 e = np.zeros((own.shape[0], f))
                 e[:, axis] = sign
                 walls.append((e, sign * (bound - p[:, axis])))
+        if self.altitudes is not None:
+            floor, ceiling = self.altitudes
+            for sign, bound in ((1.0, ceiling), (-1.0, floor)):
+                e = np.zeros((own.shape[0], f))
+                e[:, 2] = sign
+                walls.append((e, sign * (bound - p[:, 2]) - self.margin))
         for e, clearance in walls:
             G_w, h_w = self._static_row(e, clearance, v, centripetal=None)
             rows_G.append(G_w[:, None, :])

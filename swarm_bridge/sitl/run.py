@@ -263,12 +263,22 @@ class SitlRun:
                                  self.out / "tlogs")
 
     def _vehicle_links(self) -> list[dict[str, Any]]:
-        """Each vehicle's sysid and the pymavlink connection string its agent flies with."""
+        """Each vehicle's sysid and the pymavlink connection string its agent flies with;
+        in a 3-D flock also its take-off ``altitude`` (m, ENU up): its initial altitude,
+        so that the flock starts spread in altitude as drawn."""
         if self.firmware is not None:
-            return [{"sysid": v.sysid, "connection": v.connection}
-                    for v in self.firmware.vehicles]
-        return [{"sysid": s, "connection": f"udpout:127.0.0.1:{fleet.base_port + k}"}
-                for fleet in self.fleets for k, s in enumerate(fleet.sysids)]
+            links = [{"sysid": v.sysid, "connection": v.connection}
+                     for v in self.firmware.vehicles]
+            rows = list(range(len(links)))  # one firmware vehicle per initial state, in order
+        else:
+            index = {int(s): k for k, s in enumerate(self.sysids)}
+            links = [{"sysid": s, "connection": f"udpout:127.0.0.1:{fleet.base_port + k}"}
+                     for fleet in self.fleets for k, s in enumerate(fleet.sysids)]
+            rows = [index[link["sysid"]] for link in links]
+        if self.config.swarm.dim == 3:
+            for link, row in zip(links, rows, strict=True):
+                link["altitude"] = float(self.initial[row, 2])
+        return links
 
     def _open_session(self) -> tuple[zenoh.Session, str]:
         """The recorder's session and the endpoint the workers connect to: the embedded

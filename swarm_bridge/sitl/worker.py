@@ -112,13 +112,17 @@ def hosted_config(spec: dict[str, Any]) -> Config:
     return msgspec.structs.replace(config, zenoh=zenoh)
 
 
-def agent_config(config: Config, spec: dict[str, Any], sysid: int) -> Config:
-    """``config`` with the MAVLink signing key of vehicle ``sysid`` (secure runs)."""
-    key = spec.get("signing_keys", {}).get(str(sysid))
-    if key is None:
-        return config
-    mavlink = msgspec.structs.replace(config.mavlink, signing_key=key)
-    return msgspec.structs.replace(config, mavlink=mavlink)
+def agent_config(config: Config, spec: dict[str, Any], vehicle: dict[str, Any]) -> Config:
+    """``config`` for one vehicle of the spec: its MAVLink signing key (secure runs) and,
+    in a 3-D flock, its own take-off altitude (``agent.altitude``, m)."""
+    key = spec.get("signing_keys", {}).get(str(vehicle["sysid"]))
+    if key is not None:
+        mavlink = msgspec.structs.replace(config.mavlink, signing_key=key)
+        config = msgspec.structs.replace(config, mavlink=mavlink)
+    if vehicle.get("altitude") is not None:
+        agent = msgspec.structs.replace(config.agent, altitude=float(vehicle["altitude"]))
+        config = msgspec.structs.replace(config, agent=agent)
+    return config
 
 
 def leave_safe(agents: list[Agent]) -> None:
@@ -143,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     bus = SwarmBus(session, config.swarm.id, config.zenoh.prefix)
     period = 1.0 / config.agent.rate
     law = Agent.build_law(config)
-    agents = [Agent.connect(agent_config(config, spec, int(v["sysid"])), v["connection"], bus,
+    agents = [Agent.connect(agent_config(config, spec, v), v["connection"], bus,
                             sysid=int(v["sysid"]), law=law,
                             tick_offset=spread_offset(k // BATCH, period))
               for k, v in enumerate(spec["vehicles"])]
