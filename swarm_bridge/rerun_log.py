@@ -1,4 +1,4 @@
-"""A Rerun recording (``.rrd``) of a run: the flock in 3-D on a timeline.
+"""The flock on a Rerun timeline: a recording file (``.rrd``) or a live viewer.
 
 Entities (swarm ENU frame, metres; timeline ``time``, seconds from the start of the run):
 
@@ -12,22 +12,84 @@ Entities (swarm ENU frame, metres; timeline ``time``, seconds from the start of 
 - ``metrics/<name>``: components, min separation (m), spacing (m) and velocity
   mismatch (m/s) per sample (``Scalars``).
 
-Writing a file needs no viewer and no network: the recording stream is saved straight
-to disk (``RecordingStream.save``).
+:class:`FlockLog` logs these to any Rerun recording stream, sample by sample, so that
+``sim --rerun FILE.rrd`` (:func:`write_recording`, after the run) and the live views of
+``sitl`` and ``monitor`` (:mod:`swarm_bridge.rerun_live`, while flying) write the same
+entities. Writing a file needs no viewer and no network: the stream is saved straight to
+disk (``RecordingStream.save``).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarm_bridge.flock.geometry import pairwise_distances
 from swarm_bridge.metrics import run_series
 
+if TYPE_CHECKING:
+    import rerun as rr
+
 APPLICATION_ID = "swarm_bridge"
 OBSTACLE_HEIGHT = 40.0
 """m: drawn height of an obstacle cylinder (obstacles are infinitely tall to the flock)."""
+
+
+class FlockLog:
+    """Logs a flock's samples to the Rerun recording stream ``rec``.
+
+    ``c`` is the neighbourhood range (m, the links drawn); the obstacles ``(east, north,
+    radius)`` (m) and the destination ((2,) or (3,) ENU m, or None) are logged once, as
+    static entities.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, *, c: float,
+                 obstacles: tuple[tuple[float, float, float], ...] = (),
+                 destination: np.ndarray | None = None) -> None:
+        import rerun as rr
+
+        self.rec = rec
+        self.c = c
+        self.samples = 0
+        """How many samples were logged."""
+        if obstacles:
+            table = np.asarray(obstacles, dtype=float)
+            centers = np.column_stack([table[:, :2], np.full(len(table), OBSTACLE_HEIGHT / 2)])
+            rec.log("world/obstacles", rr.Cylinders3D(
+                lengths=np.full(len(table), OBSTACLE_HEIGHT), radii=table[:, 2],
+                centers=centers, colors=[120, 120, 120, 160]), static=True)
+        if destination is not None:
+            goal = np.zeros(3)
+            goal[:len(destination[:3])] = destination[:3]
+            rec.log("world/destination", rr.Points3D([goal], radii=1.0, colors=[0, 0, 0]),
+                    static=True)
+
+    def log(self, t: float, sysids: np.ndarray, positions: np.ndarray,
+            velocities: np.ndarray) -> None:
+        """One sample at ``t`` (s on the timeline): positions and velocities (N, 3), ENU m
+        and m/s, of the agents ``sysids`` (N,), their links and the flock metrics."""
+        import rerun as rr
+
+        rec = self.rec
+        p, v = np.asarray(positions, dtype=float), np.asarray(velocities, dtype=float)
+        rec.set_time("time", duration=float(t))
+        rec.log("swarm/agents", rr.Points3D(p, labels=[str(int(s)) for s in sysids], radii=0.8))
+        rec.log("swarm/velocity", rr.Arrows3D(origins=p, vectors=v))
+        ii, jj = np.nonzero(np.triu(pairwise_distances(p) < self.c, k=1))
+        rec.log("swarm/links", rr.LineStrips3D(np.stack([p[ii], p[jj]], axis=1)))
+        series = run_series(np.concatenate([p, v], axis=-1)[None], 3, self.c)
+        for name, values in series.items():
+            value = float(values[0])
+            if np.isfinite(value):
+                rec.log(f"metrics/{name}", rr.Scalars(value))
+        self.samples += 1
+
+    def close(self) -> None:
+        """Flush what was logged and close the stream's sinks (file, viewer connection)."""
+        self.rec.flush()
+        self.rec.disconnect()
 
 
 def write_recording(path: str | Path, times: np.ndarray, sysids: np.ndarray,
@@ -49,29 +111,7 @@ def write_recording(path: str | Path, times: np.ndarray, sysids: np.ndarray,
 
     rec = rr.RecordingStream(APPLICATION_ID)
     rec.save(str(path))
-    labels = [str(int(s)) for s in sysids]
-    if obstacles:
-        table = np.asarray(obstacles, dtype=float)
-        centers = np.column_stack([table[:, :2], np.full(len(table), OBSTACLE_HEIGHT / 2)])
-        rec.log("world/obstacles", rr.Cylinders3D(
-            lengths=np.full(len(table), OBSTACLE_HEIGHT), radii=table[:, 2], centers=centers,
-            colors=[120, 120, 120, 160]), static=True)
-    if destination is not None:
-        goal = np.zeros(3)
-        goal[:len(destination[:3])] = destination[:3]
-        rec.log("world/destination", rr.Points3D([goal], radii=1.0, colors=[0, 0, 0]),
-                static=True)
-    series = run_series(np.concatenate([positions, velocities], axis=-1)[::every], 3, c)
-    for k, index in enumerate(range(0, len(times), every)):
-        rec.set_time("time", duration=float(times[index]))
-        p, v = positions[index], velocities[index]
-        rec.log("swarm/agents", rr.Points3D(p, labels=labels, radii=0.8))
-        rec.log("swarm/velocity", rr.Arrows3D(origins=p, vectors=v))
-        ii, jj = np.nonzero(np.triu(pairwise_distances(p) < c, k=1))
-        rec.log("swarm/links", rr.LineStrips3D(np.stack([p[ii], p[jj]], axis=1)))
-        for name, values in series.items():
-            value = float(values[k])
-            if np.isfinite(value):
-                rec.log(f"metrics/{name}", rr.Scalars(value))
-    rec.flush()
-    rec.disconnect()
+    log = FlockLog(rec, c=c, obstacles=obstacles, destination=destination)
+    for index in range(0, len(times), every):
+        log.log(times[index], sysids, positions[index], velocities[index])
+    log.close()

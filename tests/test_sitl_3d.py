@@ -58,7 +58,7 @@ def test_both_flavours_fly_a_3d_flock_inside_the_altitude_bounds(tmp_path: Path,
     assert metrics["n"] == 4 and metrics["components"] == 1
     assert metrics["min_separation"] >= DS
     assert FLOOR <= metrics["altitude_min"] < metrics["altitude_max"] <= CEILING
-    times, sysids, states = read_trajectory_csv(out / "trajectory.csv")
+    _, sysids, states = read_trajectory_csv(out / "trajectory.csv")
     assert list(sysids) == [1, 2, 3, 4]
     drawn = np.loadtxt(initial, delimiter=",", skiprows=1)
     # each vehicle took off to its own initial altitude before the flock started (within

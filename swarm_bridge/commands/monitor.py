@@ -7,6 +7,12 @@ and update (a member whose latest state changed since the previous poll, polled 
 ``mode``, ``armed``, ``flags``, ``x``, ``y``, ``z`` (m, ENU), ``vx``, ``vy``, ``vz`` (m/s,
 ENU), ``speed`` (m/s) and ``age`` (s). Stops on SIGINT/SIGTERM, after ``--duration`` s or
 after ``--count`` lines (JSON) or refreshes (table).
+
+``--rerun``, ``--rerun-connect ADDR`` and ``--rerun-save FILE.rrd`` also stream every
+poll to Rerun (:mod:`swarm_bridge.rerun_live`): the members with a state, advanced to
+the poll time by their velocity as a neighbour table does (at most 0.5 s), their
+velocities, the links closer than ``flock.c``, the config's obstacles and the flock
+metrics, on the timeline ``time`` (s since the first poll).
 """
 
 from __future__ import annotations
@@ -19,11 +25,16 @@ import sys
 import time
 from typing import IO, Any
 
+import numpy as np
+
 from swarm_bridge.commands.common import StopSignal, add_swarm_options, swarm_overrides
-from swarm_bridge.config import load_config
+from swarm_bridge.config import Config, load_config
+from swarm_bridge.rerun_live import RerunError, add_rerun_options, open_flock_log, rerun_target
+from swarm_bridge.rerun_log import FlockLog
 from swarm_bridge.share.bus import Received, SwarmBus
 from swarm_bridge.share.codec import StatusFlags
 from swarm_bridge.share.session import ZenohOpenError, open_session
+from swarm_bridge.sitl.recorder import snapshot_states
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,6 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="stop after T seconds")
     parser.add_argument("--count", type=int, default=None, metavar="K",
                         help="stop after K JSON lines (or K table refreshes)")
+    add_rerun_options(parser)
     parser.set_defaults(func=run)
 
 
@@ -69,8 +81,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     config = load_config(args.config, swarm_overrides(args))
     try:
+        feed = _rerun_feed(args, config)
         session = open_session(config.zenoh)
-    except ZenohOpenError as exc:
+    except (RerunError, ZenohOpenError) as exc:
         print(f"swarm-bridge monitor: {exc}", file=sys.stderr)
         return 1
     with session, SwarmBus(session, config.swarm.id, config.zenoh.prefix) as bus, \
@@ -78,24 +91,63 @@ def run(args: argparse.Namespace) -> int:
         deadline = None if args.duration is None else time.monotonic() + args.duration
         try:
             if args.json:
-                _json_loop(bus, stop, args, deadline, sys.stdout)
+                _json_loop(bus, stop, args, deadline, sys.stdout, feed)
             else:
-                _table_loop(bus, stop, args, deadline, config.swarm.id)
+                _table_loop(bus, stop, args, deadline, config.swarm.id, feed)
         except BrokenPipeError:
             # The reader left (``| head``): point stdout at /dev/null so the interpreter's
             # final flush does not fail again (Python docs, "Note on SIGPIPE").
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        finally:
+            if feed is not None:
+                feed.close()
     return 0
 
 
+class RerunMembers:
+    """Each poll's members with a state, logged to a :class:`FlockLog` (time from the
+    first poll, s)."""
+
+    def __init__(self, log: FlockLog) -> None:
+        self.log = log
+        self.start: float | None = None
+
+    def poll(self, latest: dict[int, Received], now: float) -> None:
+        """Log the members of ``latest`` at ``now`` (s, UNIX), if there are any."""
+        if not latest:
+            return
+        if self.start is None:
+            self.start = now
+        sysids = sorted(latest)
+        states, _ = snapshot_states(latest, sysids, now)
+        self.log.log(now - self.start, np.array(sysids), states[:, :3], states[:, 3:])
+
+    def close(self) -> None:
+        self.log.close()
+
+
+def _rerun_feed(args: argparse.Namespace, config: Config) -> RerunMembers | None:
+    """The Rerun feed the ``--rerun*`` options ask for, or None; raises RerunError."""
+    target = rerun_target(args)
+    if not target.wanted:
+        return None
+    flock = config.flock
+    return RerunMembers(open_flock_log(
+        target, c=flock.c, obstacles=config.obstacles,
+        destination=None if flock.destination is None
+        else np.asarray(flock.destination, dtype=float)))
+
+
 def _json_loop(bus: SwarmBus, stop: StopSignal, args: argparse.Namespace,
-               deadline: float | None, out: IO[str]) -> None:
+               deadline: float | None, out: IO[str], feed: RerunMembers | None) -> None:
     shown: dict[int, tuple[int, float]] = {}
     lines = 0
     period = 1.0 / args.rate
     while not stop.stopped:
         latest = bus.latest()
         now = time.time()
+        if feed is not None:
+            feed.poll(latest, now)
         for sysid in list(shown):
             if sysid not in latest:
                 del shown[sysid]
@@ -125,7 +177,7 @@ def _sleep(period: float, deadline: float | None) -> float:
 
 
 def _table_loop(bus: SwarmBus, stop: StopSignal, args: argparse.Namespace,
-                deadline: float | None, swarm: str) -> None:
+                deadline: float | None, swarm: str, feed: RerunMembers | None) -> None:
     from rich.console import Console
     from rich.live import Live
 
@@ -134,6 +186,8 @@ def _table_loop(bus: SwarmBus, stop: StopSignal, args: argparse.Namespace,
     period = 1.0 / args.rate
     with Live(_table(bus, swarm), console=console, auto_refresh=False, transient=False) as live:
         while not stop.stopped:
+            if feed is not None:
+                feed.poll(bus.latest(), time.time())
             live.update(_table(bus, swarm), refresh=True)
             refreshes += 1
             if args.count is not None and refreshes >= args.count:

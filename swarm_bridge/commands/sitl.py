@@ -11,6 +11,11 @@ The Zenoh options of every swarm command apply (``--swarm``, ``--zenoh-config``,
 router (its base file, the endpoints it also listens on for ``monitor`` and ``command``,
 the routers it links to); with ``--join``, ``--zenoh-config`` is the base of its client
 sessions (see :mod:`swarm_bridge.sitl.zenoh_sessions`).
+
+``--rerun`` (a spawned viewer), ``--rerun-connect ADDR`` (a running one) and
+``--rerun-save FILE.rrd`` stream the flight to Rerun as it is recorded: the agents,
+their velocities, the neighbour links, the obstacles and the flock metrics
+(:mod:`swarm_bridge.rerun_live`).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from swarm_bridge.commands.run_options import add_run_options, initial_states, r
 from swarm_bridge.commands.sim import load_run_config
 from swarm_bridge.errors import ConfigError
 from swarm_bridge.report import print_summary
+from swarm_bridge.rerun_live import RerunError, add_rerun_options, rerun_target
 from swarm_bridge.scenario import ScenarioError
 from swarm_bridge.sitl.processes import ChildFailedError
 from swarm_bridge.sitl.run import SitlRun
@@ -56,6 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="keys in OUT/keys, signed MAVLink, mutual-TLS Zenoh with access "
                              "control")
     add_swarm_options(parser, config=False)
+    add_rerun_options(parser)
     parser.set_defaults(func=run)
 
 
@@ -68,6 +75,11 @@ def run(args: argparse.Namespace) -> int:
                                     "sitl.join": args.join, "sitl.sysid_base": args.sysid_base,
                                     "sitl.vehicles": args.vehicles,
                                     "sitl.firmware": args.firmware, **swarm_overrides(args)})
+    try:
+        rerun = rerun_target(args)
+    except RerunError as exc:
+        raise ConfigError("command line", "--rerun-connect", "HOST:PORT or "
+                          "rerun+http://HOST:PORT/proxy", args.rerun_connect) from exc
     if args.secure and config.sitl.join:
         raise ConfigError("command line", "--secure", "a run with its own router (the keys of "
                           "a joined swarm come from its router's keys init), not with --join",
@@ -89,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, _terminate)
     run = SitlRun(config, args.config, overrides, sysids, initial, args.out,
                   seed=None if args.initial else config.swarm.seed,
-                  live=not args.no_live and sys.stderr.isatty(), secure=args.secure)
+                  live=not args.no_live and sys.stderr.isatty(), secure=args.secure,
+                  rerun=rerun)
     try:
         result = run.run()
     except (ChildFailedError, TimeoutError, RuntimeError, OSError) as exc:

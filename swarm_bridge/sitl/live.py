@@ -1,4 +1,5 @@
-"""The live terminal view of a SITL run (rich): elapsed time, members and flock metrics."""
+"""The live views of a SITL run: the terminal (rich: elapsed time, members and flock
+metrics) and the Rerun feed (:class:`RerunFeed`, the recorder's samples as they come)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,50 @@ import zenoh
 from rich.table import Table
 
 from swarm_bridge.metrics import component_count, min_separation, spacing_mean
+from swarm_bridge.rerun_log import FlockLog
+from swarm_bridge.sitl.recorder import Recorder
+
+FEED_PERIOD = 0.1
+"""s between two forwards of new samples to Rerun."""
+
+
+class RerunFeed:
+    """Forwards every complete sample of ``recorder`` to ``log`` in a thread, every
+    :data:`FEED_PERIOD`, from :meth:`start` to :meth:`finish`: the Rerun stream holds
+    exactly the samples of ``trajectory.csv`` (a sample before every vehicle was seen
+    once is skipped, as the recording drops it)."""
+
+    def __init__(self, recorder: Recorder, log: FlockLog) -> None:
+        self.recorder = recorder
+        self.log = log
+        self._next = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="rerun-feed", daemon=True)
+        self._lock = threading.Lock()
+
+    def start(self) -> None:
+        """Begin forwarding."""
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(FEED_PERIOD):
+            self._forward()
+
+    def _forward(self) -> None:
+        with self._lock:
+            samples = self.recorder.samples_since(self._next)
+            self._next += len(samples)
+            sysids = np.asarray(self.recorder.sysids)
+            for t, states in samples:
+                if not np.isnan(states).any():
+                    self.log.log(t, sysids, states[:, :3], states[:, 3:])
+
+    def finish(self) -> None:
+        """Stop the thread and forward what is left (call after the recorder stopped)."""
+        self._stop.set()
+        if self._thread.ident is not None:
+            self._thread.join(timeout=5.0)
+        self._forward()
 
 
 class WorkerTelemetry:

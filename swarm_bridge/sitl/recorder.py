@@ -112,6 +112,11 @@ class Recorder:
             next_at = max(next_at + self.period, time.monotonic() + self.period / 2)
             self._stop.wait(max(next_at - time.monotonic(), 0.0))
 
+    def samples_since(self, index: int) -> list[tuple[float, np.ndarray]]:
+        """The samples from number ``index`` on: (t s, (N, 6) ENU states), in order."""
+        with self._lock:
+            return list(zip(self._times[index:], self._states[index:], strict=True))
+
     def latest_sample(self) -> np.ndarray | None:
         """The newest (N, 6) sample, for the live view."""
         with self._lock:

@@ -56,13 +56,15 @@ from swarm_bridge.keys.init import KeySet, TlsEndpoint, init_keys
 from swarm_bridge.metrics import Metrics, flock_metrics
 from swarm_bridge.plots import plot_series, plot_snapshots
 from swarm_bridge.report import write_metrics_json, write_trajectory_csv
+from swarm_bridge.rerun_live import RerunTarget, open_flock_log
+from swarm_bridge.rerun_log import FlockLog
 from swarm_bridge.scenario import write_initial_csv
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import StatusFlags
 from swarm_bridge.share.keys import command_key
 from swarm_bridge.share.session import open_session
 from swarm_bridge.sitl.firmware import FirmwareFleet, Home, start_firmware
-from swarm_bridge.sitl.live import WorkerTelemetry, status_table
+from swarm_bridge.sitl.live import RerunFeed, WorkerTelemetry, status_table
 from swarm_bridge.sitl.ports import free_tcp_port, free_udp_block
 from swarm_bridge.sitl.processes import Child, ChildFailedError, cpu_seconds, stop_all
 from swarm_bridge.sitl.recorder import Recorder, Recording, all_flagged
@@ -165,7 +167,7 @@ class SitlRun:
     def __init__(self, config: Config, config_path: Path, overrides: dict[str, Any],
                  sysids: np.ndarray, initial: np.ndarray, out: Path, *, seed: int | None,
                  console: Console | None = None, live: bool = True,
-                 secure: bool = False,
+                 secure: bool = False, rerun: RerunTarget | None = None,
                  observer: Callable[[FlightView], None] | None = None) -> None:
         self.config = config
         self.config_path = config_path
@@ -187,6 +189,9 @@ class SitlRun:
         self.secure = secure
         self.keys: KeySet | None = None
         self.observer = observer
+        self.rerun = rerun if rerun is not None and rerun.wanted else None
+        """Where the live Rerun stream of the flight goes (``--rerun*``), or None."""
+        self._feed: RerunFeed | None = None
 
     # ------------------------------------------------------------------ starting parts
     def _check_vehicle_params(self) -> None:
@@ -335,8 +340,14 @@ class SitlRun:
         self._check_vehicle_params()
         check_run_zenoh(self.config, secure=self.secure, source=self.config.source)
         self.out.mkdir(parents=True, exist_ok=True)
-        session = bus = telemetry = None
+        session = bus = telemetry = rerun_log = None
         try:
+            if self.rerun is not None:  # a viewer that cannot be reached fails the run first
+                flock = self.config.flock
+                rerun_log = open_flock_log(
+                    self.rerun, c=flock.c, obstacles=self.config.obstacles,
+                    destination=None if flock.destination is None
+                    else np.asarray(flock.destination, dtype=float))
             if self.secure:
                 self.keys = self._make_keys()
             session, router = self._open_session()
@@ -347,7 +358,7 @@ class SitlRun:
             write_initial_csv(self.out / "initial.csv", self.sysids, self.initial,
                               self.config.swarm.dim)
             self._start_workers(router)
-            recording, cpu = self._fly(bus, telemetry)
+            recording, cpu = self._fly(bus, telemetry, rerun_log)
         except BaseException:  # Ctrl-C or a crashed part: keep what was recorded, then fail
             self._keep_partial()
             raise
@@ -357,6 +368,10 @@ class SitlRun:
                     self._send_hold(bus)
             finally:
                 self._teardown()
+                if self._feed is not None:
+                    self._feed.finish()
+                if rerun_log is not None:
+                    rerun_log.close()
                 if telemetry is not None:
                     telemetry.close()
                 if bus is not None:
@@ -374,7 +389,8 @@ class SitlRun:
             self.console.print(f"sitl: could not send hold ({type(exc).__name__}: {exc}); "
                                "stopping the agents, which leave their vehicles safe")
 
-    def _fly(self, bus: SwarmBus, telemetry: WorkerTelemetry) -> tuple[Recording, dict]:
+    def _fly(self, bus: SwarmBus, telemetry: WorkerTelemetry,
+             rerun_log: FlockLog | None) -> tuple[Recording, dict]:
         sysids = [int(s) for s in self.sysids]
         cfg = self.config
         recorder: Recorder | None = None
@@ -419,6 +435,9 @@ class SitlRun:
             cpu_start = self._cpu_sample()
             recorder = self._recorder = Recorder(bus, swarm, cfg.sim.sample_rate)
             recorder.start(t0)
+            if rerun_log is not None:
+                self._feed = RerunFeed(recorder, rerun_log)
+                self._feed.start()
             if self.join is None:
                 bus.send_command("start")
                 begun = "start sent"
@@ -436,6 +455,8 @@ class SitlRun:
                 time.sleep(min(LIVE_PERIOD, max(cfg.sim.duration - elapsed, 0.0)))
             self._observe(bus, telemetry, time.monotonic() - started, final=True)
             recording = recorder.stop()
+            if self._feed is not None:
+                self._feed.finish()
             cpu_end = self._cpu_sample()
             refresh("done", cfg.sim.duration)
         wall = time.monotonic() - measured
