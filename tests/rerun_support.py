@@ -54,9 +54,13 @@ def rerun_runner(home: Path) -> Callable[..., str]:
     return run
 
 
-def entity_rows(run: Callable[..., str], recording: Path) -> collections.Counter[str]:
-    """Rows per entity path of a recording, from ``rerun rrd print`` (verified first)."""
-    run("rrd", "verify", str(recording))
+def entity_rows(run: Callable[..., str], recording: Path,
+                verify: bool = True) -> collections.Counter[str]:
+    """Rows per entity path of a recording, from ``rerun rrd print``; ``rrd verify`` first
+    unless ``verify`` is false (a :func:`receiver`'s copy: the proxy stopped by SIGINT
+    may end it without the footer that ``verify`` wants)."""
+    if verify:
+        run("rrd", "verify", str(recording))
     rows: collections.Counter[str] = collections.Counter()
     for line in run("rrd", "print", str(recording)).splitlines():
         match = CHUNK.match(line)

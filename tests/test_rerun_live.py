@@ -98,12 +98,13 @@ def test_sitl_streams_the_flight_to_a_viewer_and_a_recording(tmp_path: Path) -> 
     assert times.size > 10
     run = rerun_runner(tmp_path)
     for recording in (saved, received):
-        rows = entity_rows(run, recording)
+        rows = entity_rows(run, recording, verify=recording == saved)
         for entity in FLOCK_ENTITIES:  # every sample of trajectory.csv, no more
             assert rows[entity] == times.size, (recording.name, entity)
         assert "/world/obstacles" not in rows  # aggregation.toml has none
         agents = run("rrd", "print", "-vvv", "--entity", "/swarm/agents", str(recording))
-        assert all(f'"{int(s)}"' in agents for s in sysids), agents[:2000]
+        labels = "[" + ", ".join(str(int(s)) for s in sysids) + "]"  # the sysids, in order
+        assert labels in agents
 
 
 @pytest.mark.protocol
@@ -127,4 +128,4 @@ def test_monitor_streams_every_poll_to_a_recording(tmp_path: Path, configs_dir: 
         assert rows[entity] == polls, entity
     assert rows["/world/obstacles"] == 1
     agents = run("rrd", "print", "-vvv", "--entity", "/swarm/agents", str(saved))
-    assert '"3"' in agents and '"12"' in agents
+    assert "[3, 12]" in agents  # both members, labelled with their sysids
