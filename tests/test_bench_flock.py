@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from swarm_bridge.bench.flock import filter_cost, run_matrix, run_one
+from swarm_bridge.bench.flock import filter_cost, run_matrix, run_one, summarize
 from swarm_bridge.cli import main
 
 METRIC_KEYS = {"n", "seed", "strategy", "duration", "components", "min_separation",
@@ -66,3 +66,13 @@ def test_obstacle_scenario_reports_the_clearance(configs_dir: Path) -> None:
                    "config": str(configs_dir / "obstacles.toml")})
     assert row["scenario"] == "obstacles" and row["navigation_error"] is not None
     assert row["obstacle_clearance"] > 0.0
+
+
+def test_3d_scenario_reports_the_altitudes(configs_dir: Path) -> None:
+    row = run_one({"strategy": "spaced", "n": 4, "seed": 1, "scenario": "3d",
+                   "filter": True, "duration": 1.0,
+                   "config": str(configs_dir / "spaced-3d.toml")})
+    assert row["scenario"] == "3d" and row["navigation_error"] is None
+    assert 5.0 <= row["altitude_min"] < row["altitude_max"] <= 40.0
+    assert f"{row['altitude_min']:.1f} to {row['altitude_max']:.1f}" in summarize(
+        [row], None, "bench")

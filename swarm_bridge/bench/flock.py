@@ -10,8 +10,9 @@ those of the deployed agent.
 
 Scenarios: ``aggregation`` (``configs/aggregation.toml``, the paper's Fig. 4),
 ``navigation`` (``configs/navigation.toml``, Fig. 5) and ``obstacles``
-(``configs/obstacles.toml``: navigation to a destination behind two cylinders), with
-the strategy, N, seed, duration and ``safety.enabled`` overridden (``both`` is
+(``configs/obstacles.toml``: navigation to a destination behind two cylinders) and
+``3d`` (``configs/spaced-3d.toml``: aggregation of a 3-D flock between its altitude
+bounds), with the strategy, N, seed, duration and ``safety.enabled`` overridden (``both`` is
 aggregation and navigation); the filter's parameters are the
 ``[safety]`` defaults (safety distance d / 2). Seeds are 1..``--seeds``.
 
@@ -46,7 +47,7 @@ from swarm_bridge.scenario import draw_initial
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 SCENARIOS: dict[str, str] = {"aggregation": "aggregation.toml", "navigation": "navigation.toml",
-                             "obstacles": "obstacles.toml"}
+                             "obstacles": "obstacles.toml", "3d": "spaced-3d.toml"}
 DEFAULT_N = (10, 20, 50, 100)
 COST_NEIGHBOURS = 20
 """Neighbours of the agent in the filter-cost micro-benchmark."""
@@ -63,7 +64,8 @@ def register(kinds: argparse._SubParsersAction) -> None:
     parser.add_argument("--seeds", type=int, default=20, help="seeds 1..SEEDS per cell")
     parser.add_argument("--large-seeds", type=int, default=None, metavar="K",
                         help="seeds 1..K for N >= 100 (default: --seeds), to fit a budget")
-    parser.add_argument("--scenario", choices=("aggregation", "navigation", "obstacles", "both"),
+    parser.add_argument("--scenario",
+                        choices=("aggregation", "navigation", "obstacles", "3d", "both"),
                         default="both", help="both: aggregation and navigation")
     parser.add_argument("--filter", choices=("on", "off", "both"), default="both",
                         help="safety filter (safety.enabled)")
@@ -192,14 +194,15 @@ def summarize(rows: Sequence[dict[str, Any]], cost: dict[str, float] | None,
         "max_i |v_i - mean v| (m/s), median and max; convergence time median (s) and how "
         "many runs did not converge; navigation error |centroid - p_g| (m), median; "
         "obstacle clearance = smallest distance of any agent to an obstacle surface (m), "
-        "min over the runs; "
-        "below Ds = runs whose min separation fell below the safety distance Ds; the "
+        "min over the runs; altitudes = lowest and highest altitude of any agent (m, 3-D "
+        "flocks), over the runs; below Ds = runs whose min separation fell below the "
+        "safety distance Ds; the "
         "filter's share of agent ticks that needed the QP, infeasible ticks (fallback), "
         "and its mean cost per agent per tick (us).", ""]
     header = ("| strategy | N | runs | fragmented | min sep min / median (m) | below Ds | "
               "spacing ratio median [range] | vel. mismatch median / max (m/s) | "
               "convergence median (s) [not conv.] | nav. error median (m) | "
-              "obstacle clearance (m) | "
+              "obstacle clearance (m) | altitudes (m) | "
               "QP share | infeasible | filter us/agent/tick |")
     rule = "|" + "---|" * (header.count("|") - 1)
     keys = sorted({(r["scenario"], r["filter"]) for r in rows},
@@ -231,6 +234,9 @@ def _summary_line(strategy: str, n: int, group: Sequence[dict[str, Any]]) -> str
     conv = [r["convergence_time"] for r in group]
     nav = [r["navigation_error"] for r in group]
     clear = [r["obstacle_clearance"] for r in group if r.get("obstacle_clearance") is not None]
+    low = [r["altitude_min"] for r in group if r.get("altitude_min") is not None]
+    high = [r["altitude_max"] for r in group if r.get("altitude_max") is not None]
+    altitudes = f"{min(low):.1f} to {max(high):.1f}" if low and high else "-"
     fragmented = sum(r["components"] > 1 for r in group)
     below = sum(r["min_separation"] is not None and r["min_separation"] < r["safety_distance"]
                 for r in group)
@@ -249,7 +255,7 @@ def _summary_line(strategy: str, n: int, group: Sequence[dict[str, Any]]) -> str
             f"{_fmt(max(ratios) if ratios else None, '.3f')}] | "
             f"{_fmt(_median(mism), '.3f')} / {_fmt(max(mism), '.3f')} | "
             f"{_fmt(_median(conv), '.1f')} [{not_conv}] | {_fmt(_median(nav))} | "
-            f"{_fmt(min(clear) if clear else None)} | "
+            f"{_fmt(min(clear) if clear else None)} | {altitudes} | "
             f"{share} | {infeasible} | {cost} |")
 
 
