@@ -13,7 +13,9 @@ at spacing d moving together, not a compressed blob:
    in full, and limited to ``shift_limit`` d. Each pair's pull is the same function of
    its distance seen from either side, so the springs derive from one pair potential
    (minimum at d, zero beyond the shell): a triangular lattice at spacing d (next shell
-   at sqrt(3) d, outside the shell) has s_i = 0 everywhere, whatever N.
+   at sqrt(3) d, outside the shell) has s_i = 0 everywhere, whatever N; so has a 3-D
+   flock's close-packed lattice (f = 3: 12 neighbours at d, the next shell at sqrt(2) d
+   = 1.41 d, also outside it). A 3-D flock's altitude bounds are the safety filter's.
 2. Velocity consensus: ``w_i = v_i + (sum_j w_j (v_j - v_i) + anchor (v_a - v_i)) /
    coordination``, the shell neighbours' velocities (the paper's r_v restricted to the
    shell, with the same symmetric weights, so it only dissipates) and an anchor velocity
