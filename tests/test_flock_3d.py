@@ -147,8 +147,8 @@ def test_the_floor_lets_a_command_away_from_it_through_untouched() -> None:
 def test_sim_flies_one_3d_flock_inside_the_altitude_bounds(tmp_path: Path,
                                                            configs_dir: Path) -> None:
     out = tmp_path / "run"
-    assert main(["sim", "--config", str(configs_dir / "spaced-3d.toml"), "--n", "6",
-                 "--duration", "30", "--out", str(out)]) == 0
+    assert main(["sim", "--config", str(configs_dir / "spaced-3d.toml"), "--n", "8",
+                 "--duration", "40", "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["components"] == 1
     assert metrics["min_separation"] >= 6.0  # Ds
