@@ -9,7 +9,8 @@ The options (:func:`add_rerun_options`), any combination of them:
   ``re_analytics`` reads as "Analytics disabled on CI" (seen in its trace log; the SDK
   has no other switch, and ``rerun analytics disable`` would change the user's own
   settings). The Python SDK itself sends no analytics (no ``re_analytics`` at all in its
-  trace log while saving or streaming).
+  trace log while saving or streaming). Without a display (Linux: ``DISPLAY`` and
+  ``WAYLAND_DISPLAY`` unset) it is refused at once.
 - ``--rerun-connect ADDR``: stream to a viewer (or ``rerun --serve-grpc`` proxy) already
   running, ``HOST:PORT`` or a ``rerun+http://HOST:PORT/proxy`` URL. A TCP connection is
   tried first, so that an address where nothing listens fails at once with the reason,
@@ -38,6 +39,8 @@ from swarm_bridge.rerun_log import APPLICATION_ID, FlockLog
 
 CONNECT_TIMEOUT = 3.0
 """s to wait for a TCP connection to a viewer (connect) or for a spawned one to listen."""
+VIEWER_GRACE = 1.0
+"""s a spawned viewer must stay up after it listens (its window opens after its server)."""
 DEFAULT_PORT = 9876
 """Rerun's gRPC port when an address gives none."""
 
@@ -145,6 +148,10 @@ def spawn_viewer() -> str:
         No ``rerun`` executable, or the viewer exited or did not listen within
         :data:`CONNECT_TIMEOUT` (no display, for one).
     """
+    if sys.platform.startswith("linux") and not any(
+            os.environ.get(name) for name in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")):
+        raise RerunError("no display for a Rerun viewer (DISPLAY and WAYLAND_DISPLAY unset): "
+                         "use --rerun-save FILE.rrd, or --rerun-connect to a viewer elsewhere")
     exe = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
     if exe is None:
         raise RerunError("no `rerun` executable (rerun-sdk installs it next to python)")
@@ -155,20 +162,27 @@ def spawn_viewer() -> str:
                             start_new_session=True)
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     deadline = time.monotonic() + CONNECT_TIMEOUT
-    while True:
-        code = proc.poll()
-        if code is not None:
-            raise RerunError(f"the Rerun viewer exited at once (code {code}; no display?): "
-                             "use --rerun-save FILE.rrd, or --rerun-connect to a viewer "
-                             "elsewhere")
+    listening = False
+    while not listening:
+        _check_alive(proc)
         try:
             check_listening(url, timeout=0.2)
-            return url
+            listening = True
         except RerunError:
             if time.monotonic() > deadline:
                 raise RerunError(f"the Rerun viewer did not listen on {url} within "
                                  f"{CONNECT_TIMEOUT:g} s") from None
             time.sleep(0.1)
+    time.sleep(VIEWER_GRACE)  # it listens before it opens its window, which may fail
+    _check_alive(proc)
+    return url
+
+
+def _check_alive(proc: subprocess.Popen) -> None:
+    code = proc.poll()
+    if code is not None:
+        raise RerunError(f"the Rerun viewer exited at once (code {code}; no display?): use "
+                         "--rerun-save FILE.rrd, or --rerun-connect to a viewer elsewhere")
 
 
 def open_flock_log(target: RerunTarget, *, c: float,

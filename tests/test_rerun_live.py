@@ -72,6 +72,19 @@ def test_sitl_refuses_a_viewer_that_is_not_there_before_starting_anything(
                  "--rerun-connect", "ftp://x"]) == 2
 
 
+def test_sitl_rerun_without_a_display_says_so_before_starting_anything(
+        tmp_path: Path, configs_dir: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(name, raising=False)
+    out = tmp_path / "run"
+    code = main(["sitl", "--config", str(configs_dir / "aggregation.toml"), "--n", "3",
+                 "--out", str(out), "--no-live", "--rerun"])
+    assert code == 1
+    assert "no display for a Rerun viewer" in capsys.readouterr().err
+    assert not (out / "initial.csv").exists()
+
+
 @pytest.mark.protocol
 def test_sitl_streams_the_flight_to_a_viewer_and_a_recording(tmp_path: Path) -> None:
     initial = tmp_path / "initial.csv"
