@@ -8,8 +8,10 @@ directories under ``<out>/firmware``, tlogs from an observer link,
 the swarm frame; open the
 embedded Zenoh router on a free loopback port; start the workers (each hosts a slice of
 the agents, which take off and wait); when every agent is airborne send ``start`` and
-record for ``sim.duration`` seconds; send ``hold``; tear everything down (SIGTERM, then
-SIGKILL) whatever happened, also when the ``hold`` itself fails; write the outputs.
+record for ``sim.duration`` seconds (with ``--rerun*`` also streaming every sample to
+Rerun, :class:`~swarm_bridge.sitl.live.RerunFeed`); send ``hold``; tear everything down
+(SIGTERM, then SIGKILL) whatever happened, also when the ``hold`` itself fails; write
+the outputs. In a 3-D flock each vehicle takes off to its initial altitude.
 
 A joined run (``sitl.join`` = the endpoint of the swarm's router) is one part of a swarm
 spread over several machines. It opens no router: its recorder and workers connect to
