@@ -20,14 +20,16 @@ from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
 ALT = 12.0
 
 
-def flocking_agent(flavour: str, dim: int) -> tuple[Agent, FakeLink, FakeBus, float]:
-    """An agent FLOCKING over a vehicle already flying at ENU (0, 0, ALT)."""
+def flocking_agent(flavour: str, dim: int,
+                   flying_at: float = ALT) -> tuple[Agent, FakeLink, FakeBus, float]:
+    """An agent FLOCKING over a vehicle already flying at ENU (0, 0, ``flying_at``), its
+    take-off altitude ALT."""
     config = load_config(None, {"swarm.dim": dim, "swarm.altitude": ALT,
                                 "agent.command_timeout": 0.05, "agent.command_retries": 0})
     link, bus = FakeLink(flavour, sysid=5), FakeBus()
     link.params["GUID_OPTIONS"] = 48.0
     agent = Agent(config, link, bus)  # type: ignore[arg-type]
-    link.fly(agent.frame, (0.0, 0.0, ALT), modes.control_mode_name(flavour))
+    link.fly(agent.frame, (0.0, 0.0, flying_at), modes.control_mode_name(flavour))
     t = time.time()
     for _ in range(200):
         if agent.phase is AgentPhase.READY:
@@ -40,6 +42,16 @@ def flocking_agent(flavour: str, dim: int) -> tuple[Agent, FakeLink, FakeBus, fl
     agent.step(t)
     assert agent.phase is AgentPhase.FLOCKING
     return agent, link, bus, t
+
+
+def test_ready_holds_at_the_take_off_altitude_not_at_the_overshoot() -> None:
+    agent, _, _, _ = flocking_agent(modes.PX4, dim=3, flying_at=ALT + 3.0)
+    try:
+        assert agent.controller.hold_law is not None
+        np.testing.assert_allclose(agent.controller.hold_law.goal[:3], [0.0, 0.0, ALT],
+                                   atol=1e-6)
+    finally:
+        agent.shutdown()
 
 
 @pytest.mark.parametrize("flavour", [modes.ARDUPILOT, modes.PX4])

@@ -263,9 +263,12 @@ class Agent:
             self.log.exception("unexpected error in step (phase %s)", self.phase.value)
 
     def _set_phase(self, phase: AgentPhase, why: str) -> None:
+        """Move to ``phase``; READY and HOLDING latch the hold point where the vehicle is
+        (READY in a 3-D flock: at its take-off altitude, so that a climb's overshoot
+        returns to the vehicle's own layer)."""
         if self.lifecycle.move(phase, why) and phase in (AgentPhase.READY, AgentPhase.HOLDING) \
                 and self.position is not None:
-            self.controller.hold_at(self.position)
+            self.controller.hold_at(self.position, climb=phase is AgentPhase.READY)
 
     def _fail(self, why: str) -> None:
         self.failure = why
