@@ -15,11 +15,28 @@ class Geometry(NamedTuple):
     ``offset[m, q]`` is ``p_q - p_m`` in metres, ``distance`` its norm and ``unit`` the
     direction ``n_mq`` of eq. 11 (zero where two agents coincide, so that a coincident
     neighbour shifts nothing rather than producing NaN).
+
+    ``offset`` and ``unit`` are views of component-major storage (f, M, Q): a sum over the
+    slots (``einsum("mq,mqf->mf", ...)``) or one component ``unit[..., k]`` then runs over
+    contiguous memory instead of rows of f = 2 or 3 numbers.
     """
 
     offset: np.ndarray
     distance: np.ndarray
     unit: np.ndarray
+
+
+def relative(own: np.ndarray, others: np.ndarray, start: int, dim: int) -> np.ndarray:
+    """``others[..., start:start + dim] - own[:, None, start:start + dim]``, shape (M, Q, dim).
+
+    The result is a view of component-major storage (dim, M, Q): the difference is taken
+    one component at a time over the rows of slots, never over rows of dim numbers
+    (own (M, S), others (M, Q, S); e.g. start 0 for positions, f for velocities).
+    """
+    out = np.empty((dim, *others.shape[:2]))
+    for k in range(dim):
+        np.subtract(others[..., start + k], own[:, start + k, None], out=out[k])
+    return out.transpose(1, 2, 0)
 
 
 def neighbour_geometry(own: np.ndarray, others: np.ndarray, dim: int) -> Geometry:
@@ -31,11 +48,12 @@ def neighbour_geometry(own: np.ndarray, others: np.ndarray, dim: int) -> Geometr
     others : (M, Q, 2 dim) neighbour states; invalid slots may hold anything finite.
     dim : flock dimension f.
     """
-    offset = others[..., :dim] - own[:, None, :dim]
-    distance = np.sqrt(np.einsum("mqf,mqf->mq", offset, offset))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        unit = np.where(distance[..., None] > 0.0, offset / distance[..., None], 0.0)
-    return Geometry(offset, distance, unit)
+    offset = relative(own, others, 0, dim)
+    components = offset.transpose(2, 0, 1)  # the (f, M, Q) storage
+    distance = np.sqrt(np.einsum("fmq,fmq->mq", components, components))
+    unit = np.zeros_like(components)
+    np.divide(components, distance, out=unit, where=distance > 0.0)
+    return Geometry(offset, distance, unit.transpose(1, 2, 0))
 
 
 def pairwise_distances(positions: np.ndarray) -> np.ndarray:
@@ -54,6 +72,12 @@ def saturate(vectors: np.ndarray, limit: float) -> np.ndarray:
 
 
 def cosine_fade(x: np.ndarray | float) -> np.ndarray:
-    """1 for x <= 0, ``(1 + cos(pi x)) / 2`` on (0, 1), 0 for x >= 1 (a smooth cut-off)."""
+    """1 for x <= 0, ``(1 + cos(pi x)) / 2`` on (0, 1), 0 for x >= 1 (a smooth cut-off).
+
+    The cosine is evaluated only on (0, 1), where it is needed.
+    """
     x = np.asarray(x, dtype=float)
-    return np.where(x <= 0.0, 1.0, np.where(x < 1.0, 0.5 * (1.0 + np.cos(np.pi * x)), 0.0))
+    out = np.where(x <= 0.0, 1.0, 0.0)
+    ramp = (x > 0.0) & (x < 1.0)
+    out[ramp] = 0.5 * (1.0 + np.cos(np.pi * x[ramp]))
+    return out

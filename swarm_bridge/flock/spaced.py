@@ -62,7 +62,7 @@ from typing import TYPE_CHECKING, Annotated, NamedTuple
 
 import numpy as np
 
-from swarm_bridge.flock.geometry import cosine_fade, neighbour_geometry, saturate
+from swarm_bridge.flock.geometry import cosine_fade, neighbour_geometry, relative, saturate
 from swarm_bridge.flock.obstacles import steer
 from swarm_bridge.flock.strategies import register
 from swarm_bridge.section import Finite, Section, positive
@@ -114,6 +114,17 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
+def smoothstep_inplace(x: np.ndarray) -> np.ndarray:
+    """:func:`smoothstep` of a float array, written over ``x`` (same values, one
+    temporary instead of four; for the inner loop of the coverage test)."""
+    np.clip(x, 0.0, 1.0, out=x)
+    ramp = 2.0 * x
+    np.subtract(3.0, ramp, out=ramp)
+    x *= x
+    x *= ramp
+    return x
+
+
 def shell_weight(distance: np.ndarray, d: float, full: float, outer: float) -> np.ndarray:
     """1 below ``full`` d, a cosine down to 0 at ``outer`` d, 0 beyond (distance in m)."""
     return cosine_fade((distance / d - full) / (outer - full))
@@ -150,10 +161,10 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     sight = valid & (geo.distance < law.b) & (geo.distance > 0.0)
     w = np.where(sight, shell_weight(geo.distance, d, cfg.shell_full, cfg.shell), 0.0)
     stretch = np.where(sight, geo.distance - d, 0.0)
-    squeeze = np.minimum(stretch, 0.0)
+    squeeze = np.minimum(stretch, 0.0)  # zero outside sight, as stretch is
     scale = cfg.coordination
     shift = (np.einsum("mq,mqf->mf", w * (stretch - squeeze), geo.unit) / scale
-             + np.einsum("mq,mqf->mf", np.where(sight, squeeze, 0.0), geo.unit))
+             + np.einsum("mq,mqf->mf", squeeze, geo.unit))
     shift = saturate(shift, cfg.shift_limit * d)
 
     # coverage of the agents in sight by the nearest shell neighbours
@@ -169,14 +180,27 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
 
     def covered(directions: np.ndarray, distances: np.ndarray) -> np.ndarray:
         """(M, P) in [0, 1]: how far points at unit ``directions`` (M, P, f) and
-        ``distances`` (M, P) m are reached through a neighbour at least d / 2 nearer."""
-        if k == 0:
-            return np.zeros(distances.shape)
-        cos = np.einsum("mpf,mkf->mpk", directions, n_near)
-        threshold = r_near[:, None, :] / (2.0 * np.maximum(distances, 1e-9)[..., None])
-        cone = smoothstep((cos - threshold) / COVER_MARGIN)
-        nearer = smoothstep((distances[..., None] - r_near[:, None, :]) / (0.5 * d))
-        return (cone * nearer * w_near[:, None, :]).max(axis=2)
+        ``distances`` (M, P) m are reached through a neighbour at least d / 2 nearer.
+
+        One (M, P) pass per candidate coverer (the K nearest), so that every
+        temporary stays small and in cache; the maximum is taken as they come.
+        """
+        best = np.zeros(distances.shape)
+        twice = 2.0 * np.maximum(distances, 1e-9)
+        for slot in range(k):
+            r = r_near[:, slot, None]
+            cos = n_near[:, slot, 0, None] * directions[..., 0]
+            for axis in range(1, f):
+                cos += n_near[:, slot, axis, None] * directions[..., axis]
+            cos -= r / twice
+            cos /= COVER_MARGIN
+            cone = smoothstep_inplace(cos)
+            nearer = distances - r
+            nearer /= 0.5 * d
+            cone *= smoothstep_inplace(nearer)
+            cone *= w_near[:, slot, None]
+            np.maximum(best, cone, out=best)
+        return best
 
     beyond = sight & (w < 1.0)
     gap = (geo.distance - cfg.shell * d) / (cfg.approach_ramp * d)
@@ -198,13 +222,13 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     else:
         seen = np.where(sight, cosine_fade((geo.distance / law.b - SIGHT_FULL)
                                            / (1.0 - SIGHT_FULL)), 0.0)
-        centroid = (own[:, :f] + np.einsum("mq,mqf->mf", seen, others[..., :f])) / (
+        centroid = (own[:, :f] + np.matmul(seen[:, None, :], others[..., :f])[:, 0]) / (
             1.0 + seen.sum(axis=1))[:, None]
         to_goal = law.goal[None, :f] - centroid
         anchor = law.goal[None, f:] + cfg.approach_speed * saturate(
             to_goal / (cfg.goal_ramp * d), 1.0)
     v_own = own[:, f:]
-    consensus = np.einsum("mq,mqf->mf", w, others[..., f:] - v_own[:, None, :]) / scale
+    consensus = np.einsum("mq,mqf->mf", w, relative(own, others, f, f)) / scale
     velocity = v_own + consensus + cfg.anchor / scale * (anchor - v_own)
     velocity = (1.0 - drawn)[:, None] * velocity + approach
     if law.obstacles.count:

@@ -78,10 +78,11 @@ def average(law: FlockLaw, own: np.ndarray, others: np.ndarray, valid: np.ndarra
     geo = neighbour_geometry(own, others, f)
     radius = law.b if law.aggregation else law.c
     member = valid & (geo.distance < radius)
-    shifted = others.copy()
-    shifted[..., :f] -= law.d * geo.unit
+    weight = member.astype(float)
     count = member.sum(axis=1)
-    total = np.einsum("mq,mqs->ms", member.astype(float), np.where(member[..., None], shifted, 0.0))
+    # sum_j (x_j - [d n_ij; 0]) as sum_j x_j - d [sum_j n_ij; 0], each over contiguous slots
+    total = np.matmul(weight[:, None, :], others)[:, 0]
+    total[:, :f] -= law.d * np.einsum("mq,mqf->mf", weight, geo.unit)
     reference = total / np.maximum(count, 1)[:, None]
     return lqr_tracking(law, own, reference, count > 0)
 
