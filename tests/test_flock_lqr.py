@@ -37,3 +37,14 @@ def test_wrong_shapes_are_refused() -> None:
         lqr_gain(np.eye(6), np.eye(2), 3)
     with pytest.raises(ValueError, match="dim must be 2 or 3"):
         double_integrator(4)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize(("q_scale", "r_scale"), [(1.0, 1.0), (4.0, 0.5), (0.3, 2.0)])
+def test_gain_is_python_controls_lqr(dim: int, q_scale: float, r_scale: float) -> None:
+    control = pytest.importorskip("control")
+    A, B = double_integrator(dim)
+    Q = q_scale * np.diag(np.arange(1.0, 2 * dim + 1))
+    R = r_scale * np.eye(dim)
+    expected, _, _ = control.lqr(A, B, Q, R)
+    np.testing.assert_allclose(lqr_gain(Q, R, dim), expected, rtol=1e-12, atol=1e-14)

@@ -73,6 +73,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from swarm_bridge.flock.geometry import relative
 from swarm_bridge.flock.obstacles import Cylinders, surface_geometry
 from swarm_bridge.flock.params import FlockConfig, SafetyConfig
 
@@ -223,19 +224,22 @@ class SafetyFilter:
         f = self.dim
         alpha = self.alpha
         p, v = own[:, :f], own[:, f:]
-        dp = p[:, None, :] - others[..., :f]
-        dv = v[:, None, :] - others[..., f:]
-        rho = np.sqrt(np.einsum("mqf,mqf->mq", dp, dp))
+        # -dp and -dv (p_j - p_i, v_j - v_i), component-major (f, M, Q): the row normal
+        # -n_ij = -dp / |dp| and the products below are the same numbers, computed over
+        # contiguous rows of slots
+        away = relative(own, others, 0, f).transpose(2, 0, 1)
+        closing = relative(own, others, f, f).transpose(2, 0, 1)
+        rho = np.sqrt(np.einsum("fmq,fmq->mq", away, away))
         usable = valid & (rho > 0.0)
         safe_rho = np.where(usable, rho, 1.0)
-        n = dp / safe_rho[..., None]
-        pv = np.einsum("mqf,mqf->mq", n, dv)
+        normal = away / safe_rho
+        pv = np.einsum("fmq,fmq->mq", normal, closing)
         both = 2.0 * alpha
         root = np.sqrt(2.0 * both * np.maximum(rho - self.distance - self.margin, MIN_GAP))
         h_pair = root + pv
-        dv2 = np.einsum("mqf,mqf->mq", dv, dv)
+        dv2 = np.einsum("fmq,fmq->mq", closing, closing)
         rhs = self._kappa(h_pair) + both * pv / root + np.maximum(dv2 - pv**2, 0.0) / safe_rho
-        rows_G = [-n]
+        rows_G = [normal.transpose(1, 2, 0)]
         rows_h = [np.where(usable, np.where(rhs >= 0.0, 0.5 * rhs, rhs), np.inf)]
 
         speed = np.sqrt(np.einsum("mf,mf->m", v, v))
@@ -286,7 +290,8 @@ class SafetyFilter:
             rows_G.append(G_o)
             rows_h.append(np.where(off_axis, h_o, np.inf))
 
-        G = np.concatenate(rows_G, axis=1)
+        # (M, C, f) as a view of (f, M, C): the einsums over the rows stay contiguous
+        G = np.concatenate([rows.transpose(2, 0, 1) for rows in rows_G], axis=2).transpose(1, 2, 0)
         h = np.concatenate(rows_h, axis=1)
         h = np.where(h >= self.max_accel, np.inf, h)
         return G, h
@@ -331,7 +336,8 @@ class SafetyFilter:
         started = time.perf_counter()
         stats = self.stats
         good = np.all(np.isfinite(own), axis=1) & np.all(np.isfinite(nominal), axis=1)
-        valid = valid & np.all(np.isfinite(others), axis=2)
+        for column in range(others.shape[2]):
+            valid = valid & np.isfinite(others[..., column])
         if not np.all(good):
             stats.invalid += int(np.count_nonzero(~good))
             own = np.where(good[:, None], own, 0.0)
