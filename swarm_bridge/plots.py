@@ -12,6 +12,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.collections import LineCollection
 
 from swarm_bridge.flock.geometry import pairwise_distances
 from swarm_bridge.metrics import run_series
@@ -36,16 +37,17 @@ def plot_snapshots(path: str | Path, times: np.ndarray, states: np.ndarray, *, c
     picks = np.linspace(0, len(times) - 1, SNAPSHOTS).round().astype(int)
     fig, axes = plt.subplots(2, 3, figsize=(13, 8.5), sharex=True, sharey=True)
     for ax, k in zip(axes.flat, picks, strict=True):
-        trail = positions[: k + 1]
-        for i in range(positions.shape[1]):
-            ax.plot(trail[:, i, 0], trail[:, i, 1], lw=0.6, color="0.7")
+        # one collection per kind of line: the trails (N) and the graph edges (up to
+        # N (N - 1) / 2) drawn as thousands of separate Line2D cost seconds per figure
+        ax.add_collection(LineCollection(positions[: k + 1].transpose(1, 0, 2), lw=0.6,
+                                         color="0.7", zorder=2))
         for e, n, r in obstacles:
             ax.add_patch(plt.Circle((e, n), r, color="0.45", alpha=0.6, zorder=1))
         now = positions[k]
         dist = pairwise_distances(now)
         ii, jj = np.nonzero(np.triu(dist < c, k=1))
-        for i, j in zip(ii, jj, strict=True):
-            ax.plot(now[[i, j], 0], now[[i, j], 1], lw=0.7, color="tab:blue", alpha=0.6)
+        ax.add_collection(LineCollection(np.stack([now[ii], now[jj]], axis=1), lw=0.7,
+                                         color="tab:blue", alpha=0.6, zorder=2))
         ax.scatter(now[:, 0], now[:, 1], s=18, color="tab:red", zorder=3)
         if destination is not None:
             ax.scatter([destination[0]], [destination[1]], marker="x", s=60, color="k", zorder=4)
