@@ -58,8 +58,11 @@ def neighbour_geometry(own: np.ndarray, others: np.ndarray, dim: int) -> Geometr
 
 def pairwise_distances(positions: np.ndarray) -> np.ndarray:
     """(N, N) Euclidean distances between the rows of ``positions`` (N, k), metres."""
-    diff = positions[:, None, :] - positions[None, :, :]
-    return np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    square = np.zeros((positions.shape[0], positions.shape[0]))
+    for k in range(positions.shape[1]):  # one component at a time: (N, N) rows, not (N, N, k)
+        diff = positions[:, None, k] - positions[None, :, k]
+        square += diff * diff
+    return np.sqrt(square)
 
 
 def saturate(vectors: np.ndarray, limit: float) -> np.ndarray:
