@@ -84,5 +84,5 @@ def test_readme_lists_exactly_the_known_differences() -> None:
 @pytest.mark.parametrize("argv", [["bench", "conformance", "--kinds", "px4"],
                                   ["bench", "conformance"]])
 def test_cli_parses(argv: list[str]) -> None:
-    args = build_parser().parse_args(argv)
+    args = build_parser("bench").parse_args(argv)
     assert args.func is conf.run_bench and set(args.kinds) <= {ARDUCOPTER, PX4}

@@ -41,10 +41,11 @@ def test_wrong_shapes_are_refused() -> None:
 
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize(("q_scale", "r_scale"), [(1.0, 1.0), (4.0, 0.5), (0.3, 2.0)])
-def test_gain_is_python_controls_lqr(dim: int, q_scale: float, r_scale: float) -> None:
-    control = pytest.importorskip("control")
+def test_gain_agrees_with_scipys_riccati_solution(dim: int, q_scale: float,
+                                                  r_scale: float) -> None:
     A, B = double_integrator(dim)
     Q = q_scale * np.diag(np.arange(1.0, 2 * dim + 1))
     R = r_scale * np.eye(dim)
-    expected, _, _ = control.lqr(A, B, Q, R)
+    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    expected = np.linalg.solve(R, B.T @ P)
     np.testing.assert_allclose(lqr_gain(Q, R, dim), expected, rtol=1e-12, atol=1e-14)

@@ -12,5 +12,6 @@ Modules: :mod:`.law` (:class:`~.law.FlockLaw` and the command entry points), :mo
 :mod:`.strategies` (the registry and ``average``), :mod:`.olfati_saber`, :mod:`.spaced`,
 :mod:`.safety` (the barrier-certificate filter), :mod:`.geometry`, and :mod:`.params` (the
 ``[flock]`` section; the others' sections live in their modules). This file imports none
-of them, so that the config loader reads the sections without loading scipy and the law.
+of them, so that the config loader reads the sections without loading python-control,
+scipy and the law.
 """

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import control
 import numpy as np
-import scipy.linalg
 
 
 def double_integrator(dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -23,10 +23,9 @@ def double_integrator(dim: int) -> tuple[np.ndarray, np.ndarray]:
 def lqr_gain(Q: np.ndarray, R: np.ndarray, dim: int) -> np.ndarray:
     """The LQR gain ``K = R^-1 B^T P`` of the double integrator (paper, eqs. 6-7).
 
-    P is the stabilising solution of the continuous algebraic Riccati equation
-    (``scipy.linalg.solve_continuous_are``), the computation ``control.lqr`` makes without
-    slycot (the tests check that the two agree); scipy.linalg alone loads in a fraction
-    of python-control's time, which imports scipy.signal and matplotlib.
+    P is the stabilising solution of the continuous algebraic Riccati equation, from
+    python-control's ``control.lqr`` (the project's choice of control library; the tests
+    check it against scipy's Riccati solver).
 
     Parameters
     ----------
@@ -45,5 +44,5 @@ def lqr_gain(Q: np.ndarray, R: np.ndarray, dim: int) -> np.ndarray:
         raise ValueError(f"Q must be {2 * dim}x{2 * dim}, got {Q.shape}")
     if R.shape != (dim, dim):
         raise ValueError(f"R must be {dim}x{dim}, got {R.shape}")
-    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
-    return np.linalg.solve(R, B.T @ P)
+    K, _, _ = control.lqr(A, B, Q, R)
+    return np.asarray(K, dtype=float)
