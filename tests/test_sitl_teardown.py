@@ -41,7 +41,7 @@ def test_a_hold_that_raises_still_stops_every_child(tmp_path: Path,
         started.append(child)
         child.wait_for_line("vehicle-sim ready", 60.0)
 
-    def fly(self: SitlRun, bus: SwarmBus, telemetry: object) -> None:
+    def fly(self: SitlRun, bus: SwarmBus, telemetry: object, rerun_log: object) -> None:
         bus.close()  # a broken session: the final hold raises "SwarmBus is closed"
         raise CrashedPartError("a worker died")
 
