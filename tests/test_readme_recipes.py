@@ -304,6 +304,10 @@ def test_the_several_machines_recipe_flies_one_swarm(tmp_path: Path) -> None:
         sysids = set(range(1, 11))
         wait_for(lambda: all_flagged(observer, sysids, "flocking"), 60,
                  "ten flocking members", tmp_path)
+        for name in ("part-1", "part-2"):  # each part records from when it saw the start
+            err = tmp_path / f"{name}.err"
+            wait_for(lambda err=err: b"the swarm started" in err.read_bytes(), 60,
+                     f"{name} recording the flight", tmp_path)
         for name in ("part-1", "part-2"):
             procs.interrupt(name, timeout=60)
     finally:
