@@ -59,6 +59,21 @@ def processes_mentioning(text: str) -> list[int]:
     return found
 
 
+def run_to_end(argv: Sequence[str], cwd: Path, timeout: float) -> tuple[int, str]:
+    """Run ``argv`` (a ``sitl`` command) in a session of its own until it exits; its exit
+    code and stderr. On ``timeout`` the whole process group is SIGKILLed (not only sitl)
+    and ``subprocess.TimeoutExpired`` propagates."""
+    proc = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        _, stderr = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return proc.returncode, stderr
+
+
 class Process:
     """A child in its own process group whose combined output is kept (and searchable)."""
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink import mavutil
-from sitl_join_support import processes_mentioning
+from sitl_join_support import processes_mentioning, run_to_end
 
 from swarm_bridge.metrics import component_count
 from swarm_bridge.report import read_trajectory_csv
@@ -66,16 +66,8 @@ def initial_csv(tmp_path: Path) -> Path:
 def test_mixed_swarm_aggregates_and_writes_every_output(tmp_path: Path,
                                                         initial_csv: Path) -> None:
     out = tmp_path / "run"
-    proc = subprocess.Popen(sitl_argv(out, initial_csv, 30.0, "mixed"), cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    try:
-        _, stderr = proc.communicate(timeout=400)
-    finally:
-        if proc.poll() is None:  # timed out: take the whole group down, not only sitl
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 0, stderr[-4000:]
+    returncode, stderr = run_to_end(sitl_argv(out, initial_csv, 30.0, "mixed"), ROOT, timeout=400)
+    assert returncode == 0, stderr[-4000:]
     assert processes_mentioning(str(out)) == []
 
     metrics = json.loads((out / "metrics.json").read_text())

@@ -6,15 +6,12 @@ bounds over real MAVLink and Zenoh."""
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from sitl_join_support import processes_mentioning
+from sitl_join_support import processes_mentioning, run_to_end
 
 from swarm_bridge.report import read_trajectory_csv
 
@@ -43,15 +40,8 @@ def test_both_flavours_fly_a_3d_flock_inside_the_altitude_bounds(tmp_path: Path,
             "--config", str(ROOT / "configs" / "spaced-3d.toml"), "--initial", str(initial),
             "--duration", "12", "--flavour", flavour, "--workers", "1", "--out", str(out),
             "--no-live"]
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
-    try:
-        _, stderr = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:  # timed out: take the whole group down, not only sitl
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 0, stderr[-4000:]
+    returncode, stderr = run_to_end(argv, ROOT, timeout=300)
+    assert returncode == 0, stderr[-4000:]
     assert processes_mentioning(str(out)) == []
 
     metrics = json.loads((out / "metrics.json").read_text())

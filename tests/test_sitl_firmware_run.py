@@ -9,15 +9,13 @@ link. Skipped without the binary.
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from test_sitl import ARDUPILOT_SAFE, ROOT, last_modes, processes_mentioning
+from sitl_join_support import processes_mentioning, run_to_end
+from test_sitl import ARDUPILOT_SAFE, ROOT, last_modes
 
 from swarm_bridge.report import read_trajectory_csv
 from swarm_bridge.sitl.firmware import ARDUCOPTER, missing_reason
@@ -60,15 +58,8 @@ def test_three_arducopter_vehicles_fly_the_one_command_swarm(tmp_path: Path) -> 
     argv = [sys.executable, "-m", "swarm_bridge", "sitl", "--config",
             str(tmp_path / "sitl.toml"), "--initial", str(tmp_path / "initial.csv"),
             "--vehicles", "arducopter", "--out", str(out), "--no-live"]
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
-    try:
-        _, stderr = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:  # timed out: take the whole group down, not only sitl
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 0, stderr[-4000:]
+    returncode, stderr = run_to_end(argv, ROOT, timeout=600)
+    assert returncode == 0, stderr[-4000:]
     assert processes_mentioning(str(out)) == []
 
     times, sysids, states = read_trajectory_csv(out / "trajectory.csv")
