@@ -7,7 +7,8 @@ import argparse
 import numpy as np
 import pytest
 
-from swarm_bridge.bench.firmware import _param, _params_of, compare, trajectory_rms
+from swarm_bridge.bench.firmware import _params_of, compare, trajectory_rms
+from vehicle_sim.cli import name_value
 
 
 def _trace(times: np.ndarray, north: np.ndarray, v_north: np.ndarray) -> list[list[float]]:
@@ -39,9 +40,9 @@ def test_compare_rates_the_common_phases_and_their_mean() -> None:
 
 
 def test_vehicle_params_go_to_the_flavours_that_have_them() -> None:
-    params = dict([_param("sim_drag=0.25"), _param("MPC_XY_P=1")])
+    params = dict([name_value("sim_drag=0.25"), name_value("MPC_XY_P=1")])
     assert _params_of("ardupilot", params) == {"SIM_DRAG": 0.25}
     assert _params_of("px4", params) == {"SIM_DRAG": 0.25, "MPC_XY_P": 1.0}
     for bad in ("SIM_DRAG", "SIM_DRAG=nan", "=1"):
         with pytest.raises(argparse.ArgumentTypeError):
-            _param(bad)
+            name_value(bad)

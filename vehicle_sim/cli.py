@@ -85,13 +85,15 @@ def _wind(text: str) -> tuple[float, float, float]:
     return speed, direction, gust
 
 
-def _param(text: str) -> tuple[str, float]:
+def name_value(text: str) -> tuple[str, float]:
+    """``NAME=VALUE`` (a parameter or a stream rate) as (upper-case name, finite float);
+    an ``argparse`` type."""
     name, sep, value = text.partition("=")
     try:
         number = float(value)
     except ValueError:
         number = math.nan
-    if not sep or not name or not math.isfinite(number):
+    if not sep or not name.strip() or not math.isfinite(number):
         raise argparse.ArgumentTypeError(f"expected NAME=VALUE with a finite number, got {text!r}")
     return name.strip().upper(), number
 
@@ -192,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="UDP peers answered per vehicle (default 8)")
     p.add_argument("--peer-timeout", type=_positive(float, "--peer-timeout"), default=10.0,
                    metavar="S", help="forget a peer silent this long (default 10 s)")
-    p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+    p.add_argument("--param", type=name_value, action="append", default=[], metavar="NAME=VALUE",
                    help="set a parameter on every vehicle at boot, e.g. SIM_DRAG=0 (repeatable)")
     p.add_argument("--boot-time", type=_positive(float, "--boot-time", 0.0, inclusive=True),
                    metavar="S", help="seconds after start before a vehicle can arm, as the "
@@ -203,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing key file (64 hex characters): vehicles boot with "
                         "signing on; {sysid} in FILE gives each vehicle its own key")
-    p.add_argument("--stream", type=_param, action="append", default=[], metavar="NAME=HZ",
+    p.add_argument("--stream", type=name_value, action="append", default=[], metavar="NAME=HZ",
                    help="boot-time stream rate of message NAME on every vehicle, e.g. "
                         "RC_CHANNELS=0 (off) or ATTITUDE=4 (repeatable)")
     p.add_argument("--stats", type=Path, metavar="FILE",

@@ -48,6 +48,7 @@ from swarm_bridge.link import MavlinkLink
 from swarm_bridge.link import modes as link_modes
 from swarm_bridge.link.setpoint_form import SetpointForm, setpoint_form_for
 from swarm_bridge.sitl.firmware import ARDUCOPTER, PX4, Home, missing_reason, running_firmware
+from vehicle_sim.cli import name_value
 
 HOME = Home(47.397742, 8.545594, 488.0)
 FLAVOUR = {ARDUCOPTER: "ardupilot", PX4: "px4"}
@@ -333,17 +334,6 @@ def compare(firmware: dict[str, Any], sim: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _param(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    try:
-        number = float(value)
-    except ValueError:
-        number = math.nan
-    if not sep or not name.strip() or not math.isfinite(number):
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with a finite number, got {text!r}")
-    return name.strip().upper(), number
-
-
 def flock(kind: str, args: argparse.Namespace) -> dict[str, Any]:
     """``sitl`` from the same initial states flown by the firmware and by vehicle_sim: the
     final positions' RMS difference and shape RMS (centroids removed), m, and the metrics
@@ -389,7 +379,7 @@ def register(kinds: argparse._SubParsersAction) -> None:
     parser.add_argument("--step", type=float, default=2.0, help="step duration (s)")
     parser.add_argument("--silence", type=float, default=8.0,
                         help="seconds without setpoints before reading the result")
-    parser.add_argument("--vehicle-param", type=_param, action="append", default=[],
+    parser.add_argument("--vehicle-param", type=name_value, action="append", default=[],
                         metavar="NAME=VALUE",
                         help="a vehicle_sim parameter (repeatable), e.g. SIM_DRAG=0.25; "
                              "each flavour takes the names it has")
