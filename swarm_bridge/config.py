@@ -49,7 +49,7 @@ from swarm_bridge.flock.strategies import strategy_names
 from swarm_bridge.keys.params import MavlinkConfig
 from swarm_bridge.run_params import ScenarioConfig, SimConfig, SwarmConfig
 from swarm_bridge.section import Section
-from swarm_bridge.share.params import ZenohConfig, check_endpoint
+from swarm_bridge.share.params import ShareConfig, ZenohConfig, check_endpoint
 from swarm_bridge.sitl.params import SitlConfig
 
 
@@ -62,6 +62,7 @@ class Config(Section):
     flock: FlockConfig = msgspec.field(default_factory=FlockConfig)
     sim: SimConfig = msgspec.field(default_factory=SimConfig)
     zenoh: ZenohConfig = msgspec.field(default_factory=ZenohConfig)
+    share: ShareConfig = msgspec.field(default_factory=ShareConfig)
     agent: AgentConfig = msgspec.field(default_factory=AgentConfig)
     sitl: SitlConfig = msgspec.field(default_factory=SitlConfig)
     safety: SafetyConfig = msgspec.field(default_factory=SafetyConfig)
@@ -321,6 +322,7 @@ def _broken_rules(cfg: Config) -> Iterator[tuple[str, str, Any]]:
         yield ("sim.sample_rate", f"a rate between 10 Hz and 1/dt = {1.0 / sim.dt:g} Hz",
                sim.sample_rate)
     yield from _zenoh_rules(cfg.zenoh)
+    yield from _share_rules(cfg.share, cfg.flock)
     yield from _sitl_rules(cfg.sitl, cfg.swarm.n)
     yield from _safety_rules(cfg.safety, cfg.flock)
     if cfg.olfati_saber.a > cfg.olfati_saber.b:
@@ -422,6 +424,17 @@ def _zenoh_rules(zenoh: ZenohConfig) -> Iterator[tuple[str, str, Any]]:
                 yield f"zenoh.{key}", problem, endpoint
     if zenoh.config and not Path(zenoh.config).is_file():
         yield "zenoh.config", "an existing Zenoh json5 file", zenoh.config
+
+
+def _share_rules(share: ShareConfig, flock: FlockConfig) -> Iterator[tuple[str, str, Any]]:
+    if share.cell_side and share.cell_side < flock.b:
+        yield ("share.cell_side", f"a side >= flock.b = {flock.b:g} m, or 0 for flock.b",
+               share.cell_side)
+        return
+    side = share.cell_side or flock.b
+    if share.hysteresis > side / 2:
+        yield ("share.hysteresis", f"a margin <= half the cell side ({side / 2:g} m)",
+               share.hysteresis)
 
 
 def _sitl_rules(sitl: SitlConfig, n: int) -> Iterator[tuple[str, str, Any]]:

@@ -35,6 +35,7 @@ from swarm_bridge.commands.common import StopSignal, add_swarm_options, swarm_ov
 from swarm_bridge.config import load_config
 from swarm_bridge.link import ConnectError
 from swarm_bridge.share.bus import SwarmBus
+from swarm_bridge.share.cells import cell_grid
 from swarm_bridge.share.session import ZenohOpenError, open_session
 
 log = logging.getLogger("swarm_bridge.agent")
@@ -83,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
         log.error("%s", exc)
         return 3
     try:
-        bus = SwarmBus(session, config.swarm.id, prefix=config.zenoh.prefix)
+        bus = SwarmBus(session, config.swarm.id, prefix=config.zenoh.prefix,
+                       cells=cell_grid(config.share, config.flock.b))
         try:
             try:
                 agent = Agent.connect(config, args.mavlink, bus)

@@ -17,6 +17,11 @@ only decode and store under the lock (STYLE.md: no work, no Zenoh calls inside
 callbacks). Rejected state samples are counted by reason in :attr:`SwarmBus.stats` and
 never reach :meth:`SwarmBus.latest`.
 
+With a :class:`~.cells.CellGrid` (``share.cells``), the state subscription is the cells
+the hosted members can see (:class:`~.cells.CellSubscriptions`, updated as each member
+publishes) instead of ``state/*``, and each member publishes under its cell key as well
+as its state key; membership (the tokens) and commands are the whole swarm's either way.
+
 Membership is the liveliness token: a sysid is in :meth:`SwarmBus.latest` only while its
 token ``PREFIX/<swarm>/alive/<sysid>`` is alive, and it is removed the moment Zenoh
 reports the token gone (undeclared, session closed, process killed so the TCP link
@@ -35,6 +40,7 @@ from types import TracebackType
 
 import zenoh
 
+from swarm_bridge.share.cells import CellGrid, CellPublisher, CellSubscriptions
 from swarm_bridge.share.codec import StateDecodeError, StateRecord, decode_state, encode_state
 from swarm_bridge.share.command import (
     CommandDecodeError,
@@ -140,13 +146,17 @@ class SwarmBus:
         The swarm id (one key segment).
     prefix:
         First key segment(s), default ``swarm``.
+    cells:
+        Subscribe to the cells in sight of the hosted members only (None: every state).
 
     Thread-safe: readers drain the state queue one at a time and store under a lock; every
     reader takes a copy.
     """
 
-    def __init__(self, session: zenoh.Session, swarm: str, prefix: str = "swarm") -> None:
+    def __init__(self, session: zenoh.Session, swarm: str, prefix: str = "swarm",
+                 cells: CellGrid | None = None) -> None:
         self.session = session
+        self.cells = cells
         self.swarm = swarm
         self.prefix = prefix
         self._lock = threading.Lock()
@@ -166,8 +176,10 @@ class SwarmBus:
         self._command_key = command_key(prefix, swarm)
         # States and commands first: by the time the liveliness history has answered, the
         # state subscription has (most likely) reached the other sessions as well.
-        self._state_subscriber = session.declare_subscriber(
-            state_wildcard(prefix, swarm), zenoh.handlers.RingChannel(STATE_RING))
+        self._state_subscriber: zenoh.Subscriber | CellSubscriptions = (
+            session.declare_subscriber(state_wildcard(prefix, swarm),
+                                       zenoh.handlers.RingChannel(STATE_RING))
+            if cells is None else CellSubscriptions(session, prefix, swarm, cells, STATE_RING))
         self._subscribers = [
             self._state_subscriber,
             session.declare_subscriber(self._command_key, self._on_command),
@@ -368,8 +380,18 @@ class SwarmBus:
             self._command_publisher.put(payload)
         return cmd
 
+    def _moved(self, sysid: int, x: float, y: float) -> None:
+        """Member ``sysid`` published at ENU ``(x, y)`` m: follow it with the cell
+        subscriptions (with cells only)."""
+        with self._drain_lock:
+            if not self._closed and isinstance(self._state_subscriber, CellSubscriptions):
+                self._state_subscriber.move(sysid, x, y)
+
     def _forget(self, sysid: int) -> None:
         self._members.pop(sysid, None)
+        with self._drain_lock:
+            if not self._closed and isinstance(self._state_subscriber, CellSubscriptions):
+                self._state_subscriber.forget(sysid)
 
     def close(self) -> None:
         """Close every member (tokens, publishers) and undeclare the subscriptions."""
@@ -403,15 +425,36 @@ class Member:
         session = bus.session
         self._publisher = session.declare_publisher(state_key(bus.prefix, bus.swarm, sysid))
         self._token = session.liveliness().declare_token(alive_key(bus.prefix, bus.swarm, sysid))
+        self._cell = (None if bus.cells is None else
+                      CellPublisher(session, bus.prefix, bus.swarm, sysid, bus.cells))
         self._closed = False
 
+    @property
+    def cell(self) -> tuple[int, int] | None:
+        """The cell the member's states are published in (None: no cells, or no state yet)."""
+        return None if self._cell is None else self._cell.cell
+
     def publish(self, record: StateRecord) -> None:
-        """Publish ``record`` on ``PREFIX/<swarm>/state/<sysid>``; its sysid must be ours."""
+        """Publish ``record`` on ``PREFIX/<swarm>/state/<sysid>`` and, on a bus with cells,
+        on its cell key too; its sysid must be ours.
+
+        Raises
+        ------
+        ValueError
+            If the record's sysid is not ours, or it does not encode (non-finite, ...).
+        RuntimeError
+            If the member is closed.
+        """
         if self._closed:
             raise RuntimeError(f"member {self.sysid} is closed")
         if record.sysid != self.sysid:
             raise ValueError(f"record sysid {record.sysid} on member {self.sysid}")
-        self._publisher.put(encode_state(record))
+        payload = encode_state(record)
+        if self._cell is not None:  # first: a position without a cell publishes nothing
+            x, y = record.position[0], record.position[1]
+            self._cell.put(payload, x, y)
+            self._bus._moved(self.sysid, x, y)
+        self._publisher.put(payload)
 
     def close(self) -> None:
         """Undeclare the liveliness token (the swarm sees us leave at once) and the publisher."""
@@ -420,6 +463,8 @@ class Member:
         self._closed = True
         self._token.undeclare()
         self._publisher.undeclare()
+        if self._cell is not None:
+            self._cell.undeclare()
         self._bus._forget(self.sysid)
 
     def __enter__(self) -> Member:

@@ -2,7 +2,9 @@
 
 - ``swarm/<swarm>/state/<sysid>``: an agent's :class:`~.codec.StateRecord`, every tick;
 - ``swarm/<swarm>/alive/<sysid>``: its liveliness token;
-- ``swarm/<swarm>/command``: swarm commands (:class:`~.command.SwarmCommand`).
+- ``swarm/<swarm>/command``: swarm commands (:class:`~.command.SwarmCommand`);
+- ``swarm/<swarm>/cell/<ix>/<iy>/<sysid>``: the same state under its spatial cell
+  (:mod:`.cells`, with ``share.cells``), ``ix``, ``iy`` signed integers.
 
 ``prefix`` may have several segments (``lab/swarm``); ``swarm`` is one segment.
 """
@@ -50,6 +52,23 @@ def alive_key(prefix: str, swarm: str, sysid: int) -> str:
 def command_key(prefix: str, swarm: str) -> str:
     """``PREFIX/<swarm>/command``."""
     return f"{swarm_root(prefix, swarm)}/command"
+
+
+def cell_key(prefix: str, swarm: str, cell: tuple[int, int], sysid: int) -> str:
+    """``PREFIX/<swarm>/cell/<ix>/<iy>/<sysid>``."""
+    _check_sysid(sysid)
+    return f"{_cell_root(prefix, swarm, cell)}/{sysid}"
+
+
+def cell_wildcard(prefix: str, swarm: str, cell: tuple[int, int]) -> str:
+    """``PREFIX/<swarm>/cell/<ix>/<iy>/*``: every state published in one cell."""
+    return f"{_cell_root(prefix, swarm, cell)}/*"
+
+
+def _cell_root(prefix: str, swarm: str, cell: tuple[int, int]) -> str:
+    if len(cell) != 2 or any(isinstance(i, bool) or not isinstance(i, int) for i in cell):
+        raise ValueError(f"a cell index is two integers (ix, iy), got {cell!r}")
+    return f"{swarm_root(prefix, swarm)}/cell/{cell[0]}/{cell[1]}"
 
 
 def state_wildcard(prefix: str, swarm: str) -> str:

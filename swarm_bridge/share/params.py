@@ -1,4 +1,5 @@
-"""The ``[zenoh]`` section: how a process joins the Zenoh network that carries the swarm.
+"""The ``[zenoh]`` section: how a process joins the Zenoh network that carries the swarm,
+and the ``[share]`` section: which states a process subscribes to.
 
 :func:`check_endpoint` is the endpoint grammar the loader applies to ``connect`` and
 ``listen``; :mod:`.session` turns the section into a :class:`zenoh.Config`.
@@ -9,7 +10,7 @@ from __future__ import annotations
 import re
 from typing import Annotated
 
-from swarm_bridge.section import Section, check, one_of
+from swarm_bridge.section import Section, check, non_negative, one_of
 
 _ENDPOINT_IP = re.compile(
     r"^(?P<proto>tcp|udp|tls|quic|ws)/(?P<host>\[[0-9A-Fa-f:.%]+\]|[A-Za-z0-9_.-]+)"
@@ -51,3 +52,18 @@ class ZenohConfig(Section):
     multicast_scouting: bool = False  # discover peers by UDP multicast (off: endpoints only)
     # s: link lease; a silent peer (no TCP close) is dropped after this
     lease: Annotated[float, check("a lease 0.5 s <= lease <= 3600 s", ge=0.5, le=3600.0)] = 10.0
+
+
+class ShareConfig(Section):
+    """Spatial cell keys (:mod:`.cells`): publish each state under its cell as well, and
+    subscribe only to the cells in sight (``flock.b``) instead of every state.
+
+    The rules against ``[flock]`` (``cell_side`` 0 or >= ``flock.b``, ``hysteresis`` <=
+    half the side) are checked by the loader.
+    """
+
+    cells: bool = False  # subscribe to the cells in sight only (states also under cell keys)
+    # m: side of a cell; 0 means flock.b (the smallest allowed)
+    cell_side: Annotated[float, non_negative("a side >= flock.b, or 0 for flock.b")] = 0.0
+    # m: publishing hysteresis at a cell border, and the subscriptions' margin
+    hysteresis: Annotated[float, non_negative("a finite margin >= 0")] = 10.0

@@ -31,6 +31,7 @@ from swarm_bridge.agent.host import run_agents, shutdown_agents
 from swarm_bridge.agent.schedule import spread_offset
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.share.bus import SwarmBus
+from swarm_bridge.share.cells import cell_grid
 from swarm_bridge.share.session import open_session
 
 TELEMETRY_PERIOD = 1.0
@@ -144,7 +145,8 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     index = int(spec["index"])
     session = open_session(config.zenoh)
-    bus = SwarmBus(session, config.swarm.id, config.zenoh.prefix)
+    bus = SwarmBus(session, config.swarm.id, config.zenoh.prefix,
+                   cells=cell_grid(config.share, config.flock.b))
     period = 1.0 / config.agent.rate
     law = Agent.build_law(config)
     agents = [Agent.connect(agent_config(config, spec, v), v["connection"], bus,
