@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from swarm_bridge.config import load_config
 from swarm_bridge.errors import ConfigError
-from swarm_bridge.share.cells import CellGrid, cell_grid
+from swarm_bridge.share.cells import CellGrid, Watch, cell_grid
 from swarm_bridge.share.keys import cell_key, cell_wildcard, sysid_from_key
 from swarm_bridge.share.params import ShareConfig
 
@@ -96,6 +96,18 @@ def test_a_vehicle_dithering_on_a_border_keeps_its_cell(grid, corner, dither) ->
 
 
 @settings(max_examples=300)
+@given(grids(), point, st.lists(step, max_size=40))
+def test_a_moving_member_always_holds_every_cell_a_margin_beyond_its_sight(grid, start,
+                                                                          steps) -> None:
+    """Whatever the path: after every update (most of which change nothing) the member
+    holds every cell within need + h, so every cell is subscribed h of travel early."""
+    watch = None
+    for x, y in walk(start, steps):
+        watch = grid.watch(x, y, watch)
+        assert grid.cells_near(x, y, grid.need + grid.hysteresis) <= watch.cells
+
+
+@settings(max_examples=300)
 @given(grids(), st.lists(st.tuples(point, st.lists(step, max_size=12)), min_size=1, max_size=4),
        point, st.lists(step, max_size=12), st.floats(0.0, 1.0), st.floats(0.0, 2 * math.pi))
 def test_every_neighbour_in_sight_of_an_agent_is_in_a_subscribed_cell(
@@ -103,12 +115,12 @@ def test_every_neighbour_in_sight_of_an_agent_is_in_a_subscribed_cell(
     """Any number of agents of a worker moving anyhow (their union of cells, updated at each
     move), and a neighbour that walks anyhow and ends within b of the first agent: its
     published cell is subscribed after every one of the agents' updates."""
-    held: dict[int, frozenset] = {}
+    held: dict[int, Watch] = {}
     paths = [walk(a_start, a_steps) for a_start, a_steps in agents]
     for k, path in enumerate(paths):
         for x, y in path:
-            held[k] = grid.subscribed(x, y, held.get(k, frozenset()))
-    subscribed = frozenset().union(*held.values())
+            held[k] = grid.watch(x, y, held.get(k))
+    subscribed = frozenset().union(*(w.cells for w in held.values()))
     ax, ay = paths[0][-1]
     r = where * grid.reach
     end = (ax + r * math.cos(bearing), ay + r * math.sin(bearing))
@@ -130,16 +142,16 @@ def test_a_pair_crossing_borders_together_never_loses_sight(grid, start, heading
     ux, uy = math.cos(heading), math.sin(heading)
     offset = (gap * grid.reach * -uy * side_gap, gap * grid.reach * ux * side_gap)
     cells: list = [None, None]
-    held = [frozenset(), frozenset()]
+    held: list = [None, None]
     stride = speed * grid.hysteresis + 0.01 * grid.side
     for k in range(int(3 * grid.side / stride) + 2):
         a = (start[0] + k * stride * ux, start[1] + k * stride * uy)
         b = (a[0] + offset[0], a[1] + offset[1])
         for i, (x, y) in enumerate((a, b)):
             cells[i] = grid.published(x, y, cells[i])
-            held[i] = grid.subscribed(x, y, held[i])
+            held[i] = grid.watch(x, y, held[i])
         assert math.dist(a, b) <= grid.reach
-        assert cells[1] in held[0] and cells[0] in held[1]
+        assert cells[1] in held[0].cells and cells[0] in held[1].cells
 
 
 @given(grids(), point, st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)))
@@ -148,10 +160,12 @@ def test_subscriptions_settle_when_a_vehicle_goes_to_and_fro(grid, here, to) -> 
     visits both ends once, then never (no re-declaration per oscillation)."""
     there = (here[0] + to[0] * grid.hysteresis / math.sqrt(2.0),
              here[1] + to[1] * grid.hysteresis / math.sqrt(2.0))
-    held = grid.subscribed(*there, grid.subscribed(*here, frozenset()))
+    settled = grid.watch(*there, grid.watch(*here, None)).cells
+    watch = None
     for _ in range(3):
         for x, y in (here, there):
-            assert grid.subscribed(x, y, held) == held
+            watch = grid.watch(x, y, watch or Watch(*there, settled))
+            assert watch.cells == settled
 
 
 @pytest.mark.parametrize(("overrides", "key", "expected"), [

@@ -1,6 +1,11 @@
 """``swarm-bridge bench share``: the cost and latency of the state path over Zenoh.
 
-A publisher subprocess hosts ``--members`` agents on one Zenoh session (as a SITL worker
+With ``--groups G``, the comparison of spatial cell keys instead
+(:mod:`.share_groups`): G worker processes of ``--group-size`` agents, groups
+``--group-spacing`` m apart, deliveries per second per worker with ``share.cells`` off
+and on.
+
+Otherwise a publisher subprocess hosts ``--members`` agents on one Zenoh session (as a SITL worker
 does) and publishes each one's state at ``--rate`` Hz over loopback TCP to this process,
 whose :class:`~swarm_bridge.share.bus.SwarmBus` receives them. Reported:
 
@@ -19,7 +24,6 @@ import argparse
 import json
 import os
 import resource
-import socket
 import struct
 import subprocess
 import sys
@@ -30,10 +34,12 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from swarm_bridge.bench.share_groups import compare
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
 from swarm_bridge.share.params import ZenohConfig
 from swarm_bridge.share.session import open_session
+from swarm_bridge.sitl.ports import free_tcp_port
 
 SWARM = "bench"
 READ_PERIOD = 0.001
@@ -66,6 +72,12 @@ def register(kinds: argparse._SubParsersAction) -> None:
     parser.add_argument("--rate", type=float, default=20.0, help="Hz per agent")
     parser.add_argument("--duration", type=float, default=10.0, help="s per run")
     parser.add_argument("--out", type=Path, default=None, help="write the results as JSON")
+    parser.add_argument("--groups", type=int, default=0,
+                        help="instead: this many groups of --group-size agents, one worker "
+                             "process each, deliveries per worker with and without share.cells")
+    parser.add_argument("--group-size", type=int, default=50, help="agents per group")
+    parser.add_argument("--group-spacing", type=float, default=1000.0,
+                        help="m between the groups (east)")
     parser.set_defaults(func=run)
 
 
@@ -74,15 +86,9 @@ def _cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def bench_once(members: int, rate: float, duration: float) -> dict[str, float]:
     """One run; returns the measured numbers (units in the key names)."""
-    port = _free_port()
+    port = free_tcp_port()
     zcfg = ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",))
     with open_session(zcfg) as session, _TimedBus(session) as bus:
         idle_window = 2.0
@@ -139,7 +145,14 @@ def bench_once(members: int, rate: float, duration: float) -> dict[str, float]:
 
 def run(args: argparse.Namespace) -> int:
     results = []
-    for members in args.members:
+    if args.groups:
+        if min(args.groups, args.group_size) < 1 or args.groups * args.group_size > 255:
+            sys.exit("bench share: --groups x --group-size must be 1..255 agents (sysids)")
+        results = compare(args.groups, args.group_size, args.group_spacing, args.rate,
+                          args.duration)
+        for result in results:
+            print(json.dumps(result), flush=True)
+    for members in [] if args.groups else args.members:
         result = bench_once(members, args.rate, args.duration)
         results.append(result)
         print(json.dumps(result), flush=True)

@@ -310,6 +310,12 @@ class SwarmBus:
         with self._lock:
             return self._states.get(sysid) if sysid in self._alive else None
 
+    @property
+    def cell_subscriptions(self) -> CellSubscriptions | None:
+        """The cell subscriptions (with cells; None: the bus subscribes to every state)."""
+        sub = self._state_subscriber
+        return sub if isinstance(sub, CellSubscriptions) else None
+
     def members(self) -> set[int]:
         """Sysids whose liveliness token is alive (with or without a state yet)."""
         with self._lock:

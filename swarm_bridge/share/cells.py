@@ -17,12 +17,14 @@ horizontal (a 3-D neighbour within ``reach`` is within ``reach`` horizontally to
 - so a member publishing in cell ``C`` is within ``sqrt(2) h`` of ``C``'s square, and a
   neighbour within ``reach`` of position ``p`` publishes in a cell whose square is within
   :attr:`CellGrid.need` ``= reach + sqrt(2) h`` of ``p``;
-- subscribing, with the same margin: a member's cells are every cell within ``need + h``
-  of it (added a margin early, before any neighbour there can be in sight, which covers
-  the time Zenoh takes to route a new subscription: ``h`` of relative travel), and a held
-  cell is dropped only once it is farther than ``need + 2 h`` (so a member moving to and
-  fro along a border does not re-declare). At every update the held set contains every
-  cell within ``need``: no neighbour within ``reach`` is ever in an unsubscribed cell.
+- subscribing, with the same margin: a member's cells are worked out again each time it
+  has moved ``h / 2`` from where they last were (:meth:`CellGrid.watch`): every cell within
+  ``need + 1.5 h``, plus the held cells still within ``need + 2.5 h`` (a member moving to
+  and fro along a border does not re-declare). Between two updates the member is less
+  than ``h / 2`` from the last one, so every cell within ``need + h`` of it is held: a
+  cell is subscribed ``h`` of travel before any neighbour in it can be in sight (which
+  covers the time Zenoh takes to route a new subscription), and no neighbour within
+  ``reach`` is ever in an unsubscribed cell.
 
 A worker subscribes to the union of its members' cells (:class:`CellSubscriptions`), one
 ring-channel subscriber per cell, re-declared only when the union changes.
@@ -40,6 +42,15 @@ from swarm_bridge.share.params import ShareConfig
 
 Cell = tuple[int, int]
 """A cell index ``(ix, iy)``: east and north, in cell sides from the swarm origin."""
+
+
+@dataclass(frozen=True)
+class Watch:
+    """A member's subscribed cells and where (ENU ``x``, ``y``, m) they were worked out."""
+
+    x: float
+    y: float
+    cells: frozenset[Cell]
 
 
 @dataclass(frozen=True)
@@ -116,11 +127,18 @@ class CellGrid:
 
     def subscribed(self, x: float, y: float, held: frozenset[Cell]) -> frozenset[Cell]:
         """The cells a member at ENU ``(x, y)`` m subscribes to, having held ``held``:
-        every cell within ``need + h``, plus the held ones still within ``need + 2 h``."""
+        every cell within ``need + 1.5 h``, plus the held ones still within ``need + 2.5 h``."""
         h = self.hysteresis
-        add = self.cells_near(x, y, self.need + h)
-        keep = frozenset(c for c in held if self.distance(x, y, c) <= self.need + 2.0 * h)
+        add = self.cells_near(x, y, self.need + 1.5 * h)
+        keep = frozenset(c for c in held if self.distance(x, y, c) <= self.need + 2.5 * h)
         return add | keep
+
+    def watch(self, x: float, y: float, last: Watch | None) -> Watch:
+        """A member at ENU ``(x, y)`` m: ``last`` while it is less than ``h / 2`` from where
+        ``last`` was worked out, else :meth:`subscribed` anew (None: no cells held yet)."""
+        if last is not None and math.hypot(x - last.x, y - last.y) < 0.5 * self.hysteresis:
+            return last
+        return Watch(x, y, self.subscribed(x, y, frozenset() if last is None else last.cells))
 
 
 def cell_grid(share: ShareConfig, reach: float) -> CellGrid | None:
@@ -175,7 +193,7 @@ class CellPublisher:
 
 class CellSubscriptions:
     """The state subscriptions of a bus with cells: one subscriber per cell of the union
-    of its members' :meth:`CellGrid.subscribed` sets.
+    of its members' :meth:`CellGrid.watch` sets.
 
     :meth:`try_recv` has the interface of one ring-channel subscriber's, so the bus drains
     it as it drains ``state/*``. Not thread-safe: the bus calls :meth:`try_recv`,
@@ -200,7 +218,7 @@ class CellSubscriptions:
         self._swarm = swarm
         self.grid = grid
         self._ring = ring
-        self._held: dict[int, frozenset[Cell]] = {}
+        self._held: dict[int, Watch] = {}
         self._subscribers: dict[Cell, zenoh.Subscriber] = {}
         self._order: list[zenoh.Subscriber] = []
         self._next = 0
@@ -212,13 +230,14 @@ class CellSubscriptions:
         return frozenset(self._subscribers)
 
     def move(self, sysid: int, x: float, y: float) -> None:
-        """Member ``sysid`` is at ENU ``(x, y)`` m: update its cells, and the subscriptions
-        if the union changed."""
-        held = self._held.get(sysid, frozenset())
-        new = self.grid.subscribed(x, y, held)
-        if new != held:
-            self._held[sysid] = new
-            self._update()
+        """Member ``sysid`` is at ENU ``(x, y)`` m: update its cells (:meth:`CellGrid.watch`),
+        and the subscriptions if the union changed."""
+        last = self._held.get(sysid)
+        watch = self.grid.watch(x, y, last)
+        if watch is not last:
+            self._held[sysid] = watch
+            if last is None or watch.cells != last.cells:
+                self._update()
 
     def forget(self, sysid: int) -> None:
         """Member ``sysid`` left the bus: its cells are no longer needed for it."""
@@ -226,7 +245,7 @@ class CellSubscriptions:
             self._update()
 
     def _update(self) -> None:
-        wanted = frozenset().union(*self._held.values())
+        wanted = frozenset().union(*(w.cells for w in self._held.values()))
         if wanted == self.cells:
             return
         for cell in self.cells - wanted:
