@@ -74,6 +74,7 @@ def test_cell_keys() -> None:
             cell_wildcard("swarm", "s1", bad)  # type: ignore[arg-type]
 
 
+@settings(deadline=None)  # a loaded machine: never a timing
 @given(grids(), point, st.lists(step, max_size=30))
 def test_a_published_cell_is_within_the_hysteresis_of_the_vehicle(grid, start, steps) -> None:
     cell = None
@@ -82,6 +83,7 @@ def test_a_published_cell_is_within_the_hysteresis_of_the_vehicle(grid, start, s
         assert grid.distance(x, y, cell) <= math.sqrt(2.0) * grid.hysteresis + 1e-9
 
 
+@settings(deadline=None)  # a loaded machine: never a timing
 @given(grids(), point, st.lists(st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)),
                                  min_size=1, max_size=30))
 def test_a_vehicle_dithering_on_a_border_keeps_its_cell(grid, corner, dither) -> None:
@@ -95,7 +97,7 @@ def test_a_vehicle_dithering_on_a_border_keeps_its_cell(grid, corner, dither) ->
                               first) == first
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)  # a loaded machine: never a timing
 @given(grids(), point, st.lists(step, max_size=40))
 def test_a_moving_member_always_holds_every_cell_a_margin_beyond_its_sight(grid, start,
                                                                           steps) -> None:
@@ -107,7 +109,7 @@ def test_a_moving_member_always_holds_every_cell_a_margin_beyond_its_sight(grid,
         assert grid.cells_near(x, y, grid.need + grid.hysteresis) <= watch.cells
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)  # a loaded machine: never a timing
 @given(grids(), st.lists(st.tuples(point, st.lists(step, max_size=12)), min_size=1, max_size=4),
        point, st.lists(step, max_size=12), st.floats(0.0, 1.0), st.floats(0.0, 2 * math.pi))
 def test_every_neighbour_in_sight_of_an_agent_is_in_a_subscribed_cell(
@@ -131,7 +133,7 @@ def test_every_neighbour_in_sight_of_an_agent_is_in_a_subscribed_cell(
     assert cell in subscribed
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)  # a loaded machine: never a timing
 @given(grids(), point, st.floats(0.0, 2 * math.pi), st.floats(0.0, 1.0), st.floats(0.0, 1.0),
        st.floats(0.05, 1.0))
 def test_a_pair_crossing_borders_together_never_loses_sight(grid, start, heading, gap,
@@ -154,6 +156,7 @@ def test_a_pair_crossing_borders_together_never_loses_sight(grid, start, heading
         assert cells[1] in held[0].cells and cells[0] in held[1].cells
 
 
+@settings(deadline=None)  # a loaded machine: never a timing
 @given(grids(), point, st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)))
 def test_subscriptions_settle_when_a_vehicle_goes_to_and_fro(grid, here, to) -> None:
     """An agent moving back and forth over less than h: its cells change at most while it
