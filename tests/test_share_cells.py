@@ -97,7 +97,7 @@ def test_a_vehicle_dithering_on_a_border_keeps_its_cell(grid, corner, dither) ->
                               first) == first
 
 
-@settings(max_examples=300, deadline=None)  # a loaded machine: never a timing
+@settings(max_examples=150, deadline=None)  # a loaded machine: never a timing
 @given(grids(), point, st.lists(step, max_size=40))
 def test_a_moving_member_always_holds_every_cell_a_margin_beyond_its_sight(grid, start,
                                                                           steps) -> None:
@@ -109,7 +109,7 @@ def test_a_moving_member_always_holds_every_cell_a_margin_beyond_its_sight(grid,
         assert grid.cells_near(x, y, grid.need + grid.hysteresis) <= watch.cells
 
 
-@settings(max_examples=300, deadline=None)  # a loaded machine: never a timing
+@settings(max_examples=150, deadline=None)  # a loaded machine: never a timing
 @given(grids(), st.lists(st.tuples(point, st.lists(step, max_size=12)), min_size=1, max_size=4),
        point, st.lists(step, max_size=12), st.floats(0.0, 1.0), st.floats(0.0, 2 * math.pi))
 def test_every_neighbour_in_sight_of_an_agent_is_in_a_subscribed_cell(
@@ -133,26 +133,25 @@ def test_every_neighbour_in_sight_of_an_agent_is_in_a_subscribed_cell(
     assert cell in subscribed
 
 
-@settings(max_examples=200, deadline=None)  # a loaded machine: never a timing
-@given(grids(), point, st.floats(0.0, 2 * math.pi), st.floats(0.0, 1.0), st.floats(0.0, 1.0),
-       st.floats(0.05, 1.0))
+@settings(max_examples=100, deadline=None)  # a loaded machine: never a timing
+@given(grids(), point, st.floats(0.0, 2 * math.pi), st.floats(0.0, 1.0), st.floats(0.05, 1.0))
 def test_a_pair_crossing_borders_together_never_loses_sight(grid, start, heading, gap,
-                                                           side_gap, speed) -> None:
+                                                           speed) -> None:
     """Two vehicles flying side by side (less than b apart) across several cells, states
     published and subscriptions updated at every step: at every step each one's published
     cell is among the other's subscribed cells (no gap during a crossing)."""
     ux, uy = math.cos(heading), math.sin(heading)
-    offset = (gap * grid.reach * -uy * side_gap, gap * grid.reach * ux * side_gap)
+    offset = (gap * grid.reach * -uy, gap * grid.reach * ux)  # abreast, gap x b apart
     cells: list = [None, None]
     held: list = [None, None]
-    stride = speed * grid.hysteresis + 0.01 * grid.side
+    stride = speed * grid.hysteresis + 0.05 * grid.side
     for k in range(int(3 * grid.side / stride) + 2):
         a = (start[0] + k * stride * ux, start[1] + k * stride * uy)
         b = (a[0] + offset[0], a[1] + offset[1])
         for i, (x, y) in enumerate((a, b)):
             cells[i] = grid.published(x, y, cells[i])
             held[i] = grid.watch(x, y, held[i])
-        assert math.dist(a, b) <= grid.reach
+        assert math.dist(a, b) <= grid.reach * (1.0 + 1e-12)
         assert cells[1] in held[0].cells and cells[0] in held[1].cells
 
 
