@@ -148,6 +148,8 @@ def run(args: argparse.Namespace) -> int:
     if args.groups:
         if min(args.groups, args.group_size) < 1 or args.groups * args.group_size > 255:
             sys.exit("bench share: --groups x --group-size must be 1..255 agents (sysids)")
+        if not (args.rate > 0.0 and args.duration > 0.0 and args.group_spacing >= 0.0):
+            sys.exit("bench share: --rate and --duration must be > 0, --group-spacing >= 0")
         results = compare(args.groups, args.group_size, args.group_spacing, args.rate,
                           args.duration)
         for result in results:
