@@ -7,7 +7,8 @@ returns a real :class:`PendingCommand` / :class:`PendingParam`, answered at the 
 change changes the mode, ARM arms), refused with :meth:`FakeLink.refuse` (optionally with
 the autopilot's STATUSTEXT), held back by an ``answer`` policy that returns None, or timed
 out with :meth:`FakeLink.expire`. Sent setpoints' accelerations are kept in
-``setpoints`` (NED m/s^2), the feed-forward form's whole setpoints in ``global_targets``.
+``setpoints`` (NED m/s^2), the feed-forward form's whole setpoints in ``global_targets``,
+velocity-only setpoints (brakes) in ``velocities`` (NED m/s).
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ class FakeLink:
         """Every setpoint's acceleration (NED m/s^2), in either form."""
         self.global_targets: list[tuple[tuple[float, float, float], np.ndarray, np.ndarray]] = []
         """SET_POSITION_TARGET_GLOBAL_INT sent: ((lat, lon, alt AMSL), NED m/s, NED m/s^2)."""
+        self.velocities: list[np.ndarray] = []
+        """Every velocity-only setpoint (NED m/s), a brake."""
         self.answer: Callable[[PendingCommand], int | None] | None = None
         """A policy: MAV_RESULT for a command, None to keep it waiting (default: accept)."""
         self.mode_sticks = False
@@ -137,6 +140,12 @@ class FakeLink:
         if not np.all(np.isfinite(acc)):
             raise ValueError(f"non-finite acceleration setpoint {acc.tolist()}")
         self.setpoints.append(acc)
+
+    def send_velocity_ned(self, velocity_ned: np.ndarray) -> None:
+        vel = np.asarray(velocity_ned, dtype=float).reshape(3)
+        if not np.all(np.isfinite(vel)):
+            raise ValueError(f"non-finite velocity setpoint {vel.tolist()}")
+        self.velocities.append(vel)
 
     def send_global_target(self, point: tuple[float, float, float], velocity_ned: np.ndarray,
                            accel_ned: np.ndarray) -> None:

@@ -21,6 +21,7 @@ from swarm_bridge.agent.agent import Agent
 from swarm_bridge.agent.control import altitude_hold, hold_command, law_with_goal
 from swarm_bridge.agent.host import shutdown_agents
 from swarm_bridge.agent.phases import AgentPhase
+from swarm_bridge.agent.tick import BrakeCause
 from swarm_bridge.config import load_config
 from swarm_bridge.frames import GlobalFix
 from swarm_bridge.link import modes
@@ -173,11 +174,87 @@ def test_implausible_own_telemetry_gives_no_setpoint(flying: Flight) -> None:
     assert flying.sent == []
 
 
-def test_stale_own_fix_gives_no_setpoint(flying: Flight) -> None:
-    stale = flying.agent.stats.stale_own
-    flying.link.fix_received = time.monotonic() - 10.0
+def test_stale_own_fix_brakes_through_the_autopilot_until_a_fresh_fix(
+        flying: Flight, caplog: pytest.LogCaptureFixture) -> None:
+    agent, link = flying.agent, flying.link
+    flying.neighbour(7, (20.0, 0.0, ALT))
+    stale = agent.stats.stale_own
+    link.fix_received = time.monotonic() - 10.0
+    for _ in range(3):  # repeated at every tick while the fix is stale, one brake counted
+        flying.neighbour(7, (20.0, 0.0, ALT))
+        flying.step()
+    assert flying.sent == [] and agent.stats.stale_own == stale + 3
+    assert len(link.velocities) == 3 and all(np.all(v == 0.0) for v in link.velocities)
+    assert agent.controller.brake_cause is BrakeCause.OWN_FIX
+    assert agent.stats.brake_causes == {"stale-own-fix": 1} and agent.stats.brakes == 1
+    assert agent.stats.brake_setpoints == 3
+    assert "braking=stale-own-fix" in agent.status()
+    assert any("braking to a hover through the autopilot" in r.getMessage()
+               for r in caplog.records)
+    flying.fix((0.0, 0.0, ALT))
+    flying.neighbour(7, (20.0, 0.0, ALT))
     flying.step()
-    assert flying.sent == [] and flying.agent.stats.stale_own == stale + 1
+    assert len(flying.sent) == 1 and flying.sent[0][1] > 0.5  # flocking toward the neighbour
+    assert len(link.velocities) == 3 and not agent.controller.braking
+    assert any("fresh own fix again" in r.getMessage() for r in caplog.records)
+
+
+def test_a_fix_that_waited_in_a_buffer_is_stale(flying: Flight) -> None:
+    # just received, but measured 2 s ago (the process was stopped while it waited)
+    flying.link.set_fix(flying.agent.frame, (0.0, 0.0, ALT), at=flying.t - 2.0)
+    flying.step()
+    assert flying.sent == [] and len(flying.link.velocities) == 1
+    assert flying.agent.controller.brake_cause is BrakeCause.OWN_FIX
+
+
+@pytest.mark.parametrize("flavour", [modes.ARDUPILOT, modes.PX4])
+def test_a_late_tick_brakes_once_and_the_next_on_time_tick_flies_on(
+        flavour: str, caplog: pytest.LogCaptureFixture) -> None:
+    flight = make_flight(flavour)
+    try:
+        agent, link = flight.agent, flight.link
+        flight.bus.send("start")
+        flight.step()
+        flight.first = len(link.setpoints)
+        bound = agent.acfg.max_lateness * agent.period
+        flight.fix((0.0, 0.0, ALT), (1.0, 0.0, 0.0))
+        flight.neighbour(7, (20.0, 0.0, ALT))
+        flight.step()
+        assert len(flight.sent) == 1 and not agent.controller.braking
+        flight.first = len(link.setpoints)
+        ticks, missed = agent.stats.ticks, agent.stats.missed_ticks
+        brakes, stops = agent.stats.brakes, len(link.velocities)
+        flight.fix((0.0, 0.0, ALT), (1.0, 0.0, 0.0))
+        flight.neighbour(7, (20.0, 0.0, ALT))
+        flight.step(bound + 3.0 * agent.period)  # the process stalled: deadlines missed
+        # one tick for the whole stall, no burst of catch-up setpoints: a single brake
+        assert agent.stats.ticks == ticks + 1 and agent.stats.missed_ticks > missed
+        assert flight.sent == [] and len(link.velocities) == stops + 1
+        assert agent.controller.brake_cause is BrakeCause.LATE_TICK
+        assert agent.stats.brakes == brakes + 1 and agent.stats.brake_causes["late-tick"] == 1
+        assert any("s late (agent.max_lateness" in r.getMessage() for r in caplog.records)
+        targets = len(link.global_targets)
+        flight.fix((0.5, 0.0, ALT), (0.2, 0.0, 0.0))
+        flight.neighbour(7, (20.0, 0.0, ALT))
+        flight.step()
+        assert len(flight.sent) == 1 and len(link.velocities) == stops + 1
+        assert not agent.controller.braking
+        assert any("ticks on time again" in r.getMessage() for r in caplog.records)
+        if flavour == modes.PX4:  # the feed-forward reference restarts at the measurement
+            point, velocity_ned, _ = link.global_targets[targets]
+            # at the measured state, advanced to the tick (0.2 m/s for at most a period)
+            np.testing.assert_allclose(agent.frame.to_enu(*point), [0.5, 0.0, ALT], atol=0.02)
+            np.testing.assert_allclose(velocity_ned, [0.0, 0.2, 0.0], atol=1e-9)
+    finally:
+        flight.agent.shutdown()
+
+
+def test_a_tick_late_within_the_bound_flies_its_command(flying: Flight) -> None:
+    agent = flying.agent
+    flying.neighbour(7, (20.0, 0.0, ALT))
+    flying.step((agent.acfg.max_lateness - 1.0) * agent.period)
+    assert len(flying.sent) == 1 and flying.link.velocities == []
+    assert not agent.controller.braking
 
 
 def test_swarm_commands_move_the_phase(flying: Flight) -> None:

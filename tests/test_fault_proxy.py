@@ -4,6 +4,7 @@ both directions, one upstream socket per client, bad settings refused; the
 
 from __future__ import annotations
 
+import math
 import signal
 import socket
 import subprocess
@@ -92,6 +93,25 @@ def test_answers_go_back_to_each_client_through_its_own_socket(echo: socket.sock
         assert len(peers) == 2  # the vehicle sees two peers, as without the proxy
         assert proxy.stats.to_client.sent == 2
         assert proxy.connection == f"udpout:127.0.0.1:{proxy.port}"
+
+
+def test_a_held_direction_is_released_in_order_while_the_other_flows(
+        echo: socket.socket) -> None:
+    with FaultProxy(echo.getsockname(), Faults()) as proxy, client() as sender:
+        sender.sendto(b"hello", ("127.0.0.1", proxy.port))
+        _, peer = echo.recvfrom(2048)
+        proxy.hold("to_client", 0.5)
+        for k in range(5):
+            echo.sendto(b"%d" % k, peer)
+        sender.sendto(b"setpoint", ("127.0.0.1", proxy.port))
+        assert echo.recvfrom(2048)[0] == b"setpoint"  # the other direction still flows
+        with pytest.raises(TimeoutError):
+            sender.recvfrom(2048)  # 0.3 s: still held
+        assert receive_all(sender, quiet=1.0) == [b"%d" % k for k in range(5)]
+        with pytest.raises(ValueError, match="direction"):
+            proxy.hold("sideways", 1.0)
+        with pytest.raises(ValueError, match="finite"):
+            proxy.hold("to_client", math.nan)
 
 
 @pytest.mark.parametrize("bad", [{"loss": 1.5}, {"duplicate": -0.1}, {"reorder": float("nan")},

@@ -11,6 +11,11 @@ target (``host, port``) and every answer back, each through :class:`Faults`:
 - ``duplicate``: the probability that a datagram that passes is sent once more, after a
   further ``[0, hold]`` s.
 
+:meth:`FaultProxy.hold` holds one direction back for a while and then releases what it
+held, in order, at once: a stalled sender (a process stopped or starved of CPU) whose
+datagrams wait in a socket buffer, as the vehicle's telemetry does when vehicle-sim
+stalls while the client's setpoints still reach it.
+
 Each client address gets its own socket toward the target, so the vehicle sees one peer
 per client, as without the proxy. The two directions draw from their own
 ``random.Random`` (seeds ``seed`` and ``seed + 1``): the same seed and traffic give the
@@ -119,6 +124,7 @@ class FaultProxy:
         self._selector.register(self._wake_r, selectors.EVENT_READ)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._held_until = {"to_target": -math.inf, "to_client": -math.inf}
 
     @property
     def port(self) -> int:
@@ -148,6 +154,16 @@ class FaultProxy:
             self._thread.join(timeout)
             self._thread = None
         self._close()
+
+    def hold(self, direction: str, seconds: float) -> None:
+        """Hold every datagram of ``direction`` (``to_target``: the clients' to the vehicle;
+        ``to_client``: the vehicle's answers) that passes the faults in the next
+        ``seconds`` s, then release them in order, at once."""
+        if direction not in self._held_until:
+            raise ValueError(f"direction must be to_target or to_client, got {direction!r}")
+        if not (math.isfinite(seconds) and seconds >= 0.0):
+            raise ValueError(f"hold must be a finite time >= 0 s, got {seconds!r}")
+        self._held_until[direction] = time.monotonic() + seconds
 
     def __enter__(self) -> FaultProxy:
         return self.start()
@@ -206,7 +222,7 @@ class FaultProxy:
         if rng.random() < faults.loss:
             stats.dropped += 1
             return
-        at = time.monotonic()
+        at = max(time.monotonic(), self._held_until[direction])
         if rng.random() < faults.reorder:
             stats.reordered += 1
             at += rng.uniform(0.0, faults.hold)

@@ -37,6 +37,7 @@ SYSTEM_TIME again to tell the two apart. Once the reboot is seen, whatever the p
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 import numpy as np
@@ -61,7 +62,14 @@ from swarm_bridge.agent.publish import StatePublisher, status_flags
 from swarm_bridge.agent.schedule import TickClock
 from swarm_bridge.agent.stats import AgentStats
 from swarm_bridge.agent.take_control import TakeControl, TakeControlError, take_control_for
-from swarm_bridge.agent.tick import ControlTick, Decision, Neighbourhood, enu_state, plausible
+from swarm_bridge.agent.tick import (
+    BrakeCause,
+    ControlTick,
+    Decision,
+    Neighbourhood,
+    enu_state,
+    plausible,
+)
 from swarm_bridge.config import Config
 from swarm_bridge.flock.law import FlockLaw
 from swarm_bridge.frames import SwarmFrame
@@ -231,8 +239,9 @@ class Agent:
                 f"neighbours={0 if neighbours is None else len(neighbours)} ticks={s.ticks} "
                 f"late={s.late_ticks} setpoints={s.setpoints_sent} skipped={s.setpoints_skipped}")
         control = self.control
-        if self.controller.braking and self.phase is AgentPhase.FLOCKING:
-            line += " braking=stale-neighbours"
+        cause = self.controller.brake_cause
+        if cause is not None and self.commanding:
+            line += f" braking={cause.value}"
         if self.phase in TAKING_CONTROL and control is not None:
             line += f" step={control.step.name.lower()}"
             if control.reason is not None:
@@ -436,8 +445,10 @@ class Agent:
                       and now - got.record.time < self.acfg.max_age)
 
     # ---------------------------------------------------------------- control tick
-    def _own_state(self) -> bool:
-        """Read the own fix into ``position`` / ``velocity``; True if it is fresh."""
+    def _own_state(self, now: float) -> bool:
+        """Read the own fix into ``position`` / ``velocity``; True if it is fresh at UNIX
+        time ``now``: received and measured (a fix that waited in a socket buffer while
+        this process was stopped is old) less than ``agent.max_age`` ago."""
         link = self.link
         if link.fix is None or link.fix_time is None:
             return False
@@ -449,7 +460,13 @@ class Agent:
                            "ignored", position, velocity)
             return False
         self.position, self.velocity = position, velocity
-        return link.fix_age() < self.acfg.max_age
+        return self._fix_age(now) < self.acfg.max_age
+
+    def _fix_age(self, now: float) -> float:
+        """s since the own fix was received or measured, whichever is older (inf before
+        any)."""
+        fix_time = self.link.fix_time
+        return max(self.link.fix_age(), math.inf if fix_time is None else now - fix_time)
 
     def _too_far(self, lat: float, lon: float) -> bool:
         """Fail the agent if the vehicle at (lat, lon) deg is farther than
@@ -467,15 +484,27 @@ class Agent:
         return True
 
     def _tick(self, now: float, batch: LawBatch | None) -> None:
-        if not self._own_state():
-            if self.sysid is not None:
-                self.stats.stale_own += 1
-            if self.commanding:
-                self.log.every("stale", 5.0, "no fresh own position (fix age %.2f s): "
-                               "no setpoint", self.link.fix_age())
-            return
-        self._publish()
+        """One control tick at UNIX time ``now``: publish the own state, then send the
+        command (left in ``batch`` if the flock law computes it), or brake through the
+        autopilot (:meth:`ControlTick.stop`) when the own fix is stale or the tick is more
+        than ``agent.max_lateness`` periods late."""
+        fresh = self._own_state(now)
+        if fresh:
+            self._publish()
+        elif self.sysid is not None:
+            self.stats.stale_own += 1
         if not self.commanding:
+            return
+        if not fresh:
+            self.controller.stop(BrakeCause.OWN_FIX, f"no own fix newer than "
+                                 f"{self._fix_age(now):.2f} s (agent.max_age = "
+                                 f"{self.acfg.max_age:g} s)")
+            return
+        late = self.clock.lateness
+        if late > self.acfg.max_lateness * self.period:
+            self.controller.stop(BrakeCause.LATE_TICK, f"control tick {late:.2f} s late "
+                                 f"(agent.max_lateness = {self.acfg.max_lateness:g} periods "
+                                 f"of {self.period:g} s)")
             return
         assert self.neighbourhood is not None and self.link.fix_time is not None
         decision = self.controller.decide(now, self.position, self.velocity,

@@ -19,9 +19,14 @@ class AgentConfig(Section):
 
     rate: Annotated[float, check("a rate 1 Hz <= rate <= 200 Hz", ge=1.0, le=200.0)] \
         = 20.0  # Hz: control loop rate
-    max_age: Positive = 1.0  # s: neighbour states older than this are dropped
+    max_age: Positive = 1.0  # s: neighbour states and own fixes older than this are stale
     # s: while a neighbour state is older than this, a flocking agent brakes to a hover
     neighbour_timeout: Positive = 1.0
+    # control periods: a tick later than this (a starved agent) brakes to a hover through
+    # the autopilot's velocity loop instead of sending an acceleration (so does an own fix
+    # older than max_age)
+    max_lateness: Annotated[float, check("a number of periods >= 1", ge=1.0,
+                                         le=FLOAT_MAX)] = 4.0
     # m: a vehicle farther than this from swarm.origin (ground distance) stops the agent
     max_origin_distance: Positive = 10_000.0
     # s: neighbour positions advanced by v * min(age, this)

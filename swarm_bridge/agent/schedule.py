@@ -25,6 +25,8 @@ class TickClock:
         self.offset = offset
         self._stats = stats
         self._next: float | None = None
+        self.lateness = 0.0
+        """s: how late the last tick due was after its deadline (the first one missed)."""
 
     def next_deadline(self, now: float) -> float:
         """UNIX time (s) of the next tick (``now`` before the first look)."""
@@ -39,7 +41,7 @@ class TickClock:
         if now < self._next:
             return False
         stats = self._stats
-        lateness = now - self._next
+        lateness = self.lateness = now - self._next
         stats.ticks += 1
         stats.lateness.append(lateness)
         if lateness > 0.5 * self.period:

@@ -32,9 +32,18 @@ class AgentStats:
     impostor_states: int = 0
     """States on this agent's own key that it did not publish (a duplicate sysid)."""
     brakes: int = 0
-    """Times flocking braked to a hover for stale neighbour states."""
+    """Brakes begun, whatever the cause (:class:`~swarm_bridge.agent.tick.BrakeCause`)."""
+    brake_causes: dict[str, int] = field(default_factory=dict)
+    """Brakes begun, by cause (``stale-neighbours``, ``stale-own-fix``, ``late-tick``)."""
+    brake_setpoints: int = 0
+    """Zero-velocity setpoints sent to brake through the autopilot's own loop."""
     commands: int = 0
     errors: int = 0
+
+    def count_brake(self, cause: str) -> None:
+        """Count a brake that begins for ``cause``."""
+        self.brakes += 1
+        self.brake_causes[cause] = self.brake_causes.get(cause, 0) + 1
 
     def percentile(self, name: str, q: float) -> float | None:
         """The q-th percentile (0..100) of ``lateness`` or ``neighbour_ages`` (None if empty)."""
@@ -54,5 +63,7 @@ class AgentStats:
             "setpoints_sent": self.setpoints_sent, "setpoints_skipped": self.setpoints_skipped,
             "neighbours_dropped": self.neighbours_dropped, "published": self.published,
             "stale_own": self.stale_own, "impostor_states": self.impostor_states,
-            "brakes": self.brakes, "commands": self.commands, "errors": self.errors,
+            "brakes": self.brakes, "brake_causes": dict(self.brake_causes),
+            "brake_setpoints": self.brake_setpoints, "commands": self.commands,
+            "errors": self.errors,
         }

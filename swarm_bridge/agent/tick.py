@@ -7,15 +7,22 @@
 - :class:`ControlTick`: flock or hold (:mod:`swarm_bridge.agent.control`), the altitude
   hold of a planar flock, and the setpoint sent in the form the autopilot follows
   (:mod:`swarm_bridge.link.setpoint_form`, chosen once the flavour is known); a non-finite
-  command is skipped and counted, never sent. While flocking with no neighbour state
-  newer than ``agent.neighbour_timeout`` (the Zenoh router gone, this agent cut off) it
-  brakes to a hover where it is, and flocks again when fresh states return.
+  command is skipped and counted, never sent.
+- Braking (:class:`BrakeCause`), counted in the stats and shown in the status line: while
+  flocking with no neighbour state newer than ``agent.neighbour_timeout`` (the Zenoh router
+  gone, this agent cut off) the law hovers the vehicle where braking began; with no own fix
+  newer than ``agent.max_age``, or at a tick more than ``agent.max_lateness`` periods late
+  (the agent or vehicle-sim starved of CPU), the agent knows too little, or is too late, to
+  compute a command, and the autopilot's own velocity loop brakes the vehicle to a hover
+  (:meth:`ControlTick.stop`, a zero-velocity setpoint both flavours hold), at every tick
+  while the cause lasts. Each flies on (flocks, holds) as soon as its cause is gone.
 
 Frames: swarm ENU (m, m/s, m/s^2) inside, NED on the link; times UNIX epoch s.
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
@@ -87,6 +94,25 @@ class Neighbourhood:
         return now - max(since, -np.inf if self.heard is None else self.heard)
 
 
+class BrakeCause(enum.Enum):
+    """Why an agent brakes (the value is the status line's ``braking=``)."""
+
+    NEIGHBOURS = "stale-neighbours"
+    """Flocking with no neighbour state newer than ``agent.neighbour_timeout``: the law
+    hovers the vehicle at the point where braking began (the own state is known)."""
+    OWN_FIX = "stale-own-fix"
+    """No own fix newer than ``agent.max_age``: zero velocity through the autopilot."""
+    LATE_TICK = "late-tick"
+    """A tick more than ``agent.max_lateness`` periods late: zero velocity through the
+    autopilot, whose velocity target is safe to hold however long the next tick takes."""
+
+
+RESUMED = {BrakeCause.NEIGHBOURS: "fresh neighbour states again: flocking resumed",
+           BrakeCause.OWN_FIX: "fresh own fix again: braking over",
+           BrakeCause.LATE_TICK: "ticks on time again: braking over"}
+"""What the log says when a brake's cause is gone."""
+
+
 @dataclass(frozen=True)
 class Decision:
     """One tick's command, or what it is computed from.
@@ -148,8 +174,10 @@ class ControlTick:
         self.form: SetpointForm | None = None
         """How the setpoint goes out (None until :meth:`use_form_for` is told the flavour)."""
         self.neighbours_expected = neighbours_expected
+        self.brake_cause: BrakeCause | None = None
+        """Why the agent brakes (None while it does not)."""
         self.brake_law: FlockLaw | None = None
-        """The law with its destination where braking began (None while not braking)."""
+        """The law with its destination where a :attr:`BrakeCause.NEIGHBOURS` brake began."""
         self.flocking_since: float | None = None
         """UNIX time (s) the current stretch of flocking began."""
 
@@ -159,8 +187,41 @@ class ControlTick:
 
     @property
     def braking(self) -> bool:
-        """Flocking is suspended for stale neighbour states: hovering where it began."""
-        return self.brake_law is not None
+        """The agent brakes (:attr:`brake_cause`) instead of flying its command."""
+        return self.brake_cause is not None
+
+    def stop(self, cause: BrakeCause, why: str) -> None:
+        """Brake through the autopilot's own velocity loop for ``cause`` (not
+        :attr:`BrakeCause.NEIGHBOURS`): the form's zero-velocity setpoint, sent at every
+        tick while the cause lasts; ``why`` (the fix's age, the tick's lateness) is logged
+        when braking begins. A failed send is counted, never raised."""
+        assert cause is not BrakeCause.NEIGHBOURS, "the law brakes for stale neighbours"
+        self._begin_brake(cause, why)
+        self.brake_law = None
+        assert self.form is not None, "setpoint form chosen when the autopilot was heard"
+        try:
+            self.form.stop(self.link)
+            self.stats.setpoints_sent += 1
+            self.stats.brake_setpoints += 1
+        except (LinkError, ValueError, OSError) as exc:
+            self.stats.errors += 1
+            self.log.every("send", 5.0, "brake setpoint not sent: %s", exc)
+
+    def _begin_brake(self, cause: BrakeCause, why: str) -> None:
+        """Count and log a brake that begins (a change of cause is a new one)."""
+        if self.brake_cause is cause:
+            return
+        self.brake_cause = cause
+        self.stats.count_brake(cause.value)
+        self.log.warning("%s: braking to a hover%s", why, " through the autopilot's velocity "
+                         "loop" if cause is not BrakeCause.NEIGHBOURS else "")
+
+    def _end_brake(self, log: bool = True) -> None:
+        """The brake's cause is gone: fly the command again (said in the log if ``log``)."""
+        if self.brake_cause is not None and log:
+            self.log.warning("%s", RESUMED[self.brake_cause])
+        self.brake_cause = None
+        self.brake_law = None
 
     def goto(self, target: tuple[float, float]) -> None:
         """Move the flock's destination to ENU (x, y) m (at the flight altitude in 3-D)."""
@@ -199,9 +260,11 @@ class ControlTick:
         advance = min(max(now - fix_time, 0.0), self.config.max_extrapolation)
         position = position + velocity * advance
         own = np.concatenate([position[: self.dim], velocity[: self.dim]])
+        if self.brake_cause in (BrakeCause.OWN_FIX, BrakeCause.LATE_TICK):
+            self._end_brake()
         if not flocking:
             self.flocking_since = None
-            self.brake_law = None
+            self._end_brake(log=False)
         elif self.flocking_since is None:
             self.flocking_since = now
         if flocking and self._brake(now, position, neighbourhood):
@@ -248,12 +311,12 @@ class ControlTick:
         if silence > timeout:
             if self.brake_law is None:
                 self.brake_law = law_with_goal(self.law, np.array(position[: self.dim]))
-                self.stats.brakes += 1
-                self.log.warning("no neighbour state newer than %.1f s (agent.neighbour_timeout"
-                                 " = %g s): braking to a hover at (%.1f, %.1f, %.1f)", silence,
-                                 timeout, *position)
+                x, y, z = position.tolist()
+                self._begin_brake(BrakeCause.NEIGHBOURS,
+                                  f"no neighbour state newer than {silence:.1f} s "
+                                  f"(agent.neighbour_timeout = {timeout:g} s) at "
+                                  f"({x:.1f}, {y:.1f}, {z:.1f})")
             return True
         if self.brake_law is not None:
-            self.brake_law = None
-            self.log.warning("fresh neighbour states again: flocking resumed")
+            self._end_brake()
         return False

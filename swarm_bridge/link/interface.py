@@ -3,8 +3,9 @@
 :class:`~swarm_bridge.link.MavlinkLink` implements it over pymavlink; the agent takes any
 object with these members (tests pass a small fake), so it never opens a socket itself.
 Every request returns at once with a pending object that a later :meth:`poll` completes.
-Frames: setpoints in MAVLink LOCAL_NED (m/s^2) or GLOBAL_INT (deg, m AMSL, NED m/s);
-telemetry in SI (see :mod:`swarm_bridge.frames`); times: ``fix_time`` UNIX epoch s, ages in s.
+Frames: setpoints in MAVLink LOCAL_NED (m/s^2; m/s for a brake) or GLOBAL_INT (deg, m AMSL,
+NED m/s); telemetry in SI (see :mod:`swarm_bridge.frames`); times: ``fix_time`` UNIX epoch s,
+ages in s.
 """
 
 from __future__ import annotations
@@ -94,6 +95,10 @@ class AutopilotLink(Protocol):
 
     def send_accel_ned(self, accel_ned: np.ndarray) -> None:
         """One acceleration setpoint (3,) m/s^2 NED; ``ValueError`` if not finite."""
+
+    def send_velocity_ned(self, velocity_ned: np.ndarray) -> None:
+        """One velocity-only setpoint (3,) m/s NED, held by the autopilot's own velocity
+        loop; ``ValueError`` if not finite."""
 
     def send_global_target(self, point: tuple[float, float, float], velocity_ned: np.ndarray,
                            accel_ned: np.ndarray) -> None:

@@ -60,6 +60,8 @@ ACCEL_TYPE_MASK = 3135
 """SET_POSITION_TARGET_*.type_mask that uses only afx, afy, afz (0x0C3F)."""
 POSITION_TARGET_TYPE_MASK = 3072
 """SET_POSITION_TARGET_*.type_mask that uses position, velocity and acceleration (0x0C00)."""
+VELOCITY_TYPE_MASK = 3527
+"""SET_POSITION_TARGET_*.type_mask that uses only vx, vy, vz (0x0DC7)."""
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_GLOBAL_INT = 5
 COMPANION_COMPONENT = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
@@ -726,6 +728,26 @@ class MavlinkLink:
             boot_ms, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED,
             ACCEL_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             float(acc[0]), float(acc[1]), float(acc[2]), 0.0, 0.0)
+        self.stats.sent_setpoints += 1
+
+    def send_velocity_ned(self, velocity_ned: np.ndarray) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type_mask 3527 (velocity only):
+        the autopilot's own velocity loop holds ``velocity_ned`` (3,) m/s NED, with no
+        acceleration feed-forward (ArduCopter GUIDED ``set_velaccel`` with a zero
+        acceleration; PX4 OFFBOARD velocity control, acceleration unset).
+
+        Raises ``ValueError`` if it is not finite.
+        """
+        vel = np.asarray(velocity_ned, dtype=float).reshape(3)
+        if not np.all(np.isfinite(vel)):
+            raise ValueError(f"non-finite velocity setpoint {vel.tolist()}")
+        if self.target_system is None:
+            raise LinkError("no autopilot heartbeat yet: no target for a setpoint")
+        boot_ms = int((self._clock() - self._t0) * 1000.0) & 0xFFFFFFFF
+        self.master.mav.set_position_target_local_ned_send(
+            boot_ms, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED,
+            VELOCITY_TYPE_MASK, 0.0, 0.0, 0.0, float(vel[0]), float(vel[1]), float(vel[2]),
+            0.0, 0.0, 0.0, 0.0, 0.0)
         self.stats.sent_setpoints += 1
 
     def send_setup_signing(self, key: bytes, initial_timestamp: int) -> None:

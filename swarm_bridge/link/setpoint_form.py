@@ -20,6 +20,17 @@ The flock law assumes a double integrator: the vehicle's acceleration is the com
 The form is chosen once per flavour (:func:`setpoint_form_for`): :class:`AccelerationForm`
 for ArduPilot (and an unknown autopilot), :class:`FeedForwardForm` for PX4.
 
+A brake (:func:`send_stop`, each form's ``stop``) is the same for both: a zero velocity in
+SET_POSITION_TARGET_LOCAL_NED, type_mask 3527 (velocity only), which the autopilot's own
+velocity loop holds for as long as it lasts, unlike an acceleration target, which it flies
+open loop until the next setpoint or its timeout. ArduCopter (``handle_message_set_position
+_target_local_ned``: position ignored, velocity used) calls ``ModeGuided::set_velaccel``
+with a zero acceleration, and ``velaccel_control_run`` drives the velocity to zero (with
+GUID_OPTIONS bit 5 its horizontal velocity error is reset each cycle, yet the shaped
+acceleration towards the zero target still brakes); after GUID_TIMEOUT it zeroes the
+target anyway. PX4 OFFBOARD with only the velocity set runs its velocity controller
+(``offboard_control_mode.velocity``, position and acceleration NaN).
+
 Frames: inputs in the swarm ENU frame (m, m/s, m/s^2); the setpoint goes out as NED
 vectors and a geodetic (AMSL) position.
 """
@@ -40,8 +51,21 @@ MAX_GAP = 0.5
 """s: after a longer pause between setpoints the reference restarts at the measurement."""
 
 
+ZERO_VELOCITY = np.zeros(3)
+"""NED m/s of a brake setpoint."""
+
+
+def send_stop(link: AutopilotLink) -> None:
+    """Brake through the autopilot's own velocity loop: a zero-velocity LOCAL_NED setpoint."""
+    link.send_velocity_ned(ZERO_VELOCITY)
+
+
 class AccelerationForm:
     """The command as an acceleration-only LOCAL_NED setpoint (ArduPilot, type_mask 3135)."""
+
+    def stop(self, link: AutopilotLink) -> None:
+        """Send a brake (:func:`send_stop`)."""
+        send_stop(link)
 
     def send(self, link: AutopilotLink, accel: np.ndarray, position: np.ndarray,
              velocity: np.ndarray, now: float) -> None:
@@ -65,6 +89,12 @@ class FeedForwardForm:
         self._position: np.ndarray | None = None  # ENU m, reference
         self._velocity: np.ndarray | None = None  # ENU m/s, reference
         self._last: float | None = None  # s
+
+    def stop(self, link: AutopilotLink) -> None:
+        """Send a brake (:func:`send_stop`) and forget the reference: the vehicle leaves it,
+        so the next command starts a new one at the measured state."""
+        self._position = self._velocity = self._last = None
+        send_stop(link)
 
     def send(self, link: AutopilotLink, accel: np.ndarray, position: np.ndarray,
              velocity: np.ndarray, now: float) -> None:
@@ -100,7 +130,8 @@ class FeedForwardForm:
 
 
 SetpointForm = AccelerationForm | FeedForwardForm
-"""A form: ``send(link, accel, position, velocity, now)`` (ENU m/s^2, m, m/s; s)."""
+"""A form: ``send(link, accel, position, velocity, now)`` (ENU m/s^2, m, m/s; s), and
+``stop(link)``, a brake."""
 
 
 def setpoint_form_for(flavour: str, frame: SwarmFrame) -> SetpointForm:
