@@ -1,10 +1,13 @@
-"""The host loop: each agent stepped at its own deadline, not at every wake-up."""
+"""The host loop: each agent stepped at its own deadline, not at every wake-up, and once
+(not once per missed deadline) after the process stalled."""
 
 from __future__ import annotations
 
 import logging
 import threading
 import time
+
+import pytest
 
 from swarm_bridge.agent.host import run_agents
 from swarm_bridge.agent.schedule import TickClock, spread_offset
@@ -24,6 +27,8 @@ class _Hosted:
         self.ticks_to_finish = ticks_to_finish
         self.steps = 0
         self.batched = 0
+        self.late: list[float] = []
+        """s: the lateness of each tick more than 1 s late."""
         self.shut = False
         self.shutdown_timeout = 0.0
 
@@ -39,7 +44,8 @@ class _Hosted:
         self.steps += 1
         if batch is not None:
             self.batched += 1
-        self.clock.due(time.time() if now is None else now)
+        if self.clock.due(time.time() if now is None else now) and self.clock.lateness > 1.0:
+            self.late.append(self.clock.lateness)
 
 
 def _run(agents: list[_Hosted], seconds: float) -> None:
@@ -69,3 +75,27 @@ def test_the_loop_returns_when_every_agent_has_finished() -> None:
     _run(agents, 30.0)
     assert time.monotonic() - start < 30.0
     assert all(a.finished for a in agents)
+
+
+def test_after_a_stall_each_agent_ticks_once_not_once_per_missed_deadline(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    real = time.time
+    stall = [0.0]  # s the process "stopped" for: the wall clock jumps by it
+    monkeypatch.setattr(time, "time", lambda: real() + stall[0])
+    agents = [_Hosted(k) for k in range(4)]
+    first = agents[0]
+    step = first.step
+
+    def stalling_step(now: float | None = None, batch: object = None) -> None:
+        step(now, batch)
+        if first.stats.ticks == 5:
+            stall[0] = 3.0  # 60 periods pass before the loop looks at the clock again
+
+    first.step = stalling_step  # type: ignore[method-assign]
+    _run(agents, 1.5)
+    assert stall[0] == 3.0
+    for agent in agents:
+        # the stall is one late tick (the agent brakes there), the missed deadlines are
+        # counted, not caught up with a burst of ticks
+        assert len(agent.late) == 1 and agent.late[0] > 2.0
+        assert agent.stats.missed_ticks >= 50

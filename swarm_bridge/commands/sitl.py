@@ -120,4 +120,7 @@ def run(args: argparse.Namespace) -> int:
         f"{'n/a' if age50 is None else f'{1000 * age50:.0f}/{1000 * age99:.0f} ms'}; "
         f"CPU per vehicle: agents {100 * cap['agent_cpu_per_vehicle']:.1f} %, "
         f"vehicles {100 * cap['vehicle_cpu_per_vehicle']:.1f} % of a core")
+    if cap["brakes"]:
+        causes = ", ".join(f"{count} {cause}" for cause, count in sorted(cap["brakes"].items()))
+        console.print(f"brakes: {causes} ({cap['brake_setpoints']} zero-velocity setpoints)")
     return 0

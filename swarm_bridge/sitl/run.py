@@ -577,6 +577,10 @@ class SitlRun:
         ticks = sum(a["ticks"] for a in agents)
         late = sum(a["late_ticks"] for a in agents)
         missed = sum(a.get("missed_ticks", 0) for a in agents)
+        brakes: dict[str, int] = {}
+        for agent in agents:
+            for cause, count in agent.get("brakes", {}).items():
+                brakes[cause] = brakes.get(cause, 0) + int(count)
         n = len(self.sysids)
         worker_cpu = sum(v for k, v in cpu.items() if k.startswith("worker"))
         vehicle_cpu = sum(v for k, v in cpu.items() if not k.startswith("worker"))
@@ -594,6 +598,10 @@ class SitlRun:
             "missed_ticks": missed,
             # a deadline the loop skipped altogether counts as a late tick
             "on_time_fraction": None if ticks == 0 else 1.0 - (late + missed) / (ticks + missed),
+            # brakes begun by cause (stale-neighbours, stale-own-fix, late-tick), and the
+            # zero-velocity setpoints sent while braking through the autopilot
+            "brakes": brakes,
+            "brake_setpoints": sum(int(a.get("brake_setpoints", 0)) for a in agents),
             "tick_lateness_p50_s": late_p50,
             "tick_lateness_p99_s": late_p99,
             "neighbour_age_p50_s": age_p50,

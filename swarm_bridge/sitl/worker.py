@@ -67,6 +67,8 @@ def agent_summary(agent: Agent) -> dict[str, Any]:
         "missed_ticks": stats.missed_ticks,
         "neighbours_dropped": stats.neighbours_dropped,
         "setpoints": stats.setpoints_sent,
+        "brakes": dict(stats.brake_causes),
+        "brake_setpoints": stats.brake_setpoints,
     }
 
 
