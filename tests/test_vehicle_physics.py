@@ -1,18 +1,22 @@
 """Physics of the simulated vehicles, in process (NED, SI): first-order response, tilt,
 climb and speed limits, ground contact, seeded wind and GPS noise, the battery, and a
-fixed physics step that neither the message rates nor the service calls change."""
+fixed physics step that neither the message rates nor the service calls change, nor a
+stalled fleet loop (its missed steps are skipped, never run as one large step)."""
 
 from __future__ import annotations
 
 import math
 import random
 import statistics
+import time
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim import Fleet, FleetConfig, Vehicle
 from vehicle_sim.fleet import DEFAULT_HOME
 from vehicle_sim.physics import GRAVITY, Battery, GpsNoise, Limits, PointMass, Wind
+from vehicle_sim.testing import running_fleet
 
 
 def airborne(tau: float = 0.15, drag: float = 0.0, limits: Limits | None = None) -> PointMass:
@@ -187,3 +191,28 @@ def test_fleet_seed_gives_each_vehicle_its_own_reproducible_disturbances() -> No
     a = sample(7)
     assert a == sample(7) and a != sample(8)
     assert a[0] != a[1] != a[2]
+
+
+@pytest.mark.protocol
+def test_a_stalled_fleet_skips_its_missed_steps_instead_of_one_large_step() -> None:
+    # a vehicle falling (disarmed) from 100 m shows how far its physics advanced
+    with running_fleet(1, "ardupilot") as sim:
+        v = sim.vehicle(1)
+
+        def lift() -> None:
+            v.pm.pos[2], v.pm.on_ground = -100.0, False
+
+        def state() -> tuple[float, float, float, int]:
+            return v.sim_time, -v.pm.pos[2], v.pm.vel[2], sim.stats.skipped_steps
+
+        sim.call(lift)
+        t0, alt0, vz0, skipped0 = sim.call(state)
+        sim.call(lambda: time.sleep(2.0))  # vehicle-sim's loop stalls for 2 s
+        t1, alt1, _, skipped1 = sim.call(state)
+    stall_steps = round(2.0 * sim.config.physics_rate)
+    assert skipped1 - skipped0 > stall_steps // 2  # the missed steps were skipped, counted
+    assert t1 - t0 < 1.5  # simulated time fell behind the wall clock: no catch-up
+    # it fell as far as the simulated time allows (drag only slows it) in fixed steps h
+    # (explicit Euler: g h^2 n (n + 1) / 2 over n steps)
+    fallen, t, h = alt0 - alt1, t1 - t0, 1.0 / sim.config.physics_rate
+    assert 0.0 < fallen <= vz0 * t + 0.5 * GRAVITY * t * (t + h) + 1e-6
