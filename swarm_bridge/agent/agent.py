@@ -485,16 +485,16 @@ class Agent:
 
     def _tick(self, now: float, batch: LawBatch | None) -> None:
         """One control tick at UNIX time ``now``: publish the own state, then send the
-        command (left in ``batch`` if the flock law computes it), or brake through the
-        autopilot (:meth:`ControlTick.stop`) when the own fix is stale or the tick is more
-        than ``agent.max_lateness`` periods late."""
+        command (left in ``batch`` if the flock law computes it), or, taking off or in the
+        air, brake through the autopilot (:meth:`ControlTick.stop`) when the own fix is
+        stale or the tick is more than ``agent.max_lateness`` periods late."""
         fresh = self._own_state(now)
         if fresh:
             self._publish()
         elif self.sysid is not None:
             self.stats.stale_own += 1
-        if not self.commanding:
-            return
+        if not self.commanding or (not fresh and self.phase not in COMMANDING):
+            return  # a stale fix before the take-off (PX4 streaming first) sends nothing
         if not fresh:
             self.controller.stop(BrakeCause.OWN_FIX, f"no own fix newer than "
                                  f"{self._fix_age(now):.2f} s (agent.max_age = "
