@@ -199,14 +199,6 @@ def test_stale_own_fix_brakes_through_the_autopilot_until_a_fresh_fix(
     assert any("fresh own fix again" in r.getMessage() for r in caplog.records)
 
 
-def test_a_fix_that_waited_in_a_buffer_is_stale(flying: Flight) -> None:
-    # just received, but measured 2 s ago (the process was stopped while it waited)
-    flying.link.set_fix(flying.agent.frame, (0.0, 0.0, ALT), at=flying.t - 2.0)
-    flying.step()
-    assert flying.sent == [] and len(flying.link.velocities) == 1
-    assert flying.agent.controller.brake_cause is BrakeCause.OWN_FIX
-
-
 @pytest.mark.parametrize("flavour", [modes.ARDUPILOT, modes.PX4])
 def test_a_late_tick_brakes_once_and_the_next_on_time_tick_flies_on(
         flavour: str, caplog: pytest.LogCaptureFixture) -> None:

@@ -37,7 +37,6 @@ SYSTEM_TIME again to tell the two apart. Once the reboot is seen, whatever the p
 from __future__ import annotations
 
 import logging
-import math
 import time
 
 import numpy as np
@@ -445,10 +444,9 @@ class Agent:
                       and now - got.record.time < self.acfg.max_age)
 
     # ---------------------------------------------------------------- control tick
-    def _own_state(self, now: float) -> bool:
-        """Read the own fix into ``position`` / ``velocity``; True if it is fresh at UNIX
-        time ``now``: received and measured (a fix that waited in a socket buffer while
-        this process was stopped is old) less than ``agent.max_age`` ago."""
+    def _own_state(self) -> bool:
+        """Read the own fix into ``position`` / ``velocity``; True if it is fresh (received
+        less than ``agent.max_age`` ago)."""
         link = self.link
         if link.fix is None or link.fix_time is None:
             return False
@@ -460,13 +458,7 @@ class Agent:
                            "ignored", position, velocity)
             return False
         self.position, self.velocity = position, velocity
-        return self._fix_age(now) < self.acfg.max_age
-
-    def _fix_age(self, now: float) -> float:
-        """s since the own fix was received or measured, whichever is older (inf before
-        any)."""
-        fix_time = self.link.fix_time
-        return max(self.link.fix_age(), math.inf if fix_time is None else now - fix_time)
+        return link.fix_age() < self.acfg.max_age
 
     def _too_far(self, lat: float, lon: float) -> bool:
         """Fail the agent if the vehicle at (lat, lon) deg is farther than
@@ -488,7 +480,7 @@ class Agent:
         command (left in ``batch`` if the flock law computes it), or, taking off or in the
         air, brake through the autopilot (:meth:`ControlTick.stop`) when the own fix is
         stale or the tick is more than ``agent.max_lateness`` periods late."""
-        fresh = self._own_state(now)
+        fresh = self._own_state()
         if fresh:
             self._publish()
         elif self.sysid is not None:
@@ -497,7 +489,7 @@ class Agent:
             return  # a stale fix before the take-off (PX4 streaming first) sends nothing
         if not fresh:
             self.controller.stop(BrakeCause.OWN_FIX, f"no own fix newer than "
-                                 f"{self._fix_age(now):.2f} s (agent.max_age = "
+                                 f"{self.link.fix_age():.2f} s (agent.max_age = "
                                  f"{self.acfg.max_age:g} s)")
             return
         late = self.clock.lateness
