@@ -18,6 +18,7 @@ from law_support import config_law
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_bridge.agent.agent import Agent
+from swarm_bridge.agent.batch import LawBatch
 from swarm_bridge.agent.control import altitude_hold, hold_command, law_with_goal
 from swarm_bridge.agent.host import shutdown_agents
 from swarm_bridge.agent.phases import AgentPhase
@@ -239,6 +240,22 @@ def test_a_late_tick_brakes_once_and_the_next_on_time_tick_flies_on(
             np.testing.assert_allclose(velocity_ned, [0.0, 0.2, 0.0], atol=1e-9)
     finally:
         flight.agent.shutdown()
+
+
+def test_a_batched_command_computed_too_late_is_a_brake(
+        flying: Flight, monkeypatch: pytest.MonkeyPatch) -> None:
+    agent = flying.agent
+    flying.neighbour(7, (20.0, 0.0, ALT))
+    batch = LawBatch()
+    flying.t += agent.period
+    agent.step(flying.t, batch)  # the decision, left in the batch
+    assert flying.sent == [] and flying.link.velocities == []
+    decided = flying.t
+    # the host starved before it ran the batch: the command would go out 1 s late
+    monkeypatch.setattr(time, "time", lambda: decided + 1.0)
+    batch.run()
+    assert flying.sent == [] and len(flying.link.velocities) == 1
+    assert agent.controller.brake_cause is BrakeCause.LATE_TICK
 
 
 def test_a_tick_late_within_the_bound_flies_its_command(flying: Flight) -> None:

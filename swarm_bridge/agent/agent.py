@@ -492,11 +492,7 @@ class Agent:
                                  f"{self.link.fix_age():.2f} s (agent.max_age = "
                                  f"{self.acfg.max_age:g} s)")
             return
-        late = self.clock.lateness
-        if late > self.acfg.max_lateness * self.period:
-            self.controller.stop(BrakeCause.LATE_TICK, f"control tick {late:.2f} s late "
-                                 f"(agent.max_lateness = {self.acfg.max_lateness:g} periods "
-                                 f"of {self.period:g} s)")
+        if self._brake_if_late(self.clock.lateness, "control tick"):
             return
         assert self.neighbourhood is not None and self.link.fix_time is not None
         decision = self.controller.decide(now, self.position, self.velocity,
@@ -508,9 +504,23 @@ class Agent:
         else:
             self.controller.send(decision, self.controller.command_of(decision))
 
+    def _brake_if_late(self, late: float, what: str) -> bool:
+        """Brake through the autopilot (:attr:`BrakeCause.LATE_TICK`) if ``what`` comes
+        ``late`` s after its time, more than ``agent.max_lateness`` periods; True if so."""
+        if late <= self.acfg.max_lateness * self.period:
+            return False
+        self.controller.stop(BrakeCause.LATE_TICK, f"{what} {late:.2f} s late "
+                             f"(agent.max_lateness = {self.acfg.max_lateness:g} periods of "
+                             f"{self.period:g} s)")
+        return True
+
     def _send(self, decision: Decision, command: np.ndarray | None) -> None:
-        """Send a command computed in a batch (None: compute this agent's own); never raises."""
+        """Send a command computed in a batch (None: compute this agent's own), or brake if
+        the batch ran more than ``agent.max_lateness`` periods after the decision (the
+        host starved while it stepped the agents due with this one); never raises."""
         try:
+            if self._brake_if_late(time.time() - decision.now, "batched flock command"):
+                return
             if command is None:
                 command = self.controller.command_of(decision)
             self.controller.send(decision, command)
