@@ -22,7 +22,8 @@ KEY = bytes(range(32))
 SIGN_TIME = 600_000_000_000  # 10 µs units since 2015 (about 2016-11)
 
 _RANGES = {"B": (0, 255), "b": (-128, 127), "H": (0, 0xFFFF), "h": (-0x8000, 0x7FFF),
-           "I": (0, 0xFFFFFFFF), "i": (-0x80000000, 0x7FFFFFFF)}
+           "I": (0, 0xFFFFFFFF), "i": (-0x80000000, 0x7FFFFFFF),
+           "Q": (0, 0xFFFFFFFFFFFFFFFF), "q": (-0x8000000000000000, 0x7FFFFFFFFFFFFFFF)}
 
 
 class _Sink:
@@ -31,8 +32,8 @@ class _Sink:
 
 
 def _value(code: str) -> st.SearchStrategy:
-    if code == "f":
-        return st.one_of(st.just(0.0), st.floats(width=32))
+    if code in "fd":
+        return st.one_of(st.just(0.0), st.floats(width=32 if code == "f" else 64))
     low, high = _RANGES[code]
     return st.one_of(st.just(0), st.integers(low, high))  # zeros make MAVLink 2 truncate
 
@@ -147,10 +148,10 @@ def test_a_signing_link_leaves_unsigned_and_forged_frames_to_pymavlink(msg: obje
 
 def test_other_messages_and_two_frames_in_one_datagram_go_to_pymavlink() -> None:
     sender = _sender(7, 1, signed=False)
-    ack = mavlink.MAVLink_command_ack_message(400, 0)
+    text = mavlink.MAVLink_statustext_message(6, b"PreArm: waiting")
     heartbeat = mavlink.MAVLink_heartbeat_message(2, 3, 81, 4, 4, 3)
     receiver = _receiver(signing=False)
-    assert decode_datagram(bytes(ack.pack(sender)), receiver) is None
+    assert decode_datagram(bytes(text.pack(sender)), receiver) is None
     one = bytes(heartbeat.pack(sender))
     assert decode_datagram(one + one, receiver) is None
     assert decode_datagram(one, receiver).custom_mode == 4

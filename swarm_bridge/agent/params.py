@@ -38,8 +38,9 @@ class AgentConfig(Section):
     on_reboot: OnReboot = "leave"
     # ArduPilot GUID_OPTIONS bits 4+5 (raw accel): set, check or ignore
     guid_options: GuidOptions = "set"
-    # Hz: GLOBAL_POSITION_INT stream rate requested
-    stream_rate: Annotated[float, check("a rate >= 20 Hz", ge=20.0, le=FLOAT_MAX)] = 50.0
+    # Hz: GLOBAL_POSITION_INT stream rate requested (the control tick reads one fix;
+    # keep it at least agent.rate)
+    stream_rate: Annotated[float, check("a rate >= 20 Hz", ge=20.0, le=FLOAT_MAX)] = 20.0
     connect_timeout: Positive = 30.0  # s: wait for the autopilot's first heartbeat
     heartbeat_timeout: Positive = 3.0  # s: autopilot heartbeat silence = link lost
     command_timeout: Positive = 1.0  # s: wait for each COMMAND_ACK / PARAM_VALUE

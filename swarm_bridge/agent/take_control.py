@@ -56,13 +56,14 @@ STREAMS: tuple[tuple[int, float | None], ...] = (
     (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, None),  # None: agent.stream_rate
     (mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1.0),
     (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0),
-    (mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0),
-    (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0),
     (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
     (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
     (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0),  # the boot clock: a reboot shows in it
 )
-"""(message id, rate in Hz) requested with SET_MESSAGE_INTERVAL when the sequence starts."""
+"""(message id, rate in Hz) requested with SET_MESSAGE_INTERVAL when the sequence starts:
+what the agent reads (the fix at ``agent.stream_rate`` for its control tick, the landed
+state for take-off and landing, the readiness messages for arming, the boot clock), no
+more: each message costs the vehicle its encoding and the agent its decoding."""
 ARM_INTERVAL = 2.0
 """s between two arming attempts: a refused arm is tried again no sooner."""
 TAKEOFF_GRACE = 2.0

@@ -121,6 +121,9 @@ AGENT_STREAMS = tuple((M.mavlink_map[mid].msgname, rate or AgentConfig().stream_
                       in (*STREAMS, *ArduPilotTakeControl.EXTRA_STREAMS))
 """The messages ``swarm-bridge agent`` asks for with SET_MESSAGE_INTERVAL (EKF_STATUS_REPORT
 of ArduPilot only; PX4 is asked too), and their rates (Hz)."""
+CHECKED_STREAMS = (*AGENT_STREAMS, ("LOCAL_POSITION_NED", 10.0))
+"""The streams asked for here: the agent's, and the local velocity that the setpoint
+steps measure (:func:`fastest_north`)."""
 CAPABILITY_BITS = ("MAVLINK2", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED",
                    "MISSION_INT", "PARAM_ENCODE_BYTEWISE", "PARAM_ENCODE_C_CAST")
 
@@ -248,12 +251,12 @@ class Script:
         ex.mav.request_data_stream_send(ex.target, 1, M.MAV_DATA_STREAM_ALL, 4, 1)
         self.record("REQUEST_DATA_STREAM all 4 Hz",
                     {"types": types_of(ex.collect(3.0), self.modelled - {"HEARTBEAT"})})
-        for name, hz in AGENT_STREAMS:
+        for name, hz in CHECKED_STREAMS:
             mid = getattr(M, f"MAVLINK_MSG_ID_{name}")
             got = ex.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (mid, 1e6 / hz))
             self.record(f"SET_MESSAGE_INTERVAL {name}",
                         reply(got, M.MAV_CMD_SET_MESSAGE_INTERVAL))
-        wanted = frozenset(name for name, _ in AGENT_STREAMS)
+        wanted = frozenset(name for name, _ in CHECKED_STREAMS)
         self.record("requested streams flowing", {"types": types_of(ex.collect(2.0), wanted)})
         got = ex.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (UNKNOWN_MESSAGE, 1e5))
         self.record("SET_MESSAGE_INTERVAL unknown id", reply(got, M.MAV_CMD_SET_MESSAGE_INTERVAL))

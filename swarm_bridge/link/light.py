@@ -2,9 +2,10 @@
 
 pymavlink decodes every message in Python: a byte-buffer state machine, the X.25 CRC one
 byte at a time, field reordering and a message object with bookkeeping. An agent
-receives GLOBAL_POSITION_INT at 50 Hz plus ATTITUDE, LOCAL_POSITION_NED and
-EXTENDED_SYS_STATE at 5-10 Hz and HEARTBEAT at 1 Hz, for one 20 Hz control tick; at a
-hundred agents per process that was a third of the process's time.
+receives GLOBAL_POSITION_INT at its control rate, EXTENDED_SYS_STATE at 5 Hz, HEARTBEAT,
+SYS_STATUS, GPS_RAW_INT, SYSTEM_TIME and EKF_STATUS_REPORT at 1 Hz, COMMAND_ACK for each
+request (and PX4's default ATTITUDE and LOCAL_POSITION_NED); at a hundred agents per
+process pymavlink's decoding was a third of the process's time.
 
 :func:`decode_datagram` takes one UDP datagram that holds exactly one whole frame of a
 :data:`LIGHT_MESSAGES` type (MAVLink 1 or 2, a MAVLink 2 payload truncated of its trailing
@@ -42,6 +43,11 @@ LIGHT_MESSAGES = (
     mavlink.MAVLink_attitude_message,
     mavlink.MAVLink_local_position_ned_message,
     mavlink.MAVLink_extended_sys_state_message,
+    mavlink.MAVLink_sys_status_message,
+    mavlink.MAVLink_gps_raw_int_message,
+    mavlink.MAVLink_system_time_message,
+    mavlink.MAVLink_ekf_status_report_message,
+    mavlink.MAVLink_command_ack_message,
 )
 """The pymavlink message classes decoded here (fixed-size: no arrays, no strings)."""
 
