@@ -9,7 +9,9 @@ and its capacity on this machine.
   ``--vehicle-param NAME=VALUE`` sets simulated-vehicle parameters (``SIM_DRAG=0``,
   ``SIM_ACC_TC=0.02`` make the vehicle close to the paper's double integrator).
 - ``capacity``: ``sitl`` at each N; the share of control ticks on time at the agents' rate,
-  p50/p99 age of neighbour states at decision time, CPU per vehicle.
+  p50/p99 age of neighbour states at decision time, CPU per vehicle, the launch time (s
+  from starting the run to every vehicle airborne and ``start`` sent) and the 1-minute
+  load average at the end of each run (the machine may be shared).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -127,18 +130,21 @@ def capacity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
         sysids, initial = draw_initial(config)
         result = _sitl(args, config, overrides, sysids, initial, args.out / f"capacity-n{n}",
                        console)
-        rows.append({**result.capacity, "metrics": result.metrics.to_json()})
+        rows.append({**result.capacity, "metrics": result.metrics.to_json(),
+                     "load_average": os.getloadavg()[0]})
         console.print(f"N = {n}: on time {_pct(result.capacity['on_time_fraction'])}")
     table = Table(title=f"sitl capacity ({args.flavour}, {args.duration:g} s per run)")
     for col in ("N", "on time", "late + missed / ticks", "nbr age p50", "nbr age p99",
-                "agent CPU/veh", "vehicle CPU/veh", "components"):
+                "agent CPU/veh", "vehicle CPU/veh", "components", "launch", "load"):
         table.add_column(col, justify="right")
     for row in rows:
         table.add_row(str(row["n"]), _pct(row["on_time_fraction"]),
                       f"{row['late_ticks']} + {row['missed_ticks']} / {row['ticks']}",
                       _ms(row["neighbour_age_p50_s"]), _ms(row["neighbour_age_p99_s"]),
                       _pct(row["agent_cpu_per_vehicle"]), _pct(row["vehicle_cpu_per_vehicle"]),
-                      str(row["metrics"]["components"]))
+                      str(row["metrics"]["components"]),
+                      "n/a" if row.get("launch_s") is None else f"{row['launch_s']:.1f} s",
+                      f"{row['load_average']:.1f}")
     console.print(table)
     keeping = [r["n"] for r in rows
                if r["on_time_fraction"] is not None and r["on_time_fraction"] >= ON_TIME_GOAL]

@@ -194,6 +194,10 @@ class SitlRun:
         self.rerun = rerun if rerun is not None and rerun.wanted else None
         """Where the live Rerun stream of the flight goes (``--rerun*``), or None."""
         self._feed: RerunFeed | None = None
+        self._launched = 0.0  # monotonic s: when run() began
+        self.launch_time: float | None = None
+        """s from :meth:`run` beginning to every vehicle airborne and ``start`` sent (or,
+        in a joined run, the swarm's start seen)."""
 
     # ------------------------------------------------------------------ starting parts
     def _check_vehicle_params(self) -> None:
@@ -339,6 +343,7 @@ class SitlRun:
         """Fly the run; raises :class:`ChildFailedError` or ``TimeoutError`` on failure, and
         :class:`~swarm_bridge.errors.ConfigError` for a vehicle parameter that the simulated
         vehicle does not have."""
+        self._launched = time.monotonic()
         self._check_vehicle_params()
         check_run_zenoh(self.config, secure=self.secure, source=self.config.source)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -445,8 +450,10 @@ class SitlRun:
                 begun = "start sent"
             else:
                 begun = f"the swarm started, {len(swarm)} members"
+            self.launch_time = time.monotonic() - self._launched
             if not self.live:
-                self.console.print(f"sitl: {len(sysids)} vehicles airborne, {begun}; "
+                self.console.print(f"sitl: {len(sysids)} vehicles airborne, {begun} "
+                                   f"{self.launch_time:.1f} s after launch; "
                                    f"flocking for {cfg.sim.duration:g} s")
             measured = time.monotonic()
             started = measured - (time.time() - recorder.start_time)
@@ -592,6 +599,7 @@ class SitlRun:
             "joined": self.join,
             "swarm_sysids": [int(s) for s in recording.sysids],
             "start_time": recording.start,
+            "launch_s": self.launch_time,
             "agents_reporting": len(agents),
             "ticks": ticks,
             "late_ticks": late,
