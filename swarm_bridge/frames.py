@@ -16,6 +16,7 @@ swarm frame's up axis is consistent between vehicles.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -44,6 +45,22 @@ def ned_to_enu(vector: np.ndarray) -> np.ndarray:
 
 EARTH_RADIUS = 6_371_008.8
 """m: the mean Earth radius (IUGG), for great-circle distances."""
+WGS84_A = 6_378_137.0
+"""m: the WGS-84 semi-major axis (pymap3d's default ellipsoid)."""
+WGS84_B = 6_356_752.31424518
+"""m: the WGS-84 semi-minor axis."""
+
+
+def geodetic_to_ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
+    """WGS-84 geodetic point (deg, deg, m above the ellipsoid) to ECEF (m), in scalar
+    ``math``: pymap3d's ``geodetic2ecef`` formula without its array handling (an agent
+    converts one fix per tick)."""
+    phi, lam = math.radians(lat), math.radians(lon)
+    sin_phi, cos_phi = math.sin(phi), math.cos(phi)
+    a2, b2 = WGS84_A * WGS84_A, WGS84_B * WGS84_B
+    radius = a2 / math.sqrt(a2 * cos_phi * cos_phi + b2 * sin_phi * sin_phi)
+    return ((radius + alt) * cos_phi * math.cos(lam), (radius + alt) * cos_phi * math.sin(lam),
+            (radius * (b2 / a2) + alt) * sin_phi)
 
 
 @dataclass(frozen=True)
@@ -62,10 +79,22 @@ class SwarmFrame:
             raise ValueError(f"origin {origin!r} is not a valid (lat, lon, alt)")
         return cls(lat, lon, alt)
 
+    @functools.cached_property
+    def _enu_basis(self) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+        """The origin in ECEF (m) and sin/cos of its latitude and longitude."""
+        phi, lam = math.radians(self.lat0), math.radians(self.lon0)
+        return (geodetic_to_ecef(self.lat0, self.lon0, self.alt0),
+                (math.sin(phi), math.cos(phi), math.sin(lam), math.cos(lam)))
+
     def to_enu(self, lat: float, lon: float, alt: float) -> np.ndarray:
-        """Geodetic point (deg, deg, m) to swarm ENU position (3,) in metres."""
-        e, n, u = pymap3d.geodetic2enu(lat, lon, alt, self.lat0, self.lon0, self.alt0, deg=True)
-        return np.array([e, n, u], dtype=float)
+        """Geodetic point (deg, deg, m) to swarm ENU position (3,) in metres (pymap3d's
+        ``geodetic2enu``, WGS-84, in scalar arithmetic)."""
+        (x0, y0, z0), (sin_phi, cos_phi, sin_lam, cos_lam) = self._enu_basis
+        x, y, z = geodetic_to_ecef(lat, lon, alt)
+        dx, dy, dz = x - x0, y - y0, z - z0
+        t = cos_lam * dx + sin_lam * dy
+        return np.array([-sin_lam * dx + cos_lam * dy, -sin_phi * t + cos_phi * dz,
+                         cos_phi * t + sin_phi * dz])
 
     def ground_distance(self, lat: float, lon: float) -> float:
         """Great-circle distance (m, on a sphere of the mean Earth radius) from the origin to

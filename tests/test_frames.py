@@ -6,7 +6,10 @@ import math
 from types import SimpleNamespace
 
 import numpy as np
+import pymap3d
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from swarm_bridge.frames import (
     ENU_TO_NED,
@@ -39,6 +42,16 @@ def test_origin_maps_to_zero_and_round_trips() -> None:
     for enu in rng.uniform(-2000.0, 2000.0, size=(50, 3)):
         lat, lon, alt = frame.to_geodetic(enu)
         assert frame.to_enu(lat, lon, alt) == pytest.approx(enu, abs=1e-6)
+
+
+@given(lat=st.floats(-89.0, 89.0), lon=st.floats(-180.0, 180.0), alt=st.floats(-500.0, 9000.0),
+       north=st.floats(-0.2, 0.2), east=st.floats(-0.2, 0.2), up=st.floats(-500.0, 500.0))
+def test_to_enu_is_pymap3ds_geodetic2enu(lat: float, lon: float, alt: float, north: float,
+                                          east: float, up: float) -> None:
+    frame = SwarmFrame.from_origin((lat, lon, alt))
+    point = (lat + north, lon + east, alt + up)
+    want = pymap3d.geodetic2enu(*point, lat, lon, alt, deg=True)
+    assert frame.to_enu(*point) == pytest.approx(want, abs=1e-6)
 
 
 def test_known_point_north_and_east() -> None:

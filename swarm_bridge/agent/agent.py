@@ -80,6 +80,8 @@ from swarm_bridge.share.neighbours import Neighbours, NeighbourTable
 
 log = logging.getLogger("swarm_bridge.agent")
 
+PILOT_WATCHED = COMMANDING | {AgentPhase.CONFIGURING}
+"""Phases in which a vehicle in GUIDED / OFFBOARD under the agent is watched for a pilot."""
 PILOT_REBOOT_WINDOW = 5.0
 """s: a reboot seen this soon after the agent went to PILOT is what sent it there (the
 heartbeat shows a reboot before the boot clock does); later, a pilot had the vehicle."""
@@ -287,7 +289,7 @@ class Agent:
 
     def _check_pilot(self, now: float) -> None:
         """Once in GUIDED/OFFBOARD, any other mode (or a disarm) means someone else flies."""
-        if not self.in_control or self.phase not in COMMANDING | {AgentPhase.CONFIGURING}:
+        if not self.in_control or self.phase not in PILOT_WATCHED:
             return
         why = self.pilot.taken(self.link)
         if why is not None:

@@ -29,7 +29,7 @@ def altitude_hold(z: float, vz: float, z_target: float, kp: float, kd: float,
 
     ``z``, ``z_target`` in m (ENU up), ``vz`` in m/s, ``kp`` in 1/s^2, ``kd`` in 1/s.
     """
-    return float(np.clip(kp * (z_target - z) - kd * vz, -limit, limit))
+    return min(max(float(kp * (z_target - z) - kd * vz), -limit), limit)
 
 
 def law_with_goal(law: FlockLaw, point: np.ndarray) -> FlockLaw:

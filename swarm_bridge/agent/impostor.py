@@ -13,11 +13,19 @@ class ImpostorWatch:
     its own key that is none of them comes from another agent flying under its sysid."""
 
     def __init__(self, remember: int = 64) -> None:
-        self._published: deque[tuple[int, float]] = deque(maxlen=remember)
+        self._remember = remember
+        self._order: deque[tuple[int, float]] = deque()
+        self._published: set[tuple[int, float]] = set()
 
     def published(self, record: StateRecord) -> None:
-        """Note a state this agent put on the bus."""
-        self._published.append((record.seq, record.time))
+        """Note a state this agent put on the bus (the oldest noted one forgotten)."""
+        key = (record.seq, record.time)
+        if key in self._published:
+            return
+        self._order.append(key)
+        self._published.add(key)
+        if len(self._order) > self._remember:
+            self._published.discard(self._order.popleft())
 
     def foreign(self, got: Received | None) -> bool:
         """Whether ``got`` (the bus's latest state on the agent's key) is someone else's."""

@@ -13,9 +13,13 @@ from swarm_bridge.share.codec import MODE_LENGTH, Flavour, StateRecord, StatusFl
 
 FLAVOURS = {link_modes.ARDUPILOT: Flavour.ARDUPILOT, link_modes.PX4: Flavour.PX4}
 """Link flavour name -> the flavour on the wire (else UNKNOWN)."""
-_PHASE_FLAGS = {AgentPhase.FLOCKING: StatusFlags.FLOCKING,
-                AgentPhase.PILOT: StatusFlags.PILOT_OVERRIDE,
-                AgentPhase.LANDING: StatusFlags.LANDING}
+_PHASE_FLAGS = {AgentPhase.FLOCKING: int(StatusFlags.FLOCKING),
+                AgentPhase.PILOT: int(StatusFlags.PILOT_OVERRIDE),
+                AgentPhase.LANDING: int(StatusFlags.LANDING)}
+_ARMED, _AIRBORNE, _IN_CONTROL = (int(StatusFlags.ARMED), int(StatusFlags.AIRBORNE),
+                                  int(StatusFlags.IN_CONTROL))
+_FLAG_SETS = {value: StatusFlags(value) for value in range(64)}
+"""Every combination of the flags, built once (IntFlag arithmetic is slow Python)."""
 
 
 def status_flags(phase: AgentPhase, armed: bool, airborne: bool, commanding: bool,
@@ -23,14 +27,14 @@ def status_flags(phase: AgentPhase, armed: bool, airborne: bool, commanding: boo
     """The flags a state says: armed and ``airborne`` as the vehicle reports them (or the
     agent flying it at altitude), IN_CONTROL while commanding in GUIDED/OFFBOARD, and
     FLOCKING, PILOT_OVERRIDE, LANDING from the phase."""
-    flags = StatusFlags(0)
+    flags = _PHASE_FLAGS.get(phase, 0)
     if armed:
-        flags |= StatusFlags.ARMED
+        flags |= _ARMED
     if airborne or (phase in COMMANDING and phase is not AgentPhase.TAKING_OFF):
-        flags |= StatusFlags.AIRBORNE
+        flags |= _AIRBORNE
     if commanding and in_control:
-        flags |= StatusFlags.IN_CONTROL
-    return flags | _PHASE_FLAGS.get(phase, StatusFlags(0))
+        flags |= _IN_CONTROL
+    return _FLAG_SETS[flags]
 
 
 class StatePublisher:
@@ -42,17 +46,23 @@ class StatePublisher:
         self.stats = stats
         self.log = log
         self._seq = 0
+        self._modes: dict[str, str] = {}  # mode name -> as sent
 
     def record(self, time: float, position: np.ndarray, velocity: np.ndarray,
                flags: StatusFlags, flavour: str, mode: str) -> StateRecord:
         """The next state: ENU position (m) and velocity (m/s) measured at UNIX ``time``;
         the mode name reduced to printable ASCII of at most 8 characters."""
-        mode = "".join(ch for ch in mode if 32 <= ord(ch) < 127)[:MODE_LENGTH]
+        sent = self._modes.get(mode)
+        if sent is None:
+            if len(self._modes) > 64:  # a vehicle reporting ever new modes
+                self._modes.clear()
+            sent = self._modes[mode] = "".join(ch for ch in mode
+                                               if 32 <= ord(ch) < 127)[:MODE_LENGTH]
         record = StateRecord(
             sysid=self.sysid, seq=self._seq, time=float(time),
-            position=tuple(float(v) for v in position),  # type: ignore[arg-type]
-            velocity=tuple(float(v) for v in velocity),  # type: ignore[arg-type]
-            flags=flags, flavour=FLAVOURS.get(flavour, Flavour.UNKNOWN), mode=mode)
+            position=tuple(np.asarray(position, dtype=float).tolist()),  # type: ignore[arg-type]
+            velocity=tuple(np.asarray(velocity, dtype=float).tolist()),  # type: ignore[arg-type]
+            flags=flags, flavour=FLAVOURS.get(flavour, Flavour.UNKNOWN), mode=sent)
         self._seq = (self._seq + 1) & 0xFFFFFFFF
         return record
 
