@@ -76,16 +76,17 @@ class Neighbourhood:
     def states(self, now: float) -> np.ndarray:
         """Fresh neighbour states (q, 2f) at UNIX time ``now``; non-finite rows dropped."""
         neighbours = self.table.select(self.bus.table(), now, self.dim)
-        states = neighbours.states
-        good = np.all(np.isfinite(states), axis=1) if len(neighbours) else np.zeros(0, bool)
-        if not np.all(good):
-            self.stats.neighbours_dropped += int(np.count_nonzero(~good))
-            states = states[good]
+        states, ages = neighbours.states, neighbours.ages
         self.last = neighbours
-        if len(neighbours):
-            newest = now - float(np.min(neighbours.ages))
-            self.heard = newest if self.heard is None else max(self.heard, newest)
-        self.stats.neighbour_ages.extend(neighbours.ages[good].tolist())
+        if not len(neighbours):
+            return states
+        if not np.isfinite(states).all():
+            good = np.isfinite(states).all(axis=1)
+            self.stats.neighbours_dropped += int(np.count_nonzero(~good))
+            states, ages = states[good], ages[good]
+        newest = now - float(neighbours.ages.min())
+        self.heard = newest if self.heard is None else max(self.heard, newest)
+        self.stats.neighbour_ages.extend(ages.tolist())
         return states
 
     def silence(self, now: float, since: float) -> float:

@@ -163,6 +163,7 @@ class SwarmBus:
         self._drain_lock = threading.Lock()
         self._states: dict[int, Received] = {}
         self._table = StateTable.empty()  # the live members' states, by sysid row
+        self._snapshot: StateTable | None = None  # a copy of _table, None once it changed
         self._alive: set[int] = set()
         self._counters = _Counters()
         self._key_sysid: dict[str, int] = {}
@@ -228,6 +229,7 @@ class SwarmBus:
                 self._states[sysid] = Received(record, arrived)
                 if sysid in self._alive:
                     self._table.put(sysid, record.time, record.position, record.velocity)
+                    self._snapshot = None
                 self._counters.accepted += 1
         except Exception:  # a bug must not kill the reader; it is counted
             self._reject("error")
@@ -257,10 +259,12 @@ class SwarmBus:
                     if held is not None:
                         self._table.put(sysid, held.record.time, held.record.position,
                                         held.record.velocity)
+                        self._snapshot = None
             elif sysid in self._alive:
                 self._alive.discard(sysid)
                 self._states.pop(sysid, None)
                 self._table.drop(sysid)
+                self._snapshot = None
                 self._counters.leaves += 1
 
     def _on_command(self, sample: zenoh.Sample) -> None:
@@ -299,10 +303,13 @@ class SwarmBus:
 
     def table(self) -> StateTable:
         """:meth:`latest` as arrays by sysid row (a snapshot; thread-safe), for
-        :meth:`~swarm_bridge.share.neighbours.NeighbourTable.select`."""
+        :meth:`~swarm_bridge.share.neighbours.NeighbourTable.select`. Readers between two
+        changes share one snapshot: do not write to it."""
         self._drain()
         with self._lock:
-            return self._table.copy()
+            if self._snapshot is None:
+                self._snapshot = self._table.copy()
+            return self._snapshot
 
     def state(self, sysid: int) -> Received | None:
         """The latest valid state of one live member, or None (no copy of the table)."""

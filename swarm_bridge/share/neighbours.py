@@ -137,6 +137,7 @@ class NeighbourTable:
         ages = all_ages[rows]
         pos = table.position[rows, :dim]
         vel = table.velocity[rows, :dim]
-        dt = np.clip(ages, 0.0, self.max_extrapolation)
-        pos = pos + vel * dt[:, None]
-        return Neighbours(rows.astype(np.int64), np.hstack([pos, vel]), ages)
+        # ufuncs, not np.clip / np.hstack: their Python wrappers cost more than the work
+        dt = np.minimum(np.maximum(ages, 0.0), self.max_extrapolation)
+        pos += vel * dt[:, None]
+        return Neighbours(rows.astype(np.int64), np.concatenate((pos, vel), axis=1), ages)
