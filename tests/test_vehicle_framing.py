@@ -1,4 +1,5 @@
-"""The fast frame writer packs exactly what pymavlink packs, signed or not."""
+"""The fast frame writer (``mavsign.framing``: vehicle telemetry, agent setpoints) packs
+exactly what pymavlink packs, signed or not."""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavsign.framing import FrameWriter
 from vehicle_sim.fleet import DEFAULT_HOME
 from vehicle_sim.vehicle import Vehicle
-from vehicle_sim.vehicle.framing import FrameWriter
 from vehicle_sim.vehicle.telemetry import Telemetry
 
 KEY = bytes(range(32))
@@ -26,7 +27,10 @@ def _telemetry_messages() -> list[type[mavlink.MAVLink_message]]:
     v = Vehicle(1, "ardupilot", DEFAULT_HOME)
     ids = set(Telemetry(v).senders) | {mavlink.MAVLINK_MSG_ID_STATUSTEXT,
                                         mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
-                                        mavlink.MAVLINK_MSG_ID_COMMAND_ACK}
+                                        mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
+                                        # the agent's setpoints
+                                        mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+                                        mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT}
     return sorted((mavlink.mavlink_map[i] for i in ids), key=lambda c: c.msgname)
 
 

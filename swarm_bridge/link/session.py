@@ -40,6 +40,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import mavsign
+from mavsign.framing import FrameWriter
 from swarm_bridge.frames import GlobalFix, global_position_from_msg
 from swarm_bridge.link import modes
 from swarm_bridge.link.boot_clock import BootClock, Stamp
@@ -248,6 +249,7 @@ class MavlinkLink:
             raise ConnectError(f"cannot open MAVLink connection {connection!r}: {exc}") from exc
         _speak_mavlink2(self.master)
         self._datagrams = isinstance(self.master, mavutil.mavudp)
+        self._frames: FrameWriter | None = None
         self._timestamps = signing_timestamps
         self._next_timestamp_save = 0.0
         if signing_key is not None:
@@ -724,7 +726,7 @@ class MavlinkLink:
         if self.target_system is None:
             raise LinkError("no autopilot heartbeat yet: no target for a setpoint")
         boot_ms = int((self._clock() - self._t0) * 1000.0) & 0xFFFFFFFF
-        self.master.mav.set_position_target_local_ned_send(
+        self._writer().set_position_target_local_ned_send(
             boot_ms, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED,
             ACCEL_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             float(acc[0]), float(acc[1]), float(acc[2]), 0.0, 0.0)
@@ -749,6 +751,17 @@ class MavlinkLink:
             VELOCITY_TYPE_MASK, 0.0, 0.0, 0.0, float(vel[0]), float(vel[1]), float(vel[2]),
             0.0, 0.0, 0.0, 0.0, 0.0)
         self.stats.sent_setpoints += 1
+
+    def _writer(self) -> FrameWriter:
+        """The setpoints' frame writer: the bytes pymavlink's ``*_send`` would write, with
+        its sequence, signing state and counters (:mod:`mavsign.framing`), packed faster.
+        Made for the system id the link sends as, again if that changes."""
+        mav = self.master.mav
+        writer = self._frames
+        if writer is None or writer.mav is not mav \
+                or writer.source != (mav.srcSystem, mav.srcComponent):
+            writer = self._frames = FrameWriter(mav, self.master.write)
+        return writer
 
     def send_setup_signing(self, key: bytes, initial_timestamp: int) -> None:
         """SETUP_SIGNING to the autopilot: store ``key`` (32 bytes) and start its signing
@@ -779,7 +792,7 @@ class MavlinkLink:
         if self.target_system is None:
             raise LinkError("no autopilot heartbeat yet: no target for a setpoint")
         boot_ms = int((self._clock() - self._t0) * 1000.0) & 0xFFFFFFFF
-        self.master.mav.set_position_target_global_int_send(
+        self._writer().set_position_target_global_int_send(
             boot_ms, self.target_system, self.target_component, MAV_FRAME_GLOBAL_INT,
             POSITION_TARGET_TYPE_MASK, round(lat * 1e7), round(lon * 1e7), alt,
             float(vel[0]), float(vel[1]), float(vel[2]), float(acc[0]), float(acc[1]),

@@ -17,8 +17,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavsign.framing import FrameWriter
 from vehicle_sim.vehicle.fast_decode import FrameDecoder
-from vehicle_sim.vehicle.framing import FrameWriter
 
 AUTOPILOT_COMPONENT = 1  # the only component a simulated vehicle has
 _FAST = FrameDecoder()

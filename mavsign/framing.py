@@ -1,4 +1,5 @@
-"""MAVLink 2 frames packed with pre-built struct packers (the telemetry hot path).
+"""MAVLink 2 frames packed with pre-built struct packers (the vehicles' telemetry and the
+agents' setpoints: the hot paths that send).
 
 pymavlink's ``MAVLink.<name>_send`` builds a message object and a header object, packs
 them, and runs the CRC through a small class, for every message; at 50 Hz per vehicle and
@@ -82,6 +83,8 @@ class FrameWriter:
     def __init__(self, mav: mavlink.MAVLink, write: Callable[[bytes], None]) -> None:
         self.mav = mav
         self.write = write
+        self.source = (mav.srcSystem, mav.srcComponent)
+        """The (system, component) the frames are sent as (fixed when each sender is made)."""
 
     def __getattr__(self, name: str) -> Callable[..., None]:
         """``<message>_send``: :meth:`sender` of that message, kept for the next call."""
