@@ -721,7 +721,7 @@ class MavlinkLink:
         setpoint is never sent from bad data).
         """
         acc = np.asarray(accel_ned, dtype=float).reshape(3)
-        if not np.all(np.isfinite(acc)):
+        if not np.isfinite(acc).all():
             raise ValueError(f"non-finite acceleration setpoint {acc.tolist()}")
         if self.target_system is None:
             raise LinkError("no autopilot heartbeat yet: no target for a setpoint")
