@@ -1,0 +1,238 @@
+"""``swarm-bridge bench tick``: CPU per agent-tick of hosted agents, in lock step.
+
+The machine running the benchmarks is shared, so wall-clock capacity figures move with
+other people's load; the work of one control tick does not. This benchmark:
+
+1. starts ``vehicle-sim`` with ``--n`` ArduPilot vehicles (12 m grid, no boot delay) and
+   hosts ``--n`` agents in this process, one Zenoh peer session and one
+   :class:`~swarm_bridge.share.bus.SwarmBus` (as a SITL worker), flown by the real host
+   loop until every agent flocks (``agent.start = immediately``);
+2. stops ``vehicle-sim`` (SIGSTOP) and plays each vehicle's telemetry itself, in lock
+   step: per control period, every agent receives the messages its vehicle would send in
+   one period at the rates the agent requests (:data:`~swarm_bridge.agent.take_control.STREAMS`
+   and ArduPilot's extras, ``agent.stream_rate``), with the vehicle's last fix and mode and
+   a boot clock continuous with the agent's estimate; then every agent is stepped once,
+   in groups of :data:`~swarm_bridge.sitl.worker.BATCH` sharing a
+   :class:`~swarm_bridge.agent.batch.LawBatch`, as a worker steps them.
+
+Reported: the main thread's CPU time (``time.thread_time``) per agent-tick, spent in the
+agents' steps (the playing is not counted), ticks, setpoints sent, brakes; with
+``--profile FILE`` a cProfile of the steps too (the top functions printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import pstats
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import msgspec
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from swarm_bridge.agent.agent import Agent
+from swarm_bridge.agent.batch import LawBatch
+from swarm_bridge.agent.host import run_agents
+from swarm_bridge.agent.phases import AgentPhase
+from swarm_bridge.agent.take_control import STREAMS, ArduPilotTakeControl
+from swarm_bridge.config import Config, load_config
+from swarm_bridge.share.bus import SwarmBus
+from swarm_bridge.share.session import open_session
+from swarm_bridge.sitl.ports import free_udp_block
+from swarm_bridge.sitl.worker import BATCH
+
+M = mavlink
+SPACING = 12.0
+"""m between the vehicles on their grid."""
+SETTLED = frozenset({AgentPhase.FLOCKING, AgentPhase.FAILED, AgentPhase.PILOT})
+
+
+def register(kinds: argparse._SubParsersAction) -> None:
+    parser = kinds.add_parser("tick", help="CPU per agent-tick of hosted agents, in lock step")
+    parser.add_argument("--config", type=Path, default=Path("configs/spaced.toml"))
+    parser.add_argument("--n", type=int, default=40, help="agents (and vehicles)")
+    parser.add_argument("--periods", type=int, default=200, help="control periods measured")
+    parser.add_argument("--takeoff-timeout", type=float, default=300.0,
+                        help="s for every agent to flock before the measurement")
+    parser.add_argument("--profile", type=Path, default=None, help="cProfile output file")
+    parser.add_argument("--out", type=Path, default=Path("runs/bench-tick"))
+    parser.set_defaults(func=run)
+
+
+class _Sink:
+    """A file for a pymavlink encoder whose frames are packed, never written."""
+
+    def write(self, data: bytes) -> None:
+        pass
+
+
+class VehiclePlayer:
+    """Plays one vehicle's telemetry to its agent: the messages due in one control period."""
+
+    def __init__(self, agent: Agent, rates: dict[int, float]) -> None:
+        link = agent.link
+        assert link.fix is not None and agent.sysid is not None
+        self.link = link
+        self.address = link.master.port.getsockname()
+        self.mav = M.MAVLink(_Sink(), srcSystem=agent.sysid, srcComponent=1)
+        self.mav.WIRE_PROTOCOL_VERSION = "2.0"
+        self.fix = link.fix
+        self.heartbeat = (link.mav_type, link.autopilot, link.base_mode, link.custom_mode,
+                          link.system_status)
+        self.landed = link.landed_state
+        self.rates = rates
+        self._owed = dict.fromkeys(rates, 0.0)
+
+    def _encoders(self, boot_ms: int) -> dict[int, Callable[[], Any]]:
+        mav, fix = self.mav, self.fix
+        lat, lon = round(fix.lat * 1e7), round(fix.lon * 1e7)
+        return {
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: lambda: mav.global_position_int_encode(
+                boot_ms, lat, lon, round(fix.alt * 1000), round(fix.relative_alt * 1000),
+                0, 0, 0, 0),
+            M.MAVLINK_MSG_ID_HEARTBEAT: lambda: mav.heartbeat_encode(*self.heartbeat, 3),
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: lambda: mav.extended_sys_state_encode(
+                0, self.landed),
+            M.MAVLINK_MSG_ID_ATTITUDE: lambda: mav.attitude_encode(boot_ms, 0, 0, 1, 0, 0, 0),
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: lambda: mav.local_position_ned_encode(
+                boot_ms, 0, 0, -10, 0, 0, 0),
+            M.MAVLINK_MSG_ID_SYS_STATUS: lambda: mav.sys_status_encode(
+                0x3FFFFFFF, 0x3FFFFFFF, 0x3FFFFFFF, 100, 12000, -1, 90, 0, 0, 0, 0, 0, 0),
+            M.MAVLINK_MSG_ID_GPS_RAW_INT: lambda: mav.gps_raw_int_encode(
+                boot_ms * 1000, 3, lat, lon, round(fix.alt * 1000), 100, 100, 0, 0, 12),
+            M.MAVLINK_MSG_ID_SYSTEM_TIME: lambda: mav.system_time_encode(
+                int(time.time() * 1e6), boot_ms),
+            M.MAVLINK_MSG_ID_EKF_STATUS_REPORT: lambda: mav.ekf_status_report_encode(
+                0x3FF, 0.1, 0.1, 0.1, 0.1, 0.1),
+        }
+
+    def play(self, sock: socket.socket, period: float) -> None:
+        """Send the messages due in one ``period`` (s), stamped with the vehicle's boot
+        clock as the agent estimates it (so the fix is fresh)."""
+        offset = self.link._boot_offset or 0.0
+        encoders = self._encoders(int((time.time() - offset) * 1000))
+        for message_id, rate in self.rates.items():
+            self._owed[message_id] += rate * period
+            while self._owed[message_id] >= 1.0:
+                self._owed[message_id] -= 1.0
+                sock.sendto(encoders[message_id]().pack(self.mav), self.address)
+
+
+def requested_rates(config: Config) -> dict[int, float]:
+    """Message id -> Hz that an ArduPilot agent of ``config`` asks its vehicle for."""
+    return {mid: config.agent.stream_rate if rate is None else rate
+            for mid, rate in STREAMS + ArduPilotTakeControl.EXTRA_STREAMS}
+
+
+def fly_up(agents: list[Agent], timeout: float) -> list[Agent]:
+    """Run the host loop until every agent settled (or ``timeout`` s); the flocking ones."""
+    stop = threading.Event()
+    host = threading.Thread(target=run_agents, args=(agents, stop), name="host")
+    host.start()
+    end = time.monotonic() + timeout
+    while not all(a.phase in SETTLED for a in agents) and time.monotonic() < end:
+        time.sleep(0.2)
+    stop.set()
+    host.join()
+    return [a for a in agents if a.phase is AgentPhase.FLOCKING]
+
+
+def measure(agents: list[Agent], players: list[VehiclePlayer], periods: int, period: float,
+            profile: cProfile.Profile | None) -> dict[str, Any]:
+    """Play and step ``periods`` control periods; CPU (s) of the steps and counters."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ticks0 = sum(a.stats.ticks for a in agents)
+    sent0 = sum(a.stats.setpoints_sent for a in agents)
+    brakes0 = sum(a.stats.brakes for a in agents)
+    cpu = 0.0
+    start = time.time()
+    try:
+        for i in range(periods):
+            delay = start + i * period - time.time()
+            if delay > 0.0:
+                time.sleep(delay)
+            for player in players:
+                player.play(sock, period)
+            before = time.thread_time()
+            if profile is not None:
+                profile.enable()
+            for g in range(0, len(agents), BATCH):
+                batch = LawBatch()
+                for agent in agents[g:g + BATCH]:
+                    agent.step(max(time.time(), agent.next_deadline), batch=batch)
+                batch.run()
+            if profile is not None:
+                profile.disable()
+            cpu += time.thread_time() - before
+    finally:
+        sock.close()
+    ticks = sum(a.stats.ticks for a in agents) - ticks0
+    return {"agents": len(agents), "periods": periods, "ticks": ticks,
+            "setpoints": sum(a.stats.setpoints_sent for a in agents) - sent0,
+            "brakes": sum(a.stats.brakes for a in agents) - brakes0,
+            "cpu_s": cpu, "cpu_per_agent_tick_ms": 1000.0 * cpu / ticks if ticks else None,
+            "wall_s": time.time() - start}
+
+
+def bench(config_path: Path, n: int, periods: int, takeoff_timeout: float,
+          profile: cProfile.Profile | None = None) -> dict[str, Any]:
+    """Fly ``n`` agents up on ``vehicle-sim``, then measure ``periods`` periods in lock
+    step; the counters and CPU of :func:`measure`, the rates played, the load average."""
+    config = load_config(config_path, {"swarm.n": n, "agent.start": "immediately"})
+    base = free_udp_block(n)
+    vehicles = subprocess.Popen(
+        [sys.executable, "-m", "vehicle_sim", "--count", str(n), "--base-port", str(base),
+         "--spacing", f"{SPACING:g}", "--boot-time", "0"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    zenoh = msgspec.structs.replace(config.zenoh, mode="peer", connect=(), listen=(),
+                                    multicast_scouting=False)
+    session = open_session(zenoh)
+    bus = SwarmBus(session, config.swarm.id, config.zenoh.prefix)
+    agents: list[Agent] = []
+    try:
+        law = Agent.build_law(config)
+        agents = [Agent.connect(config, f"udpout:127.0.0.1:{base + k}", bus, sysid=k + 1,
+                                law=law) for k in range(n)]
+        flying = fly_up(agents, takeoff_timeout)
+        vehicles.send_signal(signal.SIGSTOP)
+        rates = requested_rates(config)
+        players = [VehiclePlayer(a, rates) for a in flying]
+        result = measure(flying, players, periods, 1.0 / config.agent.rate, profile)
+        result.update(n=n, flocking=len(flying),
+                      rates_hz={M.mavlink_map[m].msgname: r for m, r in rates.items()},
+                      load_average=os.getloadavg()[0])
+        return result
+    finally:
+        vehicles.kill()
+        vehicles.wait()
+        for agent in agents:
+            agent.link.close()
+        bus.close()
+        session.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    profile = cProfile.Profile() if args.profile is not None else None
+    result = bench(args.config, args.n, args.periods, args.takeoff_timeout, profile)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "tick.json").write_text(json.dumps(result, indent=2) + "\n")
+    per_tick = result["cpu_per_agent_tick_ms"]
+    print(f"{result['flocking']} of {result['n']} agents flocking; {result['ticks']} ticks, "
+          f"{result['setpoints']} setpoints, {result['brakes']} brakes in "
+          f"{result['periods']} periods; CPU per agent-tick "
+          f"{'n/a' if per_tick is None else f'{per_tick:.3f} ms'} "
+          f"(load average {result['load_average']:.1f}); rates played {result['rates_hz']}")
+    if profile is not None:
+        profile.dump_stats(args.profile)
+        pstats.Stats(str(args.profile)).sort_stats("cumulative").print_stats(30)
+    return 0 if result["flocking"] else 1
