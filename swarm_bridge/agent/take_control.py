@@ -129,6 +129,7 @@ class TakeControl:
         self._last_arm = -math.inf
         self._arm_refusal: LinkError | None = None
         self._pending: PendingCommand | PendingParam | None = None
+        self._accepted: float | None = None  # s (UNIX): when the pending mode was accepted
         self._handlers: dict[Step, Callable[[float, np.ndarray | None], bool]] = {
             Step.FIX: self._fix, Step.MODE: self._mode, Step.ARM: self._arm,
             Step.CLIMB: self._climb,
@@ -197,6 +198,7 @@ class TakeControl:
         self.step = step
         self._since = now
         self._pending = None
+        self._accepted = None
 
     def _drain_streams(self) -> None:
         for stream in [s for s in self._streams if s.done]:
@@ -243,8 +245,13 @@ class TakeControl:
             self.in_control = True
             self.log.info("in %s", name)
             return True
+        if self._accepted is None:
+            self._accepted = now
         cfg = self.config
-        if now - self._since > cfg.command_timeout * (cfg.command_retries + 1):
+        # the mode shows in a later heartbeat (1 Hz): on a loaded machine the ack may come
+        # at the end of the retries, so the heartbeat gets its own timeout after the ack
+        if (now - self._since > cfg.command_timeout * (cfg.command_retries + 1)
+                and now - self._accepted > cfg.heartbeat_timeout):
             raise TakeControlError(f"{name} accepted but the heartbeat still shows {link.mode}")
         return False
 

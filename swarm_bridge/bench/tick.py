@@ -13,7 +13,9 @@ other people's load; the work of one control tick does not. This benchmark:
    and ArduPilot's extras, ``agent.stream_rate``), with the vehicle's last fix and mode and
    a boot clock continuous with the agent's estimate; then every agent is stepped once,
    in groups of :data:`~swarm_bridge.sitl.worker.BATCH` sharing a
-   :class:`~swarm_bridge.agent.batch.LawBatch`, as a worker steps them.
+   :class:`~swarm_bridge.agent.batch.LawBatch`, as a worker steps them. The first
+   :data:`WARMUP` periods are not counted (the agents brake while the neighbour states
+   are stale from the pause between flying up and playing).
 
 Reported: the main thread's CPU time (``time.thread_time``) per agent-tick, spent in the
 agents' steps (the playing is not counted), ticks, setpoints sent, brakes; with
@@ -55,6 +57,8 @@ M = mavlink
 SPACING = 12.0
 """m between the vehicles on their grid."""
 SETTLED = frozenset({AgentPhase.FLOCKING, AgentPhase.FAILED, AgentPhase.PILOT})
+WARMUP = 40
+"""Control periods played and stepped before the measured ones (2 s at 20 Hz)."""
 
 
 def register(kinds: argparse._SubParsersAction) -> None:
@@ -147,33 +151,48 @@ def fly_up(agents: list[Agent], timeout: float) -> list[Agent]:
     return [a for a in agents if a.phase is AgentPhase.FLOCKING]
 
 
-def measure(agents: list[Agent], players: list[VehiclePlayer], periods: int, period: float,
-            profile: cProfile.Profile | None) -> dict[str, Any]:
-    """Play and step ``periods`` control periods; CPU (s) of the steps and counters."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    ticks0 = sum(a.stats.ticks for a in agents)
-    sent0 = sum(a.stats.setpoints_sent for a in agents)
-    brakes0 = sum(a.stats.brakes for a in agents)
+def step_all(agents: list[Agent]) -> None:
+    """Step every agent once, in groups of :data:`BATCH` sharing a :class:`LawBatch`."""
+    for g in range(0, len(agents), BATCH):
+        batch = LawBatch()
+        for agent in agents[g:g + BATCH]:
+            agent.step(max(time.time(), agent.next_deadline), batch=batch)
+        batch.run()
+
+
+def play_periods(agents: list[Agent], players: list[VehiclePlayer], sock: socket.socket,
+                 periods: int, period: float, profile: cProfile.Profile | None) -> float:
+    """Play and step ``periods`` control periods of ``period`` s; CPU (s) of the steps."""
     cpu = 0.0
     start = time.time()
+    for i in range(periods):
+        delay = start + i * period - time.time()
+        if delay > 0.0:
+            time.sleep(delay)
+        for player in players:
+            player.play(sock, period)
+        before = time.thread_time()
+        if profile is not None:
+            profile.enable()
+        step_all(agents)
+        if profile is not None:
+            profile.disable()
+        cpu += time.thread_time() - before
+    return cpu
+
+
+def measure(agents: list[Agent], players: list[VehiclePlayer], periods: int, period: float,
+            profile: cProfile.Profile | None) -> dict[str, Any]:
+    """:data:`WARMUP` periods, then ``periods`` measured: CPU (s) of their steps and the
+    counters."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        for i in range(periods):
-            delay = start + i * period - time.time()
-            if delay > 0.0:
-                time.sleep(delay)
-            for player in players:
-                player.play(sock, period)
-            before = time.thread_time()
-            if profile is not None:
-                profile.enable()
-            for g in range(0, len(agents), BATCH):
-                batch = LawBatch()
-                for agent in agents[g:g + BATCH]:
-                    agent.step(max(time.time(), agent.next_deadline), batch=batch)
-                batch.run()
-            if profile is not None:
-                profile.disable()
-            cpu += time.thread_time() - before
+        play_periods(agents, players, sock, WARMUP, period, None)
+        ticks0 = sum(a.stats.ticks for a in agents)
+        sent0 = sum(a.stats.setpoints_sent for a in agents)
+        brakes0 = sum(a.stats.brakes for a in agents)
+        start = time.time()
+        cpu = play_periods(agents, players, sock, periods, period, profile)
     finally:
         sock.close()
     ticks = sum(a.stats.ticks for a in agents) - ticks0
