@@ -171,6 +171,14 @@ class LinkStats:
     counts: dict[str, int] = field(default_factory=dict)
 
 
+def _finite3(vector: np.ndarray, what: str) -> np.ndarray:
+    """``vector`` as a (3,) float array; ``ValueError`` naming ``what`` if not finite."""
+    out = np.asarray(vector, dtype=float).reshape(3)
+    if not np.isfinite(out).all():
+        raise ValueError(f"non-finite {what} setpoint {out.tolist()}")
+    return out
+
+
 class MavlinkLink:
     """One MAVLink session with one autopilot; see the module docstring.
 
@@ -720,17 +728,9 @@ class MavlinkLink:
         ``accel_ned`` (3,) in m/s^2, NED. Raises ``ValueError`` if it is not finite (a
         setpoint is never sent from bad data).
         """
-        acc = np.asarray(accel_ned, dtype=float).reshape(3)
-        if not np.isfinite(acc).all():
-            raise ValueError(f"non-finite acceleration setpoint {acc.tolist()}")
-        if self.target_system is None:
-            raise LinkError("no autopilot heartbeat yet: no target for a setpoint")
-        boot_ms = int((self._clock() - self._t0) * 1000.0) & 0xFFFFFFFF
-        self._writer().set_position_target_local_ned_send(
-            boot_ms, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED,
-            ACCEL_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-            float(acc[0]), float(acc[1]), float(acc[2]), 0.0, 0.0)
-        self.stats.sent_setpoints += 1
+        acc = _finite3(accel_ned, "acceleration")
+        self._send_local_ned(ACCEL_TYPE_MASK, 0.0, 0.0, 0.0,
+                             float(acc[0]), float(acc[1]), float(acc[2]))
 
     def send_velocity_ned(self, velocity_ned: np.ndarray) -> None:
         """SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type_mask 3527 (velocity only):
@@ -740,16 +740,20 @@ class MavlinkLink:
 
         Raises ``ValueError`` if it is not finite.
         """
-        vel = np.asarray(velocity_ned, dtype=float).reshape(3)
-        if not np.all(np.isfinite(vel)):
-            raise ValueError(f"non-finite velocity setpoint {vel.tolist()}")
+        vel = _finite3(velocity_ned, "velocity")
+        self._send_local_ned(VELOCITY_TYPE_MASK, float(vel[0]), float(vel[1]), float(vel[2]),
+                             0.0, 0.0, 0.0)
+
+    def _send_local_ned(self, type_mask: int, vn: float, ve: float, vd: float,
+                        an: float, ae: float, ad: float) -> None:
+        """One SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED, no position or yaw) with
+        velocity (m/s NED) and acceleration (m/s^2 NED) fields as ``type_mask`` uses them."""
         if self.target_system is None:
             raise LinkError("no autopilot heartbeat yet: no target for a setpoint")
         boot_ms = int((self._clock() - self._t0) * 1000.0) & 0xFFFFFFFF
-        self.master.mav.set_position_target_local_ned_send(
+        self._writer().set_position_target_local_ned_send(
             boot_ms, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED,
-            VELOCITY_TYPE_MASK, 0.0, 0.0, 0.0, float(vel[0]), float(vel[1]), float(vel[2]),
-            0.0, 0.0, 0.0, 0.0, 0.0)
+            type_mask, 0.0, 0.0, 0.0, vn, ve, vd, an, ae, ad, 0.0, 0.0)
         self.stats.sent_setpoints += 1
 
     def _writer(self) -> FrameWriter:
