@@ -1,18 +1,24 @@
 """The numerical simulator: the flock law on ideal double integrators, no network.
 
-Two ways to apply the law, both with the same :func:`swarm_command`:
+Two ways to apply the law, both with the same :func:`swarm_command` (the flocking math
+exists once, shared with the live agent and ``bench flock``), chosen by
+``sim.integration``:
 
-- continuous (the default without a safety filter): RK4 at ``sim.dt`` (<= 0.01 s) of
-  ``x' = [v; u(x)]`` with ``u`` evaluated at every stage (DESIGN section 6);
-- sampled (the default with the safety filter, and what the benchmark uses for every
-  run): the command (strategy, limit and per-agent QP) is computed once per agent tick
-  ``1 / agent.rate`` (20 Hz by default) and held until the next one, exactly as the live
-  agent holds its setpoint, and the double integrator is integrated exactly under the
-  held command at ``sim.dt``. A QP is a sampled-data controller, not a smooth right-hand
-  side for RK4 stages.
+- ``hold`` (the default): the command (strategy, limit and, with the safety filter, the
+  per-agent QP) is computed once per agent tick ``1 / agent.rate`` (20 Hz by default)
+  and held until the next one, exactly as the live agent, a digital controller, holds
+  its acceleration setpoint; the double integrator is integrated exactly under the held
+  command (``p += v dt + a dt^2 / 2``, ``v += a dt``) at ``sim.dt``. One law evaluation
+  per tick: at 20 Hz and dt = 0.01 s, 1/10 of RK4's four per step.
+- ``rk4``: RK4 at ``sim.dt`` (<= 0.01 s) of the continuous law ``x' = [v; u(x)]`` with
+  ``u`` evaluated at every stage (DESIGN section 6; the paper's continuous-time
+  feedback). A QP is a sampled-data controller, not a smooth right-hand side for RK4
+  stages, so ``hold`` is the method for the safety filter.
 
-Trajectories are sampled at ``sim.sample_rate``. Frame: swarm ENU; states (N, 2f) rows
-``[p; v]`` in m and m/s.
+The LQR gains are designed in continuous time; held at 20 Hz they stay stable with a
+wide margin (the closed-loop poles ``s^2 + 1.73 s + 1`` of Q = R = I, ``omega T =
+0.05``; see docs/flock-benchmark.md). Trajectories are sampled at ``sim.sample_rate``.
+Frame: swarm ENU; states (N, 2f) rows ``[p; v]`` in m and m/s.
 """
 
 from __future__ import annotations
@@ -64,8 +70,8 @@ def simulate(config: Config, sysids: np.ndarray, initial: np.ndarray,
     ``progress``, if given, is called with the simulated time (s) at every sample.
     ``law``, if given, is used instead of one built from the config (so that a caller
     can read its safety filter's counters afterwards). ``sampled`` chooses the
-    agent-tick zero-order hold (True) or continuous RK4 (False); ``None`` samples
-    exactly when the law has a safety filter.
+    agent-tick zero-order hold (True) or continuous RK4 (False); ``None`` follows
+    ``sim.integration`` (module doc).
     """
     if law is None:
         law = FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
@@ -76,7 +82,7 @@ def simulate(config: Config, sysids: np.ndarray, initial: np.ndarray,
     if initial.ndim != 2 or initial.shape[1] != 2 * dim:
         raise ValueError(f"initial states must be (N, {2 * dim}); got {initial.shape}")
     if sampled is None:
-        sampled = law.safety is not None
+        sampled = config.sim.integration == "hold"
     dt = config.sim.dt
     steps = round(config.sim.duration / dt)
     every = max(1, round(1.0 / (config.sim.sample_rate * dt)))

@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from sitl_origin import DEFAULT_ORIGIN
-from swarm_bridge.section import FLOAT_MAX, Finite, Section, check, non_negative, positive
+from swarm_bridge.section import FLOAT_MAX, Finite, Section, check, non_negative, one_of, positive
 
 ORIGIN = "[lat in -90..90, lon in -180..180, finite alt]"
 
@@ -55,6 +55,10 @@ class ScenarioConfig(Section):
 class SimConfig(Section):
     """The numerical simulator and the run length shared by ``sim`` and ``sitl``."""
 
-    dt: Annotated[float, check("a step 0 < dt <= 0.01 s", gt=0.0, le=0.01)] = 0.01  # s: RK4
+    # s: integration step (the exact step under the held command, or the RK4 step)
+    dt: Annotated[float, check("a step 0 < dt <= 0.01 s", gt=0.0, le=0.01)] = 0.01
     duration: Annotated[float, positive("a duration > 0 s")] = 60.0  # s: length of a run
     sample_rate: Finite = 20.0  # Hz: trajectory samples, 10 Hz .. 1 / dt
+    # hold: the command computed at each agent tick (agent.rate) and held until the next,
+    # as the live agent does; rk4: the continuous law, evaluated at every RK4 stage
+    integration: one_of("hold", "rk4") = "hold"
