@@ -95,10 +95,13 @@ def convergence_time(times: np.ndarray, states: np.ndarray, dim: int, c: float,
 
     ``None`` when the condition does not hold at the last sample.
     """
-    ok = np.array([
-        component_count(s[:, :dim], c) == 1 and velocity_mismatch(s[:, dim:]) < tolerance
-        for s in states
-    ])
+    return _convergence(times, run_series(states, dim, c), tolerance)
+
+
+def _convergence(times: np.ndarray, series: dict[str, np.ndarray],
+                 tolerance: float) -> float | None:
+    """:func:`convergence_time` from the per-sample ``series`` of :func:`run_series`."""
+    ok = (series["components"] == 1) & (series["velocity_mismatch"] < tolerance)
     if not ok[-1]:
         return None
     failing = np.flatnonzero(~ok)
@@ -106,14 +109,60 @@ def convergence_time(times: np.ndarray, states: np.ndarray, dim: int, c: float,
     return float(times[first])
 
 
+SERIES_BATCH = 1 << 16
+"""Pairwise distances held at once by :func:`run_series` (512 KiB of float64, about a
+core's L2 cache): samples are measured in batches of about this many pairs."""
+
+
 def run_series(states: np.ndarray, dim: int, c: float) -> dict[str, np.ndarray]:
-    """Per-sample components, min separation (m), spacing (m) and velocity mismatch (m/s)."""
-    return {
-        "components": np.array([component_count(s[:, :dim], c) for s in states]),
-        "min_separation": np.array([min_separation(s[:, :dim]) for s in states]),
-        "spacing": np.array([spacing_mean(s[:, :dim]) for s in states]),
+    """Per-sample components, min separation (m), spacing (m) and velocity mismatch (m/s).
+
+    ``states`` (T, N, 2f). The same numbers as :func:`component_count`,
+    :func:`min_separation`, :func:`spacing_mean` and :func:`velocity_mismatch` sample by
+    sample, computed a batch of samples at a time (one distance array per batch).
+    """
+    count, n = states.shape[:2]
+    series = {
+        "components": np.full(count, n),
+        "min_separation": np.full(count, math.inf),
+        "spacing": np.full(count, math.nan),
         "velocity_mismatch": np.array([velocity_mismatch(s[:, dim:]) for s in states]),
     }
+    if n < 2:
+        return series
+    batch = max(1, SERIES_BATCH // (n * n))
+    diagonal = np.arange(n)
+    for start in range(0, count, batch):
+        part = slice(start, start + batch)
+        dist = pairwise_distances(states[part, :, :dim])
+        series["components"][part] = _block_components(dist < c)
+        dist[:, diagonal, diagonal] = np.inf
+        nearest = dist.min(axis=2)
+        series["min_separation"][part] = nearest.min(axis=1)
+        series["spacing"][part] = nearest.mean(axis=1)
+    return series
+
+
+def _block_components(adjacency: np.ndarray) -> np.ndarray:
+    """Connected components of each of B graphs given as (B, N, N) symmetric adjacency
+    with a true diagonal.
+
+    A graph is connected when everything is reached from node 0, found for the whole
+    batch at once by growing the reached set one hop per pass (a batched matrix-vector
+    product); only the graphs that are not connected are counted one by one.
+    """
+    weights = adjacency.astype(float)
+    reached = np.zeros(adjacency.shape[:2], dtype=bool)
+    reached[:, 0] = True
+    while True:
+        grown = np.matmul(weights, reached[..., None].astype(float))[..., 0] > 0.0
+        if np.array_equal(grown, reached):
+            break
+        reached = grown
+    counts = np.ones(adjacency.shape[0], dtype=int)
+    for index in np.flatnonzero(~reached.all(axis=1)):
+        counts[index], _ = connected_components(csr_array(adjacency[index]), directed=False)
+    return counts
 
 
 def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float, c: float,
@@ -136,7 +185,8 @@ def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float
         raise ValueError(f"states must be (T, N, 2f) with T = len(times); got {states.shape}")
     final = states[-1]
     n = final.shape[0]
-    sep = min(min_separation(s[:, :dim]) for s in states)
+    series = run_series(states, dim, c)
+    sep = float(series["min_separation"].min())
     spacing = spacing_mean(final[:, :dim])
     nav = None
     if destination is not None:
@@ -152,7 +202,7 @@ def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float
         spacing_mean=None if math.isnan(spacing) else spacing,
         spacing_ratio=None if math.isnan(spacing) else spacing / d,
         velocity_mismatch=velocity_mismatch(final[:, dim:]),
-        convergence_time=convergence_time(times, states, dim, c),
+        convergence_time=_convergence(times, series, VELOCITY_TOLERANCE),
         navigation_error=nav,
         obstacle_clearance=(clearance(states[..., :dim], Cylinders.of(obstacles))
                             if obstacles else None),

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+from unittest.mock import patch
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from swarm_bridge import metrics
 from swarm_bridge.metrics import (
     component_count,
     compute_metrics,
     convergence_time,
     min_separation,
+    run_series,
     spacing_mean,
     velocity_mismatch,
 )
@@ -75,3 +81,19 @@ def test_single_agent_has_no_separation_or_spacing() -> None:
                         strategy="average", seed=None)
     assert m.min_separation is None and m.spacing_ratio is None and m.navigation_error is None
     assert m.components == 1
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 30), st.integers(1, 40), st.sampled_from([2, 3]))
+def test_run_series_is_each_samples_metrics(seed: int, n: int, samples: int, dim: int) -> None:
+    rng = np.random.default_rng(seed)
+    # from one tight cluster to scattered agents: one and several components
+    spread = rng.uniform(5.0, 120.0, (samples, 1, 1))
+    states = rng.uniform(-0.5, 0.5, (samples, n, 2 * dim)) * spread
+    with patch.object(metrics, "SERIES_BATCH", int(rng.integers(1, 4)) * n * n):
+        series = run_series(states, dim, 15.0)  # batches of one to three samples
+    for t, s in enumerate(states):
+        assert series["components"][t] == component_count(s[:, :dim], 15.0)
+        assert series["min_separation"][t] == min_separation(s[:, :dim])
+        np.testing.assert_array_equal(series["spacing"][t], spacing_mean(s[:, :dim]))
+        assert series["velocity_mismatch"][t] == velocity_mismatch(s[:, dim:])

@@ -57,10 +57,12 @@ def neighbour_geometry(own: np.ndarray, others: np.ndarray, dim: int) -> Geometr
 
 
 def pairwise_distances(positions: np.ndarray) -> np.ndarray:
-    """(N, N) Euclidean distances between the rows of ``positions`` (N, k), metres."""
-    square = np.zeros((positions.shape[0], positions.shape[0]))
-    for k in range(positions.shape[1]):  # one component at a time: (N, N) rows, not (N, N, k)
-        diff = positions[:, None, k] - positions[None, :, k]
+    """(..., N, N) Euclidean distances between the rows of ``positions`` (..., N, k), metres
+    (leading axes: a batch of configurations, e.g. the samples of a trajectory)."""
+    n = positions.shape[-2]
+    square = np.zeros((*positions.shape[:-2], n, n))
+    for k in range(positions.shape[-1]):  # one component at a time: (N, N) rows, not (N, N, k)
+        diff = positions[..., :, None, k] - positions[..., None, :, k]
         square += diff * diff
     return np.sqrt(square)
 
