@@ -30,16 +30,29 @@ def spatial_states(states: np.ndarray, dim: int, altitude: float) -> np.ndarray:
     return out
 
 
+TRAJECTORY_ROW = "%.3f,%d,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f\n"
+"""The printf format of one ``trajectory.csv`` row: t (s), sysid, ENU x y z (m), vx vy vz (m/s)."""
+ROWS_PER_WRITE = 4096
+"""Rows formatted by one ``%`` operation (one C call instead of one per row)."""
+
+
 def write_trajectory_csv(path: str | Path, times: np.ndarray, sysids: np.ndarray,
                          states6: np.ndarray) -> None:
-    """One row per vehicle per sample; ``states6`` (T, N, 6) ENU m and m/s."""
+    """One row per vehicle per sample; ``states6`` (T, N, 6) ENU m and m/s.
+
+    The bytes of ``numpy.savetxt`` with the row format :data:`TRAJECTORY_ROW`, formatted
+    a block of rows at a time.
+    """
     t, n, _ = states6.shape
     table = np.empty((t * n, 8))
     table[:, 0] = np.repeat(times, n)
     table[:, 1] = np.tile(sysids, t)
     table[:, 2:] = states6.reshape(t * n, 6)
-    np.savetxt(path, table, delimiter=",", header=TRAJECTORY_HEADER, comments="",
-               fmt=["%.3f", "%d", "%.4f", "%.4f", "%.4f", "%.4f", "%.4f", "%.4f"])
+    with open(path, "w", encoding="ascii") as out:
+        out.write(TRAJECTORY_HEADER + "\n")
+        for start in range(0, t * n, ROWS_PER_WRITE):
+            block = table[start:start + ROWS_PER_WRITE]
+            out.write(TRAJECTORY_ROW * block.shape[0] % tuple(block.ravel().tolist()))
 
 
 def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
