@@ -93,6 +93,10 @@ class SpacedConfig(Section):
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
+DENSE_COVERERS = 2
+"""The first two coverers are tested at every slot, the others only where an agent is not
+yet covered to one half (nine in ten of a lattice's slots are by then): a speed-up, the
+same approach weights."""
 FAR = 0.7
 """An agent with shell neighbours approaches only agents farther than this share of c."""
 COVER_FULL, COVER_OUTER = 1.5, 2.0
@@ -178,16 +182,20 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                       shell_weight(r_near, d, COVER_FULL, COVER_OUTER), 0.0)
     n_near = np.take_along_axis(geo.unit, near[..., None], axis=1)
 
-    def covered(directions: np.ndarray, distances: np.ndarray) -> np.ndarray:
+    def covered(directions: np.ndarray, distances: np.ndarray, open_: np.ndarray) -> np.ndarray:
         """(M, P) in [0, 1]: how far points at unit ``directions`` (M, P, f) and
-        ``distances`` (M, P) m are reached through a neighbour at least d / 2 nearer.
+        ``distances`` (M, P) m are reached through a neighbour at least d / 2 nearer,
+        where ``open_`` (M, P); meaningless elsewhere.
 
-        One (M, P) pass per candidate coverer (the K nearest), so that every
-        temporary stays small and in cache; the maximum is taken as they come.
+        The maximum over the candidate coverers (the K nearest) is taken as they come: the
+        first ``DENSE_COVERERS`` in (M, P) passes, the others only at the open points
+        still below one half (a point covered to one half is silenced:
+        ``smoothstep(1 - 2 covered)`` is 0 from there on), so that every temporary stays
+        small and in cache.
         """
         best = np.zeros(distances.shape)
         twice = 2.0 * np.maximum(distances, 1e-9)
-        for slot in range(k):
+        for slot in range(min(DENSE_COVERERS, k)):
             r = r_near[:, slot, None]
             cos = n_near[:, slot, 0, None] * directions[..., 0]
             for axis in range(1, f):
@@ -200,6 +208,29 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
             cone *= smoothstep_inplace(nearer)
             cone *= w_near[:, slot, None]
             np.maximum(best, cone, out=best)
+        # the open points still below one half, as flat indices into (M, P)
+        flat = np.flatnonzero(open_ & (best < 0.5))
+        rows = flat // distances.shape[1]
+        direction = directions.transpose(2, 0, 1).reshape(f, -1)[:, flat]
+        distance, twice = distances.reshape(-1)[flat], twice.reshape(-1)[flat]
+        reached = best.reshape(-1)[flat]
+        for slot in range(DENSE_COVERERS, k):
+            r = r_near[rows, slot]
+            cos = n_near[rows, slot, 0] * direction[0]
+            for axis in range(1, f):
+                cos += n_near[rows, slot, axis] * direction[axis]
+            cos -= r / twice
+            cos /= COVER_MARGIN
+            cone = smoothstep_inplace(cos)
+            nearer = distance - r
+            nearer /= 0.5 * d
+            cone *= smoothstep_inplace(nearer)
+            cone *= w_near[rows, slot]
+            np.maximum(reached, cone, out=reached)
+            best.reshape(-1)[flat] = reached
+            still = reached < 0.5
+            flat, rows, direction = flat[still], rows[still], direction[:, still]
+            distance, twice, reached = distance[still], twice[still], reached[still]
         return best
 
     beyond = sight & (w < 1.0)
@@ -207,9 +238,8 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     embedded = np.minimum(w.sum(axis=1), 1.0)[:, None]
     reach = 1.0 - embedded + embedded * smoothstep((geo.distance - FAR * law.c)
                                                     / ((1.0 - FAR) * law.c))
-    approach_weight = np.where(
-        beyond, (1.0 - w) * reach * smoothstep(1.0 - 2.0 * covered(geo.unit, geo.distance)),
-        0.0)
+    coverage = covered(geo.unit, geo.distance, beyond & (reach > 0.0))
+    approach_weight = np.where(beyond, (1.0 - w) * reach * smoothstep(1.0 - 2.0 * coverage), 0.0)
     pull = np.einsum("mq,mqf->mf", approach_weight * smoothstep(gap), geo.unit) / (
         np.maximum(approach_weight.sum(axis=1), 1.0)[:, None])
     pull = saturate(pull, 1.0)
