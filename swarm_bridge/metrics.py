@@ -168,7 +168,8 @@ def _block_components(adjacency: np.ndarray) -> np.ndarray:
 def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float, c: float,
                     destination: np.ndarray | None, strategy: str,
                     seed: int | None,
-                    obstacles: tuple[tuple[float, float, float], ...] = ()) -> Metrics:
+                    obstacles: tuple[tuple[float, float, float], ...] = (),
+                    series: dict[str, np.ndarray] | None = None) -> Metrics:
     """All metrics of a run from its sampled trajectory (swarm ENU frame).
 
     Parameters
@@ -178,6 +179,7 @@ def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float
     dim : flock dimension f; ``d`` and ``c`` are the desired spacing and neighbourhood (m).
     destination : navigation destination (f,), m, or ``None`` without navigation.
     obstacles : vertical cylinders ``(east, north, radius)``, m.
+    series : the trajectory's :func:`run_series`, if the caller already has it.
     """
     times = np.asarray(times, dtype=float)
     states = np.asarray(states, dtype=float)
@@ -185,7 +187,8 @@ def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float
         raise ValueError(f"states must be (T, N, 2f) with T = len(times); got {states.shape}")
     final = states[-1]
     n = final.shape[0]
-    series = run_series(states, dim, c)
+    if series is None:
+        series = run_series(states, dim, c)
     sep = float(series["min_separation"].min())
     spacing = spacing_mean(final[:, :dim])
     nav = None
@@ -213,11 +216,13 @@ def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float
 
 def flock_metrics(flock: FlockConfig, dim: int, times: np.ndarray, states: np.ndarray,
                   seed: int | None,
-                  obstacles: tuple[tuple[float, float, float], ...] = ()) -> Metrics:
+                  obstacles: tuple[tuple[float, float, float], ...] = (),
+                  series: dict[str, np.ndarray] | None = None) -> Metrics:
     """:func:`compute_metrics` with d, c, destination and strategy of ``[flock]`` for a flock
     of dimension ``dim`` among ``obstacles`` (``Config.obstacles``); ``states`` (T, N, 2f)
-    in the swarm ENU frame."""
+    in the swarm ENU frame; ``series`` its :func:`run_series` if already computed."""
     return compute_metrics(times, states, dim=dim, d=flock.d, c=flock.c,
                            destination=None if flock.destination is None
                            else np.asarray(flock.destination, dtype=float),
-                           strategy=flock.strategy, seed=seed, obstacles=obstacles)
+                           strategy=flock.strategy, seed=seed, obstacles=obstacles,
+                           series=series)

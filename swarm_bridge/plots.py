@@ -67,9 +67,15 @@ def plot_snapshots(path: str | Path, times: np.ndarray, states: np.ndarray, *, c
 
 
 def plot_series(path: str | Path, times: np.ndarray, states: np.ndarray, *, dim: int,
-                d: float, c: float, safety_distance: float | None = None) -> None:
-    """Components, min separation, spacing and velocity mismatch against time, to a PNG."""
-    series = run_series(states, dim, c)
+                d: float, c: float, safety_distance: float | None = None,
+                series: dict[str, np.ndarray] | None = None) -> None:
+    """Components, min separation, spacing and velocity mismatch against time, to a PNG.
+
+    ``series``: the run's :func:`~swarm_bridge.metrics.run_series`, if the caller already
+    has it (computed from ``states`` otherwise).
+    """
+    if series is None:
+        series = run_series(states, dim, c)
     fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     axes[0].step(times, series["components"], where="post")
     axes[0].set_ylabel("components")

@@ -14,7 +14,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from swarm_bridge.commands.run_options import add_run_options, initial_states, run_overrides
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.errors import ConfigError
-from swarm_bridge.metrics import flock_metrics
+from swarm_bridge.metrics import flock_metrics, run_series
 from swarm_bridge.numsim import simulate
 from swarm_bridge.plots import plot_series, plot_snapshots
 from swarm_bridge.report import (
@@ -75,8 +75,10 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - started
 
     destination = None if flock.destination is None else list(flock.destination)
+    series = run_series(result.states, dim, flock.c)  # for the metrics and the plot
     metrics = flock_metrics(flock, dim, result.times, result.states,
-                            None if args.initial else config.swarm.seed, config.obstacles)
+                            None if args.initial else config.swarm.seed, config.obstacles,
+                            series=series)
     states6 = spatial_states(result.states, dim, config.swarm.altitude)
     write_trajectory_csv(out / "trajectory.csv", result.times, result.sysids, states6)
     if args.rerun is not None:
@@ -88,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     plot_snapshots(out / "snapshots.png", result.times, result.states, c=flock.c,
                    destination=destination, obstacles=config.obstacles,
                    title=f"{flock.strategy}: N = {metrics.n}, d = {flock.d:g} m, c = {flock.c:g} m")
-    plot_series(out / "series.png", result.times, result.states, dim=dim, d=flock.d, c=flock.c)
+    plot_series(out / "series.png", result.times, result.states, dim=dim, d=flock.d, c=flock.c,
+                series=series)
     print_summary(metrics, flock.d, f"sim ({wall:.1f} s wall)", out, Console())
     return 0
