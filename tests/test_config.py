@@ -52,6 +52,7 @@ def test_weights_accept_number_diagonal_and_matrix(tmp_path: Path) -> None:
     ("[sim]\ndt = 0\n", "sim.dt", "0 < dt <= 0.01"),
     ("[sim]\ndt = 0.05\n", "sim.dt", "0 < dt <= 0.01"),
     ("[sim]\nduration = -3\n", "sim.duration", "> 0"),
+    ('[sim]\nintegration = "euler"\n', "sim.integration", "one of hold, rk4"),
     ("[flock]\ndestination = [1, 2, 3]\n", "flock.destination", "2 numbers"),
     ('[flock]\nstrategy = "nope"\n', "flock.strategy", "one of"),
     ("[flock]\nmax_accel = 0\n", "flock.max_accel", "> 0"),

@@ -43,6 +43,22 @@ def test_two_agents_in_3d_converge_to_distance_d() -> None:
     assert np.linalg.norm(final[1, :3] - final[0, :3]) == pytest.approx(12.0, abs=0.05)
 
 
+def test_integration_method_follows_sim_integration() -> None:
+    initial = np.array([[0.0, 0.0, 1.0, -0.5], [25.0, 10.0, -0.5, 0.8]])
+    runs = {}
+    for method, sampled in (("hold", True), ("rk4", False)):
+        config = load_config(None, {"swarm.n": 2, "sim.duration": 30.0,
+                                    "sim.integration": method})
+        runs[method] = simulate(config, np.array([1, 2]), initial)
+        explicit = simulate(config, np.array([1, 2]), initial, sampled=sampled)
+        np.testing.assert_array_equal(runs[method].states, explicit.states)
+        final = runs[method].states[-1]
+        assert np.linalg.norm(final[1, :2] - final[0, :2]) == pytest.approx(12.0, abs=0.1)
+    # the held command is a different controller from the continuous law: close, not equal
+    gap = np.abs(runs["hold"].states - runs["rk4"].states).max()
+    assert 0.0 < gap < 1.0
+
+
 def test_lone_agent_brakes() -> None:
     law = law_for()
     own = np.array([5.0, -3.0, 2.0, 1.0])
