@@ -5,6 +5,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 RUN_ARGS ?=
+TEST_WORKERS ?= 4
 
 .PHONY: run test venv lint
 
@@ -21,7 +22,7 @@ run: venv
 test: venv
 	$(BIN)/pip install --quiet -e '.[test]'
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 lint: venv
 	$(BIN)/ruff check .
