@@ -1,6 +1,7 @@
 # The whole set-up is two commands (see README.md):
 #   make run    create .venv, install, fly a 10-vehicle SITL swarm (runs/sitl)
 #   make test   create .venv, install with the test extra, run ruff and the tests
+#               (on TEST_WORKERS pytest-xdist workers)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
