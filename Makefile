@@ -6,7 +6,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 RUN_ARGS ?=
-TEST_WORKERS ?= 4
+TEST_WORKERS ?= 3
 
 .PHONY: run test venv lint
 
