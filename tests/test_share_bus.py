@@ -81,6 +81,7 @@ def test_closed_member_leaves_the_other_bus(pair):
     a, b, _ = pair
     with SwarmBus(a, SWARM) as bus_a, SwarmBus(b, SWARM) as bus_b:
         member = bus_a.member(5)
+        wait_until(lambda: 5 in bus_b.members(), 5.0)  # linked: the state is not lost
         member.publish(record(sysid=5))
         wait_until(lambda: 5 in bus_b.latest(), 5.0)
         start = time.monotonic()
