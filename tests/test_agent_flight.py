@@ -94,7 +94,9 @@ def test_two_agents_converge_over_zenoh() -> None:
             for agent in agents:
                 assert abs(agent.position[2] - ALT) < 1.0
                 assert agent.stats.setpoints_skipped == 0
-                assert agent.stats.percentile("neighbour_ages", 50) < 0.25
+                # flown on fresh neighbour states (their latency is measured by bench sitl)
+                assert agent.stats.percentile("neighbour_ages", 50) \
+                    < config.agent.neighbour_timeout
             for agent, (count, deadline) in zip(agents, counted, strict=True):
                 now_count, now_deadline = _deadlines(agent)
                 assert now_count - count == round((now_deadline - deadline) / agent.period)
