@@ -330,6 +330,9 @@ def _broken_rules(cfg: Config) -> Iterator[tuple[str, str, Any]]:
     if not 1.0 <= cfg.spaced.shell_full < cfg.spaced.shell <= 1.7:
         yield ("spaced.shell", "1 <= shell_full < shell <= 1.7 (x d)",
                [cfg.spaced.shell_full, cfg.spaced.shell])
+    if cfg.spaced.member_radius < cfg.spaced.shell:
+        yield ("spaced.member_radius", f"at least spaced.shell ({cfg.spaced.shell:g} x d)",
+               cfg.spaced.member_radius)
     if cfg.flock.strategy not in strategy_names():
         yield ("flock.strategy", "one of " + ", ".join(strategy_names()), cfg.flock.strategy)
     if cfg.mavlink.signing_key:

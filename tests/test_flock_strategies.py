@@ -86,7 +86,7 @@ def test_average_compresses_a_lattice_but_spaced_does_not() -> None:
 
 
 def test_spaced_pushes_apart_when_close_and_pulls_when_stretched() -> None:
-    law = law_for("spaced")
+    law = law_for("spaced", **{"spaced.pull_tolerance": 0.0})
     close = swarm_command(law, at_rest(np.array([[0.0, 0.0], [0.7 * D, 0.0]])))
     stretched = swarm_command(law, at_rest(np.array([[0.0, 0.0], [1.2 * D, 0.0]])))
     assert close[0, 0] < 0.0 < close[1, 0]
@@ -146,7 +146,9 @@ def test_spaced_flock_navigates_with_its_spacing() -> None:
     result = simulate(config, np.arange(1, 8), initial, sampled=True)
     metrics = compute_metrics(result.times, result.states, dim=2, d=D, c=30.0,
                               destination=np.array([40.0, 40.0]), strategy="spaced", seed=None)
-    assert metrics.navigation_error is not None and metrics.navigation_error < 1.0
+    # the navigation pull stops within spaced.goal_tolerance (d) of the destination
+    assert metrics.navigation_error is not None
+    assert metrics.navigation_error < config.spaced.goal_tolerance * D
     assert metrics.spacing_ratio == pytest.approx(1.0, abs=0.05)
     assert metrics.components == 1 and metrics.velocity_mismatch < 0.05
 
@@ -193,3 +195,11 @@ def test_bad_strategy_values_are_rejected(key: str, value: object) -> None:
     with pytest.raises(ConfigError) as info:
         load_config(None, {key: value})
     assert info.value.key.split(".")[0] == key.split(".")[0]
+
+
+def test_spaced_leaves_a_pull_within_its_tolerance_but_never_a_push() -> None:
+    law = law_for("spaced")  # pull_tolerance 0.05 d: a shift of 0.6 m is not acted on
+    stretched = swarm_command(law, at_rest(np.array([[0.0, 0.0], [1.15 * D, 0.0]])))
+    close = swarm_command(law, at_rest(np.array([[0.0, 0.0], [0.97 * D, 0.0]])))
+    np.testing.assert_allclose(stretched, 0.0, atol=1e-12)
+    assert close[0, 0] < 0.0 < close[1, 0]

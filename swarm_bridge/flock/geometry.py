@@ -76,6 +76,13 @@ def saturate(vectors: np.ndarray, limit: float) -> np.ndarray:
     return vectors * scale[:, None]
 
 
+def dead_zone(vectors: np.ndarray, width: float) -> np.ndarray:
+    """Each row of ``vectors`` (M, f) shortened by ``width`` (0 where it is shorter): a
+    tolerance that keeps the direction and is continuous in the vector."""
+    norm = np.sqrt(np.einsum("mf,mf->m", vectors, vectors))
+    return vectors * (np.maximum(norm - width, 0.0) / np.maximum(norm, 1e-300))[:, None]
+
+
 def cosine_fade(x: np.ndarray | float) -> np.ndarray:
     """1 for x <= 0, ``(1 + cos(pi x)) / 2`` on (0, 1), 0 for x >= 1 (a smooth cut-off).
 

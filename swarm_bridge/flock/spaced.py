@@ -10,7 +10,11 @@ at spacing d moving together, not a compressed blob:
    at the shell's edge. s_i is the w-weighted sum of the paper's shifted positions
    relative to p_i, ``(p_j - d n_ij) - p_i = (|p_j - p_i| - d) n_ij``, divided by the
    constant ``coordination`` (3), with a compressed neighbour (closer than d) counted
-   in full, and limited to ``shift_limit`` d. Each pair's pull is the same function of
+   in full, and limited to ``shift_limit`` d. The pull toward stretched neighbours is
+   shortened by ``pull_tolerance`` d (a dead zone; the push of compressed ones is not):
+   a lattice defect whose springs nearly balance stops instead of creeping at 0.05 to
+   0.3 m/s for tens of seconds (what kept large flocks above the 0.1 m/s mismatch; a
+   measured diagnosis in docs/flock-benchmark.md). Each pair's pull is the same function of
    its distance seen from either side, so the springs derive from one pair potential
    (minimum at d, zero beyond the shell): a triangular lattice at spacing d (next shell
    at sqrt(3) d, outside the shell) has s_i = 0 everywhere, whatever N; so has a 3-D
@@ -30,8 +34,12 @@ at spacing d moving together, not a compressed blob:
    fading out at 2 d), at least d/2 nearer to i than j, is also nearer to j than i is
    (``cos angle(n_ik, n_ij) > |p_k - p_i| / (2 |p_j - p_i|)``, with a smooth margin), so
    that j is reached through k. Coverage above one half silences j completely, and an
-   agent that has shell neighbours is drawn only toward agents beyond 0.7 c, and only
-   at ``embedded_approach_speed`` (1.5 m/s: merging sub-flocks, not rushing). In a
+   agent that is part of the flock (a neighbour within ``member_radius`` d, fully
+   within 0.5 d less) is drawn only toward agents beyond 0.7 c, and only at
+   ``embedded_approach_speed`` (1.5 m/s: merging sub-flocks, not rushing). The member
+   radius reaches past the shell so that an agent sitting in a hole of the lattice (all
+   its neighbours at 1.3 to 1.6 d) is not chased round it at the full approach speed
+   by pulls that cancel. In a
    connected flock every other agent is covered, so the approach term is exactly zero
    at the equilibrium and nothing compresses the flock; an isolated agent, or the front
    of a sub-flock facing another, is drawn in at a bounded speed and lands on the
@@ -41,7 +49,9 @@ at spacing d moving together, not a compressed blob:
    below 0.75 b, fading to 0 at b so that the estimate does not jump as agents cross
    the edge of sight), and its
    anchor velocity is the destination velocity plus ``approach_speed`` toward the
-   destination from that centroid, ramped down within ``goal_ramp`` d. The flock moves
+   destination from that centroid, ramped down within ``goal_ramp`` d and zero within
+   ``goal_tolerance`` d (the estimates of a lattice wider than the sight disagree by
+   metres; without the tolerance they press it together for good). The flock moves
    as one lattice and stops with its centroid on the destination. (The plain navigation
    term ``-K_g (x_i - x_g)`` on every agent would pull the whole lattice onto one point:
    the compression this strategy exists to avoid.)
@@ -62,15 +72,22 @@ from typing import TYPE_CHECKING, Annotated, NamedTuple
 
 import numpy as np
 
-from swarm_bridge.flock.geometry import cosine_fade, neighbour_geometry, relative, saturate
+from swarm_bridge.flock.geometry import (
+    cosine_fade,
+    dead_zone,
+    neighbour_geometry,
+    relative,
+    saturate,
+)
 from swarm_bridge.flock.obstacles import steer
 from swarm_bridge.flock.strategies import register
-from swarm_bridge.section import Finite, Section, positive
+from swarm_bridge.section import Finite, Section, non_negative, positive
 
 if TYPE_CHECKING:
     from swarm_bridge.flock.law import FlockLaw
 
 Positive = Annotated[float, positive()]
+Tolerance = Annotated[float, non_negative("a finite tolerance >= 0 (x d)")]
 
 
 class SpacedConfig(Section):
@@ -90,6 +107,14 @@ class SpacedConfig(Section):
     goal_ramp: Positive = 2.0  # d: the navigation speed ramps down within this distance
     coordination: Positive = 3.0  # the spring and consensus sums are divided by this
     shift_limit: Positive = 0.25  # d: largest norm of the spring's position shift
+    # d: the springs' pull toward stretched neighbours is shortened by this (a lattice
+    # stops rearranging for less); the push of compressed neighbours is kept in full
+    pull_tolerance: Tolerance = 0.05
+    # d: an agent with a neighbour nearer than this (fully below it minus d / 2) is part
+    # of the flock and approaches only distant gaps, at embedded_approach_speed
+    member_radius: Positive = 1.6
+    # d: navigation stops pulling once the centroid estimate is this near the destination
+    goal_tolerance: Tolerance = 1.0
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
@@ -167,9 +192,9 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     stretch = np.where(sight, geo.distance - d, 0.0)
     squeeze = np.minimum(stretch, 0.0)  # zero outside sight, as stretch is
     scale = cfg.coordination
-    shift = (np.einsum("mq,mqf->mf", w * (stretch - squeeze), geo.unit) / scale
-             + np.einsum("mq,mqf->mf", squeeze, geo.unit))
-    shift = saturate(shift, cfg.shift_limit * d)
+    attract = dead_zone(np.einsum("mq,mqf->mf", w * (stretch - squeeze), geo.unit) / scale,
+                     cfg.pull_tolerance * d)
+    shift = saturate(attract + np.einsum("mq,mqf->mf", squeeze, geo.unit), cfg.shift_limit * d)
 
     # coverage of the agents in sight by the nearest shell neighbours
     k = min(COVERERS, q_count)
@@ -235,7 +260,9 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
 
     beyond = sight & (w < 1.0)
     gap = (geo.distance - cfg.shell * d) / (cfg.approach_ramp * d)
-    embedded = np.minimum(w.sum(axis=1), 1.0)[:, None]
+    member = np.where(sight, shell_weight(geo.distance, d, cfg.member_radius - 0.5,
+                                          cfg.member_radius), 0.0)
+    embedded = np.minimum(member.sum(axis=1), 1.0)[:, None]
     reach = 1.0 - embedded + embedded * smoothstep((geo.distance - FAR * law.c)
                                                     / ((1.0 - FAR) * law.c))
     coverage = covered(geo.unit, geo.distance, beyond & (reach > 0.0))
@@ -254,7 +281,7 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                                            / (1.0 - SIGHT_FULL)), 0.0)
         centroid = (own[:, :f] + np.matmul(seen[:, None, :], others[..., :f])[:, 0]) / (
             1.0 + seen.sum(axis=1))[:, None]
-        to_goal = law.goal[None, :f] - centroid
+        to_goal = dead_zone(law.goal[None, :f] - centroid, cfg.goal_tolerance * d)
         anchor = law.goal[None, f:] + cfg.approach_speed * saturate(
             to_goal / (cfg.goal_ramp * d), 1.0)
     v_own = own[:, f:]
