@@ -301,3 +301,13 @@ def test_a_takeoff_refused_while_the_vehicle_climbs_goes_on() -> None:
     link.landed_state = mavlink.MAV_LANDED_STATE_TAKEOFF
     seen, _ = run(control, link, until=Step.CLIMB, t=t)
     assert seen[-1] is Step.CLIMB
+
+
+@pytest.mark.parametrize("flavour", [modes.ARDUPILOT, modes.PX4])
+def test_the_climb_ends_only_once_the_vertical_speed_has_settled(flavour: str) -> None:
+    control, link = setup(flavour)
+    _, t = run(control, link, until=Step.CLIMB)
+    climbing = np.array([0.0, 0.0, 2.4])  # m/s ENU: at the altitude but still going up
+    for k in range(20):
+        assert control.advance(t + 0.05 * k, AT_ALTITUDE, climbing) is Step.CLIMB
+    assert control.advance(t + 1.0, AT_ALTITUDE, np.array([0.5, 0.0, 0.1])) is Step.DONE

@@ -416,7 +416,7 @@ class Agent:
         control = self.control
         assert control is not None
         try:
-            control.advance(now, self.position)
+            control.advance(now, self.position, self.velocity)
         except (LinkError, TakeControlError) as exc:
             self._fail(str(exc))
             return

@@ -52,6 +52,8 @@ class AgentConfig(Section):
     altitude: Annotated[float, non_negative("an altitude >= 0 m (0: swarm.altitude)")] = 0.0
     takeoff_timeout: Positive = 60.0  # s: from arming to reaching the flight altitude
     takeoff_tolerance: Positive = 0.5  # m: airborne once within this of the altitude
+    # m/s: ... and once the climb has settled: vertical speed below this
+    takeoff_settle_speed: Positive = 0.3
     # s: PX4: setpoints streamed before OFFBOARD
     offboard_prestream: Annotated[float, check("a time > 1 s (PX4 rule)", gt=1.0,
                                                le=FLOAT_MAX)] = 1.5

@@ -117,6 +117,7 @@ class TakeControl:
         self.link = link
         self.config = config
         self.altitude = altitude
+        self._velocity: np.ndarray | None = None
         self.log = log
         self.step = self.STEPS[0]
         self.in_control = False
@@ -165,11 +166,13 @@ class TakeControl:
         missing = not_ready(self.link.health)
         return "; ".join(missing) if missing else None
 
-    def advance(self, now: float, position: np.ndarray | None) -> Step:
+    def advance(self, now: float, position: np.ndarray | None,
+                velocity: np.ndarray | None = None) -> Step:
         """Do one step's worth of work; return the step now current. Never blocks.
 
         ``now`` is UNIX time (s); ``position`` the agent's own ENU position (m), or None
-        before a plausible fix.
+        before a plausible fix; ``velocity`` its ENU velocity (m/s), if known: the climb
+        ends only once its vertical part is below ``agent.takeoff_settle_speed``.
 
         Raises
         ------
@@ -179,6 +182,7 @@ class TakeControl:
             The current step cannot complete.
         """
         self._drain_streams()
+        self._velocity = velocity
         if self.step is Step.DONE:
             return self.step
         if not self._started:
@@ -305,7 +309,9 @@ class TakeControl:
     def _climb(self, now: float, position: np.ndarray | None) -> bool:
         if position is None:
             return False
-        if position[2] >= self.altitude - self.config.takeoff_tolerance:
+        settled = (self._velocity is None
+                   or abs(self._velocity[2]) < self.config.takeoff_settle_speed)
+        if position[2] >= self.altitude - self.config.takeoff_tolerance and settled:
             return True
         if now - self._since > self.config.takeoff_timeout:
             raise TakeControlError(f"take-off: {position[2]:.1f} m after "
