@@ -203,3 +203,15 @@ def test_spaced_leaves_a_pull_within_its_tolerance_but_never_a_push() -> None:
     close = swarm_command(law, at_rest(np.array([[0.0, 0.0], [0.97 * D, 0.0]])))
     np.testing.assert_allclose(stretched, 0.0, atol=1e-12)
     assert close[0, 0] < 0.0 < close[1, 0]
+
+
+def test_spaced_alone_goes_to_its_destination_inside_the_goal_tolerance() -> None:
+    # holding or climbing (the agent's hold law: no neighbours) an agent's estimate is its
+    # own position: the tolerance for neighbours' estimates must not stop it short
+    law = law_for("spaced", **{"flock.destination": [5.0, 0.0]})
+    alone = agent_command(law, np.array([0.0, 0.0, 0.0, 0.0]), np.zeros((0, 4)))
+    assert alone[0] > 0.1 and abs(alone[1]) < 1e-9
+    # in a flock (a neighbour in full sight) the same 5 m, inside 1 d, pulls nothing
+    pair = agent_command(law, np.array([0.0, 0.0, 0.0, 0.0]),
+                         np.array([[0.0, D, 0.0, 0.0]]))
+    assert abs(pair[0]) < 1e-9

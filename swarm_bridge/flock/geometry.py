@@ -76,9 +76,10 @@ def saturate(vectors: np.ndarray, limit: float) -> np.ndarray:
     return vectors * scale[:, None]
 
 
-def dead_zone(vectors: np.ndarray, width: float) -> np.ndarray:
-    """Each row of ``vectors`` (M, f) shortened by ``width`` (0 where it is shorter): a
-    tolerance that keeps the direction and is continuous in the vector."""
+def dead_zone(vectors: np.ndarray, width: float | np.ndarray) -> np.ndarray:
+    """Each row of ``vectors`` (M, f) shortened by ``width`` (a scalar, or (M,) one per
+    row; 0 where it is shorter): a tolerance that keeps the direction and is continuous
+    in the vector."""
     norm = np.sqrt(np.einsum("mf,mf->m", vectors, vectors))
     return vectors * (np.maximum(norm - width, 0.0) / np.maximum(norm, 1e-300))[:, None]
 

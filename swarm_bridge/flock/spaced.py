@@ -51,7 +51,9 @@ at spacing d moving together, not a compressed blob:
    anchor velocity is the destination velocity plus ``approach_speed`` toward the
    destination from that centroid, ramped down within ``goal_ramp`` d and zero within
    ``goal_tolerance`` d (the estimates of a lattice wider than the sight disagree by
-   metres; without the tolerance they press it together for good). The flock moves
+   metres; without the tolerance they press it together for good). The tolerance
+   scales with the weight of the neighbours in the estimate, up to one neighbour in
+   full sight: an agent alone (holding, climbing) goes to its destination itself. The flock moves
    as one lattice and stops with its centroid on the destination. (The plain navigation
    term ``-K_g (x_i - x_g)`` on every agent would pull the whole lattice onto one point:
    the compression this strategy exists to avoid.)
@@ -281,7 +283,10 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                                            / (1.0 - SIGHT_FULL)), 0.0)
         centroid = (own[:, :f] + np.matmul(seen[:, None, :], others[..., :f])[:, 0]) / (
             1.0 + seen.sum(axis=1))[:, None]
-        to_goal = dead_zone(law.goal[None, :f] - centroid, cfg.goal_tolerance * d)
+        # the tolerance is for estimates that lean on neighbours; alone (holding, the
+        # climb) an agent's estimate is its own position and it goes to the goal itself
+        tolerance = cfg.goal_tolerance * d * np.minimum(seen.sum(axis=1), 1.0)
+        to_goal = dead_zone(law.goal[None, :f] - centroid, tolerance)
         anchor = law.goal[None, f:] + cfg.approach_speed * saturate(
             to_goal / (cfg.goal_ramp * d), 1.0)
     v_own = own[:, f:]
