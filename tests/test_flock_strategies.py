@@ -135,7 +135,10 @@ def test_spaced_pair_converges_to_d_with_the_filter() -> None:
     initial = np.array([[0.0, 0.0, 0.0, 0.0], [40.0, 10.0, 0.0, 0.0]])
     result = simulate(config, np.array([1, 2]), initial)
     final = result.states[-1]
-    assert np.linalg.norm(final[1, :2] - final[0, :2]) == pytest.approx(D, abs=0.1)
+    # at rest at d, or stretched inside the springs' dead zone (spaced.pull_tolerance)
+    gap = np.linalg.norm(final[1, :2] - final[0, :2])
+    tolerance = config.spaced.pull_tolerance * config.spaced.coordination * D
+    assert D - 0.1 <= gap <= D + tolerance
     assert np.linalg.norm(final[:, 2:]) < 0.05
 
 
@@ -199,10 +202,13 @@ def test_bad_strategy_values_are_rejected(key: str, value: object) -> None:
 
 def test_spaced_leaves_a_pull_within_its_tolerance_but_never_a_push() -> None:
     law = law_for("spaced")  # pull_tolerance 0.05 d: a shift of 0.6 m is not acted on
-    stretched = swarm_command(law, at_rest(np.array([[0.0, 0.0], [1.15 * D, 0.0]])))
+    stretched = swarm_command(law, at_rest(np.array([[0.0, 0.0], [1.08 * D, 0.0]])))
     close = swarm_command(law, at_rest(np.array([[0.0, 0.0], [0.97 * D, 0.0]])))
     np.testing.assert_allclose(stretched, 0.0, atol=1e-12)
     assert close[0, 0] < 0.0 < close[1, 0]
+    # beyond shell_full (1.1 d) the faded spring pulls in full: a stretched flock contracts
+    far = swarm_command(law, at_rest(np.array([[0.0, 0.0], [1.2 * D, 0.0]])))
+    assert far[0, 0] > 0.0 > far[1, 0]
 
 
 def test_spaced_alone_goes_to_its_destination_inside_the_goal_tolerance() -> None:
