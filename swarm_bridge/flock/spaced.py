@@ -184,6 +184,26 @@ def spaced(law: FlockLaw, own: np.ndarray, others: np.ndarray, valid: np.ndarray
     return -(own - reference) @ law.K.T
 
 
+def _cone(normal: list[np.ndarray], direction: list[np.ndarray] | np.ndarray,
+          r: np.ndarray, twice: np.ndarray, distance: np.ndarray, weight: np.ndarray,
+          d: float) -> np.ndarray:
+    """How fully a coverer (unit vector ``normal`` per axis, at ``r`` m, shell weight
+    ``weight``) covers the points in ``direction`` (per axis) at ``distance`` m
+    (``twice`` = 2 distance): the cone test times the "at least d/2 nearer" test, both
+    smoothed; any shapes that broadcast."""
+    cos = normal[0] * direction[0]
+    for axis in range(1, len(normal)):
+        cos += normal[axis] * direction[axis]
+    cos -= r / twice
+    cos /= COVER_MARGIN
+    cone = smoothstep_inplace(cos)
+    nearer = distance - r
+    nearer /= 0.5 * d
+    cone *= smoothstep_inplace(nearer)
+    cone *= weight
+    return cone
+
+
 def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                  valid: np.ndarray) -> SpacedTerms:
     """The shift, the approach velocity and the reference (M, 2f) of each agent."""
@@ -229,17 +249,9 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         best = np.zeros(distances.shape)
         twice = 2.0 * np.maximum(distances, 1e-9)
         for slot in range(min(DENSE_COVERERS, k)):
-            r = r_near[:, slot, None]
-            cos = n_near[:, slot, 0, None] * directions[..., 0]
-            for axis in range(1, f):
-                cos += n_near[:, slot, axis, None] * directions[..., axis]
-            cos -= r / twice
-            cos /= COVER_MARGIN
-            cone = smoothstep_inplace(cos)
-            nearer = distances - r
-            nearer /= 0.5 * d
-            cone *= smoothstep_inplace(nearer)
-            cone *= w_near[:, slot, None]
+            cone = _cone([n_near[:, slot, axis, None] for axis in range(f)],
+                         [directions[..., axis] for axis in range(f)],
+                         r_near[:, slot, None], twice, distances, w_near[:, slot, None], d)
             np.maximum(best, cone, out=best)
         # the open points still below one half, as flat indices into (M, P)
         flat = np.flatnonzero(open_ & (best < 0.5))
@@ -248,17 +260,8 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         distance, twice = distances.reshape(-1)[flat], twice.reshape(-1)[flat]
         reached = best.reshape(-1)[flat]
         for slot in range(DENSE_COVERERS, k):
-            r = r_near[rows, slot]
-            cos = n_near[rows, slot, 0] * direction[0]
-            for axis in range(1, f):
-                cos += n_near[rows, slot, axis] * direction[axis]
-            cos -= r / twice
-            cos /= COVER_MARGIN
-            cone = smoothstep_inplace(cos)
-            nearer = distance - r
-            nearer /= 0.5 * d
-            cone *= smoothstep_inplace(nearer)
-            cone *= w_near[rows, slot]
+            cone = _cone([n_near[rows, slot, axis] for axis in range(f)], direction,
+                         r_near[rows, slot], twice, distance, w_near[rows, slot], d)
             np.maximum(reached, cone, out=reached)
             best.reshape(-1)[flat] = reached
             still = reached < 0.5
