@@ -10,11 +10,11 @@ at spacing d moving together, not a compressed blob:
    at the shell's edge. s_i is the w-weighted sum of the paper's shifted positions
    relative to p_i, ``(p_j - d n_ij) - p_i = (|p_j - p_i| - d) n_ij``, divided by the
    constant ``coordination`` (3), with a compressed neighbour (closer than d) counted
-   in full, and limited to ``shift_limit`` d. The pull toward stretched neighbours
-   within ``shell_full`` is shortened by ``pull_tolerance`` d (a dead zone; the push
-   of compressed ones, and the pull of neighbours farther out in the shell, are not: a
-   flock stretched to 1.2-1.3 d, where the dead zone would swallow the faded springs,
-   still contracts):
+   in full, and limited to ``shift_limit`` d. The pull toward stretched neighbours is
+   shortened by ``pull_tolerance`` d (a dead zone; the push of compressed ones is not)
+   for an agent with a neighbour within ``shell_full`` d; one with only faded springs
+   (a loose flock at 1.1 to 1.3 d, where the dead zone would swallow them all) pulls in
+   full and still contracts:
    a lattice defect whose springs nearly balance stops instead of creeping at 0.05 to
    0.3 m/s for tens of seconds (what kept large flocks above the 0.1 m/s mismatch; a
    measured diagnosis in docs/flock-benchmark.md). Each pair's pull is the same function of
@@ -217,11 +217,11 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     stretch = np.where(sight, geo.distance - d, 0.0)
     squeeze = np.minimum(stretch, 0.0)  # zero outside sight, as stretch is
     scale = cfg.coordination
-    pull = w * (stretch - squeeze)
-    full = w >= 1.0  # the lattice neighbours (within shell_full d): the dead zone is theirs
-    attract = dead_zone(np.einsum("mq,mqf->mf", np.where(full, pull, 0.0), geo.unit) / scale,
-                        cfg.pull_tolerance * d) \
-        + np.einsum("mq,mqf->mf", np.where(full, 0.0, pull), geo.unit) / scale
+    attract = np.einsum("mq,mqf->mf", w * (stretch - squeeze), geo.unit) / scale
+    # the dead zone is for agents in the lattice (a neighbour within shell_full d); one
+    # with only faded springs (a loose flock at 1.1-1.3 d) pulls in full
+    latticed = (sight & (w >= 1.0)).any(axis=1)
+    attract = np.where(latticed[:, None], dead_zone(attract, cfg.pull_tolerance * d), attract)
     shift = saturate(attract + np.einsum("mq,mqf->mf", squeeze, geo.unit), cfg.shift_limit * d)
 
     # coverage of the agents in sight by the nearest shell neighbours
