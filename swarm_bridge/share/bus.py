@@ -396,15 +396,19 @@ class SwarmBus:
     def _moved(self, sysid: int, x: float, y: float) -> None:
         """Member ``sysid`` published at ENU ``(x, y)`` m: follow it with the cell
         subscriptions (with cells only)."""
-        with self._drain_lock:
-            if not self._closed and isinstance(self._state_subscriber, CellSubscriptions):
-                self._state_subscriber.move(sysid, x, y)
+        cells = self.cell_subscriptions
+        if cells is not None:
+            with self._drain_lock:
+                if not self._closed:
+                    cells.move(sysid, x, y)
 
     def _forget(self, sysid: int) -> None:
         self._members.pop(sysid, None)
-        with self._drain_lock:
-            if not self._closed and isinstance(self._state_subscriber, CellSubscriptions):
-                self._state_subscriber.forget(sysid)
+        cells = self.cell_subscriptions
+        if cells is not None:
+            with self._drain_lock:
+                if not self._closed:
+                    cells.forget(sysid)
 
     def close(self) -> None:
         """Close every member (tokens, publishers) and undeclare the subscriptions."""
