@@ -88,7 +88,8 @@ def test_a_vehicle_crossing_cell_borders_keeps_its_neighbour(sessions) -> None:
             seq += 1
             hover.publish(record(sysid=1, seq=seq, position=(60.0, 5.0, 10.0)))
             crosser.publish(record(sysid=2, seq=seq, position=(30.0, 0.0, 10.0)))
-            return latest_seq(bus1, 2) == seq and latest_seq(bus2, 1) == seq
+            # any state through (the one just published may still be on its way)
+            return latest_seq(bus1, 2) is not None and latest_seq(bus2, 1) is not None
 
         wait_until(publish_first, 10.0, interval=0.05)
         cells = set()
@@ -109,8 +110,8 @@ def test_a_vehicle_crossing_cell_borders_keeps_its_neighbour(sessions) -> None:
         def publish_far() -> bool:
             nonlocal far
             crosser.publish(record(sysid=2, seq=far, position=(1000.0, 0.0, 10.0)))
-            far += 1
-            return latest_seq(monitor, 2) == far - 1 and latest_seq(bus2, 2) == far - 1
+            far += 1  # a far state through (the one just published may still be on its way)
+            return all((latest_seq(bus, 2) or 0) > seq for bus in (monitor, bus2))
 
         wait_until(publish_far, 10.0, interval=0.05)  # its own new cells, and the monitor
         assert crosser.cell == (12, 0)
