@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import control
 import numpy as np
+
+from swarm_bridge.flock.gain_cache import gain_key, read_gain, write_gain
 
 
 def double_integrator(dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -25,7 +26,9 @@ def lqr_gain(Q: np.ndarray, R: np.ndarray, dim: int) -> np.ndarray:
 
     P is the stabilising solution of the continuous algebraic Riccati equation, from
     python-control's ``control.lqr`` (the project's choice of control library; the tests
-    check it against scipy's Riccati solver).
+    check it against scipy's Riccati solver). A gain computed before with the same
+    matrices and python-control version is read from the disk cache
+    (:mod:`.gain_cache`) instead, without importing python-control.
 
     Parameters
     ----------
@@ -44,5 +47,13 @@ def lqr_gain(Q: np.ndarray, R: np.ndarray, dim: int) -> np.ndarray:
         raise ValueError(f"Q must be {2 * dim}x{2 * dim}, got {Q.shape}")
     if R.shape != (dim, dim):
         raise ValueError(f"R must be {dim}x{dim}, got {R.shape}")
+    key = gain_key(A, B, Q, R)
+    cached = read_gain(key, (dim, 2 * dim))
+    if cached is not None:
+        return cached
+    import control  # only on a cache miss: the import costs about 2 CPU-s
+
     K, _, _ = control.lqr(A, B, Q, R)
-    return np.asarray(K, dtype=float)
+    gain = np.asarray(K, dtype=float)
+    write_gain(key, gain)
+    return gain
