@@ -10,8 +10,13 @@ with the key file takes control (arms, takes off) over SERIAL1.
 SERIAL1, not the agent's usual SERIAL0: ArduPilot accepts unsigned messages on channel 0
 (``accept_unsigned_callback`` in GCS_Signing.cpp, "assumed to be secure channel").
 
-PX4 is skipped: v1.16 has no MAVLink signing (it came with PX4-Autopilot pull request
-#25284, merged after v1.16.0; the shared build has no SETUP_SIGNING handling).
+PX4 runs the same checks where its binary has the signing code
+(:func:`swarm_bridge.sitl.firmware.signing_missing_reason`: the ``MAV_SIGN_CFG`` parameter
+or the key file name, PX4-Autopilot pull request #25284, first released in v1.17), booted
+with ``MAV_SIGN_CFG`` 2 (signed messages only, on every link); the observer is its GCS
+link. The shared v1.16.0 build has none of it, so those checks skip with that evidence,
+and one check shows what v1.16 does instead: it ignores SETUP_SIGNING, so ``keys
+provision`` fails and the vehicle's heartbeats stay unsigned.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from pathlib import Path
 
 import pytest
 from agent_support import agent_config, drive, free_tcp_port
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from share_util import subprocess_env, swarm_bridge_cmd
 
@@ -41,6 +47,8 @@ from swarm_bridge.sitl.firmware import (
     FirmwareVehicle,
     Home,
     missing_reason,
+    running_firmware,
+    signing_missing_reason,
     start_firmware,
 )
 
@@ -50,8 +58,8 @@ ORIGIN = (47.397742, 8.545594, 488.0)
 ALT = 10.0  # m
 KEY = bytes.fromhex("3c" * 32)
 WRONG_KEY = bytes.fromhex("c3" * 32)
-PX4_NO_SIGNING = ("PX4 v1.16 does not support MAVLink signing: SETUP_SIGNING and MAV_SIGN_CFG "
-                  "came with PX4-Autopilot pull request #25284, after v1.16.0")
+SIGNING_PARAMS = {ARDUCOPTER: {}, PX4: {"MAV_SIGN_CFG": 2.0}}
+"""Boot parameters: PX4's MAV_SIGN_CFG 2 requires signatures on every link."""
 SILENCE = 4.0  # s an ignored command is watched for an answer
 ANSWERS = ("COMMAND_ACK", "AUTOPILOT_VERSION")
 
@@ -69,25 +77,52 @@ def signed(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
            ) -> Iterator[SignedVehicle]:
     """Boot one vehicle in a fresh folder and provision ``KEY`` with ``swarm-bridge keys``."""
     kind = request.param
-    if kind == PX4:
-        pytest.skip(PX4_NO_SIGNING)
-    reason = missing_reason(kind)
+    reason = missing_reason(kind) or signing_missing_reason(kind)
     if reason is not None:
         pytest.skip(reason)
     folder = tmp_path_factory.mktemp(f"signing-{kind}")
     key_file = folder / "mavlink-1.key"
     mavsign.write_key(key_file, KEY)
-    fleet = start_firmware(kind, [Home(*ORIGIN)], folder)
+    fleet = start_firmware(kind, [Home(*ORIGIN)], folder, params=SIGNING_PARAMS[kind])
     try:
         vehicle = fleet.vehicles[0]
-        done = subprocess.run(
-            swarm_bridge_cmd("keys", "provision", "--mavlink", vehicle.connection,
-                             "--key", str(key_file), "--timeout", "30"),
-            env=subprocess_env(), capture_output=True, text=True, timeout=90)
+        done = _provision(vehicle, key_file)
         assert done.returncode == 0, done.stderr
         yield SignedVehicle(vehicle, key_file)
     finally:
         fleet.stop()
+
+
+def _provision(vehicle: FirmwareVehicle, key_file: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        swarm_bridge_cmd("keys", "provision", "--mavlink", vehicle.connection,
+                         "--key", str(key_file), "--timeout", "30"),
+        env=subprocess_env(), capture_output=True, text=True, timeout=90)
+
+
+def test_px4_without_signing_ignores_setup_signing(tmp_path: Path) -> None:
+    """Where the PX4 binary has no signing code, SETUP_SIGNING changes nothing: provisioning
+    fails, and the vehicle goes on sending unsigned heartbeats that anyone can read."""
+    reason = missing_reason(PX4)
+    if reason is not None:
+        pytest.skip(reason)
+    if signing_missing_reason(PX4) is None:
+        pytest.skip("this PX4 signs: the signed checks cover it")
+    key_file = tmp_path / "mavlink-1.key"
+    mavsign.write_key(key_file, KEY)
+    with running_firmware(PX4, [Home(*ORIGIN)], tmp_path,
+                          params=SIGNING_PARAMS[PX4]) as fleet:
+        vehicle = fleet.vehicles[0]
+        done = _provision(vehicle, key_file)
+        assert done.returncode != 0
+        assert "not provisioned" in done.stderr
+        master = mavutil.mavlink_connection(vehicle.connection, source_system=254)
+        try:
+            heartbeats = [master.recv_match(type="HEARTBEAT", blocking=True, timeout=10.0)
+                          for _ in range(3)]
+        finally:
+            master.close()
+        assert all(hb is not None and not hb.get_signed() for hb in heartbeats)
 
 
 def _observer(signed: SignedVehicle) -> MavlinkLink:

@@ -42,6 +42,29 @@ def test_environment_variable_picks_the_build(tmp_path: Path,
     assert firmware.missing_reason(PX4) is None
 
 
+def _fake_px4(folder: Path, content: bytes, monkeypatch: pytest.MonkeyPatch) -> Path:
+    binary = folder / "px4"
+    binary.write_bytes(content)
+    binary.chmod(0o755)
+    monkeypatch.setenv("SWARM_BRIDGE_PX4", str(binary))
+    return binary
+
+
+def test_a_px4_without_the_signing_code_is_said_not_to_sign(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    _fake_px4(tmp_path, b"\x7fELF MAV_SYS_ID\0MAV_PROTO_VER\0v1.16.0\0", monkeypatch)
+    reason = firmware.signing_missing_reason(PX4)
+    assert reason is not None and "MAV_SIGN_CFG" in reason and "v1.17" in reason
+
+
+@pytest.mark.parametrize("marker", firmware.PX4_SIGNING_MARKERS)
+def test_a_px4_with_the_signing_code_signs(marker: bytes, tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    _fake_px4(tmp_path, b"\x7fELF MAV_SYS_ID\0" + marker + b"\0", monkeypatch)
+    assert firmware.signing_missing_reason(PX4) is None
+    assert firmware.signing_missing_reason(ARDUCOPTER) is None
+
+
 def test_a_busy_port_makes_the_instance_busy() -> None:
     free = next(i for i in range(50, 100) if instance_free(ARDUCOPTER, i))
     with socket.socket() as sock:

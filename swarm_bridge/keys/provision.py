@@ -5,7 +5,9 @@ Neither ArduPilot nor PX4 answers SETUP_SIGNING, so success is seen, not acknowl
 after sending it, the link switches to the new key and waits for a heartbeat of the
 vehicle that authenticates with it. Where the vehicle already signs, the SETUP_SIGNING
 must itself be signed with the current key (ArduPilot drops unsigned messages on every
-channel but the first; PX4 on every link), hence ``current``. PX4 refuses it while armed.
+channel but the first; PX4 on every link), hence ``current``. PX4 refuses it while armed;
+PX4 before v1.17 has no signing at all and ignores it, which shows as heartbeats that stay
+unsigned.
 """
 
 from __future__ import annotations
@@ -56,8 +58,9 @@ def provision(connection: str, key: bytes, *, current: bytes | None = None,
                 raise ProvisionError(
                     f"vehicle {target} on {connection} sent no heartbeat signed with the new "
                     f"key within {timeout:g} s ({link.stats.signature_rejected} unsigned or "
-                    "otherwise signed): not provisioned (a PX4 refuses SETUP_SIGNING while "
-                    "armed; a signing vehicle needs the current key)")
+                    "otherwise signed): not provisioned (a firmware without signing, such "
+                    "as PX4 v1.16, ignores SETUP_SIGNING and goes on unsigned; a PX4 refuses "
+                    "it while armed; a signing vehicle needs the current key)")
             link.poll()
             time.sleep(0.01)
         return target

@@ -137,6 +137,36 @@ def missing_reason(kind: str) -> str | None:
     return None
 
 
+PX4_SIGNING_MARKERS = (b"MAV_SIGN_CFG", b"mavlink-signing-key", b"mavlink/.secret")
+"""Strings a PX4 binary with MAVLink signing holds (PX4-Autopilot pull request #25284,
+first released in v1.17): the ``MAV_SIGN_CFG`` parameter's name, and the key file of
+``mavlink_sign_control.h`` (``mavlink-signing-key.bin``, before that ``.secret``)."""
+
+
+def signing_missing_reason(kind: str) -> str | None:
+    """Why ``kind``'s firmware cannot sign MAVLink 2 (None when it can), from its binary.
+
+    ArduCopter signs (``GCS_Signing.cpp``). A PX4 build signs when its binary holds one
+    of :data:`PX4_SIGNING_MARKERS`; PX4 v1.16 holds none of them and ignores
+    SETUP_SIGNING.
+
+    Raises
+    ------
+    FirmwareMissingError
+        Without the binary (ask :func:`missing_reason` first).
+    """
+    if kind != PX4:
+        return None
+    binary = firmware_binary(kind)
+    image = binary.read_bytes()
+    if any(marker in image for marker in PX4_SIGNING_MARKERS):
+        return None
+    markers = ", ".join(m.decode() for m in PX4_SIGNING_MARKERS)
+    return (f"the PX4 at {binary} has no MAVLink signing: none of {markers} is in the "
+            "binary (the signing code and its parameter came with PX4-Autopilot pull "
+            "request #25284, first in v1.17; v1.16 ignores SETUP_SIGNING)")
+
+
 def _port_free(port: int, kind: int) -> bool:
     with socket.socket(socket.AF_INET, kind) as sock:
         try:

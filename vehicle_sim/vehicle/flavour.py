@@ -459,6 +459,7 @@ class Px4(Flavour):
 
     name = PX4
     autopilot = M.MAV_AUTOPILOT_PX4
+    # signing as PX4 v1.17 does it (v1.16 has none: no SETUP_SIGNING, no MAV_SIGN_CFG):
     # mavlink_sign_control.cpp unsigned_messages; mavlink_receiver refuses SETUP_SIGNING armed
     unsigned_accepted = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS,
                                    M.MAVLINK_MSG_ID_ADSB_VEHICLE, M.MAVLINK_MSG_ID_COLLISION})
