@@ -114,7 +114,8 @@ def test_offboard_then_arm_climbs_with_setpoints(px4: tuple[Client, Vehicle]) ->
     stream(c, 1.2, **sp)
     assert c.set_mode_px4(6) == ACCEPTED
     assert c.arm() == ACCEPTED
-    stream(c, 4.0, **sp)
+    # spool-up (COM_SPOOLUP_TIME 1 s), the take-off ramp (MPC_TKO_RAMP_T 3 s), the climb
+    stream(c, 8.0, **sp)
     assert abs(v.altitude - 3.0) < 0.3 and not v.landed
     assert c.wait("HEARTBEAT", 3).custom_mode == OFFBOARD
 

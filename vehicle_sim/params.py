@@ -112,6 +112,8 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_Z_VEL_MAX_UP", REAL32, 3.0, "m/s", "climb speed limit"),
     ParamSpec("MPC_Z_VEL_MAX_DN", REAL32, 1.5, "m/s", "descent speed limit"),
     ParamSpec("MPC_TKO_SPEED", REAL32, 1.5, "m/s", "takeoff climb speed"),
+    ParamSpec("MPC_TKO_RAMP_T", REAL32, 3.0, "s", "take-off ramp of the climb speed limit"),
+    ParamSpec("COM_SPOOLUP_TIME", REAL32, 1.0, "s", "motor spool-up after arming, no thrust"),
     ParamSpec("MPC_ACC_HOR", REAL32, 3.0, "m/s^2", "horizontal acceleration of auto modes"),
     ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, "m/s", "landing descent speed"),
     ParamSpec("MPC_XY_P", REAL32, 0.95, "1/s", "horizontal position P gain"),

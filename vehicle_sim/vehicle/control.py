@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from vehicle_sim.physics import GRAVITY, clamp, limit_norm2, pos_vel_control
 from vehicle_sim.vehicle.state import wrap_pi
+from vehicle_sim.vehicle.takeoff_ramp import TakeoffRamp
 
 if TYPE_CHECKING:
     from vehicle_sim.vehicle.core import Vehicle
@@ -27,14 +28,16 @@ YAW_RATE_CMD_MAX = 3.0  # rad/s of a commanded yaw rate
 
 
 INTEGRAL_MAX_XY = 3.0  # m/s^2: anti-windup limit of the horizontal velocity integral
-INTEGRAL_MAX_Z = 3.0  # m/s^2: of the vertical one
 
 
 @dataclass(frozen=True)
 class Gains:
     """The position controller's gains: position P (1/s), velocity P (1/s) and velocity I
     (1/s^2), horizontal and vertical. An I of 0 leaves the integral out (the flavour's
-    choice: PX4's MPC_*_VEL_I_ACC cancel SIH's drag, ArduPilot SITL's is negligible)."""
+    choice: PX4's MPC_*_VEL_I_ACC cancel SIH's drag, ArduPilot SITL's is negligible).
+    ``position_accel`` (m/s^2) is the braking of ArduPilot's square-root position
+    controller; 0 makes the position loop a plain P (PX4's ``_positionControl``).
+    ``integral_max_z`` (m/s^2) bounds the vertical integral (PX4: g)."""
 
     kp_xy: float = 1.0
     kv_xy: float = 2.5
@@ -42,6 +45,8 @@ class Gains:
     kp_z: float = 2.0
     kv_z: float = 4.0
     ki_z: float = 0.0
+    position_accel: float = 2.5
+    integral_max_z: float = 3.0
 
 
 class PositionControl:
@@ -58,6 +63,7 @@ class PositionControl:
         # MAV_CMD_DO_CHANGE_SPEED: (horizontal, climb, descent) m/s, None = the parameter's
         self.speed_override: list[float | None] = [None, None, None]
         self.yaw_slew = YAW_RATE_MAX  # rad/s toward the yaw target (CONDITION_YAW's rate)
+        self.takeoff_ramp = TakeoffRamp()  # PX4's smooth take-off (OFFBOARD)
 
     def speeds(self) -> tuple[float, float, float]:
         """(horizontal, climb, descent) limits, m/s."""
@@ -86,7 +92,8 @@ class PositionControl:
         v = self.v
         g = self.gains
         cmd = pos_vel_control(list(v.estimated_position()), v.pm.vel, pos, vel, acc, v_xy,
-                              v_up, v_dn, g.kp_xy, g.kv_xy, g.kp_z, g.kv_z)
+                              v_up, v_dn, g.kp_xy, g.kv_xy, g.kp_z, g.kv_z,
+                              g.position_accel, g.position_accel)
         if g.ki_xy <= 0.0 and g.ki_z <= 0.0:
             return cmd
         i = self.integral
@@ -97,7 +104,7 @@ class PositionControl:
         i[1] = clamp(i[1] + g.ki_xy * (cmd[1] - acc[1]) / g.kv_xy * dt,
                      -INTEGRAL_MAX_XY, INTEGRAL_MAX_XY)
         i[2] = clamp(i[2] + g.ki_z * (cmd[2] - acc[2]) / g.kv_z * dt,
-                     -INTEGRAL_MAX_Z, INTEGRAL_MAX_Z)
+                     -g.integral_max_z, g.integral_max_z)
         return cmd[0] + i[0], cmd[1] + i[1], cmd[2] + i[2]
 
     def shape_accel(self, ax: float, ay: float) -> tuple[float, float]:
@@ -130,10 +137,11 @@ class PositionControl:
                             vup, vdn)
 
     def to(self, pos: tuple[float, float, float] | None, vel: tuple[float, float, float],
-           acc: tuple[float, float, float]) -> Accel:
-        """Track ``pos`` (None: velocity only) with feed-forward ``vel`` and ``acc``."""
+           acc: tuple[float, float, float], v_up: float | None = None) -> Accel:
+        """Track ``pos`` (None: velocity only) with feed-forward ``vel`` and ``acc``;
+        ``v_up`` (m/s up) replaces the climb speed limit (PX4's take-off ramp)."""
         vxy, vup, vdn = self.speeds()
-        return self.control(pos, vel, acc, vxy, vup, vdn)
+        return self.control(pos, vel, acc, vxy, vup if v_up is None else v_up, vdn)
 
     def land(self, xy: list[float]) -> Accel:
         """Descend at the flavour's landing speed over ``xy`` (NED m)."""

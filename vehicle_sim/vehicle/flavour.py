@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim import modes as fm
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS, ParamSpec, ParamTable
-from vehicle_sim.physics import clamp
+from vehicle_sim.physics import GRAVITY, clamp
 from vehicle_sim.vehicle.boot import ARDUPILOT_BOOT, PX4_BOOT, BootStage
 from vehicle_sim.vehicle.control import YAW_RATE_MAX, Gains
 from vehicle_sim.vehicle.failsafe import (
@@ -519,9 +519,11 @@ class Px4(Flavour):
         return f"Arming denied: {reason}"
 
     def gains(self, params: ParamTable) -> Gains:
-        # mc_pos_control's PositionControl: P on position, PID on velocity (no D here)
+        # mc_pos_control's PositionControl: P on position (linear), PID on velocity (no D
+        # here), the vertical integral within +-g
         return Gains(params["MPC_XY_P"], params["MPC_XY_VEL_P_ACC"], params["MPC_XY_VEL_I_ACC"],
-                     params["MPC_Z_P"], params["MPC_Z_VEL_P_ACC"], params["MPC_Z_VEL_I_ACC"])
+                     params["MPC_Z_P"], params["MPC_Z_VEL_P_ACC"], params["MPC_Z_VEL_I_ACC"],
+                     position_accel=0.0, integral_max_z=GRAVITY)
 
     # PX4 main modes whose HEARTBEAT carries MAV_MODE_FLAG_AUTO_ENABLED
     AUTO_MAIN_MODES = (4, 6)

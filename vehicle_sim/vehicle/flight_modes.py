@@ -210,30 +210,43 @@ class Offboard(FlightMode):
         self.v.failsafes.offboard_failsafe = False
 
     def run(self, dt: float) -> Accel:
+        """PX4's smooth take-off first (:mod:`vehicle_sim.vehicle.takeoff_ramp`): no thrust
+        until the ramp begins, then the setpoints under the ramped climb limit."""
         v = self.v
-        if not v.landed:
-            return self.fly(dt)
-        t = v.target
-        up = ((t.kind == ACCELERATION and t.acc[2] < OFFBOARD_LIFT_ACC)
-              or (t.kind in (VELOCITY, POSITION_VELOCITY) and t.vel[2] < OFFBOARD_LIFT_VEL)
-              or (t.kind in (POSITION, POSITION_VELOCITY) and t.pos is not None
-                  and t.pos[2] < v.pm.pos[2] - OFFBOARD_LIFT_POS))
-        if not up:
+        ramp = v.control.takeoff_ramp
+        ramp.update(v.armed, v.sim_time - v.armed_at >= v.params["COM_SPOOLUP_TIME"],
+                    v.landed, self._wants_up())
+        if not ramp.taken_off:
+            v.control.reset_integral()
             return IDLE
-        v.land_detector.lift_off()
         return self.fly(dt)
+
+    def _wants_up(self) -> bool:
+        """The setpoint asks to leave the ground (PX4's ``want_takeoff`` in OFFBOARD)."""
+        v = self.v
+        t = v.target
+        return ((t.kind == ACCELERATION and t.acc[2] < OFFBOARD_LIFT_ACC)
+                or (t.kind in (VELOCITY, POSITION_VELOCITY) and t.vel[2] < OFFBOARD_LIFT_VEL)
+                or (t.kind in (POSITION, POSITION_VELOCITY) and t.pos is not None
+                    and t.pos[2] < v.pm.pos[2] - OFFBOARD_LIFT_POS))
 
     def fly(self, dt: float) -> Accel:
         v = self.v
         t = v.target
+        ctl = v.control
+        ramp = ctl.takeoff_ramp
+        v_up = ramp.up_limit(dt, v.params["MPC_TKO_RAMP_T"], v.params["MPC_Z_VEL_P_ACC"],
+                             ctl.speeds()[1])
         if t.kind == ACCELERATION:  # open loop: PX4 adds no position or velocity feedback
-            return (*v.control.shape_accel(t.acc[0], t.acc[1]), t.acc[2])
+            return (*ctl.shape_accel(t.acc[0], t.acc[1]), t.acc[2])
+        # on the ramp a setpoint with a velocity loses its vertical acceleration
+        acc = (t.acc[0], t.acc[1], 0.0) if ramp.ramping else tuple(t.acc)
         if t.kind in (POSITION, POSITION_VELOCITY, YAW_ONLY):
             est = v.estimated_position()
-            return v.control.to(tuple(t.pos or est), tuple(t.vel), tuple(t.acc))  # type: ignore[arg-type]
+            return ctl.to(tuple(t.pos or est), tuple(t.vel), acc, v_up)  # type: ignore[arg-type]
         if t.kind == VELOCITY:
-            return v.control.to(None, tuple(t.vel), tuple(t.acc))  # type: ignore[arg-type]
-        return v.control.hold(v.hold_target)
+            return ctl.to(None, tuple(t.vel), acc, v_up)  # type: ignore[arg-type]
+        return ctl.hold(v.hold_target)
 
 
 class Takeoff(FlightMode):
