@@ -80,9 +80,10 @@ def test_heartbeat_and_default_streams(px4: tuple[Client, Vehicle]) -> None:
     counts: dict[str, int] = {}
     for m in msgs:
         counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
-    # PX4's default set: ATTITUDE 15 Hz, GLOBAL_POSITION_INT 5 Hz, SYS_STATUS 1 Hz, ...
-    assert 20 <= counts.get("ATTITUDE", 0) <= 36, counts
-    assert 7 <= counts.get("GLOBAL_POSITION_INT", 0) <= 13, counts
+    # PX4's default set of the onboard link the SITL gives APIs: ATTITUDE 100 Hz,
+    # GLOBAL_POSITION_INT 50 Hz, SYS_STATUS 5 Hz, ... (a loaded machine sends fewer)
+    assert 60 <= counts.get("ATTITUDE", 0) <= 210, counts
+    assert 30 <= counts.get("GLOBAL_POSITION_INT", 0) <= 105, counts
     for name in ("HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "GPS_RAW_INT",
                  "LOCAL_POSITION_NED", "BATTERY_STATUS", "HOME_POSITION", "VFR_HUD"):
         assert counts.get(name, 0) >= 1, (name, counts)

@@ -11,6 +11,7 @@ from vehicle_rig import Rig
 
 from vehicle_sim import Fleet, FleetConfig
 from vehicle_sim.vehicle import PX4_DEFAULT_RATES
+from vehicle_sim.vehicle.streams import PX4_NORMAL_RATES, PX4_ONBOARD_RATES
 
 M = mavlink
 SECONDS = 4.0
@@ -33,6 +34,21 @@ def test_boot_rate_replaces_the_px4_default_and_zero_turns_a_stream_off():
     assert abs(counts["ATTITUDE"] - 2.0 * SECONDS) <= 1
     gpi = PX4_DEFAULT_RATES[M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT]
     assert abs(counts["GLOBAL_POSITION_INT"] - gpi * SECONDS) <= 1
+
+
+def test_px4_streams_the_onboard_set_by_default_and_the_normal_set_in_mav_0_mode_0():
+    onboard = _counts(Rig("px4"))
+    for mid, hz in PX4_ONBOARD_RATES.items():
+        name = M.mavlink_map[mid].msgname
+        assert abs(onboard[name] - hz * SECONDS) <= max(1, 0.05 * hz * SECONDS), name
+    assert onboard["RC_CHANNELS"] == 0  # the SITL's onboard link has no RC to report
+    rig = Rig("px4")
+    rig.v.set_param("MAV_0_MODE", 0)
+    normal = _counts(rig)
+    for mid, hz in PX4_NORMAL_RATES.items():
+        name = M.mavlink_map[mid].msgname
+        assert abs(normal[name] - hz * SECONDS) <= max(1, 0.05 * hz * SECONDS), name
+    assert normal["ATTITUDE_QUATERNION"] == 0
 
 
 def test_boot_rate_streams_an_ardupilot_message_no_group_asked_for():

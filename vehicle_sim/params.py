@@ -96,6 +96,9 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MAV_SYS_ID", INT32, 1, "", "MAVLink system id of this vehicle"),
     ParamSpec("MAV_COMP_ID", INT32, 1, "", "MAVLink component id"),
     ParamSpec("MAV_TYPE", INT32, 2, "", "2 = quadrotor"),
+    ParamSpec("MAV_0_MODE", INT32, 2, "",
+              "the link's stream set: 0 normal (a ground station's), 2 onboard (the SITL's "
+              "offboard/API link, default)"),
     ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5, "m", "takeoff altitude above home"),
     ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, "s", "offboard setpoint loss timeout"),
     ParamSpec("COM_OBL_RC_ACT", INT32, 0, "",

@@ -131,9 +131,6 @@ _BOOT = ("vehicle_sim is ready to arm at once; the firmware refuses while it boo
          "ArduCopter, about 5 s PX4): the boot delay of issue 13 item 3")
 _ORIGIN = ("ArduCopter sends LOCAL_POSITION_NED only once its EKF has an origin (20-30 s "
            "after boot); vehicle_sim's origin is its home from the start")
-_ONBOARD = ("vehicle_sim streams PX4's normal-mode set (its one port serves a GCS); the "
-            "firmware's port 14540 is an onboard-mode link: ATTITUDE_QUATERNION, no "
-            "RC_CHANNELS, GPS_GLOBAL_ORIGIN only when the origin changes")
 KNOWN_DIFFERENCES: dict[str, dict[tuple[str, str], str]] = {
     ARDUCOPTER: {
         ("arm while not ready", "ack"): _BOOT,
@@ -144,8 +141,6 @@ KNOWN_DIFFERENCES: dict[str, dict[tuple[str, str], str]] = {
     PX4: {
         ("arm while not ready", "ack"): _BOOT,
         ("arm while not ready", "text"): _BOOT,
-        ("unrequested streams", "types"): _ONBOARD,
-        ("REQUEST_DATA_STREAM all 4 Hz", "types"): _ONBOARD,
         ("PARAM_SET valid", "param_values"): (
             "PX4 sends the new value twice (the answer, then its parameter-change "
             "broadcast); vehicle_sim once"),

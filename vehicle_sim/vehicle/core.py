@@ -241,7 +241,7 @@ class Vehicle:
         the stored value. Raises ``KeyError`` for names this flavour does not have and
         ``ValueError`` for non-finite values."""
         stored = self.params.set(name, value)
-        if name.startswith("SR0_"):
+        if name.startswith("SR0_") or name == "MAV_0_MODE":
             self.streams.reset(self.now)
         self._apply_limits()
         return stored

@@ -28,7 +28,12 @@ from vehicle_sim.vehicle.failsafe import (
 from vehicle_sim.vehicle.rc import RcInput, mode_switch_position
 from vehicle_sim.vehicle.setpoints import MASK_POSITION, Target
 from vehicle_sim.vehicle.state import finite, wrap_pi
-from vehicle_sim.vehicle.streams import AP_HEARTBEAT_INTERVAL, AP_STREAM_GROUPS, PX4_DEFAULT_RATES
+from vehicle_sim.vehicle.streams import (
+    AP_HEARTBEAT_INTERVAL,
+    AP_STREAM_GROUPS,
+    PX4_DEFAULT_RATES,
+    PX4_MODE_RATES,
+)
 
 if TYPE_CHECKING:
     from vehicle_sim.vehicle.core import Vehicle
@@ -544,7 +549,8 @@ class Px4(Flavour):
         return math.radians(clamp(params["MPC_TILTMAX_AIR"], 1.0, 89.0))
 
     def default_intervals(self, params: ParamTable) -> dict[int, float]:
-        return {mid: 1.0 / hz for mid, hz in PX4_DEFAULT_RATES.items()}
+        rates = PX4_MODE_RATES.get(int(params["MAV_0_MODE"]), PX4_DEFAULT_RATES)
+        return {mid: 1.0 / hz for mid, hz in rates.items()}
 
     def speeds(self, params: ParamTable) -> tuple[float, float, float]:
         return params["MPC_XY_VEL_MAX"], params["MPC_Z_VEL_MAX_UP"], params["MPC_Z_VEL_MAX_DN"]

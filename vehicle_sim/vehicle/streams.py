@@ -1,9 +1,10 @@
 """Which telemetry is sent when: the flavours' default stream sets and the scheduler.
 
 ArduPilot streams in groups whose rates are the SR0_* parameters (0 by default: a GCS
-asks with REQUEST_DATA_STREAM); PX4 streams a fixed default set on a normal-mode UDP
-link. A boot-time rate (``vehicle-sim --stream NAME=HZ``, as a PX4 startup script's
-``mavlink stream -s NAME -r HZ``) replaces the flavour's default of one message, and
+asks with REQUEST_DATA_STREAM); PX4 streams a fixed default set that depends on the
+link's mode (MAV_0_MODE: onboard, the agent's link on the SITL, by default; or normal).
+A boot-time rate (``vehicle-sim --stream NAME=HZ``, as a PX4 startup script's ``mavlink
+stream -s NAME -r HZ``) replaces the flavour's default of one message, and
 MAV_CMD_SET_MESSAGE_INTERVAL overrides one message on top of all that (its "default"
 returns to the boot-time rate).
 """
@@ -38,8 +39,9 @@ AP_STREAM_GROUPS: dict[int, tuple[str, tuple[int, ...]]] = {
 # ArduPilot's HEARTBEAT goes out at 1 Hz whatever the stream rates
 AP_HEARTBEAT_INTERVAL = 1.0  # s
 
-# PX4's default stream set of a normal-mode UDP link (Hz)
-PX4_DEFAULT_RATES: dict[int, float] = {
+# PX4's default stream set of a normal-mode link (Hz; mavlink_main.cpp MAVLINK_MODE_NORMAL,
+# a ground station's link: the SITL's GCS port 18570 + i)
+PX4_NORMAL_RATES: dict[int, float] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
@@ -56,6 +58,36 @@ PX4_DEFAULT_RATES: dict[int, float] = {
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     M.MAVLINK_MSG_ID_RC_CHANNELS: 5.0,
 }
+
+# PX4's default stream set of an onboard-mode link (Hz; mavlink_main.cpp
+# MAVLINK_MODE_ONBOARD), the messages the simulator has: the link the SITL gives companion
+# computers and APIs (``mavlink start ... -m onboard -o 14540 + i``), which the agent and
+# MAVSDK use. Measured on the shared PX4 v1.16 SIH at 0.94 of these rates (ATTITUDE 93.9
+# Hz, GLOBAL_POSITION_INT 47.0, LOCAL_POSITION_NED 28.2, VFR_HUD 9.4, SYS_STATUS 4.7, ...);
+# its GPS_RAW_INT goes out with each GPS fix (7.5 Hz), HOME_POSITION and BATTERY_STATUS
+# at 0.45; no RC_CHANNELS (no RC input) and no GPS_GLOBAL_ORIGIN stream.
+PX4_ONBOARD_RATES: dict[int, float] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 8.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 100.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 10.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+}
+
+# the PX4 link modes (MAV_0_MODE) the simulator streams as
+PX4_MODE_NORMAL, PX4_MODE_ONBOARD = 0, 2
+PX4_MODE_RATES = {PX4_MODE_NORMAL: PX4_NORMAL_RATES, PX4_MODE_ONBOARD: PX4_ONBOARD_RATES}
+PX4_DEFAULT_RATES = PX4_ONBOARD_RATES
+"""The set a PX4 vehicle streams by default (MAV_0_MODE 2)."""
 
 # sent on request only, never as a stream
 NOT_STREAMED = frozenset({M.MAVLINK_MSG_ID_AUTOPILOT_VERSION})
