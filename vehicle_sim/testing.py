@@ -108,6 +108,15 @@ class Client:
         while self.conn.recv_match(blocking=False) is not None:
             pass
 
+    def catch_up(self) -> None:
+        """Read everything received so far, keeping the replies: before a request, so that
+        its answer does not arrive at a socket buffer full of stream messages (PX4's
+        onboard link streams about 270 messages a second, and a client that slept for a
+        second or two would have the answer dropped by the kernel)."""
+        while (msg := self.conn.recv_match(blocking=False)) is not None:
+            if msg.get_type() in _REPLIES:
+                self._backlog.append(msg)
+
     def wait(self, mtype: str | list[str], timeout: float = 5.0,
              cond: Callable[[Any], bool] | None = None) -> Any:
         """Next message of ``mtype`` (satisfying ``cond``); AssertionError on timeout.
@@ -147,6 +156,7 @@ class Client:
     def command(self, command: int, *params: float, timeout: float = 5.0) -> int:
         """COMMAND_LONG with up to 7 params; returns the COMMAND_ACK result."""
         p = [*params, *([0.0] * (7 - len(params)))]
+        self.catch_up()
         self.mav.command_long_send(self.target_system, 1, command, 0, *p)
         ack = self.wait("COMMAND_ACK", timeout, lambda m: m.command == command)
         return int(ack.result)
@@ -154,6 +164,7 @@ class Client:
     def command_int(self, command: int, frame: int, params: tuple[float, float, float, float],
                     x: int, y: int, z: float, timeout: float = 5.0) -> int:
         """COMMAND_INT; returns the COMMAND_ACK result."""
+        self.catch_up()
         self.mav.command_int_send(self.target_system, 1, frame, command, 0, 0, *params, x, y, z)
         ack = self.wait("COMMAND_ACK", timeout, lambda m: m.command == command)
         return int(ack.result)
@@ -182,11 +193,13 @@ class Client:
         wire = value
         if bytewise and ptype != mavlink.MAV_PARAM_TYPE_REAL32:
             wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        self.catch_up()
         self.mav.param_set_send(self.target_system, 1, name.encode(), wire, ptype)
         return self.wait("PARAM_VALUE", timeout, lambda m: m.param_id == name)
 
     def param_get(self, name: str, timeout: float = 5.0) -> Any:
         """PARAM_REQUEST_READ by name; returns the PARAM_VALUE."""
+        self.catch_up()
         self.mav.param_request_read_send(self.target_system, 1, name.encode(), -1)
         return self.wait("PARAM_VALUE", timeout, lambda m: m.param_id == name)
 
