@@ -23,7 +23,7 @@ DS = 6.0  # m: its safety distance
 START_TOLERANCE = 3.0  # m, a vehicle's altitude at the start from its drawn one
 PX4_CLIMB_OVERSHOOT = (
     "known defect: a PX4 climb overshoots ({:.1f} m at the start; the PX4 v1.16 SIH "
-    "firmware 5.2 m for a 17 m climb, vehicle_sim's px4 alike since it models PX4's "
+    "firmware 3.9 and 5.2 m in two 17 m climbs, vehicle_sim's px4 alike since it models PX4's "
     "take-off ramp): during the spool-up and the ramp the agent's feed-forward reference "
     "(link/setpoint_form.py) runs its 3 m / 2 m/s ahead and PX4 climbs at MPC_Z_VEL_MAX_UP "
     "until it comes back")
