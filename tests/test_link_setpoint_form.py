@@ -90,3 +90,40 @@ def test_the_form_is_chosen_by_flavour() -> None:
     assert isinstance(setpoint_form_for(modes.PX4, FRAME), FeedForwardForm)
     assert isinstance(setpoint_form_for(modes.ARDUPILOT, FRAME), AccelerationForm)
     assert isinstance(setpoint_form_for(modes.UNKNOWN, FRAME), AccelerationForm)
+
+
+def _px4_climb_peak(form: FeedForwardForm, target: float = 17.0) -> float:
+    """Peak altitude (m) of a climb from 0 m to ``target`` as the agent flies it on PX4:
+    the law with no neighbours (the identity-weight LQR, k_p = 1, k_v = sqrt 3, limited to
+    5 m/s^2) at 20 Hz through ``form``, and a model of PX4 v1.16's OFFBOARD take-off: no
+    thrust for COM_SPOOLUP_TIME = 1 s, then the climb limit ramped from -g / MPC_Z_VEL_P_ACC
+    to MPC_Z_VEL_MAX_UP = 3 m/s over MPC_TKO_RAMP_T = 3 s without the acceleration
+    feed-forward, a velocity loop of MPC_Z_VEL_P_ACC = 4 1/s on the setpoint PX4 makes of
+    the reference (its position P gain of 1 1/s)."""
+    link = FakeLink(modes.PX4)
+    z = vz = peak = 0.0
+    dt, tick = 0.005, 10  # vehicle step (s) and agent tick (steps)
+    for k in range(int(25.0 / dt)):
+        t = k * dt
+        if k % tick == 0:
+            u = float(np.clip(-(z - target) - np.sqrt(3.0) * vz, -5.0, 5.0))
+            form.send(link, np.array([0.0, 0.0, u]), np.array([0.0, 0.0, z]),
+                      np.array([0.0, 0.0, vz]), t)
+            point, velocity, ff = link.sent[-1][1]
+            ref_z, ref_vz, ff_up = FRAME.to_enu(*point)[2], -velocity[2], -ff[2]
+        if t < 1.0:
+            continue
+        ramp = min(1.0, (t - 1.0) / 3.0)
+        limit = -9.81 / 4.0 + ramp * (3.0 + 9.81 / 4.0)
+        vz_sp = min(ref_vz + (ref_z - z), limit)
+        vz += (4.0 * (vz_sp - vz) + (ff_up if ramp >= 1.0 else 0.0)) * dt
+        z += vz * dt
+        if z < 0.0:  # on the ground
+            z, vz = 0.0, max(vz, 0.0)
+        peak = max(peak, z)
+    return peak
+
+
+def test_px4_climb_does_not_overshoot_a_reference_the_vehicle_could_not_follow() -> None:
+    peak = _px4_climb_peak(FeedForwardForm(FRAME))
+    assert 17.0 <= peak < 17.5, peak

@@ -21,12 +21,6 @@ ROOT = Path(__file__).resolve().parent.parent
 FLOOR, CEILING = 5.0, 40.0  # m: configs/spaced-3d.toml
 DS = 6.0  # m: its safety distance
 START_TOLERANCE = 3.0  # m, a vehicle's altitude at the start from its drawn one
-PX4_CLIMB_OVERSHOOT = (
-    "known defect: a PX4 climb overshoots ({:.1f} m at the start; the PX4 v1.16 SIH "
-    "firmware 3.9 and 5.2 m in two 17 m climbs, vehicle_sim's px4 alike since it models PX4's "
-    "take-off ramp): during the spool-up and the ramp the agent's feed-forward reference "
-    "(link/setpoint_form.py) runs its 3 m / 2 m/s ahead and PX4 climbs at MPC_Z_VEL_MAX_UP "
-    "until it comes back")
 # A stretched cell of the 3-D lattice (a regular tetrahedron with 14.1 m edges), two
 # vehicles at 7 m and two at 17 m, at rest.
 INITIAL = """sysid,x,y,z,vx,vy,vz
@@ -69,6 +63,4 @@ def test_both_flavours_fly_a_3d_flock_inside_the_altitude_bounds(tmp_path: Path,
     # each vehicle took off to its own initial altitude before the flock started (within
     # what the climb overshoots and the hold while the others climb lets it drift)
     start_error = float(np.abs(states[0, :, 2] - drawn[:, 3]).max())
-    if flavour == "px4" and start_error > START_TOLERANCE:
-        pytest.xfail(PX4_CLIMB_OVERSHOOT.format(start_error))
     assert start_error <= START_TOLERANCE, states[0, :, 2]

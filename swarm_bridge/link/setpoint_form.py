@@ -15,7 +15,10 @@ The flock law assumes a double integrator: the vehicle's acceleration is the com
   and the command as acceleration feed-forward (SET_POSITION_TARGET_GLOBAL_INT, type_mask
   3072) -- so PX4's own position and velocity loops make the vehicle follow the ideal
   response, cancelling drag and biases; the reference starts at the measured state and is
-  kept within ``max_offset`` / ``max_lead`` of it.
+  kept within ``max_lead`` of it, and on an axis where it gets more than ``max_offset``
+  ahead of the vehicle (PX4's take-off spool-up and climb ramp hold the vehicle back) it
+  restarts there at the measurement, so that PX4 does not later catch up with a wound-up
+  reference and overshoot.
 
 The form is chosen once per flavour (:func:`setpoint_form_for`): :class:`AccelerationForm`
 for ArduPilot (and an unknown autopilot), :class:`FeedForwardForm` for PX4.
@@ -122,8 +125,14 @@ class FeedForwardForm:
         else:
             ref_pos = self._position + self._velocity * gap + 0.5 * accel * gap ** 2
             ref_vel = self._velocity + accel * gap
-            self._position = np.clip(ref_pos, position - self.max_offset,
-                                     position + self.max_offset)
+            # an axis the vehicle does not keep up on restarts at the measurement: PX4
+            # flies the command's feed-forward there until it follows again, instead of a
+            # reference wound up max_offset ahead that it would catch up with and overshoot
+            # by as much (its take-off spool-up and climb ramp, MPC_Z_VEL_MAX_UP)
+            lost = np.abs(ref_pos - position) > self.max_offset
+            ref_pos = np.where(lost, position, ref_pos)
+            ref_vel = np.where(lost, velocity, ref_vel)
+            self._position = ref_pos
             self._velocity = np.clip(ref_vel, velocity - self.max_lead,
                                      velocity + self.max_lead)
         return self._position.copy(), self._velocity.copy()
