@@ -66,6 +66,11 @@ def _deadlines(agent: Agent) -> tuple[int, float]:
     return stats.ticks + stats.missed_ticks, agent.clock.next_deadline(time.time())
 
 
+PX4_OFF = ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "VFR_HUD",
+           "POSITION_TARGET_LOCAL_NED")
+"""Streams of PX4's onboard link the agent reads none of."""
+
+
 def test_two_agents_converge_over_zenoh() -> None:
     listen, connect = zenoh_pair()
     config = agent_config(**{"swarm.altitude": ALT})
@@ -85,8 +90,12 @@ def test_two_agents_converge_over_zenoh() -> None:
             drive(agents, lambda: all(a.phase is AgentPhase.FLOCKING for a in agents), 5.0,
                   "both flocking")
             counted = [_deadlines(a) for a in agents]
+            unread = {kind: agents[1].link.stats.counts.get(kind, 0) for kind in PX4_OFF}
             t0 = time.monotonic()
             drive(agents, lambda: time.monotonic() - t0 > 15.0, 30.0)
+            # PX4's onboard link streams these by default; the agent turned them off
+            assert {kind: agents[1].link.stats.counts.get(kind, 0) for kind in PX4_OFF} \
+                == unread
             gap = np.linalg.norm(agents[0].position[:2] - agents[1].position[:2])
             print(f"pair: {start:.2f} m apart at start, {gap:.2f} m after 15 s (d = 12 m); "
                   f"ages p50 {[a.stats.percentile('neighbour_ages', 50) for a in agents]} s")

@@ -73,6 +73,16 @@ def test_both_request_the_telemetry_streams() -> None:
         assert mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT in asked
 
 
+def test_px4_turns_off_the_onboard_streams_the_agent_does_not_read() -> None:
+    _, link = setup(modes.PX4)
+    intervals = {int(p.params[0]): p.params[1]
+                 for p in link.sent(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)}
+    for message_id in (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                       mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
+        assert intervals[message_id] == -1.0  # MAV_CMD_SET_MESSAGE_INTERVAL: -1 = off
+    assert intervals[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] > 0.0
+
+
 def test_ardupilot_guid_options_guided_arm_takeoff_climb() -> None:
     control, link = setup(modes.ARDUPILOT)
     seen, t = run(control, link, until=Step.CLIMB)

@@ -401,6 +401,14 @@ class Px4TakeControl(TakeControl):
 
     STEPS = (Step.FIX, Step.PRESTREAM, Step.MODE, Step.ARM, Step.CLIMB, Step.DONE)
     STREAMING = frozenset({Step.PRESTREAM, Step.MODE, Step.ARM, Step.CLIMB, Step.DONE})
+    EXTRA_STREAMS = tuple((message_id, 0.0) for message_id in (
+        mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_VFR_HUD,
+        mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED))
+    """Off (rate 0: interval -1) on the agent's link: PX4's onboard mode streams them by
+    default (ATTITUDE 100 Hz, ATTITUDE_QUATERNION 50, LOCAL_POSITION_NED 30, VFR_HUD 10,
+    POSITION_TARGET_LOCAL_NED 10: about 200 of its 270 messages/s), and the agent reads
+    none of them. PX4 sets intervals per MAVLink instance: other links keep theirs."""
 
     def __init__(self, link: AutopilotLink, config: AgentConfig, altitude: float,
                  log: AgentLog) -> None:
