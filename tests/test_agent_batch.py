@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ from swarm_bridge.agent.control import horizontal_command, law_with_goal
 from swarm_bridge.agent.tick import Decision
 from swarm_bridge.config import load_config
 from swarm_bridge.flock.law import FlockLaw
+from swarm_bridge.flock.stale import age_margin
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -50,6 +52,28 @@ def test_a_batch_gives_every_agent_its_own_command(config: str, dim: int) -> Non
     for k, decision in enumerate(decisions):
         alone = horizontal_command(law, decision.own, decision.neighbours)
         np.testing.assert_allclose(sent[k], alone, rtol=1e-9, atol=1e-9)
+
+
+def test_a_batch_keeps_each_agents_own_age_margins() -> None:
+    law = _law("spaced.toml")
+    rng = np.random.default_rng(11)
+    decisions = []
+    for k, decision in enumerate(_decisions(law, rng, 10)):
+        assert decision.neighbours is not None
+        q = len(decision.neighbours)
+        margin = age_margin(rng.uniform(0.0, 1.0, q), rng.uniform(0.0, 5.0, q), 0.05, 1.0,
+                            5.0, 0.5)
+        decisions.append(dataclasses.replace(decision, margin=margin if k % 3 else None))
+    sent: dict[int, np.ndarray] = {}
+    batch = LawBatch()
+    for k, decision in enumerate(decisions):
+        batch.add(lambda d, c, k=k: sent.__setitem__(k, c), decision)
+    batch.run()
+    for k, decision in enumerate(decisions):
+        alone = horizontal_command(law, decision.own, decision.neighbours, decision.margin)
+        np.testing.assert_allclose(sent[k], alone, rtol=1e-5, atol=1e-5)  # QP tolerance
+    exact = [horizontal_command(law, d.own, d.neighbours) for d in decisions]
+    assert any(not np.allclose(sent[k], exact[k]) for k in range(len(decisions)))
 
 
 def test_agents_with_other_laws_are_computed_apart_and_a_failure_is_theirs() -> None:

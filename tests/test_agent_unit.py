@@ -66,8 +66,9 @@ class Flight:
 
     def neighbour(self, sysid: int, pos: tuple[float, float, float],
                   vel: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                  flags: StatusFlags = StatusFlags.AIRBORNE) -> None:
-        rec = StateRecord(sysid, 1, self.t, pos, vel, flags, Flavour.PX4, "OFFBOARD")
+                  flags: StatusFlags = StatusFlags.AIRBORNE, age: float = 0.0) -> None:
+        """A neighbour state measured ``age`` s before the flight's time."""
+        rec = StateRecord(sysid, 1, self.t - age, pos, vel, flags, Flavour.PX4, "OFFBOARD")
         self.bus.records[sysid] = Received(rec, self.t)
 
 
@@ -163,7 +164,7 @@ def test_non_finite_neighbour_never_reaches_a_setpoint(flying: Flight, bad: tupl
 def test_non_finite_command_is_skipped_and_counted(flying: Flight, monkeypatch: Any) -> None:
     import swarm_bridge.agent.tick as tick_module
     monkeypatch.setattr(tick_module, "horizontal_command",
-                        lambda law, own, others: np.array([math.nan, 0.0]))
+                        lambda law, own, others, margin=None: np.array([math.nan, 0.0]))
     skipped = flying.agent.stats.setpoints_skipped
     flying.step()
     assert flying.sent == [] and flying.agent.stats.setpoints_skipped == skipped + 1
@@ -357,6 +358,28 @@ def test_holding_vehicle_keeps_clear_of_an_approaching_neighbour() -> None:
     assert np.all(np.isfinite(dodge)) and dodge[0] < -0.5  # backs away west
     unfiltered = law_with_goal(config_law(load_config(None)), np.zeros(2))
     assert np.allclose(hold_command(unfiltered, own, incoming), 0.0)
+
+
+@pytest.mark.parametrize("age", [0.0, 0.8])
+def test_an_old_neighbour_state_makes_the_filter_keep_more_distance(age: float) -> None:
+    east: dict[bool, float] = {}
+    for with_margin in (True, False):
+        flight = make_flight(**{"safety.enabled": True, "agent.age_margin": with_margin})
+        try:
+            flight.bus.send("start")
+            flight.step()
+            flight.first = len(flight.link.setpoints)
+            # 8.5 m east, at rest as last heard: nearer than d, farther than Ds + margin
+            flight.neighbour(7, (8.5, 0.0, ALT), age=age)
+            flight.step()
+            assert len(flight.sent) == 1 and np.all(np.isfinite(flight.sent[0]))
+            east[with_margin] = float(flight.sent[0][1])  # NED east, m/s^2
+        finally:
+            flight.agent.shutdown()
+    if age == 0.0:  # a fresh state (the own fix one tick old): the same command, nearly
+        assert east[True] == pytest.approx(east[False], abs=0.2)
+    else:  # it may have come 1.6 m nearer and be closing at 4 m/s: back away harder
+        assert east[True] < east[False] - 0.5
 
 
 def test_another_agent_with_our_sysid_is_reported(flying: Flight) -> None:

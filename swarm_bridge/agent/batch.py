@@ -19,6 +19,7 @@ import numpy as np
 
 from swarm_bridge.agent.tick import ControlTick, Decision
 from swarm_bridge.flock.law import FlockLaw, flock_command
+from swarm_bridge.flock.stale import SlotMargin
 
 log = logging.getLogger("swarm_bridge.agent")
 
@@ -41,6 +42,20 @@ def padded(decisions: list[Decision]) -> tuple[np.ndarray, np.ndarray, np.ndarra
             others[k, :count] = decision.neighbours
             valid[k, :count] = True
     return own, others, valid
+
+
+def padded_margin(decisions: list[Decision], slots: int) -> SlotMargin | None:
+    """The decisions' safety margins (M, Q) in the slots of :func:`padded` (0 in empty
+    ones), or None if no decision has one (no filter, or ``agent.age_margin`` off)."""
+    if all(d.margin is None for d in decisions):
+        return None
+    distance, speed = np.zeros((len(decisions), slots)), np.zeros((len(decisions), slots))
+    for k, decision in enumerate(decisions):
+        if decision.margin is not None:
+            count = decision.margin.distance.shape[0]
+            distance[k, :count] = decision.margin.distance
+            speed[k, :count] = decision.margin.speed
+    return SlotMargin(distance, speed)
 
 
 class LawBatch:
@@ -79,4 +94,5 @@ def _commands(law: FlockLaw, decisions: list[Decision]) -> np.ndarray:
     if len(decisions) == 1:
         return ControlTick.command_of(decisions[0])[None, :]
     own, others, valid = padded(decisions)
-    return np.asarray(flock_command(law, own, others, valid), dtype=float)
+    margin = padded_margin(decisions, others.shape[1])
+    return np.asarray(flock_command(law, own, others, valid, margin), dtype=float)

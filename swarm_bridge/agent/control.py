@@ -21,6 +21,7 @@ import functools
 import numpy as np
 
 from swarm_bridge.flock.law import FlockLaw, agent_command
+from swarm_bridge.flock.stale import SlotMargin
 
 
 def altitude_hold(z: float, vz: float, z_target: float, kp: float, kd: float,
@@ -48,20 +49,27 @@ def _with_goal(law: FlockLaw, point: tuple[float, ...]) -> FlockLaw:
     return dataclasses.replace(law, goal=goal)
 
 
-def horizontal_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
-    """The flock command (f,) m/s^2 ENU of state ``own`` (2f,) among ``neighbours`` (q, 2f)."""
-    return np.asarray(agent_command(law, own, neighbours), dtype=float)
+def horizontal_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,
+                       margin: SlotMargin | None = None) -> np.ndarray:
+    """The flock command (f,) m/s^2 ENU of state ``own`` (2f,) among ``neighbours`` (q, 2f),
+    known to the safety filter up to ``margin`` ((q,) per neighbour; None: exact)."""
+    return np.asarray(agent_command(law, own, neighbours, margin), dtype=float)
 
 
-def hold_command(hold_law: FlockLaw, own: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+def hold_command(hold_law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,
+                 margin: SlotMargin | None = None) -> np.ndarray:
     """Brake and return to ``hold_law``'s destination (f,): the core with no neighbours,
-    then, with a safety filter, filtered against ``neighbours`` (q, 2f) so that a
-    holding or climbing vehicle still keeps clear of the others."""
+    then, with a safety filter, filtered against ``neighbours`` (q, 2f), known up to
+    ``margin`` ((q,) per neighbour), so that a holding or climbing vehicle still keeps
+    clear of the others."""
     command = horizontal_command(hold_law, own, np.empty((0, own.shape[0])))
     if hold_law.safety is None or len(neighbours) == 0:
         return command
     valid = np.ones((1, len(neighbours)), dtype=bool)
-    return hold_law.safety(own[None, :], neighbours[None, :, :], valid, command[None, :])[0]
+    if margin is not None:
+        margin = margin.batch_of_one()
+    return hold_law.safety(own[None, :], neighbours[None, :, :], valid, command[None, :],
+                           margin)[0]
 
 
 def full_accel(dim: int, command: np.ndarray, z: float, vz: float, z_target: float,

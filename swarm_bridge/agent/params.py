@@ -31,6 +31,9 @@ class AgentConfig(Section):
     max_origin_distance: Positive = 10_000.0
     # s: neighbour positions advanced by v * min(age, this)
     max_extrapolation: Annotated[float, non_negative("a finite time >= 0 s")] = 0.5
+    # widen the safety filter's pairwise barriers by what the neighbour states' and the
+    # own fix's ages leave unknown (swarm_bridge/flock/stale.py); false: states as exact
+    age_margin: bool = True
     # flock on the swarm command start (command) or once airborne (immediately)
     start: Start = "command"
     exit_action: ExitAction = "hold"  # on exit leave the vehicle holding or land

@@ -33,6 +33,7 @@ from swarm_bridge.agent.logs import AgentLog
 from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.agent.stats import AgentStats
 from swarm_bridge.flock.law import FlockLaw
+from swarm_bridge.flock.stale import SlotMargin, age_margin
 from swarm_bridge.frames import NED_TO_ENU, GlobalFix, SwarmFrame
 from swarm_bridge.link import LinkError
 from swarm_bridge.link.interface import AutopilotLink
@@ -72,18 +73,22 @@ class Neighbourhood:
         """The neighbours of the last decision (for the status line)."""
         self.heard: float | None = None
         """UNIX time (s) of the newest neighbour state seen (None before any)."""
+        self.ages = np.empty(0)
+        """Ages (q,) s of the states the last :meth:`states` returned."""
 
     def states(self, now: float) -> np.ndarray:
         """Fresh neighbour states (q, 2f) at UNIX time ``now``; non-finite rows dropped."""
         neighbours = self.table.select(self.bus.table(), now, self.dim)
         states, ages = neighbours.states, neighbours.ages
         self.last = neighbours
+        self.ages = ages
         if not len(neighbours):
             return states
         if not np.isfinite(states).all():
             good = np.isfinite(states).all(axis=1)
             self.stats.neighbours_dropped += int(np.count_nonzero(~good))
             states, ages = states[good], ages[good]
+            self.ages = ages
         newest = now - float(neighbours.ages.min())
         self.heard = newest if self.heard is None else max(self.heard, newest)
         self.stats.neighbour_ages.extend(ages.tolist())
@@ -121,8 +126,11 @@ class Decision:
     ``own`` (2f,) is the state the command is for (ENU m, m/s, extrapolated to ``now``),
     ``position``/``velocity`` (3,) the same in full. When ``law`` is set the command is
     the flock law's for ``own`` among ``neighbours`` (q, 2f), still to compute (a host
-    computes those of many agents in one batched call, :mod:`swarm_bridge.agent.batch`);
-    otherwise ``command`` (f,) m/s^2 is already known (hold, brake).
+    computes those of many agents in one batched call, :mod:`swarm_bridge.agent.batch`),
+    their safety filter keeping ``margin`` (what the states' ages leave unknown, (q,)
+    per neighbour, :mod:`swarm_bridge.flock.stale`; None: no filter or
+    ``agent.age_margin`` off); otherwise ``command`` (f,) m/s^2 is already known (hold,
+    brake).
     """
 
     now: float
@@ -132,6 +140,7 @@ class Decision:
     law: FlockLaw | None = None
     neighbours: np.ndarray | None = None
     command: np.ndarray | None = None
+    margin: SlotMargin | None = None
 
 
 class ControlTick:
@@ -252,7 +261,8 @@ class ControlTick:
             assert decision.command is not None
             return decision.command
         assert decision.neighbours is not None
-        return horizontal_command(decision.law, decision.own, decision.neighbours)
+        return horizontal_command(decision.law, decision.own, decision.neighbours,
+                                  decision.margin)
 
     def decide(self, now: float, position: np.ndarray, velocity: np.ndarray, fix_time: float,
                neighbourhood: Neighbourhood, flocking: bool, climbing: bool) -> Decision:
@@ -270,18 +280,37 @@ class ControlTick:
             self.flocking_since = now
         if flocking and self._brake(now, position, neighbourhood):
             assert self.brake_law is not None
-            command = hold_command(self.brake_law, own, neighbourhood.states(now))
+            others = neighbourhood.states(now)
+            command = hold_command(self.brake_law, own, others,
+                                   self._margin(neighbourhood, others, now - fix_time, own))
         elif flocking:
-            return Decision(now, position, velocity, own, law=self.law,
-                            neighbours=neighbourhood.states(now))
+            others = neighbourhood.states(now)
+            return Decision(now, position, velocity, own, law=self.law, neighbours=others,
+                            margin=self._margin(neighbourhood, others, now - fix_time, own))
         else:
             if self.hold_law is None:
                 self.hold_at(position, climb=climbing)
             assert self.hold_law is not None
             others = (neighbourhood.states(now) if self.law.safety is not None
                       else np.empty((0, own.shape[0])))  # the filter alone uses them
-            command = hold_command(self.hold_law, own, others)
+            command = hold_command(self.hold_law, own, others,
+                                   self._margin(neighbourhood, others, now - fix_time, own))
         return Decision(now, position, velocity, own, command=command)
+
+    def _margin(self, neighbourhood: Neighbourhood, others: np.ndarray, own_age: float,
+                own: np.ndarray) -> SlotMargin | None:
+        """What the ages of the neighbour states ``others`` (q, 2f) and of the own fix
+        (``own_age`` s; ``own`` (2f,) the state) leave unknown, for the safety filter
+        (:mod:`swarm_bridge.flock.stale`, bounded by the filter's acceleration bound);
+        None without a filter or with ``agent.age_margin`` off."""
+        safety = self.law.safety
+        if safety is None or not self.config.age_margin:
+            return None
+        f = self.dim
+        speeds = np.sqrt(np.einsum("qf,qf->q", others[:, f:], others[:, f:]))
+        return age_margin(neighbourhood.ages, speeds, own_age,
+                          math.sqrt(float(own[f:] @ own[f:])), safety.max_accel,
+                          self.config.max_extrapolation)
 
     def send(self, decision: Decision, command: np.ndarray) -> None:
         """Send ``command`` (f,) m/s^2 ENU, with the altitude hold of a planar flock, in

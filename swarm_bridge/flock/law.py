@@ -13,6 +13,7 @@ from swarm_bridge.flock.olfati_saber import OlfatiSaberConfig
 from swarm_bridge.flock.params import FlockConfig, SafetyConfig, weight_matrix
 from swarm_bridge.flock.safety import SafetyFilter
 from swarm_bridge.flock.spaced import SpacedConfig
+from swarm_bridge.flock.stale import SlotMargin
 from swarm_bridge.flock.strategies import get_strategy
 
 
@@ -84,7 +85,7 @@ class FlockLaw:
 
 
 def flock_command(law: FlockLaw, own: np.ndarray, others: np.ndarray,
-                  valid: np.ndarray) -> np.ndarray:
+                  valid: np.ndarray, margin: SlotMargin | None = None) -> np.ndarray:
     """Limited (and, with a safety filter, filtered) commands, m/s^2 in the swarm ENU frame.
 
     Parameters
@@ -92,11 +93,13 @@ def flock_command(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     own : (M, 2f) agent states ``[p; v]``.
     others : (M, Q, 2f) neighbour states, one row per slot.
     valid : (M, Q) which slots hold a neighbour.
+    margin : for the safety filter, per slot, how far the true neighbour states may be
+        from ``others`` (the live agent's states have an age, :mod:`.stale`); None: exact.
     """
     nominal = get_strategy(law.strategy)(law, own, others, valid)
     command = saturate(nominal, law.max_accel)
     if law.safety is not None:
-        command = law.safety(own, others, valid, command)
+        command = law.safety(own, others, valid, command, margin)
     return command
 
 
@@ -108,8 +111,12 @@ def swarm_command(law: FlockLaw, states: np.ndarray) -> np.ndarray:
     return flock_command(law, states, others, valid)
 
 
-def agent_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
-    """Command (f,) of one agent with state ``own`` (2f,) and neighbour states (q, 2f)."""
+def agent_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,
+                  margin: SlotMargin | None = None) -> np.ndarray:
+    """Command (f,) of one agent with state ``own`` (2f,) and neighbour states (q, 2f),
+    known up to ``margin`` ((q,) per neighbour, see :func:`flock_command`)."""
     neighbours = np.asarray(neighbours, dtype=float).reshape(-1, own.shape[0])
     valid = np.ones((1, neighbours.shape[0]), dtype=bool)
-    return flock_command(law, own[None, :], neighbours[None, :, :], valid)[0]
+    if margin is not None:
+        margin = margin.batch_of_one()
+    return flock_command(law, own[None, :], neighbours[None, :, :], valid, margin)[0]

@@ -31,7 +31,11 @@ one alone, so that a pair stays certified when one of its agents is squeezed bet
 neighbours and cannot meet its own rows. Each agent can deliver the full demand at the
 boundary (``alpha_i + alpha_j = 2 alpha``) because the barriers assume ``alpha =
 brake_ratio x`` the bound's inscribed radius, 1/2 by default. The margin (0.25 m)
-absorbs what the 20 Hz zero-order hold and squeezed ticks lose.
+absorbs what the 20 Hz zero-order hold and squeezed ticks lose. States known only up to
+an error (the live agent's, of some age) come with a per-slot
+:class:`~swarm_bridge.flock.stale.SlotMargin`: the pairwise barriers are then those of
+the worst state within it (nearer, closing faster); without one (the numerical
+simulator) the states are exact.
 
 Static barriers of the same form keep each agent inside the geofence (a box and/or a
 circle, horizontal), outside every obstacle (a vertical cylinder, see
@@ -76,6 +80,7 @@ import scipy.sparse as sp
 from swarm_bridge.flock.geometry import relative
 from swarm_bridge.flock.obstacles import Cylinders, surface_geometry
 from swarm_bridge.flock.params import FlockConfig, SafetyConfig
+from swarm_bridge.flock.stale import SlotMargin
 
 MIN_GAP = 1e-3
 """m: |dp| - Ds (and fence clearance) is clamped to at least this in the square root."""
@@ -208,13 +213,16 @@ class SafetyFilter:
         )
 
     # ------------------------------------------------------------------ constraints
-    def constraints(self, own: np.ndarray, others: np.ndarray,
-                    valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def constraints(self, own: np.ndarray, others: np.ndarray, valid: np.ndarray,
+                    margin: SlotMargin | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The safety rows ``G[m] @ u_m <= h[m]`` of each agent (accel bound excluded).
 
         Parameters
         ----------
         own : (M, 2f) agent states; others (M, Q, 2f) neighbour states; valid (M, Q).
+        margin : per slot, how far the true states may be from these (states of some age,
+            :mod:`swarm_bridge.flock.stale`): the pairwise barriers certify the worst
+            state within it. None: the states are exact.
 
         Returns
         -------
@@ -235,10 +243,14 @@ class SafetyFilter:
         normal = away / safe_rho
         pv = np.einsum("fmq,fmq->mq", normal, closing)
         both = 2.0 * alpha
-        root = np.sqrt(2.0 * both * np.maximum(rho - self.distance - self.margin, MIN_GAP))
-        h_pair = root + pv
         dv2 = np.einsum("fmq,fmq->mq", closing, closing)
-        rhs = self._kappa(h_pair) + both * pv / root + np.maximum(dv2 - pv**2, 0.0) / safe_rho
+        gap = rho - self.distance - self.margin
+        bend = np.maximum(dv2 - pv**2, 0.0) / safe_rho
+        if margin is not None:
+            gap, pv, bend = margin.worst_case(gap, pv, dv2, safe_rho)
+        root = np.sqrt(2.0 * both * np.maximum(gap, MIN_GAP))
+        h_pair = root + pv
+        rhs = self._kappa(h_pair) + both * pv / root + bend
         rows_G = [normal.transpose(1, 2, 0)]
         rows_h = [np.where(usable, np.where(rhs >= 0.0, 0.5 * rhs, rhs), np.inf)]
 
@@ -320,7 +332,7 @@ class SafetyFilter:
 
     # ------------------------------------------------------------------ filtering
     def __call__(self, own: np.ndarray, others: np.ndarray, valid: np.ndarray,
-                 nominal: np.ndarray) -> np.ndarray:
+                 nominal: np.ndarray, margin: SlotMargin | None = None) -> np.ndarray:
         """Filtered commands (M, f) in m/s^2, swarm ENU; rows untouched where nothing binds.
 
         Parameters
@@ -328,6 +340,8 @@ class SafetyFilter:
         own : (M, 2f) agent states ``[p; v]``.
         others : (M, Q, 2f) neighbour states; valid (M, Q) which slots hold one.
         nominal : (M, f) the limited command of the strategy.
+        margin : optional per-slot margins of states known only up to their age
+            (:meth:`constraints`).
 
         A neighbour slot with a non-finite value counts as empty; an agent whose own
         state or nominal command is not finite gets a zero command (counted in
@@ -342,7 +356,7 @@ class SafetyFilter:
             stats.invalid += int(np.count_nonzero(~good))
             own = np.where(good[:, None], own, 0.0)
             nominal = np.where(good[:, None], nominal, 0.0)
-        G, h = self.constraints(own, others, valid)
+        G, h = self.constraints(own, others, valid, margin)
         lhs = np.einsum("mcf,mf->mc", G, nominal)
         norm = np.sqrt(np.einsum("mf,mf->m", nominal, nominal))
         active = np.any(lhs > h + TOLERANCE, axis=1) | (norm > self.max_accel * (1 + 1e-12))
