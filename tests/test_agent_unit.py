@@ -576,3 +576,37 @@ def test_a_lone_vehicle_swarm_never_brakes_for_neighbours() -> None:
     assert flight.agent.phase is AgentPhase.FLOCKING
     assert not flight.agent.controller.braking
     flight.agent.shutdown()
+
+
+def test_a_near_neighbour_too_old_for_the_filter_brakes_through_the_autopilot(
+        flying: Flight, caplog: pytest.LogCaptureFixture) -> None:
+    flight, agent = flying, flying.agent
+    too_old = agent.acfg.max_age + 0.5
+    flight.neighbour(7, (25.0, 0.0, ALT), age=too_old)  # within old_neighbour_range (30 m)
+    flight.neighbour(8, (-14.0, 0.0, ALT))  # fresh: the neighbourhood is not silent
+    flight.step()
+    assert agent.controller.brake_cause is BrakeCause.OLD_NEIGHBOUR
+    assert agent.stats.brake_causes == {"old-neighbour": 1} and agent.stats.brake_setpoints == 1
+    assert flight.link.velocities and not np.any(flight.link.velocities[-1])
+    assert any("neighbour 7 25.0 m away" in r.getMessage() for r in caplog.records)
+    flight.neighbour(7, (25.0, 0.0, ALT))  # heard again
+    flight.neighbour(8, (-14.0, 0.0, ALT))
+    flight.step()
+    assert not agent.controller.braking and flight.sent  # flocking again
+
+
+@pytest.mark.parametrize("overrides", [{"agent.old_neighbour_range": 0.0},
+                                       {"agent.old_neighbour_range": 20.0}])
+def test_an_old_neighbour_out_of_range_or_with_the_brake_off_does_not_brake(
+        overrides: dict[str, float]) -> None:
+    flight = make_flight(**overrides)
+    try:
+        flight.bus.send("start")
+        flight.step()
+        flight.neighbour(7, (25.0, 0.0, ALT), age=flight.agent.acfg.max_age + 0.5)
+        flight.neighbour(8, (-14.0, 0.0, ALT))
+        flight.first = len(flight.link.setpoints)
+        flight.step()
+        assert not flight.agent.controller.braking and len(flight.sent) == 1
+    finally:
+        flight.agent.shutdown()

@@ -189,3 +189,43 @@ def test_a_stopped_agent_leaves_its_vehicle_to_guid_timeout_and_sends_no_burst_o
     assert stats["missed_ticks"] >= STALL * 20 * 0.8
     assert stats["setpoints_sent"] <= stats["ticks"]
     assert stats["brake_causes"].get(BrakeCause.LATE_TICK.value, 0) >= 1
+
+
+def test_a_neighbour_unheard_for_longer_than_old_neighbour_age_brakes_those_near_it() -> None:
+    config = agent_config(**{"swarm.altitude": ALT, "swarm.n": 3, "safety.enabled": True,
+                             "agent.old_neighbour_age": 0.5})
+    session = open_session(ZenohConfig())
+    bus = SwarmBus(session, f"old-neighbour-{os.getpid()}")
+    agents: list[Agent] = []
+    positions = {1: (0.0, 0.0, 0.0), 2: (12.0, 0.0, 0.0), 3: (6.0, 10.0, 0.0)}
+    with fleet("ardupilot", count=3, positions=positions) as sim:
+        proxies = [FaultProxy(("127.0.0.1", sim.port(k)), Faults()).start() for k in range(3)]
+        try:
+            agents = [Agent.connect(config, p.connection, bus) for p in proxies]
+            drive(agents, lambda: all(a.phase is AgentPhase.READY for a in agents), 90.0,
+                  "the three agents airborne")
+            bus.send_command("start", repeats=3)
+            t0 = time.monotonic()
+            drive(agents, lambda: time.monotonic() - t0 > 3.0
+                  and all(a.phase is AgentPhase.FLOCKING for a in agents), 30.0, "flocking")
+            before = [dict(a.stats.brake_causes) for a in agents]
+            # vehicle 1's telemetry held back: its agent publishes no state meanwhile
+            proxies[0].hold("to_client", STALL)
+            t0 = time.monotonic()
+            drive(agents, lambda: time.monotonic() - t0 > STALL - 0.2, 10.0,
+                  "the end of the held telemetry")
+            during = [dict(a.stats.brake_causes) for a in agents]
+            drive(agents, lambda: all(a.phase is AgentPhase.FLOCKING and not a.controller.braking
+                                      for a in agents), 30.0, "the flock flying on")
+        finally:
+            shutdown_agents(agents)
+            for proxy in proxies:
+                proxy.stop()
+            bus.close()
+            session.close()
+    print(f"brakes before the stall {before}, after it {during}")
+    old = BrakeCause.OLD_NEIGHBOUR.value
+    assert all(b.get(old, 0) == 0 for b in before)
+    assert during[0].get(BrakeCause.OWN_FIX.value, 0) >= 1  # the stalled one: its own fix
+    # its neighbours, which still hear each other, brake for it instead of flying on
+    assert all(d.get(old, 0) >= 1 for d in during[1:])

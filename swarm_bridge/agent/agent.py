@@ -496,6 +496,8 @@ class Agent:
             return
         if self._brake_if_late(self.clock.lateness, "control tick"):
             return
+        if self.phase in AIRBORNE_CONTROL and self._brake_for_old_neighbour(now):
+            return
         assert self.neighbourhood is not None and self.link.fix_time is not None
         decision = self.controller.decide(now, self.position, self.velocity,
                                           self.link.fix_time, self.neighbourhood,
@@ -514,6 +516,23 @@ class Agent:
         self.controller.stop(BrakeCause.LATE_TICK, f"{what} {late:.2f} s late "
                              f"(agent.max_lateness = {self.acfg.max_lateness:g} periods of "
                              f"{self.period:g} s)")
+        return True
+
+    def _brake_for_old_neighbour(self, now: float) -> bool:
+        """Brake through the autopilot (:attr:`BrakeCause.OLD_NEIGHBOUR`) if a live
+        neighbour within ``agent.old_neighbour_range`` is too old for the law and its
+        filter; True if so."""
+        reach, limit = self.acfg.old_neighbour_range, self.acfg.old_neighbour_age
+        assert self.neighbourhood is not None
+        old = (self.neighbourhood.old_near(now, self.position, reach, limit) if reach > 0.0
+               else None)
+        if old is None:
+            return False
+        sysid, age, distance = old
+        self.controller.stop(BrakeCause.OLD_NEIGHBOUR,
+                             f"neighbour {sysid} {distance:.1f} m away last heard {age:.2f} s "
+                             f"ago (agent.old_neighbour_range = {reach:g} m, "
+                             f"agent.old_neighbour_age = {limit:g} s)")
         return True
 
     def _send(self, decision: Decision, command: np.ndarray | None) -> None:

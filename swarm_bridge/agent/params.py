@@ -34,6 +34,12 @@ class AgentConfig(Section):
     # widen the safety filter's pairwise barriers by what the neighbour states' and the
     # own fix's ages leave unknown (swarm_bridge/flock/stale.py); false: states as exact
     age_margin: bool = True
+    # m: a live neighbour nearer than this whose state is older than old_neighbour_age
+    # brakes an agent in the air through the autopilot's velocity loop; 0 turns this off
+    old_neighbour_range: Annotated[float, non_negative("a distance >= 0 m (0: off)")] = 30.0
+    # s: ... the age (the law and its filter leave out states older than max_age or
+    # neighbour_timeout; younger ones the filter keeps a margin for, age_margin)
+    old_neighbour_age: Positive = 1.0
     # flock on the swarm command start (command) or once airborne (immediately)
     start: Start = "command"
     exit_action: ExitAction = "hold"  # on exit leave the vehicle holding or land

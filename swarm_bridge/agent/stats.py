@@ -34,7 +34,8 @@ class AgentStats:
     brakes: int = 0
     """Brakes begun, whatever the cause (:class:`~swarm_bridge.agent.tick.BrakeCause`)."""
     brake_causes: dict[str, int] = field(default_factory=dict)
-    """Brakes begun, by cause (``stale-neighbours``, ``stale-own-fix``, ``late-tick``)."""
+    """Brakes begun, by cause (``stale-neighbours``, ``stale-own-fix``, ``late-tick``,
+    ``old-neighbour``)."""
     brake_setpoints: int = 0
     """Zero-velocity setpoints sent to brake through the autopilot's own loop."""
     commands: int = 0

@@ -15,7 +15,11 @@
   (the agent or vehicle-sim starved of CPU), the agent knows too little, or is too late, to
   compute a command, and the autopilot's own velocity loop brakes the vehicle to a hover
   (:meth:`ControlTick.stop`, a zero-velocity setpoint both flavours hold), at every tick
-  while the cause lasts. Each flies on (flocks, holds) as soon as its cause is gone.
+  while the cause lasts; so it does in the air with a live neighbour within
+  ``agent.old_neighbour_range`` whose state is older than ``agent.old_neighbour_age``.
+  Each flies on (flocks, holds) as soon as its cause is gone.
+- The safety filter gets, with the neighbour states, what their ages and the own fix's
+  leave unknown (:mod:`swarm_bridge.flock.stale`, ``agent.age_margin``).
 
 Frames: swarm ENU (m, m/s, m/s^2) inside, NED on the link; times UNIX epoch s.
 """
@@ -94,6 +98,29 @@ class Neighbourhood:
         self.stats.neighbour_ages.extend(ages.tolist())
         return states
 
+    def old_near(self, now: float, position: np.ndarray, reach: float,
+                 age: float) -> tuple[int, float, float] | None:
+        """The nearest live neighbour whose newest state is older than ``age`` s within
+        ``reach`` m of ``position`` (ENU, the flock's axes), its last position advanced as
+        the table does, as (sysid, age s, distance m); None if there is none, or if no
+        neighbour is young enough for :meth:`states` (a silent neighbourhood is the law's
+        brake, :attr:`BrakeCause.NEIGHBOURS`)."""
+        table = self.bus.table()
+        ages = now - table.time
+        others = table.present.copy()
+        others[self.table.own_sysid] = False
+        rows = np.flatnonzero(others & (ages > age))
+        if not rows.size or not np.any(others & ~(ages > self.table.max_age)):
+            return None
+        f = self.dim
+        ahead = np.minimum(ages[rows], self.table.max_extrapolation)[:, None]
+        offset = table.position[rows, :f] + table.velocity[rows, :f] * ahead - position[:f]
+        distance = np.sqrt(np.einsum("qf,qf->q", offset, offset))
+        k = int(np.argmin(distance))
+        if not distance[k] <= reach:
+            return None
+        return int(rows[k]), float(ages[rows[k]]), float(distance[k])
+
     def silence(self, now: float, since: float) -> float:
         """Seconds at UNIX time ``now`` since the newest neighbour state, or since ``since``
         (s, UNIX) if that is later (no neighbour heard since then counts from ``since``)."""
@@ -111,11 +138,19 @@ class BrakeCause(enum.Enum):
     LATE_TICK = "late-tick"
     """A tick more than ``agent.max_lateness`` periods late: zero velocity through the
     autopilot, whose velocity target is safe to hold however long the next tick takes."""
+    OLD_NEIGHBOUR = "old-neighbour"
+    """In the air (ready, flocking, holding) with a live neighbour within
+    ``agent.old_neighbour_range`` whose newest state is older than
+    ``agent.old_neighbour_age``, while others are fresh: zero velocity through the
+    autopilot. The safety filter would have to keep a wide margin for what that neighbour
+    may have done meanwhile (older than ``agent.max_age`` it no longer sees it at all), and
+    an overloaded agent holds whatever command it sends for longer than a tick."""
 
 
 RESUMED = {BrakeCause.NEIGHBOURS: "fresh neighbour states again: flocking resumed",
            BrakeCause.OWN_FIX: "fresh own fix again: braking over",
-           BrakeCause.LATE_TICK: "ticks on time again: braking over"}
+           BrakeCause.LATE_TICK: "ticks on time again: braking over",
+           BrakeCause.OLD_NEIGHBOUR: "no old neighbour near any more: braking over"}
 """What the log says when a brake's cause is gone."""
 
 
@@ -271,7 +306,8 @@ class ControlTick:
         advance = min(max(now - fix_time, 0.0), self.config.max_extrapolation)
         position = position + velocity * advance
         own = np.concatenate([position[: self.dim], velocity[: self.dim]])
-        if self.brake_cause in (BrakeCause.OWN_FIX, BrakeCause.LATE_TICK):
+        if self.brake_cause in (BrakeCause.OWN_FIX, BrakeCause.LATE_TICK,
+                                BrakeCause.OLD_NEIGHBOUR):
             self._end_brake()
         if not flocking:
             self.flocking_since = None

@@ -606,8 +606,9 @@ class SitlRun:
             "missed_ticks": missed,
             # a deadline the loop skipped altogether counts as a late tick
             "on_time_fraction": None if ticks == 0 else 1.0 - (late + missed) / (ticks + missed),
-            # brakes begun by cause (stale-neighbours, stale-own-fix, late-tick), and the
-            # zero-velocity setpoints sent while braking through the autopilot
+            # brakes begun by cause (stale-neighbours, stale-own-fix, late-tick,
+            # old-neighbour), and the zero-velocity setpoints sent while braking through the
+            # autopilot
             "brakes": brakes,
             "brake_setpoints": sum(int(a.get("brake_setpoints", 0)) for a in agents),
             "tick_lateness_p50_s": late_p50,
