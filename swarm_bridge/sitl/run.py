@@ -185,6 +185,9 @@ class SitlRun:
         self.firmware: FirmwareFleet | None = None
         self.taps: TlogTaps | None = None
         self.stats_paths: list[Path] = []
+        self.live_counters: list[dict[str, Any]] = []
+        """The workers' last live statistics (their agents' counters), kept at the
+        teardown for a worker whose final statistics do not come back."""
         self._recorder: Recorder | None = None
         self.join = config.sitl.join or None
         """The swarm router's endpoint of a joined run, else ``None`` (own router)."""
@@ -380,6 +383,7 @@ class SitlRun:
                 if rerun_log is not None:
                     rerun_log.close()
                 if telemetry is not None:
+                    self.live_counters = telemetry.workers()
                     telemetry.close()
                 if bus is not None:
                     bus.close()
@@ -559,6 +563,15 @@ class SitlRun:
         (self.out / "sitl.json").write_text(json.dumps(capacity, indent=2) + "\n")
         return SitlResult(recording, metrics, capacity)
 
+    def _live_counters(self, index: int) -> dict[str, Any] | None:
+        """Worker ``index``'s last live statistics, if it hosted only this run's vehicles."""
+        own = {int(s) for s in self.sysids}
+        for data in self.live_counters:
+            if data.get("worker") == index and data.get("agents") and all(
+                    int(a["sysid"]) in own for a in data["agents"]):
+                return data
+        return None
+
     def _write_trajectories(self, recording: Recording) -> None:
         """``trajectory.csv`` of this run's own vehicles and, in a joined run, also
         ``swarm-trajectory.csv`` of every member it recorded."""
@@ -573,14 +586,22 @@ class SitlRun:
         agents: list[dict[str, Any]] = []
         lateness: list[float] = []
         ages: list[float] = []
-        for path in self.stats_paths:
+        silent: list[int] = []
+        for k, path in enumerate(self.stats_paths):
             try:
                 data = json.loads(path.read_text())
-            except (OSError, ValueError):
-                continue
+            except (OSError, ValueError) as exc:
+                silent.append(k)
+                data = self._live_counters(k)
+                self.console.print(f"sitl: worker {k} left no statistics ({exc}); "
+                                   + ("its agents' last live counters stand in, without "
+                                      "samples" if data else "its agents are not counted")
+                                   + f"; see {path.with_suffix('.log')}")
+                if data is None:
+                    continue
             agents.extend(data["agents"])
-            lateness.extend(data["lateness"])
-            ages.extend(data["neighbour_ages"])
+            lateness.extend(data.get("lateness", []))
+            ages.extend(data.get("neighbour_ages", []))
         ticks = sum(a["ticks"] for a in agents)
         late = sum(a["late_ticks"] for a in agents)
         missed = sum(a.get("missed_ticks", 0) for a in agents)
@@ -601,6 +622,9 @@ class SitlRun:
             "start_time": recording.start,
             "launch_s": self.launch_time,
             "agents_reporting": len(agents),
+            # workers whose final statistics did not come back (their last live counters
+            # used instead, where the recorder had them)
+            "workers_without_statistics": silent,
             "ticks": ticks,
             "late_ticks": late,
             "missed_ticks": missed,
