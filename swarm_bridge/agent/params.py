@@ -32,14 +32,18 @@ class AgentConfig(Section):
     # s: neighbour positions advanced by v * min(age, this)
     max_extrapolation: Annotated[float, non_negative("a finite time >= 0 s")] = 0.5
     # widen the safety filter's pairwise barriers by what the neighbour states' and the
-    # own fix's ages leave unknown (swarm_bridge/flock/stale.py); false: states as exact
-    age_margin: bool = True
-    # m: a live neighbour nearer than this whose state is older than old_neighbour_age
-    # brakes an agent in the air through the autopilot's velocity loop; 0 turns this off
+    # own fix's ages leave unknown (swarm_bridge/flock/stale.py): for states delayed on
+    # the way (a radio mesh); off by default, since in a CPU-starved swarm the wide
+    # margins made the filter push hard and the late agents held those pushes (README,
+    # "Safety under overload"), where the old-neighbour brake below does better
+    age_margin: bool = False
+    # m: a live neighbour nearer than this whose state is older than old_neighbour_age,
+    # while another neighbour's is younger, brakes an agent in the air through the
+    # autopilot's velocity loop (all of them old: the neighbour_timeout brake); 0: off
     old_neighbour_range: Annotated[float, non_negative("a distance >= 0 m (0: off)")] = 30.0
     # s: ... the age (the law and its filter leave out states older than max_age or
-    # neighbour_timeout; younger ones the filter keeps a margin for, age_margin)
-    old_neighbour_age: Positive = 1.0
+    # neighbour_timeout, and with age_margin keep a margin for younger ones)
+    old_neighbour_age: Positive = 0.5
     # flock on the swarm command start (command) or once airborne (immediately)
     start: Start = "command"
     exit_action: ExitAction = "hold"  # on exit leave the vehicle holding or land

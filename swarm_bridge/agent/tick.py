@@ -18,8 +18,8 @@
   while the cause lasts; so it does in the air with a live neighbour within
   ``agent.old_neighbour_range`` whose state is older than ``agent.old_neighbour_age``.
   Each flies on (flocks, holds) as soon as its cause is gone.
-- The safety filter gets, with the neighbour states, what their ages and the own fix's
-  leave unknown (:mod:`swarm_bridge.flock.stale`, ``agent.age_margin``).
+- With ``agent.age_margin`` the safety filter gets, with the neighbour states, what their
+  ages and the own fix's leave unknown (:mod:`swarm_bridge.flock.stale`).
 
 Frames: swarm ENU (m, m/s, m/s^2) inside, NED on the link; times UNIX epoch s.
 """
@@ -103,14 +103,14 @@ class Neighbourhood:
         """The nearest live neighbour whose newest state is older than ``age`` s within
         ``reach`` m of ``position`` (ENU, the flock's axes), its last position advanced as
         the table does, as (sysid, age s, distance m); None if there is none, or if no
-        neighbour is young enough for :meth:`states` (a silent neighbourhood is the law's
-        brake, :attr:`BrakeCause.NEIGHBOURS`)."""
+        neighbour is younger (a neighbourhood that falls silent together, the bus lost, is
+        the law's brake at ``agent.neighbour_timeout``, :attr:`BrakeCause.NEIGHBOURS`)."""
         table = self.bus.table()
         ages = now - table.time
         others = table.present.copy()
         others[self.table.own_sysid] = False
         rows = np.flatnonzero(others & (ages > age))
-        if not rows.size or not np.any(others & ~(ages > self.table.max_age)):
+        if not rows.size or not np.any(others & ~(ages > age)):
             return None
         f = self.dim
         ahead = np.minimum(ages[rows], self.table.max_extrapolation)[:, None]
@@ -141,7 +141,7 @@ class BrakeCause(enum.Enum):
     OLD_NEIGHBOUR = "old-neighbour"
     """In the air (ready, flocking, holding) with a live neighbour within
     ``agent.old_neighbour_range`` whose newest state is older than
-    ``agent.old_neighbour_age``, while others are fresh: zero velocity through the
+    ``agent.old_neighbour_age``, while another one's is younger: zero velocity through the
     autopilot. The safety filter would have to keep a wide margin for what that neighbour
     may have done meanwhile (older than ``agent.max_age`` it no longer sees it at all), and
     an overloaded agent holds whatever command it sends for longer than a tick."""

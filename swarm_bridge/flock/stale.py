@@ -23,6 +23,15 @@ so certifying that worst state certifies every state within the bounds (a robust
 on the estimation error). A fresh state costs little: at the 20 Hz tick's ages (0.05 s
 each way) the margins are 0.025 m and 0.5 m/s; at 0.5 s, 0.63 m and 2.5 m/s.
 
+The bound assumes that the agent's own command is renewed every tick. An agent starved
+of CPU holds its command far longer, and there the wide margins of old states hurt: the
+filter pushes hard (its QPs often infeasible, the fallback at the bound) and the pushes
+are held. Measured in ``bench sitl capacity`` at N = 200 on two loaded cores, the margins
+alone brought vehicles closer than without them; a brake for old neighbours
+(``agent.old_neighbour_age``) is what kept them apart (README, "Safety under overload").
+So the live agent passes margins only with ``agent.age_margin = true`` (states delayed on
+the way rather than by a starved agent).
+
 Frames and units: swarm ENU, m, m/s, m/s^2, s. The numerical simulator gives the filter
 the true states (no margin); only the live agent passes one.
 """
