@@ -124,7 +124,7 @@ def test_messages_name_file_key_expectation_and_value(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as info:
         load_config(None, {"agent.spacing": 1})
     assert str(info.value).startswith("command line: agent.spacing: expected a key among "
-                                      "alt_kd, alt_kp,")
+                                      "age_margin, alt_kd, alt_kp,")
 
 
 def test_integers_and_inf_strings_become_floats() -> None:
