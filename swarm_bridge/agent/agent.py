@@ -520,8 +520,8 @@ class Agent:
 
     def _brake_for_old_neighbour(self, now: float) -> bool:
         """Brake through the autopilot (:attr:`BrakeCause.OLD_NEIGHBOUR`) if a live
-        neighbour within ``agent.old_neighbour_range`` is too old for the law and its
-        filter; True if so."""
+        neighbour within ``agent.old_neighbour_range`` was last heard longer ago than
+        ``agent.old_neighbour_age`` while another was heard since; True if so."""
         reach, limit = self.acfg.old_neighbour_range, self.acfg.old_neighbour_age
         assert self.neighbourhood is not None
         old = (self.neighbourhood.old_near(now, self.position, reach, limit) if reach > 0.0
