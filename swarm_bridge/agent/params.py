@@ -43,7 +43,7 @@ class AgentConfig(Section):
     old_neighbour_range: Annotated[float, non_negative("a distance >= 0 m (0: off)")] = 30.0
     # s: ... the age (the law and its filter leave out states older than max_age or
     # neighbour_timeout, and with age_margin keep a margin for younger ones)
-    old_neighbour_age: Positive = 0.5
+    old_neighbour_age: Positive = 1.0
     # flock on the swarm command start (command) or once airborne (immediately)
     start: Start = "command"
     exit_action: ExitAction = "hold"  # on exit leave the vehicle holding or land
