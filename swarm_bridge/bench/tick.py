@@ -15,7 +15,11 @@ other people's load; the work of one control tick does not. This benchmark:
    in groups of :data:`~swarm_bridge.sitl.worker.BATCH` sharing a
    :class:`~swarm_bridge.agent.batch.LawBatch`, as a worker steps them. The first
    :data:`WARMUP` periods are not counted (the agents brake while the neighbour states
-   are stale from the pause between flying up and playing).
+   are stale from the pause between flying up and playing). From N = 100 or so one
+   process needs longer than a control period for all its agents' steps: the ticks come
+   late, and the agents are told not to brake for it (:data:`LOCK_STEP_LATENESS`), so
+   that each tick is a flocking one, with the neighbours a vehicle has in a swarm of N
+   (about 140 within ``flock.b = 80`` m on the 12 m grid at N = 200).
 
 Reported: the main thread's CPU time (``time.thread_time``) per agent-tick, spent in the
 agents' steps (the playing is not counted), ticks, setpoints sent, brakes; with
@@ -31,7 +35,6 @@ import os
 import pstats
 import signal
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -51,6 +54,7 @@ from swarm_bridge.config import Config, load_config
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.session import open_session
 from swarm_bridge.sitl.ports import free_udp_block
+from swarm_bridge.sitl.processes import Child
 from swarm_bridge.sitl.worker import BATCH
 
 M = mavlink
@@ -58,6 +62,13 @@ SPACING = 12.0
 """m between the vehicles on their grid."""
 SETTLED = frozenset({AgentPhase.FLOCKING, AgentPhase.FAILED, AgentPhase.PILOT})
 WARMUP = 40
+LOCK_STEP_LATENESS = 1.0e6
+"""``agent.max_lateness`` (periods) of the benchmark's agents: N agents stepped in one
+process take longer than a control period from N = 100 or so, so their ticks come late
+and would brake instead of flocking; the lock step measures the work of a flocking tick,
+not whether one process keeps real time."""
+VEHICLES_READY = 60.0
+"""s for ``vehicle-sim`` to bind its ports and say so."""
 """Control periods played and stepped before the measured ones (2 s at 20 Hz)."""
 
 
@@ -207,12 +218,14 @@ def bench(config_path: Path, n: int, periods: int, takeoff_timeout: float,
           profile: cProfile.Profile | None = None) -> dict[str, Any]:
     """Fly ``n`` agents up on ``vehicle-sim``, then measure ``periods`` periods in lock
     step; the counters and CPU of :func:`measure`, the rates played, the load average."""
-    config = load_config(config_path, {"swarm.n": n, "agent.start": "immediately"})
+    config = load_config(config_path, {"swarm.n": n, "agent.start": "immediately",
+                                       "agent.max_lateness": LOCK_STEP_LATENESS})
     base = free_udp_block(n)
-    vehicles = subprocess.Popen(
-        [sys.executable, "-m", "vehicle_sim", "--count", str(n), "--base-port", str(base),
-         "--spacing", f"{SPACING:g}", "--boot-time", "0"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    vehicles = Child("vehicle-sim", [sys.executable, "-m", "vehicle_sim", "--count", str(n),
+                                     "--base-port", str(base), "--spacing", f"{SPACING:g}",
+                                     "--boot-time", "0"])
+    # bound before the agents' sockets take ephemeral ports, some of which may lie in the block
+    vehicles.wait_for_line("vehicle-sim ready", VEHICLES_READY)
     zenoh = msgspec.structs.replace(config.zenoh, mode="peer", connect=(), listen=(),
                                     multicast_scouting=False)
     session = open_session(zenoh)
@@ -223,7 +236,7 @@ def bench(config_path: Path, n: int, periods: int, takeoff_timeout: float,
         agents = [Agent.connect(config, f"udpout:127.0.0.1:{base + k}", bus, sysid=k + 1,
                                 law=law) for k in range(n)]
         flying = fly_up(agents, takeoff_timeout)
-        vehicles.send_signal(signal.SIGSTOP)
+        vehicles.proc.send_signal(signal.SIGSTOP)
         rates = requested_rates(config)
         players = [VehiclePlayer(a, rates) for a in flying]
         result = measure(flying, players, periods, 1.0 / config.agent.rate, profile)
@@ -232,8 +245,7 @@ def bench(config_path: Path, n: int, periods: int, takeoff_timeout: float,
                       load_average=os.getloadavg()[0])
         return result
     finally:
-        vehicles.kill()
-        vehicles.wait()
+        vehicles.stop(grace=0.0)
         for agent in agents:
             agent.link.close()
         bus.close()
