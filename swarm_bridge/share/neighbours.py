@@ -1,7 +1,7 @@
 """The neighbour table: the bus's latest states turned into the control law's input.
 
 Pure logic, no Zenoh, so it is unit-tested on its own. :class:`StateTable` holds the
-latest states as arrays indexed by sysid (the bus updates one row per sample, so a read
+latest states as arrays indexed by sysid (the bus updates one column per sample, so a read
 costs no Python loop over the swarm); :class:`NeighbourTable` selects and extrapolates an
 agent's neighbours from it in a few array operations. Frames: ENU metres and m/s in the
 swarm frame; times in UNIX seconds.
@@ -22,30 +22,31 @@ if TYPE_CHECKING:
 
 SYSIDS = 256
 """Rows of a :class:`StateTable`: one per MAVLink sysid 0..255 (0 never holds a state)."""
+_SPATIAL = np.array([0, 1, 4, 2, 3, 5])
+"""The rows of :attr:`StateTable.state` in a 3-D flock's order: x, y, z, vx, vy, vz."""
 
 
 @dataclass(frozen=True)
 class StateTable:
-    """The latest state of each live member, by sysid row.
+    """The latest state of each live member, by sysid column.
 
     Attributes
     ----------
-    present: (256,) bool, the row holds a live member's state.
+    present: (256,) bool, the column holds a live member's state.
     time: (256,) float, s, UNIX epoch of each state's measurement.
-    position: (256, 3) float, m, swarm ENU.
-    velocity: (256, 3) float, m/s, swarm ENU.
+    state: (6, 256) float, rows ``x, y, vx, vy, z, vz`` (ENU m, m/s, swarm frame): one
+        block whose first four rows are a planar flock's ``[p; v]``, so that a selection
+        takes a member's state in one contiguous copy.
     """
 
     present: np.ndarray
     time: np.ndarray
-    position: np.ndarray
-    velocity: np.ndarray
+    state: np.ndarray
 
     @classmethod
     def empty(cls) -> StateTable:
         """A table with no state (its arrays are written in place by :meth:`put`)."""
-        return cls(np.zeros(SYSIDS, dtype=bool), np.zeros(SYSIDS), np.zeros((SYSIDS, 3)),
-                   np.zeros((SYSIDS, 3)))
+        return cls(np.zeros(SYSIDS, dtype=bool), np.zeros(SYSIDS), np.zeros((6, SYSIDS)))
 
     @classmethod
     def of(cls, latest: Mapping[int, Received]) -> StateTable:
@@ -60,8 +61,8 @@ class StateTable:
         """Hold the state of ``sysid`` (UNIX s, ENU m, ENU m/s)."""
         self.present[sysid] = True
         self.time[sysid] = time
-        self.position[sysid] = position
-        self.velocity[sysid] = velocity
+        self.state[:, sysid] = (position[0], position[1], velocity[0], velocity[1],
+                                position[2], velocity[2])
 
     def drop(self, sysid: int) -> None:
         """Forget the state of ``sysid``."""
@@ -69,8 +70,7 @@ class StateTable:
 
     def copy(self) -> StateTable:
         """A snapshot that later :meth:`put` calls on this table do not change."""
-        return StateTable(self.present.copy(), self.time.copy(), self.position.copy(),
-                          self.velocity.copy())
+        return StateTable(self.present.copy(), self.time.copy(), self.state.copy())
 
 
 @dataclass(frozen=True)
@@ -133,11 +133,11 @@ class NeighbourTable:
         all_ages = now - table.time
         keep = table.present & ~(all_ages > self.max_age)
         keep[self.own_sysid] = False
-        rows = np.flatnonzero(keep)
-        ages = all_ages[rows]
-        pos = table.position[rows, :dim]
-        vel = table.velocity[rows, :dim]
-        # ufuncs, not np.clip / np.hstack: their Python wrappers cost more than the work
+        rows = keep.nonzero()[0]
+        ages = all_ages.take(rows)
+        # whole rows of contiguous blocks, ufuncs not np.clip (whose Python wrapper costs
+        # more than the work): half the time of fancy indexing (q, 2f) arrays
+        block = (table.state[:4] if dim == 2 else table.state[_SPATIAL]).take(rows, axis=1)
         dt = np.minimum(np.maximum(ages, 0.0), self.max_extrapolation)
-        pos += vel * dt[:, None]
-        return Neighbours(rows.astype(np.int64), np.concatenate((pos, vel), axis=1), ages)
+        block[:dim] += block[dim:] * dt
+        return Neighbours(rows.astype(np.int64), block.T.copy(), ages)
