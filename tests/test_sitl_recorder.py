@@ -11,6 +11,7 @@ from share_util import record, wait_until
 
 from swarm_bridge.report import read_trajectory_csv, write_trajectory_csv
 from swarm_bridge.share.bus import Received
+from swarm_bridge.share.neighbours import StateTable
 from swarm_bridge.sitl.recorder import Recorder
 
 RATE = 20.0
@@ -24,6 +25,9 @@ class RestingBus:
         now = time.time()
         return {s: Received(record(sysid=s, t=now, velocity=(0.0, 0.0, 0.0)), now)
                 for s in (1, 2)}
+
+    def table(self) -> StateTable:
+        return StateTable.of(self.latest())
 
 
 class OversleepingEvent(threading.Event):

@@ -16,9 +16,13 @@ import numpy as np
 
 from swarm_bridge.share.bus import Received, SwarmBus
 from swarm_bridge.share.codec import StatusFlags
+from swarm_bridge.share.neighbours import StateTable
 
 MAX_EXTRAPOLATION = 0.5
 """s: a state is advanced by its velocity for at most this long."""
+_POSITION = np.array([0, 1, 4])
+_VELOCITY = np.array([2, 3, 5])
+"""The rows of :attr:`StateTable.state` that hold ENU x, y, z and vx, vy, vz."""
 
 
 @dataclass
@@ -51,6 +55,21 @@ def snapshot_states(latest: dict[int, Received], sysids: Sequence[int],
         out[k, 3:] = rec.velocity
         present[k] = True
     return out, present
+
+
+def snapshot_table(table: StateTable, sysids: np.ndarray,
+                   now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`snapshot_states` from the bus's :class:`StateTable` in a few array operations,
+    with the (N,) ages (s, NaN where absent) of the states the samples were built from."""
+    present = table.present[sysids]
+    raw_ages = now - table.time[sysids]
+    ages = np.where(present, raw_ages, np.nan)
+    dt = np.minimum(np.maximum(raw_ages, 0.0), MAX_EXTRAPOLATION)
+    block = table.state[:, sysids]  # rows x, y, vx, vy, z, vz
+    velocity = block[_VELOCITY].T
+    out = np.concatenate((block[_POSITION].T + dt[:, None] * velocity, velocity), axis=1)
+    out[~present] = np.nan
+    return out, present, ages
 
 
 def all_flagged(bus: SwarmBus, sysids: Sequence[int], flag: StatusFlags) -> bool:
@@ -93,13 +112,11 @@ class Recorder:
 
     def _run(self) -> None:
         last = np.full((len(self.sysids), 6), np.nan)
+        sysids = np.array(self.sysids, dtype=np.intp)
         next_at = time.monotonic()
         while not self._stop.is_set():
             now = time.time()
-            latest = self.bus.latest()
-            states, present = snapshot_states(latest, self.sysids, now)
-            ages = np.array([now - latest[s].record.time if s in latest else np.nan
-                             for s in self.sysids])
+            states, present, ages = snapshot_table(self.bus.table(), sysids, now)
             states[~present] = last[~present]
             last = states
             with self._lock:
