@@ -17,7 +17,7 @@ other people's load; the work of one control tick does not. This benchmark:
    :data:`WARMUP` periods are not counted (the agents brake while the neighbour states
    are stale from the pause between flying up and playing). From N = 100 or so one
    process needs longer than a control period for all its agents' steps: the ticks come
-   late, and the agents are told not to brake for it (:data:`LOCK_STEP_LATENESS`), so
+   late, and the agents are told not to brake for it (:data:`LOCK_STEP`), so
    that each tick is a flocking one, with the neighbours a vehicle has in a swarm of N
    (about 140 within ``flock.b = 80`` m on the 12 m grid at N = 200).
 
@@ -38,7 +38,7 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -62,11 +62,13 @@ SPACING = 12.0
 """m between the vehicles on their grid."""
 SETTLED = frozenset({AgentPhase.FLOCKING, AgentPhase.FAILED, AgentPhase.PILOT})
 WARMUP = 40
-LOCK_STEP_LATENESS = 1.0e6
-"""``agent.max_lateness`` (periods) of the benchmark's agents: N agents stepped in one
-process take longer than a control period from N = 100 or so, so their ticks come late
-and would brake instead of flocking; the lock step measures the work of a flocking tick,
-not whether one process keeps real time."""
+LOCK_STEP = {"agent.max_lateness": 1.0e6, "agent.max_age": 60.0,
+             "agent.neighbour_timeout": 60.0, "agent.heartbeat_timeout": 60.0}
+"""The benchmark's agents' limits on lateness (periods) and ages (s): from N = 100 or so,
+one process needs longer than a control period to step all its agents, and on a loaded
+machine a played period can take a second or more; the agents would brake for late ticks
+and stale neighbour states instead of flocking. The lock step measures the work of a
+flocking tick, not whether one process keeps real time."""
 VEHICLES_READY = 60.0
 """s for ``vehicle-sim`` to bind its ports and say so."""
 """Control periods played and stepped before the measured ones (2 s at 20 Hz)."""
@@ -79,6 +81,9 @@ def register(kinds: argparse._SubParsersAction) -> None:
     parser.add_argument("--periods", type=int, default=200, help="control periods measured")
     parser.add_argument("--takeoff-timeout", type=float, default=300.0,
                         help="s for every agent to flock before the measurement")
+    parser.add_argument("--batch", type=int, nargs="+", default=[BATCH],
+                        help=f"agents stepped together sharing one LawBatch (a worker's: "
+                             f"{BATCH}); several sizes are measured in turn after one fly-up")
     parser.add_argument("--profile", type=Path, default=None, help="cProfile output file")
     parser.add_argument("--out", type=Path, default=Path("runs/bench-tick"))
     parser.set_defaults(func=run)
@@ -162,18 +167,20 @@ def fly_up(agents: list[Agent], timeout: float) -> list[Agent]:
     return [a for a in agents if a.phase is AgentPhase.FLOCKING]
 
 
-def step_all(agents: list[Agent]) -> None:
-    """Step every agent once, in groups of :data:`BATCH` sharing a :class:`LawBatch`."""
-    for g in range(0, len(agents), BATCH):
+def step_all(agents: list[Agent], size: int = BATCH) -> None:
+    """Step every agent once, in groups of ``size`` sharing a :class:`LawBatch`."""
+    for g in range(0, len(agents), size):
         batch = LawBatch()
-        for agent in agents[g:g + BATCH]:
+        for agent in agents[g:g + size]:
             agent.step(max(time.time(), agent.next_deadline), batch=batch)
         batch.run()
 
 
 def play_periods(agents: list[Agent], players: list[VehiclePlayer], sock: socket.socket,
-                 periods: int, period: float, profile: cProfile.Profile | None) -> float:
-    """Play and step ``periods`` control periods of ``period`` s; CPU (s) of the steps."""
+                 periods: int, period: float, profile: cProfile.Profile | None,
+                 size: int = BATCH) -> float:
+    """Play and step ``periods`` control periods of ``period`` s, the agents in groups of
+    ``size``; CPU (s) of the steps."""
     cpu = 0.0
     start = time.time()
     for i in range(periods):
@@ -185,7 +192,7 @@ def play_periods(agents: list[Agent], players: list[VehiclePlayer], sock: socket
         before = time.thread_time()
         if profile is not None:
             profile.enable()
-        step_all(agents)
+        step_all(agents, size)
         if profile is not None:
             profile.disable()
         cpu += time.thread_time() - before
@@ -193,21 +200,21 @@ def play_periods(agents: list[Agent], players: list[VehiclePlayer], sock: socket
 
 
 def measure(agents: list[Agent], players: list[VehiclePlayer], periods: int, period: float,
-            profile: cProfile.Profile | None) -> dict[str, Any]:
-    """:data:`WARMUP` periods, then ``periods`` measured: CPU (s) of their steps and the
-    counters."""
+            profile: cProfile.Profile | None, size: int = BATCH) -> dict[str, Any]:
+    """:data:`WARMUP` periods, then ``periods`` measured, the agents stepped in groups of
+    ``size``: CPU (s) of their steps and the counters."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        play_periods(agents, players, sock, WARMUP, period, None)
+        play_periods(agents, players, sock, WARMUP, period, None, size)
         ticks0 = sum(a.stats.ticks for a in agents)
         sent0 = sum(a.stats.setpoints_sent for a in agents)
         brakes0 = sum(a.stats.brakes for a in agents)
         start = time.time()
-        cpu = play_periods(agents, players, sock, periods, period, profile)
+        cpu = play_periods(agents, players, sock, periods, period, profile, size)
     finally:
         sock.close()
     ticks = sum(a.stats.ticks for a in agents) - ticks0
-    return {"agents": len(agents), "periods": periods, "ticks": ticks,
+    return {"agents": len(agents), "batch": size, "periods": periods, "ticks": ticks,
             "setpoints": sum(a.stats.setpoints_sent for a in agents) - sent0,
             "brakes": sum(a.stats.brakes for a in agents) - brakes0,
             "cpu_s": cpu, "cpu_per_agent_tick_ms": 1000.0 * cpu / ticks if ticks else None,
@@ -215,11 +222,13 @@ def measure(agents: list[Agent], players: list[VehiclePlayer], periods: int, per
 
 
 def bench(config_path: Path, n: int, periods: int, takeoff_timeout: float,
-          profile: cProfile.Profile | None = None) -> dict[str, Any]:
+          profile: cProfile.Profile | None = None,
+          sizes: Sequence[int] = (BATCH,)) -> dict[str, Any]:
     """Fly ``n`` agents up on ``vehicle-sim``, then measure ``periods`` periods in lock
-    step; the counters and CPU of :func:`measure`, the rates played, the load average."""
+    step for each group size of ``sizes`` in turn; the counters and CPU of :func:`measure`
+    (of the first size; every size's in ``runs``), the rates played, the load average."""
     config = load_config(config_path, {"swarm.n": n, "agent.start": "immediately",
-                                       "agent.max_lateness": LOCK_STEP_LATENESS})
+                                       **LOCK_STEP})
     base = free_udp_block(n)
     vehicles = Child("vehicle-sim", [sys.executable, "-m", "vehicle_sim", "--count", str(n),
                                      "--base-port", str(base), "--spacing", f"{SPACING:g}",
@@ -239,7 +248,9 @@ def bench(config_path: Path, n: int, periods: int, takeoff_timeout: float,
         vehicles.proc.send_signal(signal.SIGSTOP)
         rates = requested_rates(config)
         players = [VehiclePlayer(a, rates) for a in flying]
-        result = measure(flying, players, periods, 1.0 / config.agent.rate, profile)
+        runs = [measure(flying, players, periods, 1.0 / config.agent.rate, profile, size)
+                for size in sizes]
+        result = dict(runs[0], runs=runs)
         result.update(n=n, flocking=len(flying),
                       rates_hz={M.mavlink_map[m].msgname: r for m, r in rates.items()},
                       load_average=os.getloadavg()[0])
@@ -254,15 +265,19 @@ def bench(config_path: Path, n: int, periods: int, takeoff_timeout: float,
 
 def run(args: argparse.Namespace) -> int:
     profile = cProfile.Profile() if args.profile is not None else None
-    result = bench(args.config, args.n, args.periods, args.takeoff_timeout, profile)
+    if min(args.batch) < 1:
+        raise SystemExit(f"--batch must be >= 1, got {args.batch}")
+    result = bench(args.config, args.n, args.periods, args.takeoff_timeout, profile, args.batch)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "tick.json").write_text(json.dumps(result, indent=2) + "\n")
-    per_tick = result["cpu_per_agent_tick_ms"]
-    print(f"{result['flocking']} of {result['n']} agents flocking; {result['ticks']} ticks, "
-          f"{result['setpoints']} setpoints, {result['brakes']} brakes in "
-          f"{result['periods']} periods; CPU per agent-tick "
-          f"{'n/a' if per_tick is None else f'{per_tick:.3f} ms'} "
-          f"(load average {result['load_average']:.1f}); rates played {result['rates_hz']}")
+    for run_ in result["runs"]:
+        per_tick = run_["cpu_per_agent_tick_ms"]
+        print(f"{result['flocking']} of {result['n']} agents flocking; {run_['ticks']} ticks, "
+              f"{run_['setpoints']} setpoints, {run_['brakes']} brakes in "
+              f"{run_['periods']} periods, batches of {run_['batch']}; CPU per agent-tick "
+              f"{'n/a' if per_tick is None else f'{per_tick:.3f} ms'} "
+              f"(load average {result['load_average']:.1f})")
+    print(f"rates played {result['rates_hz']}")
     if profile is not None:
         profile.dump_stats(args.profile)
         pstats.Stats(str(args.profile)).sort_stats("cumulative").print_stats(30)
