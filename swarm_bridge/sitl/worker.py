@@ -47,9 +47,13 @@ Each agent keeps the last 200,000 of each; 25 agents' full sets took 13.6 CPU-s 
 as JSON, longer than :data:`WORKER_GRACE` on a loaded machine, so after an hour the
 worker was killed before it left its vehicles safe. 20,000 evenly spaced samples give
 the p50 and p99 as well and encode in milliseconds."""
-BATCH = 8
+BATCH = 16
 """Hosted agents whose ticks fall due together (one batched flock command); the groups'
-ticks are spread over the period."""
+ticks are spread over the period. 16 rather than 8: at N = 200 (about 140 neighbours in
+sight) the lock step (``bench tick --n 200 --batch 8 16 32``, alternated, load 14.5) took
+0.550 / 0.654 ms per agent-tick in groups of 8, 0.414 / 0.473 in groups of 16 and
+0.412 / 0.502 in groups of 32: the law's cost per call is shared by more agents, while a
+group of 16 still steps within a few milliseconds of its deadline."""
 
 
 def worker_key(prefix: str, swarm: str, index: int) -> str:
