@@ -20,9 +20,12 @@ class AgentLog(logging.LoggerAdapter):
     def process(self, msg: Any, kwargs: Any) -> tuple[Any, Any]:
         return f"[{self._name()}] {msg}", kwargs
 
-    def every(self, key: str, seconds: float, fmt: str, *args: Any) -> None:
-        """A warning, at most once per ``seconds`` (monotonic) for each ``key``."""
+    def every(self, key: str, seconds: float, fmt: str, *args: Any) -> bool:
+        """A warning, at most once per ``seconds`` (monotonic) for each ``key``; True if
+        this one was logged."""
         now = time.monotonic()
-        if now - self._last.get(key, -math.inf) >= seconds:
-            self._last[key] = now
-            self.warning(fmt, *args)
+        if now - self._last.get(key, -math.inf) < seconds:
+            return False
+        self._last[key] = now
+        self.warning(fmt, *args)
+        return True

@@ -17,7 +17,10 @@
   (:meth:`ControlTick.stop`, a zero-velocity setpoint both flavours hold), at every tick
   while the cause lasts; so it does in the air with a live neighbour within
   ``agent.old_neighbour_range`` whose state is older than ``agent.old_neighbour_age``.
-  Each flies on (flocks, holds) as soon as its cause is gone.
+  Each flies on (flocks, holds) as soon as its cause is gone. Every brake is counted; its
+  begin and end are logged at most once per :data:`BRAKE_LOG_INTERVAL` for each cause (an
+  overloaded worker's agents brake and fly on many times a second, and their log lines
+  cost CPU the ticks need).
 - With ``agent.age_margin`` the safety filter gets, with the neighbour states, what their
   ages and the own fix's leave unknown (:mod:`swarm_bridge.flock.stale`).
 
@@ -147,6 +150,9 @@ class BrakeCause(enum.Enum):
     an overloaded agent holds whatever command it sends for longer than a tick."""
 
 
+BRAKE_LOG_INTERVAL = 5.0
+"""s: a brake of one cause is logged (begin and end) at most this often."""
+
 RESUMED = {BrakeCause.NEIGHBOURS: "fresh neighbour states again: flocking resumed",
            BrakeCause.OWN_FIX: "fresh own fix again: braking over",
            BrakeCause.LATE_TICK: "ticks on time again: braking over",
@@ -225,6 +231,7 @@ class ControlTick:
         """The law with its destination where a :attr:`BrakeCause.NEIGHBOURS` brake began."""
         self.flocking_since: float | None = None
         """UNIX time (s) the current stretch of flocking began."""
+        self._brake_logged = False  # the current brake's begin was logged (so is its end)
 
     def use_form_for(self, flavour: str, frame: SwarmFrame) -> None:
         """Choose the setpoint form of an autopilot of ``flavour`` in the swarm ``frame``."""
@@ -258,12 +265,14 @@ class ControlTick:
             return
         self.brake_cause = cause
         self.stats.count_brake(cause.value)
-        self.log.warning("%s: braking to a hover%s", why, " through the autopilot's velocity "
-                         "loop" if cause is not BrakeCause.NEIGHBOURS else "")
+        self._brake_logged = self.log.every(
+            f"brake {cause.value}", BRAKE_LOG_INTERVAL, "%s: braking to a hover%s", why,
+            " through the autopilot's velocity loop" if cause is not BrakeCause.NEIGHBOURS
+            else "")
 
     def _end_brake(self, log: bool = True) -> None:
         """The brake's cause is gone: fly the command again (said in the log if ``log``)."""
-        if self.brake_cause is not None and log:
+        if self.brake_cause is not None and log and self._brake_logged:
             self.log.warning("%s", RESUMED[self.brake_cause])
         self.brake_cause = None
         self.brake_law = None
