@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -11,19 +11,61 @@ import numpy as np
 _SAMPLES = 200_000
 
 
+class Samples:
+    """The last ``size`` float samples, in a numpy ring: a tick adds its neighbours' 150
+    ages (N = 200) with one copy, where a deque took a Python float object for each.
+
+    Sized and iterable, oldest first; :meth:`array` gives them as one array.
+    """
+
+    def __init__(self, size: int = _SAMPLES) -> None:
+        self._data = np.empty(size)
+        self._end = 0  # where the next sample goes
+        self._count = 0
+
+    def append(self, value: float) -> None:
+        """Add one sample (the oldest is forgotten once ``size`` are held)."""
+        self._data[self._end] = value
+        self._end = (self._end + 1) % self._data.size
+        self._count = min(self._count + 1, self._data.size)
+
+    def extend(self, values: np.ndarray) -> None:
+        """Add the samples ``values`` (1-D), in order."""
+        values = np.asarray(values, dtype=float).ravel()[-self._data.size:]
+        size, k = self._data.size, values.size
+        first = min(k, size - self._end)
+        self._data[self._end:self._end + first] = values[:first]
+        self._data[:k - first] = values[first:]
+        self._end = (self._end + k) % size
+        self._count = min(self._count + k, size)
+
+    def array(self) -> np.ndarray:
+        """The samples held, oldest first (a copy)."""
+        if self._count < self._data.size:
+            return self._data[:self._count].copy()
+        return np.concatenate((self._data[self._end:], self._data[:self._end]))
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __iter__(self) -> Iterator[float]:
+        return iter(self.array().tolist())
+
+
 @dataclass
 class AgentStats:
     """Counters and samples of one agent.
 
     ``lateness`` holds each tick's delay after its deadline (s); ``neighbour_ages`` the
-    age (s) of every neighbour state used at decision time. Both keep the last 200,000.
+    age (s) of every neighbour state used at decision time. Both keep the last 200,000
+    (:class:`Samples`).
     """
 
     ticks: int = 0
     late_ticks: int = 0
     missed_ticks: int = 0
-    lateness: deque[float] = field(default_factory=lambda: deque(maxlen=_SAMPLES))
-    neighbour_ages: deque[float] = field(default_factory=lambda: deque(maxlen=_SAMPLES))
+    lateness: Samples = field(default_factory=Samples)
+    neighbour_ages: Samples = field(default_factory=Samples)
     setpoints_sent: int = 0
     setpoints_skipped: int = 0
     neighbours_dropped: int = 0
@@ -49,7 +91,7 @@ class AgentStats:
     def percentile(self, name: str, q: float) -> float | None:
         """The q-th percentile (0..100) of ``lateness`` or ``neighbour_ages`` (None if empty)."""
         data = getattr(self, name)
-        return float(np.percentile(np.fromiter(data, float), q)) if data else None
+        return float(np.percentile(data.array(), q)) if data else None
 
     def summary(self) -> dict[str, Any]:
         """Counters and p50/p99 of the samples, JSON-ready."""

@@ -98,7 +98,7 @@ class Neighbourhood:
             self.ages = ages
         newest = now - float(neighbours.ages.min())
         self.heard = newest if self.heard is None else max(self.heard, newest)
-        self.stats.neighbour_ages.extend(ages.tolist())
+        self.stats.neighbour_ages.extend(ages)
         return states
 
     def old_near(self, now: float, position: np.ndarray, reach: float,

@@ -12,7 +12,6 @@ within the :data:`WORKER_GRACE` the orchestrator gives a worker before SIGKILL.
 
 from __future__ import annotations
 
-import itertools
 import json
 import logging
 import math
@@ -21,15 +20,17 @@ import signal
 import sys
 import threading
 import time
-from collections import deque
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import msgspec
+import numpy as np
 
 from swarm_bridge.agent.agent import Agent
 from swarm_bridge.agent.host import run_agents, shutdown_agents
 from swarm_bridge.agent.schedule import spread_offset
+from swarm_bridge.agent.stats import Samples
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.cells import cell_grid
@@ -89,17 +90,13 @@ def worker_summary(index: int, agents: list[Agent]) -> dict[str, Any]:
     return out
 
 
-def thinned(samples: list[deque[float]], most: int) -> list[float]:
-    """At most ``most`` of the samples of all the deques, evenly spaced (every k-th of
-    them all, taken in C without copying the rest: 100 agents' full deques, 20 million
-    samples, take 0.14 CPU-s instead of 0.8 through one array)."""
-    step = max(1, math.ceil(sum(len(s) for s in samples) / most))
-    out: list[float] = []
-    skip = 0  # of the next deque's samples, before its first kept one
-    for s in samples:
-        out.extend(itertools.islice(s, skip, None, step))
-        skip = (skip - len(s)) % step
-    return out
+def thinned(samples: Sequence[Samples | Sequence[float]], most: int) -> list[float]:
+    """At most ``most`` of the samples of all the sequences, evenly spaced (every k-th)."""
+    if not samples:
+        return []
+    data = np.concatenate([s.array() if isinstance(s, Samples) else np.asarray(s, dtype=float)
+                           for s in samples])
+    return data[::max(1, math.ceil(data.size / most))].tolist()
 
 
 def final_statistics(index: int, agents: list[Agent]) -> dict[str, Any]:
