@@ -31,8 +31,15 @@ class Samples:
 
     def extend(self, values: np.ndarray) -> None:
         """Add the samples ``values`` (1-D), in order."""
-        values = np.asarray(values, dtype=float).ravel()[-self._data.size:]
-        size, k = self._data.size, values.size
+        values = np.asarray(values, dtype=float).reshape(-1)
+        size, k = self._data.size, values.shape[0]
+        if self._end + k < size:  # the common case: one copy
+            self._data[self._end:self._end + k] = values
+            self._end += k
+            self._count = min(self._count + k, size)
+            return
+        values = values[-size:]
+        k = values.shape[0]
         first = min(k, size - self._end)
         self._data[self._end:self._end + first] = values[:first]
         self._data[:k - first] = values[first:]

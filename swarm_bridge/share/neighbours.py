@@ -33,7 +33,8 @@ class StateTable:
     Attributes
     ----------
     present: (256,) bool, the column holds a live member's state.
-    time: (256,) float, s, UNIX epoch of each state's measurement.
+    time: (256,) float, s, UNIX epoch of each state's measurement; ``-inf`` where no state
+        is held, so that an age alone tells an absent member (infinitely old).
     state: (6, 256) float, rows ``x, y, vx, vy, z, vz`` (ENU m, m/s, swarm frame): one
         block whose first four rows are a planar flock's ``[p; v]``, so that a selection
         takes a member's state in one contiguous copy.
@@ -46,7 +47,8 @@ class StateTable:
     @classmethod
     def empty(cls) -> StateTable:
         """A table with no state (its arrays are written in place by :meth:`put`)."""
-        return cls(np.zeros(SYSIDS, dtype=bool), np.zeros(SYSIDS), np.zeros((6, SYSIDS)))
+        return cls(np.zeros(SYSIDS, dtype=bool), np.full(SYSIDS, -np.inf),
+                   np.zeros((6, SYSIDS)))
 
     @classmethod
     def of(cls, latest: Mapping[int, Received]) -> StateTable:
@@ -67,6 +69,7 @@ class StateTable:
     def drop(self, sysid: int) -> None:
         """Forget the state of ``sysid``."""
         self.present[sysid] = False
+        self.time[sysid] = -np.inf
 
     def copy(self) -> StateTable:
         """A snapshot that later :meth:`put` calls on this table do not change."""
@@ -131,7 +134,7 @@ class NeighbourTable:
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
         all_ages = now - table.time
-        keep = table.present & ~(all_ages > self.max_age)
+        keep = ~(all_ages > self.max_age)  # an absent member's age is inf
         keep[self.own_sysid] = False
         rows = keep.nonzero()[0]
         ages = all_ages.take(rows)
@@ -140,4 +143,4 @@ class NeighbourTable:
         block = (table.state[:4] if dim == 2 else table.state[_SPATIAL]).take(rows, axis=1)
         dt = np.minimum(np.maximum(ages, 0.0), self.max_extrapolation)
         block[:dim] += block[dim:] * dt
-        return Neighbours(rows.astype(np.int64), block.T.copy(), ages)
+        return Neighbours(rows.astype(np.int64, copy=False), block.T.copy(), ages)
