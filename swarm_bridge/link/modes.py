@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import functools
+
 from pymavlink import mavutil
 
 ARDUPILOT = "ardupilot"
@@ -60,8 +62,10 @@ def px4_custom_mode(main: int, sub: int = 0) -> int:
     return (main << 16) | (sub << 24)
 
 
+@functools.lru_cache(maxsize=1024)
 def mode_name(flavour: str, custom_mode: int) -> str:
-    """Human mode name of a HEARTBEAT.custom_mode for the flavour (``Mode(<n>)`` if unknown)."""
+    """Human mode name of a HEARTBEAT.custom_mode for the flavour (``Mode(<n>)`` if unknown;
+    cached: an agent reads it at every tick)."""
     if flavour == PX4:
         main = (custom_mode >> 16) & 0xFF
         sub = (custom_mode >> 24) & 0xFF
