@@ -117,7 +117,8 @@ class Neighbourhood:
             return None
         f = self.dim
         ahead = np.minimum(ages[rows], self.table.max_extrapolation)[:, None]
-        offset = table.position[rows, :f] + table.velocity[rows, :f] * ahead - position[:f]
+        last = table.block(f)[:, rows].T
+        offset = last[:, :f] + last[:, f:] * ahead - position[:f]
         distance = np.sqrt(np.einsum("qf,qf->q", offset, offset))
         k = int(np.argmin(distance))
         if not distance[k] <= reach:

@@ -66,6 +66,11 @@ class StateTable:
         self.state[:, sysid] = (position[0], position[1], velocity[0], velocity[1],
                                 position[2], velocity[2])
 
+    def block(self, dim: int) -> np.ndarray:
+        """The states as (2 dim, 256) rows ``[p; v]`` of a ``dim``-D flock (a view of
+        :attr:`state` for a planar flock, a copy in 3-D)."""
+        return self.state[:4] if dim == 2 else self.state[_SPATIAL]
+
     def drop(self, sysid: int) -> None:
         """Forget the state of ``sysid``."""
         self.present[sysid] = False
@@ -140,7 +145,7 @@ class NeighbourTable:
         ages = all_ages.take(rows)
         # whole rows of contiguous blocks, ufuncs not np.clip (whose Python wrapper costs
         # more than the work): half the time of fancy indexing (q, 2f) arrays
-        block = (table.state[:4] if dim == 2 else table.state[_SPATIAL]).take(rows, axis=1)
+        block = table.block(dim).take(rows, axis=1)
         dt = np.minimum(np.maximum(ages, 0.0), self.max_extrapolation)
         block[:dim] += block[dim:] * dt
         return Neighbours(rows.astype(np.int64, copy=False), block.T.copy(), ages)
