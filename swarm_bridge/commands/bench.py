@@ -8,7 +8,8 @@ from __future__ import annotations
 import argparse
 import importlib
 
-BENCHMARKS: tuple[str, ...] = ("conformance", "fleet", "firmware", "flock", "share", "sitl", "soak",
+BENCHMARKS: tuple[str, ...] = ("conformance", "fleet", "firmware", "flock", "law", "share", "sitl",
+                               "soak",
                                "tick")
 
 
