@@ -86,6 +86,39 @@ MIN_GAP = 1e-3
 """m: |dp| - Ds (and fence clearance) is clamped to at least this in the square root."""
 TOLERANCE = 1e-9
 """m/s^2: slack with which the nominal command counts as satisfying a row."""
+REACH_SLACK = 1e-6
+"""Relative slack of :func:`pair_reach`, far above the rounding of the rows."""
+
+
+def pair_reach(speed: np.ndarray, distance: float, both: float, gamma: float,
+               max_accel: float) -> np.ndarray:
+    """The distance (m) beyond which a pairwise row never binds, for relative speeds up
+    to ``speed`` (m/s, any shape): there its h is >= ``max_accel``, so the filter drops
+    the row (a unit normal times a command inside ``|u| <= a`` is at most a), and the
+    row need not be computed. ``distance`` is the distance kept D (Ds + margin, m),
+    ``both`` the braking acceleration alpha_i + alpha_j (m/s^2), ``gamma`` the barrier
+    gain (s/m^2).
+
+    Proof. With ``r = sqrt(2 both max(rho - D, MIN_GAP))``, ``s = dp.dv / |dp|`` and
+    ``w = |dv|`` the row's right-hand side is ``b = gamma (r + s)^3 + both s / r +
+    (w^2 - s^2)_+ / rho``. The last term is >= 0, ``gamma (r + s)^3 + both s / r``
+    increases with s (derivative ``3 gamma (r + s)^2 + both / r > 0``) and ``s >= -w``
+    (Cauchy-Schwarz), so ``b >= L(r, w) = gamma (r - w)^3 - both w / r``, which grows
+    with r and falls with w. Let ``T = 2 a (1 + REACH_SLACK)``, ``w <= W = speed``,
+    ``r_lo = W + (T / gamma)^(1/3)`` and ``r_up = W + ((T + both W / r_lo) / gamma)^(1/3)``
+    (>= r_lo). Then ``L(r_up, W) = T + both W / r_lo - both W / r_up >= T``. A pair at
+    ``rho >= D + r_up^2 / (2 both)`` (the returned distance; then rho - D > MIN_GAP)
+    has ``r >= r_up``, so ``b >= L(r, w) >= L(r_up, W) >= T > 0``: the row is the
+    allowance ``h = b / 2 >= a (1 + REACH_SLACK)``. The slack is far above the rounding
+    of the computed row (1e-13 relative).
+
+    At the defaults (gamma 0.01 s/m^2, a = 5 m/s^2, alpha 2.45 m/s^2, D = 6.25 m) the
+    reach is 16.4 m at rest, 35 m at 6 m/s and 59 m at 12 m/s.
+    """
+    target = 2.0 * max_accel * (1.0 + REACH_SLACK)
+    low = speed + np.cbrt(target / gamma)
+    high = speed + np.cbrt((target + both * speed / low) / gamma)
+    return distance + high * high / (2.0 * both)
 
 
 @dataclass
@@ -237,22 +270,37 @@ class SafetyFilter:
         # contiguous rows of slots
         away = relative(own, others, 0, f).transpose(2, 0, 1)
         closing = relative(own, others, f, f).transpose(2, 0, 1)
-        rho = np.sqrt(np.einsum("fmq,fmq->mq", away, away))
-        usable = valid & (rho > 0.0)
-        safe_rho = np.where(usable, rho, 1.0)
-        normal = away / safe_rho
-        pv = np.einsum("fmq,fmq->mq", normal, closing)
-        both = 2.0 * alpha
+        rho2 = np.einsum("fmq,fmq->mq", away, away)
         dv2 = np.einsum("fmq,fmq->mq", closing, closing)
-        gap = rho - self.distance - self.margin
-        bend = np.maximum(dv2 - pv**2, 0.0) / safe_rho
+        both = 2.0 * alpha
+        # only the rows that can bind are computed (as flat vectors): beyond the reach of
+        # each agent's fastest neighbour h >= a (pair_reach), the row would be dropped;
+        # with margins (states of some age) every row is computed
+        candidates = valid & (rho2 > 0.0)
+        if margin is None:
+            reach = pair_reach(np.sqrt(np.max(np.where(valid, dv2, 0.0), axis=1, initial=0.0)),
+                               self.distance + self.margin, both, self.gamma, self.max_accel)
+            candidates &= rho2 < (reach * reach)[:, None]
+        near = np.flatnonzero(candidates)
+        away_n, closing_n = away.reshape(f, -1)[:, near], closing.reshape(f, -1)[:, near]
+        rho_n, dv2_n = np.sqrt(rho2.reshape(-1)[near]), dv2.reshape(-1)[near]
+        normal_n = away_n / rho_n
+        pv = np.einsum("fk,fk->k", normal_n, closing_n)
+        gap = rho_n - self.distance - self.margin
+        bend = np.maximum(dv2_n - pv**2, 0.0) / rho_n
         if margin is not None:
-            gap, pv, bend = margin.worst_case(gap, pv, dv2, safe_rho)
+            slots = SlotMargin(np.broadcast_to(margin.distance, rho2.shape).reshape(-1)[near],
+                               np.broadcast_to(margin.speed, rho2.shape).reshape(-1)[near])
+            gap, pv, bend = slots.worst_case(gap, pv, dv2_n, rho_n)
         root = np.sqrt(2.0 * both * np.maximum(gap, MIN_GAP))
         h_pair = root + pv
         rhs = self._kappa(h_pair) + both * pv / root + bend
+        normal = np.zeros_like(away)
+        normal.reshape(f, -1)[:, near] = normal_n
+        h_rows = np.full(rho2.shape, np.inf)
+        h_rows.reshape(-1)[near] = np.where(rhs >= 0.0, 0.5 * rhs, rhs)
         rows_G = [normal.transpose(1, 2, 0)]
-        rows_h = [np.where(usable, np.where(rhs >= 0.0, 0.5 * rhs, rhs), np.inf)]
+        rows_h = [h_rows]
 
         speed = np.sqrt(np.einsum("mf,mf->m", v, v))
         if math.isfinite(self.speed_limit):
