@@ -53,7 +53,11 @@ Where the nominal command already satisfies every row and ``|u| <= a`` it is ret
 untouched (it is then the QP's unique optimum), so only agents near a constraint cost a
 solve. Those agents' QPs are independent; they are stacked into one block-diagonal
 problem for a single Clarabel call (the same optimum, agent by agent, as solving them
-one at a time; the live agent solves its own, M = 1). An agent whose QP is infeasible
+one at a time; the live agent solves its own, M = 1). A planar flock's QPs are first
+solved exactly without a solver call (:mod:`swarm_bridge.flock.planar_qp`: the
+projection onto a polygon among a few candidate points, certified by its KKT
+conditions; Clarabel, the solver of record, takes every QP that path cannot certify and
+the tests check the path against it). An agent whose QP is infeasible
 (barriers that no bounded command meets at once, e.g. squeezed between two approaching
 neighbours) takes the defined fallback, the best braking command it has: the command
 inside the bound that violates its worst row least (an exact L-infinity relaxation, which
@@ -80,6 +84,7 @@ import scipy.sparse as sp
 from swarm_bridge.flock.geometry import relative
 from swarm_bridge.flock.obstacles import Cylinders, surface_geometry
 from swarm_bridge.flock.params import FlockConfig, SafetyConfig
+from swarm_bridge.flock.planar_qp import planar_qp
 from swarm_bridge.flock.stale import SlotMargin
 
 MIN_GAP = 1e-3
@@ -130,6 +135,7 @@ class FilterStats:
     solution, so that the agent took the fallback (the bounded command that violates its
     worst barrier least); ``failed``: agents whose solver call failed and who braked
     instead; ``invalid``: agents whose own state or nominal command was not finite;
+    ``exact``: how many of those QPs the exact planar path solved (no solver call);
     ``solves``: solver calls; ``seconds``: wall time spent in the filter and
     ``solve_seconds`` the part of it in building and solving QPs (s).
     """
@@ -139,6 +145,7 @@ class FilterStats:
     infeasible: int = 0
     failed: int = 0
     invalid: int = 0
+    exact: int = 0
     solves: int = 0
     seconds: float = 0.0
     solve_seconds: float = 0.0
@@ -421,17 +428,38 @@ class SafetyFilter:
 
     def _solve(self, G: np.ndarray, h: np.ndarray, nominal: np.ndarray,
                own: np.ndarray) -> np.ndarray:
-        """Solve the QPs of the K active agents in one solver call; count the fallbacks."""
+        """Solve the QPs of the K active agents; count the fallbacks.
+
+        A planar flock's QPs with solver ``clarabel`` are first solved exactly by
+        :func:`~swarm_bridge.flock.planar_qp.planar_qp` (the projection onto a polygon,
+        certified by its KKT conditions; the tests check it against Clarabel); the
+        others (f = 3, no certified optimum: infeasible or degenerate) go to the solver
+        in one call, as all of them do with any other solver.
+        """
         f = self.dim
-        P, q, A, b = stacked_qp(G, h, self._normals, self._offsets, nominal)  # type: ignore[attr-defined]
+        normals, offsets = self._normals, self._offsets  # type: ignore[attr-defined]
+        u = np.empty_like(nominal)
+        rest = np.arange(nominal.shape[0])
+        if f == 2 and self.solver == "clarabel":
+            G_k, h_k = finite_rows(G, h)
+            K = nominal.shape[0]
+            u, solved = planar_qp(
+                np.concatenate([G_k, np.broadcast_to(normals, (K, *normals.shape))], axis=1),
+                np.concatenate([h_k, np.broadcast_to(offsets, (K, offsets.size))], axis=1),
+                nominal)
+            self.stats.exact += int(np.count_nonzero(solved))
+            rest = np.flatnonzero(~solved)
+            if not rest.size:
+                return u
+        P, q, A, b = stacked_qp(G[rest], h[rest], normals, offsets, nominal[rest])
         x = _solve_stacked(self.solver, P, q, A, b)
         self.stats.solves += 1
-        K = nominal.shape[0]
         if x is None or not np.all(np.isfinite(x)):
-            self.stats.failed += K
-            return self._brake(own[:, f:])
-        blocks = x.reshape(K, f + 1)
-        u, slack = blocks[:, :f], blocks[:, f]
+            self.stats.failed += rest.size
+            u[rest] = self._brake(own[rest, f:])
+            return u
+        blocks = x.reshape(rest.size, f + 1)
+        u[rest], slack = blocks[:, :f], blocks[:, f]
         self.stats.infeasible += int(np.count_nonzero(slack > INFEASIBLE))
         return u
 
@@ -455,6 +483,19 @@ UNUSED_RHS = 1.0
 """m/s^2: right-hand side of a padding row (all-zero normal), trivially satisfied."""
 
 
+def finite_rows(G: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The finite rows of each agent first, in their order: ``G`` (K, R, f) and ``h``
+    (K, R) with R the most finite rows of any agent, padded with all-zero normals and
+    the right-hand side :data:`UNUSED_RHS` (trivially satisfied)."""
+    finite = np.isfinite(h)
+    rows = int(finite.sum(axis=1).max()) if finite.size else 0
+    order = np.argsort(~finite, axis=1, kind="stable")[:, :rows]
+    keep = np.take_along_axis(finite, order, axis=1)
+    G_k = np.where(keep[..., None], np.take_along_axis(G, order[..., None], axis=1), 0.0)
+    h_k = np.where(keep, np.take_along_axis(h, order, axis=1), UNUSED_RHS)
+    return G_k, h_k
+
+
 def stacked_qp(G: np.ndarray, h: np.ndarray, normals: np.ndarray, offsets: np.ndarray,
                nominal: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix,
                                              np.ndarray]:
@@ -470,12 +511,8 @@ def stacked_qp(G: np.ndarray, h: np.ndarray, normals: np.ndarray, offsets: np.nd
     where agents have different numbers of active rows.
     """
     K, f = nominal.shape
-    finite = np.isfinite(h)
-    rows = int(finite.sum(axis=1).max()) if finite.size else 0
-    order = np.argsort(~finite, axis=1, kind="stable")[:, :rows]
-    keep = np.take_along_axis(finite, order, axis=1)
-    G_k = np.where(keep[..., None], np.take_along_axis(G, order[..., None], axis=1), 0.0)
-    h_k = np.where(keep, np.take_along_axis(h, order, axis=1), UNUSED_RHS)
+    G_k, h_k = finite_rows(G, h)
+    rows = h_k.shape[1]
     S = normals.shape[0]
     m = rows + S + 1
     block = np.zeros((K, m, f + 1))
