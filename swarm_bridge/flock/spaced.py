@@ -81,7 +81,6 @@ from swarm_bridge.flock.geometry import (
     cosine_fade,
     dead_zone,
     neighbour_geometry,
-    relative,
     saturate,
 )
 from swarm_bridge.flock.obstacles import steer
@@ -140,6 +139,19 @@ OBSTACLE_REACH, OBSTACLE_LOOK = 1.0, 2.0
 than 2 d turns the velocity reference along it (:func:`obstacles.steer`)."""
 COVER_MARGIN = 0.15
 """Width of the smooth edge of the coverage test, in cosine units."""
+
+
+CLOSE_MARGIN = 0.1
+"""d: the springs' and the membership's weights are computed only at slots nearer than
+the member radius plus this (they are exactly 0 beyond the radius; the margin keeps the
+rounding of the boundary on the computed side)."""
+
+
+def _scattered(values: np.ndarray, flat: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """An array of ``shape``, ``values`` at the flat indices ``flat``, 0 elsewhere."""
+    out = np.zeros(shape)
+    out.reshape(-1)[flat] = values
+    return out
 
 
 def smoothstep(x: np.ndarray) -> np.ndarray:
@@ -213,14 +225,23 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     m_count, q_count = valid.shape
     geo = neighbour_geometry(own, others, f)
     sight = valid & (geo.distance < law.b) & (geo.distance > 0.0)
-    w = np.where(sight, shell_weight(geo.distance, d, cfg.shell_full, cfg.shell), 0.0)
-    stretch = np.where(sight, geo.distance - d, 0.0)
-    squeeze = np.minimum(stretch, 0.0)  # zero outside sight, as stretch is
+    # the springs, the consensus and the membership weigh only the slots in sight within
+    # the member radius (which contains the shell): computed there alone, as flat
+    # indices into (M, Q), and zero elsewhere, as their formulas are there
+    close = np.flatnonzero(sight & (geo.distance < (max(cfg.member_radius, cfg.shell)
+                                                    + CLOSE_MARGIN) * d))
+    distance_c = geo.distance.reshape(-1)[close]
+    w_c = shell_weight(distance_c, d, cfg.shell_full, cfg.shell)
+    w = _scattered(w_c, close, valid.shape)
+    stretch_c = distance_c - d
+    squeeze_c = np.minimum(stretch_c, 0.0)
+    squeeze = _scattered(squeeze_c, close, valid.shape)
     scale = cfg.coordination
-    attract = np.einsum("mq,mqf->mf", w * (stretch - squeeze), geo.unit) / scale
+    attract = np.einsum("mq,mqf->mf", _scattered(w_c * (stretch_c - squeeze_c), close,
+                                                 valid.shape), geo.unit) / scale
     # the dead zone is for agents in the lattice (a neighbour within shell_full d); one
     # with only faded springs (a loose flock at 1.1-1.3 d) pulls in full
-    latticed = (sight & (w >= 1.0)).any(axis=1)
+    latticed = (w >= 1.0).any(axis=1)
     attract = np.where(latticed[:, None], dead_zone(attract, cfg.pull_tolerance * d), attract)
     shift = saturate(attract + np.einsum("mq,mqf->mf", squeeze, geo.unit), cfg.shift_limit * d)
 
@@ -238,13 +259,14 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     def covered(directions: np.ndarray, distances: np.ndarray, open_: np.ndarray) -> np.ndarray:
         """(M, P) in [0, 1]: how far points at unit ``directions`` (M, P, f) and
         ``distances`` (M, P) m are reached through a neighbour at least d / 2 nearer,
-        where ``open_`` (M, P); meaningless elsewhere.
+        where ``open_`` (M, P); meaningless elsewhere, and only exact below one half (a
+        point covered to one half is silenced: ``smoothstep(1 - 2 covered)`` is 0 from
+        there on).
 
-        The maximum over the candidate coverers (the K nearest) is taken as they come: the
-        first ``DENSE_COVERERS`` in (M, P) passes, the others only at the open points
-        still below one half (a point covered to one half is silenced:
-        ``smoothstep(1 - 2 covered)`` is 0 from there on), so that every temporary stays
-        small and in cache.
+        The maximum over the candidate coverers (the K nearest) in two passes: the first
+        ``DENSE_COVERERS`` over (M, P), then the other K - 2 at once, (K - 2, F), at
+        the F open points still below one half (one in ten of a lattice's), so that
+        every temporary stays small and the numpy calls few.
         """
         best = np.zeros(distances.shape)
         twice = 2.0 * np.maximum(distances, 1e-9)
@@ -253,26 +275,23 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                          [directions[..., axis] for axis in range(f)],
                          r_near[:, slot, None], twice, distances, w_near[:, slot, None], d)
             np.maximum(best, cone, out=best)
+        if k <= DENSE_COVERERS:
+            return best
         # the open points still below one half, as flat indices into (M, P)
         flat = np.flatnonzero(open_ & (best < 0.5))
         rows = flat // distances.shape[1]
-        direction = directions.transpose(2, 0, 1).reshape(f, -1)[:, flat]
-        distance, twice = distances.reshape(-1)[flat], twice.reshape(-1)[flat]
-        reached = best.reshape(-1)[flat]
-        for slot in range(DENSE_COVERERS, k):
-            cone = _cone([n_near[rows, slot, axis] for axis in range(f)], direction,
-                         r_near[rows, slot], twice, distance, w_near[rows, slot], d)
-            np.maximum(reached, cone, out=reached)
-            best.reshape(-1)[flat] = reached
-            still = reached < 0.5
-            flat, rows, direction = flat[still], rows[still], direction[:, still]
-            distance, twice, reached = distance[still], twice[still], reached[still]
+        rest = slice(DENSE_COVERERS, k)
+        cone = _cone([n_near[rows, rest, axis].T for axis in range(f)],
+                     directions.transpose(2, 0, 1).reshape(f, -1)[:, flat],
+                     r_near[rows, rest].T, twice.reshape(-1)[flat],
+                     distances.reshape(-1)[flat], w_near[rows, rest].T, d)
+        best.reshape(-1)[flat] = np.maximum(best.reshape(-1)[flat], cone.max(axis=0))
         return best
 
     beyond = sight & (w < 1.0)
     gap = (geo.distance - cfg.shell * d) / (cfg.approach_ramp * d)
-    member = np.where(sight, shell_weight(geo.distance, d, cfg.member_radius - 0.5,
-                                          cfg.member_radius), 0.0)
+    member = _scattered(shell_weight(distance_c, d, cfg.member_radius - 0.5, cfg.member_radius),
+                        close, valid.shape)
     embedded = np.minimum(member.sum(axis=1), 1.0)[:, None]
     reach = 1.0 - embedded + embedded * smoothstep((geo.distance - FAR * law.c)
                                                     / ((1.0 - FAR) * law.c))
@@ -299,7 +318,10 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         anchor = law.goal[None, f:] + cfg.approach_speed * saturate(
             to_goal / (cfg.goal_ramp * d), 1.0)
     v_own = own[:, f:]
-    consensus = np.einsum("mq,mqf->mf", w, relative(own, others, f, f)) / scale
+    rows, slots = np.divmod(close, q_count)
+    closing = np.zeros((f, m_count * q_count))
+    closing[:, close] = (others[rows, slots, f:] - own[rows, f:]).T
+    consensus = np.einsum("mq,fmq->mf", w, closing.reshape(f, m_count, q_count)) / scale
     velocity = v_own + consensus + cfg.anchor / scale * (anchor - v_own)
     velocity = (1.0 - drawn)[:, None] * velocity + approach
     if law.obstacles.count:
