@@ -293,10 +293,11 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     member = _scattered(shell_weight(distance_c, d, cfg.member_radius - 0.5, cfg.member_radius),
                         close, valid.shape)
     embedded = np.minimum(member.sum(axis=1), 1.0)[:, None]
-    reach = 1.0 - embedded + embedded * smoothstep((geo.distance - FAR * law.c)
-                                                    / ((1.0 - FAR) * law.c))
+    reach = 1.0 - embedded + embedded * smoothstep_inplace((geo.distance - FAR * law.c)
+                                                            / ((1.0 - FAR) * law.c))
     coverage = covered(geo.unit, geo.distance, beyond & (reach > 0.0))
-    approach_weight = np.where(beyond, (1.0 - w) * reach * smoothstep(1.0 - 2.0 * coverage), 0.0)
+    approach_weight = np.where(beyond, (1.0 - w) * reach
+                               * smoothstep_inplace(1.0 - 2.0 * coverage), 0.0)
     pull = np.einsum("mq,mqf->mf", approach_weight * smoothstep(gap), geo.unit) / (
         np.maximum(approach_weight.sum(axis=1), 1.0)[:, None])
     pull = saturate(pull, 1.0)
