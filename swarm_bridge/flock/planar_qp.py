@@ -59,10 +59,9 @@ def planar_qp(G: np.ndarray, h: np.ndarray, nominal: np.ndarray) -> tuple[np.nda
     # the violated rows first (an agent with fewer pads with other rows: more
     # candidates, never fewer)
     first = np.argsort(~violated, axis=1, kind="stable")[:, :V]
-    a = np.take_along_axis(G, first[..., None], axis=1)  # (K, V, 2)
-    h_a = np.take_along_axis(h, first, axis=1)
-    excess_a = np.take_along_axis(excess, first, axis=1)
-    usable_a = np.take_along_axis(used, first, axis=1)
+    agent = np.arange(K)[:, None]
+    a = G[agent, first]  # (K, V, 2)
+    h_a, excess_a, usable_a = h[agent, first], excess[agent, first], used[agent, first]
     # projections onto the rows a: u_nom - excess g (unit normals), lambda = excess
     projected = nominal[:, None, :] - excess_a[..., None] * a
     projected_ok = usable_a & (excess_a >= -FEASIBLE)
@@ -91,9 +90,8 @@ def planar_qp(G: np.ndarray, h: np.ndarray, nominal: np.ndarray) -> tuple[np.nda
     ok &= rows.max(axis=2) <= FEASIBLE
     ex, ey = cx - nominal[:, 0, None], cy - nominal[:, 1, None]
     distance = np.where(ok, ex * ex + ey * ey, np.inf)
-    best = np.argmin(distance, axis=1)[:, None]
-    solved = np.isfinite(np.take_along_axis(distance, best, axis=1))[:, 0]
-    u = np.where(solved[:, None], np.concatenate([np.take_along_axis(cx, best, axis=1),
-                                                  np.take_along_axis(cy, best, axis=1)],
-                                                 axis=1), nominal)
+    best = np.argmin(distance, axis=1)
+    agent = np.arange(K)
+    solved = np.isfinite(distance[agent, best])
+    u = np.where(solved[:, None], np.stack([cx[agent, best], cy[agent, best]], axis=1), nominal)
     return u, solved

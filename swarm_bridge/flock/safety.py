@@ -490,9 +490,10 @@ def finite_rows(G: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     finite = np.isfinite(h)
     rows = int(finite.sum(axis=1).max()) if finite.size else 0
     order = np.argsort(~finite, axis=1, kind="stable")[:, :rows]
-    keep = np.take_along_axis(finite, order, axis=1)
-    G_k = np.where(keep[..., None], np.take_along_axis(G, order[..., None], axis=1), 0.0)
-    h_k = np.where(keep, np.take_along_axis(h, order, axis=1), UNUSED_RHS)
+    agent = np.arange(h.shape[0])[:, None]
+    keep = finite[agent, order]
+    G_k = np.where(keep[..., None], G[agent, order], 0.0)
+    h_k = np.where(keep, h[agent, order], UNUSED_RHS)
     return G_k, h_k
 
 

@@ -251,10 +251,11 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         near = np.argpartition(np.where(sight, geo.distance, np.inf), k - 1, axis=1)[:, :k]
     else:
         near = np.broadcast_to(np.arange(q_count), (m_count, q_count))
-    r_near = np.take_along_axis(geo.distance, near, axis=1)
-    w_near = np.where(np.take_along_axis(sight, near, axis=1),
+    agent = np.arange(m_count)[:, None]
+    r_near = geo.distance[agent, near]
+    w_near = np.where(sight[agent, near],
                       shell_weight(r_near, d, COVER_FULL, COVER_OUTER), 0.0)
-    n_near = np.take_along_axis(geo.unit, near[..., None], axis=1)
+    n_near = geo.unit[agent, near]
 
     def covered(directions: np.ndarray, distances: np.ndarray, open_: np.ndarray) -> np.ndarray:
         """(M, P) in [0, 1]: how far points at unit ``directions`` (M, P, f) and
