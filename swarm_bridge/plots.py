@@ -18,6 +18,11 @@ from swarm_bridge.flock.geometry import pairwise_distances
 from swarm_bridge.metrics import run_series
 
 SNAPSHOTS = 6
+SNAPSHOT_MARGINS = {"left": 0.06, "right": 0.99, "bottom": 0.06, "top": 0.93, "wspace": 0.1,
+                    "hspace": 0.12}
+SERIES_MARGINS = {"left": 0.1, "right": 0.98, "bottom": 0.05, "top": 0.99, "hspace": 0.06}
+"""Fixed figure margins (fractions of the figure) where ``tight_layout`` would measure
+every tick label once more: a third of a figure's time, for the same layout."""
 
 
 def plot_snapshots(path: str | Path, times: np.ndarray, states: np.ndarray, *, c: float,
@@ -61,7 +66,7 @@ def plot_snapshots(path: str | Path, times: np.ndarray, states: np.ndarray, *, c
     for ax in axes[:, 0]:
         ax.set_ylabel("north y (m)")
     fig.suptitle(title or "flock snapshots (edges: distance < c)")
-    fig.tight_layout()
+    fig.subplots_adjust(**SNAPSHOT_MARGINS)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -95,6 +100,6 @@ def plot_series(path: str | Path, times: np.ndarray, states: np.ndarray, *, dim:
     axes[3].set_xlabel("time (s)")
     for ax in axes:
         ax.grid(True, lw=0.3)
-    fig.tight_layout()
+    fig.subplots_adjust(**SERIES_MARGINS)
     fig.savefig(path, dpi=100)
     plt.close(fig)
