@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_bridge.config import Config
+from swarm_bridge.flock.centroid import consensus_enabled, swarm_consensus_step
 from swarm_bridge.flock.law import FlockLaw, swarm_command
 
 
@@ -41,17 +42,22 @@ class SimResult:
     sysids: np.ndarray
 
 
-def derivative(law: FlockLaw, states: np.ndarray) -> np.ndarray:
-    """``[v; u]`` of every agent for states (N, 2f)."""
-    return np.concatenate([states[:, law.dim:], swarm_command(law, states)], axis=1)
+def derivative(law: FlockLaw, states: np.ndarray,
+               offsets: np.ndarray | None = None) -> np.ndarray:
+    """``[v; u]`` of every agent for states (N, 2f); ``offsets`` (N, f), m: the agents'
+    centroid estimates relative to their positions (:mod:`swarm_bridge.flock.centroid`),
+    or ``None`` without consensus."""
+    centroid = None if offsets is None else states[:, :law.dim] + offsets
+    return np.concatenate([states[:, law.dim:], swarm_command(law, states, centroid)], axis=1)
 
 
-def rk4_step(law: FlockLaw, states: np.ndarray, dt: float) -> np.ndarray:
-    """One classic Runge-Kutta step of length dt (s)."""
-    k1 = derivative(law, states)
-    k2 = derivative(law, states + 0.5 * dt * k1)
-    k3 = derivative(law, states + 0.5 * dt * k2)
-    k4 = derivative(law, states + dt * k3)
+def rk4_step(law: FlockLaw, states: np.ndarray, dt: float,
+             offsets: np.ndarray | None = None) -> np.ndarray:
+    """One classic Runge-Kutta step of length dt (s), the centroid offsets held."""
+    k1 = derivative(law, states, offsets)
+    k2 = derivative(law, states + 0.5 * dt * k1, offsets)
+    k3 = derivative(law, states + 0.5 * dt * k2, offsets)
+    k4 = derivative(law, states + dt * k3, offsets)
     return states + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
@@ -71,7 +77,8 @@ def simulate(config: Config, sysids: np.ndarray, initial: np.ndarray,
     ``law``, if given, is used instead of one built from the config (so that a caller
     can read its safety filter's counters afterwards). ``sampled`` chooses the
     agent-tick zero-order hold (True) or continuous RK4 (False); ``None`` follows
-    ``sim.integration`` (module doc).
+    ``sim.integration`` (module doc). With ``spaced.consensus_rate`` > 0 in navigation
+    the agents' centroid estimates are mixed once per tick (hold) or per step (RK4).
     """
     if law is None:
         law = FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
@@ -91,12 +98,18 @@ def simulate(config: Config, sysids: np.ndarray, initial: np.ndarray,
     times = [0.0]
     samples = [states.copy()]
     command = np.zeros((states.shape[0], dim))
+    offsets = np.zeros((states.shape[0], dim)) if consensus_enabled(law) else None
     for step in range(1, steps + 1):
         if not sampled:
-            states = rk4_step(law, states, dt)
+            if offsets is not None:
+                offsets = swarm_consensus_step(law, states, offsets, dt)
+            states = rk4_step(law, states, dt, offsets)
         else:
             if (step - 1) % tick == 0:
-                command = swarm_command(law, states)
+                if offsets is not None:
+                    offsets = swarm_consensus_step(law, states, offsets, tick * dt)
+                command = swarm_command(law, states,
+                                        None if offsets is None else states[:, :dim] + offsets)
             states = hold_step(states, command, dt)
         if step % every == 0 or step == steps:
             times.append(step * dt)

@@ -85,7 +85,8 @@ class FlockLaw:
 
 
 def flock_command(law: FlockLaw, own: np.ndarray, others: np.ndarray,
-                  valid: np.ndarray, margin: SlotMargin | None = None) -> np.ndarray:
+                  valid: np.ndarray, margin: SlotMargin | None = None,
+                  centroid: np.ndarray | None = None) -> np.ndarray:
     """Limited (and, with a safety filter, filtered) commands, m/s^2 in the swarm ENU frame.
 
     Parameters
@@ -95,20 +96,28 @@ def flock_command(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     valid : (M, Q) which slots hold a neighbour.
     margin : for the safety filter, per slot, how far the true neighbour states may be
         from ``others`` (the live agent's states have an age, :mod:`.stale`); None: exact.
+    centroid : (M, f) agreed centroid estimates (``spaced`` only,
+        :mod:`swarm_bridge.flock.centroid`), or ``None``: each agent's own from its sight.
     """
-    nominal = get_strategy(law.strategy)(law, own, others, valid)
+    strategy = get_strategy(law.strategy)
+    if centroid is None:
+        nominal = strategy(law, own, others, valid)
+    else:
+        nominal = strategy(law, own, others, valid, centroid=centroid)
     command = saturate(nominal, law.max_accel)
     if law.safety is not None:
         command = law.safety(own, others, valid, command, margin)
     return command
 
 
-def swarm_command(law: FlockLaw, states: np.ndarray) -> np.ndarray:
-    """Commands (N, f) of a whole swarm whose agents all see each other's states (N, 2f)."""
+def swarm_command(law: FlockLaw, states: np.ndarray,
+                  centroid: np.ndarray | None = None) -> np.ndarray:
+    """Commands (N, f) of a whole swarm whose agents all see each other's states (N, 2f)
+    (``centroid`` (N, f) as in :func:`flock_command`)."""
     n = states.shape[0]
     others = np.broadcast_to(states[None, :, :], (n, n, states.shape[1]))
     valid = ~np.eye(n, dtype=bool)
-    return flock_command(law, states, others, valid)
+    return flock_command(law, states, others, valid, centroid=centroid)
 
 
 def agent_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,

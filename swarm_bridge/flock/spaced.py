@@ -119,6 +119,9 @@ class SpacedConfig(Section):
     member_radius: Positive = 1.6
     # d: navigation stops pulling once the centroid estimate is this near the destination
     goal_tolerance: Tolerance = 1.0
+    # 1/s: how fast the agents' centroid estimates mix with their neighbours' (average
+    # consensus, :mod:`swarm_bridge.flock.centroid`); 0 = each agent's own estimate alone
+    consensus_rate: Tolerance = 0.0
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
@@ -187,12 +190,15 @@ class SpacedTerms(NamedTuple):
 
 
 @register("spaced")
-def spaced(law: FlockLaw, own: np.ndarray, others: np.ndarray, valid: np.ndarray) -> np.ndarray:
+def spaced(law: FlockLaw, own: np.ndarray, others: np.ndarray, valid: np.ndarray,
+           centroid: np.ndarray | None = None) -> np.ndarray:
     """``-K (x_i - r_i)`` with the spacing-keeping reference of the module doc.
 
     Shapes: own (M, 2f), others (M, Q, 2f), valid (M, Q); returns (M, f) in m/s^2, ENU.
+    ``centroid`` (M, f), m: agreed centroid estimates (:mod:`swarm_bridge.flock.centroid`)
+    that replace each agent's own estimate from its sight.
     """
-    reference = spaced_terms(law, own, others, valid).reference
+    reference = spaced_terms(law, own, others, valid, centroid).reference
     return -(own - reference) @ law.K.T
 
 
@@ -217,8 +223,9 @@ def _cone(normal: list[np.ndarray], direction: list[np.ndarray] | np.ndarray,
 
 
 def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
-                 valid: np.ndarray) -> SpacedTerms:
-    """The shift, the approach velocity and the reference (M, 2f) of each agent."""
+                 valid: np.ndarray, centroid: np.ndarray | None = None) -> SpacedTerms:
+    """The shift, the approach velocity and the reference (M, 2f) of each agent
+    (``centroid`` as in :func:`spaced`)."""
     f = law.dim
     cfg = law.spaced
     d = law.d
@@ -311,8 +318,9 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     else:
         seen = np.where(sight, cosine_fade((geo.distance / law.b - SIGHT_FULL)
                                            / (1.0 - SIGHT_FULL)), 0.0)
-        centroid = (own[:, :f] + np.matmul(seen[:, None, :], others[..., :f])[:, 0]) / (
-            1.0 + seen.sum(axis=1))[:, None]
+        if centroid is None:
+            centroid = (own[:, :f] + np.matmul(seen[:, None, :], others[..., :f])[:, 0]) / (
+                1.0 + seen.sum(axis=1))[:, None]
         # the tolerance is for estimates that lean on neighbours; alone (holding, the
         # climb) an agent's estimate is its own position and it goes to the goal itself
         tolerance = cfg.goal_tolerance * d * np.minimum(seen.sum(axis=1), 1.0)

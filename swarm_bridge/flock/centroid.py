@@ -1,0 +1,96 @@
+"""An agreed estimate of the flock's centroid: average consensus over the agents in sight.
+
+``spaced`` navigates by the centroid of its flock (the anchor velocity points from the
+centroid to the destination). The estimate one agent can make alone, the mean position
+of the agents in its sight (< b), differs from agent to agent once the lattice is wider
+than the sight (N >= 100 at d = 12 m, b = 80 m), and the differing anchors press the
+lattice together at the destination (docs/flock-benchmark.md, mechanism 3). Here every
+agent carries an estimate x_i of the centroid instead, stored as the offset
+``z_i = x_i - p_i`` from its own position so that the estimate moves with the agent
+(the feed-forward of dynamic average consensus: a flock that translates rigidly moves
+every estimate with it), and mixes it at each tick with its neighbours' (DeGroot's
+averaging, the discrete form of Olfati-Saber and Murray's consensus; "dynamic average
+consensus": Freeman, Yang and Lynch 2006; Zhu and Martinez 2010)::
+
+    x_i = p_i + z_i
+    a_ij = s_ij / (1 + max(D_i, D_j)),  D_i = sum_j s_ij   (j in sight, s_ij the weight
+                                                           of spaced's own estimate)
+    z_i <- z_i + kappa sum_j a_ij (x_j - x_i),   kappa = min(consensus_rate * dt, 1)
+
+with Metropolis weights a_ij (Xiao, Boyd and Lall 2005): symmetric, so that the sum of
+the offsets stays 0 and the mean of the estimates is the true centroid at every tick,
+and sum_j a_ij < 1, so that each step is a convex combination, stable for any N. The
+estimates of a connected flock agree (the spread shrinks by the second eigenvalue of the
+averaging: a few ticks over a sight of 6.7 d), so they agree on the centroid itself,
+and an agreed estimate gives every agent the same anchor velocity, which moves the
+lattice without pressing it. Started at z = 0 (each agent's own position); a lone agent
+keeps z = 0 and navigates by its own position.
+
+The live agent would need each neighbour's z_j and D_j with its state (f + 1 numbers:
+m ENU, and a weight sum): an optional record beside the v1 state payload
+(docs/flock-benchmark.md, issue 11). The sum stays 0 only while each pair's exchange is
+symmetric, as in the synchronous simulator; with lost or late messages it drifts, which
+moves the agreed point (not the agreement).
+Shapes as in :mod:`swarm_bridge.flock.strategies`; frame swarm ENU.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from swarm_bridge.flock.geometry import cosine_fade, neighbour_geometry
+from swarm_bridge.flock.spaced import SIGHT_FULL
+
+if TYPE_CHECKING:
+    from swarm_bridge.flock.law import FlockLaw
+
+
+def consensus_enabled(law: FlockLaw) -> bool:
+    """Whether the law navigates by agreed centroids: ``spaced`` with a destination and
+    ``spaced.consensus_rate`` > 0."""
+    return law.strategy == "spaced" and law.goal is not None and law.spaced.consensus_rate > 0.0
+
+
+def sight_weights(law: FlockLaw, own: np.ndarray, others: np.ndarray,
+                  valid: np.ndarray) -> np.ndarray:
+    """(M, Q) weights s_ij of the agents in sight: 1 below 0.75 b, a cosine to 0 at b
+    (those of ``spaced``'s own centroid estimate; symmetric in i and j)."""
+    distance = neighbour_geometry(own, others, law.dim).distance
+    sight = valid & (distance < law.b) & (distance > 0.0)
+    return np.where(sight, cosine_fade((distance / law.b - SIGHT_FULL) / (1.0 - SIGHT_FULL)),
+                    0.0)
+
+
+def consensus_step(law: FlockLaw, own: np.ndarray, others: np.ndarray, seen: np.ndarray,
+                   offset: np.ndarray, others_offset: np.ndarray,
+                   others_degree: np.ndarray, dt: float) -> np.ndarray:
+    """The new offsets z_i (M, f), m, after one tick of length ``dt`` (s).
+
+    own (M, 2f) and others (M, Q, 2f) states, ``seen`` (M, Q) their
+    :func:`sight_weights`; ``offset`` (M, f) the agents' offsets z_i, ``others_offset``
+    (M, Q, f) their neighbours' z_j and ``others_degree`` (M, Q) the neighbours' degrees
+    D_j (the sums of their own sight weights; 0 in empty slots).
+    """
+    f = law.dim
+    degree = seen.sum(axis=1)
+    metropolis = seen / (1.0 + np.maximum(degree[:, None], others_degree))
+    estimate = own[:, :f] + offset
+    theirs = others[..., :f] + others_offset
+    pull = (np.matmul(metropolis[:, None, :], theirs)[:, 0]
+            - metropolis.sum(axis=1)[:, None] * estimate)
+    kappa = min(law.spaced.consensus_rate * dt, 1.0)
+    return offset + kappa * pull
+
+
+def swarm_consensus_step(law: FlockLaw, states: np.ndarray, offsets: np.ndarray,
+                         dt: float) -> np.ndarray:
+    """:func:`consensus_step` of a whole swarm (N, 2f) whose agents all see each other's
+    states, offsets (N, f) and degrees."""
+    n = states.shape[0]
+    others = np.broadcast_to(states[None, :, :], (n, n, states.shape[1]))
+    others_offset = np.broadcast_to(offsets[None, :, :], (n, n, offsets.shape[1]))
+    seen = sight_weights(law, states, others, ~np.eye(n, dtype=bool))
+    others_degree = np.broadcast_to(seen.sum(axis=1)[None, :], (n, n))
+    return consensus_step(law, states, others, seen, offsets, others_offset, others_degree, dt)
