@@ -56,7 +56,10 @@ at spacing d moving together, not a compressed blob:
    ``goal_tolerance`` d (the estimates of a lattice wider than the sight disagree by
    metres; without the tolerance they press it together for good). The tolerance
    scales with the weight of the neighbours in the estimate, up to one neighbour in
-   full sight: an agent alone (holding, climbing) goes to its destination itself. The
+   full sight: an agent alone (holding, climbing) goes to its destination itself.
+   Where the agents carry and exchange estimates (``consensus_rate`` > 0: the
+   simulator), they agree on the centroid instead (:mod:`swarm_bridge.flock.centroid`),
+   every agent gets the same anchor velocity, and no tolerance is needed. The
    flock moves as one lattice and stops with its centroid on the destination. (The plain navigation
    term ``-K_g (x_i - x_g)`` on every agent would pull the whole lattice onto one point:
    the compression this strategy exists to avoid.)
@@ -117,11 +120,13 @@ class SpacedConfig(Section):
     # d: an agent with a neighbour nearer than this (fully below it minus d / 2) is part
     # of the flock and approaches only distant gaps, at embedded_approach_speed
     member_radius: Positive = 1.6
-    # d: navigation stops pulling once the centroid estimate is this near the destination
+    # d: navigation stops pulling once an agent's own centroid estimate is this near the
+    # destination (not with agreed estimates: consensus_rate)
     goal_tolerance: Tolerance = 1.0
     # 1/s: how fast the agents' centroid estimates mix with their neighbours' (average
-    # consensus, :mod:`swarm_bridge.flock.centroid`); 0 = each agent's own estimate alone
-    consensus_rate: Tolerance = 0.0
+    # consensus, :mod:`swarm_bridge.flock.centroid`, where the simulator carries them);
+    # 0 = each agent's own estimate from its sight
+    consensus_rate: Tolerance = 10.0
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
@@ -321,9 +326,11 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         if centroid is None:
             centroid = (own[:, :f] + np.matmul(seen[:, None, :], others[..., :f])[:, 0]) / (
                 1.0 + seen.sum(axis=1))[:, None]
-        # the tolerance is for estimates that lean on neighbours; alone (holding, the
-        # climb) an agent's estimate is its own position and it goes to the goal itself
-        tolerance = cfg.goal_tolerance * d * np.minimum(seen.sum(axis=1), 1.0)
+            # the tolerance is for estimates that lean on neighbours; alone (holding, the
+            # climb) an agent's estimate is its own position and it goes to the goal itself
+            tolerance = cfg.goal_tolerance * d * np.minimum(seen.sum(axis=1), 1.0)
+        else:
+            tolerance = 0.0  # agreed estimates do not press the lattice: no tolerance
         to_goal = dead_zone(law.goal[None, :f] - centroid, tolerance)
         anchor = law.goal[None, f:] + cfg.approach_speed * saturate(
             to_goal / (cfg.goal_ramp * d), 1.0)
