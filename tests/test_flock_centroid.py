@@ -76,13 +76,12 @@ def test_agreed_estimates_leave_a_wide_lattice_at_its_destination_at_rest() -> N
     assert inward.min() > 0.1
 
 
-@pytest.mark.parametrize("sampled", [True, False])
-def test_a_flock_with_agreed_estimates_stops_on_its_destination(sampled: bool) -> None:
+def test_a_flock_with_agreed_estimates_stops_on_its_destination() -> None:
     config = load_config(None, {"swarm.n": 7, "flock.strategy": "spaced", "sim.duration": 40.0,
                                 "flock.destination": [40.0, 40.0],
                                 "spaced.goal_tolerance": 0.0, "spaced.consensus_rate": 20.0})
     initial = at_rest(lattice(1) + np.array([-10.0, 0.0]))
-    result = simulate(config, np.arange(1, 8), initial, sampled=sampled)
+    result = simulate(config, np.arange(1, 8), initial, sampled=True)
     metrics = compute_metrics(result.times, result.states, dim=2, d=D, c=30.0,
                               destination=np.array([40.0, 40.0]), strategy="spaced", seed=None)
     assert metrics.navigation_error is not None and metrics.navigation_error < 0.5

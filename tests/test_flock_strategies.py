@@ -143,8 +143,10 @@ def test_spaced_pair_converges_to_d_with_the_filter() -> None:
 
 
 def test_spaced_flock_navigates_with_its_spacing() -> None:
+    # each agent by its own centroid estimate, as the live agent (no consensus)
     config = load_config(None, {"swarm.n": 7, "flock.strategy": "spaced", "sim.duration": 40.0,
-                                "flock.destination": [40.0, 40.0]})
+                                "flock.destination": [40.0, 40.0],
+                                "spaced.consensus_rate": 0.0})
     initial = at_rest(lattice(1) + np.array([-10.0, 0.0]))
     result = simulate(config, np.arange(1, 8), initial, sampled=True)
     metrics = compute_metrics(result.times, result.states, dim=2, d=D, c=30.0,
