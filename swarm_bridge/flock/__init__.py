@@ -10,7 +10,8 @@ f = 2 (planar, east/north) or f = 3 (east/north/up). Commands are accelerations 
 
 Modules: :mod:`.law` (:class:`~.law.FlockLaw` and the command entry points), :mod:`.lqr`,
 :mod:`.strategies` (the registry and ``average``), :mod:`.olfati_saber`, :mod:`.spaced`,
-:mod:`.safety` (the barrier-certificate filter), :mod:`.geometry`, and :mod:`.params` (the
+:mod:`.safety` (the barrier-certificate filter), :mod:`.centroid` (agreed centroid
+estimates for ``spaced``'s navigation), :mod:`.geometry`, and :mod:`.params` (the
 ``[flock]`` section; the others' sections live in their modules). This file imports none
 of them, so that the config loader reads the sections without loading python-control,
 scipy and the law.
