@@ -321,9 +321,9 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     if law.goal is None:
         anchor = np.zeros((m_count, f))
     else:
-        seen = np.where(sight, cosine_fade((geo.distance / law.b - SIGHT_FULL)
-                                           / (1.0 - SIGHT_FULL)), 0.0)
         if centroid is None:
+            seen = np.where(sight, cosine_fade((geo.distance / law.b - SIGHT_FULL)
+                                               / (1.0 - SIGHT_FULL)), 0.0)
             centroid = (own[:, :f] + np.matmul(seen[:, None, :], others[..., :f])[:, 0]) / (
                 1.0 + seen.sum(axis=1))[:, None]
             # the tolerance is for estimates that lean on neighbours; alone (holding, the
