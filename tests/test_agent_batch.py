@@ -39,16 +39,22 @@ def _decisions(law: FlockLaw, rng: np.random.Generator, count: int) -> list[Deci
     return out
 
 
-@pytest.mark.parametrize(("config", "dim"), [("spaced.toml", 2), ("aggregation.toml", 2),
-                                             ("spaced.toml", 3)])
-def test_a_batch_gives_every_agent_its_own_command(config: str, dim: int) -> None:
-    law = _law(config, dim)
-    decisions = _decisions(law, np.random.default_rng(7), 12)
+def _batched(decisions: list[Decision]) -> dict[int, np.ndarray]:
+    """The command each of ``decisions`` gets from one batch, by index."""
     sent: dict[int, np.ndarray] = {}
     batch = LawBatch()
     for k, decision in enumerate(decisions):
         batch.add(lambda d, c, k=k: sent.__setitem__(k, c), decision)
     batch.run()
+    return sent
+
+
+@pytest.mark.parametrize(("config", "dim"), [("spaced.toml", 2), ("aggregation.toml", 2),
+                                             ("spaced.toml", 3)])
+def test_a_batch_gives_every_agent_its_own_command(config: str, dim: int) -> None:
+    law = _law(config, dim)
+    decisions = _decisions(law, np.random.default_rng(7), 12)
+    sent = _batched(decisions)
     for k, decision in enumerate(decisions):
         alone = horizontal_command(law, decision.own, decision.neighbours)
         np.testing.assert_allclose(sent[k], alone, rtol=1e-9, atol=1e-9)
@@ -64,11 +70,7 @@ def test_a_batch_keeps_each_agents_own_age_margins() -> None:
         margin = age_margin(rng.uniform(0.0, 1.0, q), rng.uniform(0.0, 5.0, q), 0.05, 1.0,
                             5.0, 0.5)
         decisions.append(dataclasses.replace(decision, margin=margin if k % 3 else None))
-    sent: dict[int, np.ndarray] = {}
-    batch = LawBatch()
-    for k, decision in enumerate(decisions):
-        batch.add(lambda d, c, k=k: sent.__setitem__(k, c), decision)
-    batch.run()
+    sent = _batched(decisions)
     for k, decision in enumerate(decisions):
         alone = horizontal_command(law, decision.own, decision.neighbours, decision.margin)
         np.testing.assert_allclose(sent[k], alone, rtol=1e-5, atol=1e-5)  # QP tolerance
