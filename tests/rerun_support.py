@@ -78,11 +78,16 @@ def free_tcp_port() -> int:
 @contextmanager
 def receiver(home: Path, saved: Path) -> Iterator[str]:
     """A viewer-less Rerun gRPC proxy on 127.0.0.1 that saves what it receives to ``saved``;
-    yields its address ``127.0.0.1:PORT``. Stopped (SIGINT, as its log says) on exit."""
+    yields its address ``127.0.0.1:PORT``. Stopped (SIGINT, as its log says) on exit.
+
+    The ``rerun`` on the PATH is rerun-sdk's Python wrapper, which runs the real binary as
+    its child: the receiver gets a process group of its own, and the signals go to the
+    group, so that the binary gets them too and nothing is left running."""
     port = free_tcp_port()
     proc = subprocess.Popen([rerun_exe(), "--serve-grpc", "--bind", "127.0.0.1", "--port",
                              str(port), "--save", str(saved)], env=rerun_env(home),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     try:
         deadline = time.monotonic() + 60.0
         while True:
@@ -96,9 +101,9 @@ def receiver(home: Path, saved: Path) -> Iterator[str]:
         yield f"127.0.0.1:{port}"
         time.sleep(1.0)  # the last chunks in flight
     finally:
-        proc.send_signal(signal.SIGINT)
+        os.killpg(proc.pid, signal.SIGINT)
         try:
             proc.communicate(timeout=30)
         except subprocess.TimeoutExpired:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)
             proc.communicate()

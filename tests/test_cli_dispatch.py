@@ -47,7 +47,7 @@ print("loaded:" + ",".join(sorted(m for m in sys.modules
 @pytest.mark.parametrize(("argv", "expected"), [
     (["--help"], set()),
     (["sim", "--help"], {"swarm_bridge.commands.sim", "swarm_bridge.commands.run_options",
-                         "matplotlib", "control"}),
+                         "matplotlib"}),
     (["router", "--help"], {"swarm_bridge.commands.router", "swarm_bridge.commands.common",
                             "zenoh"}),
 ])

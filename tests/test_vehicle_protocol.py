@@ -91,9 +91,10 @@ def test_default_stream_rates(rig: Rig) -> None:
     n = counts(rig.c, 2.0)
     assert 1 <= n["HEARTBEAT"] <= 3, n
     if rig.px4:
-        # PX4's normal-mode UDP set: ATTITUDE 15 Hz, GLOBAL_POSITION_INT 5 Hz, ...
-        assert 22 <= n["ATTITUDE"] <= 38, n
-        assert 7 <= n["GLOBAL_POSITION_INT"] <= 13, n
+        # PX4's onboard-mode set (MAV_0_MODE 2, the API link): ATTITUDE 100 Hz,
+        # GLOBAL_POSITION_INT 50 Hz, ...
+        assert 160 <= n["ATTITUDE"] <= 220, n
+        assert 80 <= n["GLOBAL_POSITION_INT"] <= 110, n
         assert n["SYS_STATUS"] >= 1 and n["EXTENDED_SYS_STATE"] >= 1, n
     else:
         # Copter's SR0_* are 0: nothing but HEARTBEAT until a GCS asks
@@ -111,7 +112,7 @@ def test_set_message_interval_disable_and_default(rig: Rig) -> None:
     time.sleep(0.2)
     assert counts(c, 1.0)["GLOBAL_POSITION_INT"] == 0
     assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 0) == ACCEPTED  # 0 = default
-    assert interval_us(c, 33) == (200_000 if rig.px4 else -1)
+    assert interval_us(c, 33) == (20_000 if rig.px4 else -1)
     # ArduPilot changes HEARTBEAT's rate like any other, PX4 refuses (FAILED); a message
     # it cannot send is refused: DENIED by ArduPilot, FAILED by PX4
     if rig.px4:
@@ -131,8 +132,8 @@ def test_request_data_stream(rig: Rig) -> None:
     time.sleep(0.2)
     n = counts(c, 1.0)
     if rig.px4:
-        # PX4 does not implement REQUEST_DATA_STREAM: its defaults stay
-        assert 3 <= n["GLOBAL_POSITION_INT"] <= 7, n
+        # PX4 does not implement REQUEST_DATA_STREAM: its defaults (50 Hz) stay
+        assert 40 <= n["GLOBAL_POSITION_INT"] <= 55, n
         return
     assert 8 <= n["GLOBAL_POSITION_INT"] <= 12 and n["LOCAL_POSITION_NED"] >= 8, n
     assert c.param_get("SR0_POSITION").param_value == 10
