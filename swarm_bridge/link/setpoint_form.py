@@ -15,10 +15,10 @@ The flock law assumes a double integrator: the vehicle's acceleration is the com
   and the command as acceleration feed-forward (SET_POSITION_TARGET_GLOBAL_INT, type_mask
   3072) -- so PX4's own position and velocity loops make the vehicle follow the ideal
   response, cancelling drag and biases; the reference starts at the measured state and is
-  kept within ``max_lead`` of it, and on an axis where it gets more than ``max_offset``
-  ahead of the vehicle (PX4's take-off spool-up and climb ramp hold the vehicle back) it
-  restarts there at the measurement, so that PX4 does not later catch up with a wound-up
-  reference and overshoot.
+  kept within ``max_offset`` / ``max_lead`` of it; on an axis where it is held at
+  ``max_offset`` ahead of the vehicle (PX4's take-off spool-up and climb ramp hold the
+  vehicle back) its velocity does not lead away from the vehicle's, so that PX4 does not
+  later catch up with a wound-up reference and overshoot.
 
 The form is chosen once per flavour (:func:`setpoint_form_for`): :class:`AccelerationForm`
 for ArduPilot (and an unknown autopilot), :class:`FeedForwardForm` for PX4.
@@ -125,14 +125,14 @@ class FeedForwardForm:
         else:
             ref_pos = self._position + self._velocity * gap + 0.5 * accel * gap ** 2
             ref_vel = self._velocity + accel * gap
-            # an axis the vehicle does not keep up on restarts at the measurement: PX4
-            # flies the command's feed-forward there until it follows again, instead of a
-            # reference wound up max_offset ahead that it would catch up with and overshoot
-            # by as much (its take-off spool-up and climb ramp, MPC_Z_VEL_MAX_UP)
-            lost = np.abs(ref_pos - position) > self.max_offset
-            ref_pos = np.where(lost, position, ref_pos)
-            ref_vel = np.where(lost, velocity, ref_vel)
-            self._position = ref_pos
+            # on an axis the vehicle does not keep up on, the reference waits at max_offset
+            # ahead without also leading in velocity: a reference that ran on would be
+            # wound up when the vehicle can follow again (PX4's take-off spool-up and climb
+            # ramp), and PX4 would catch up with it and overshoot by as much
+            low, high = position - self.max_offset, position + self.max_offset
+            ref_vel = np.where(ref_pos > high, np.minimum(ref_vel, velocity), ref_vel)
+            ref_vel = np.where(ref_pos < low, np.maximum(ref_vel, velocity), ref_vel)
+            self._position = np.minimum(np.maximum(ref_pos, low), high)
             self._velocity = np.clip(ref_vel, velocity - self.max_lead,
                                      velocity + self.max_lead)
         return self._position.copy(), self._velocity.copy()
