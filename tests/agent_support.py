@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from swarm_bridge.agent.host import shutdown_agents
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.share.params import ZenohConfig
 from vehicle_sim.fleet import DEFAULT_HOME, Fleet
@@ -61,3 +62,14 @@ def wait_until(predicate: Callable[[], bool], timeout: float, what: str = "condi
             raise AssertionError(f"{what} not reached within {timeout} s")
         time.sleep(0.005)
     return time.monotonic() - start
+
+
+def close_proxied_flight(agents: Sequence[Any], proxies: Sequence[Any], bus: Any,
+                         session: Any) -> None:
+    """End a flight of agents behind fault proxies: the agents leave their vehicles safe,
+    then the proxies, the bus and the Zenoh session close."""
+    shutdown_agents(agents)
+    for proxy in proxies:
+        proxy.stop()
+    bus.close()
+    session.close()

@@ -10,10 +10,9 @@ import time
 
 import numpy as np
 import pytest
-from agent_support import agent_config, drive, fleet
+from agent_support import agent_config, close_proxied_flight, drive, fleet
 
 from swarm_bridge.agent.agent import Agent
-from swarm_bridge.agent.host import shutdown_agents
 from swarm_bridge.agent.phases import AgentPhase
 from swarm_bridge.metrics import (
     VELOCITY_TOLERANCE,
@@ -91,11 +90,7 @@ def test_a_flock_converges_through_30_percent_mavlink_loss_with_duplicates_and_r
                   f"{[s.commands_sent for s in links]}, timed out "
                   f"{[s.commands_timed_out for s in links]}")
         finally:
-            shutdown_agents(agents)
-            for proxy in proxies:
-                proxy.stop()
-            bus.close()
-            session.close()
+            close_proxied_flight(agents, proxies, bus, session)
     assert metrics.components == 1 and metrics.convergence_time is not None
     assert metrics.velocity_mismatch < STEADY_MISMATCH
     assert metrics.min_separation is not None and metrics.min_separation > 3.0

@@ -22,12 +22,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from agent_support import ORIGIN, agent_config, drive, fleet, wait_until
+from agent_support import ORIGIN, agent_config, close_proxied_flight, drive, fleet, wait_until
 from pymavlink import mavutil
 from share_util import subprocess_env, swarm_bridge_cmd
 
 from swarm_bridge.agent.agent import Agent
-from swarm_bridge.agent.host import shutdown_agents
 from swarm_bridge.agent.phases import AgentPhase
 from swarm_bridge.agent.tick import BrakeCause
 from swarm_bridge.link.session import VELOCITY_TYPE_MASK
@@ -98,11 +97,7 @@ def test_held_telemetry_brakes_both_flavours_through_the_autopilot_then_the_floc
                   30.0, "the flock flying its commands again")
             resumed = {s: _state(sim, s) for s, sim in sims.items()}
         finally:
-            shutdown_agents(agents)
-            for proxy in proxies:
-                proxy.stop()
-            bus.close()
-            session.close()
+            close_proxied_flight(agents, proxies, bus, session)
     speeds = {s: float(np.hypot(*before[s][1][:2])) for s in sims}
     print(f"speeds before {speeds}; at the end of the stall "
           f"{ {s: float(np.hypot(*end[s][1][:2])) for s in sims} }; lowest {lowest} m; "
@@ -218,11 +213,7 @@ def test_a_neighbour_unheard_for_longer_than_old_neighbour_age_brakes_those_near
             drive(agents, lambda: all(a.phase is AgentPhase.FLOCKING and not a.controller.braking
                                       for a in agents), 30.0, "the flock flying on")
         finally:
-            shutdown_agents(agents)
-            for proxy in proxies:
-                proxy.stop()
-            bus.close()
-            session.close()
+            close_proxied_flight(agents, proxies, bus, session)
     print(f"brakes before the stall {before}, after it {during}")
     old = BrakeCause.OLD_NEIGHBOUR.value
     assert all(b.get(old, 0) == 0 for b in before)
