@@ -10,8 +10,10 @@ and its capacity on this machine.
   ``SIM_ACC_TC=0.02`` make the vehicle close to the paper's double integrator).
 - ``capacity``: ``sitl`` at each N; the share of control ticks on time at the agents' rate,
   p50/p99 age of neighbour states at decision time, CPU per vehicle, the launch time (s
-  from starting the run to every vehicle airborne and ``start`` sent) and the 1-minute
-  load average at the end of each run (the machine may be shared).
+  from starting the run to every vehicle airborne and ``start`` sent), the 1-minute
+  load average at the end of each run (the machine may be shared) and the share of the
+  machine's CPU time stolen by the virtual machine's host over the run
+  (:mod:`.host_cpu`).
 """
 
 from __future__ import annotations
@@ -23,10 +25,12 @@ import os
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from swarm_bridge.bench.host_cpu import read_cpu_times, shares_between
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.metrics import flock_metrics
 from swarm_bridge.numsim import simulate
@@ -128,14 +132,17 @@ def capacity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
         overrides = _overrides(args, n)
         config = load_config(args.config, overrides)
         sysids, initial = draw_initial(config)
+        before = read_cpu_times()
         result = _sitl(args, config, overrides, sysids, initial, args.out / f"capacity-n{n}",
                        console)
+        shares = shares_between(before, read_cpu_times())
         rows.append({**result.capacity, "metrics": result.metrics.to_json(),
-                     "load_average": os.getloadavg()[0]})
+                     "load_average": os.getloadavg()[0],
+                     "machine_cpu": None if shares is None else msgspec.to_builtins(shares)})
         console.print(f"N = {n}: on time {_pct(result.capacity['on_time_fraction'])}")
     table = Table(title=f"sitl capacity ({args.flavour}, {args.duration:g} s per run)")
     for col in ("N", "on time", "late + missed / ticks", "nbr age p50", "nbr age p99",
-                "agent CPU/veh", "vehicle CPU/veh", "components", "launch", "load"):
+                "agent CPU/veh", "vehicle CPU/veh", "components", "launch", "load", "steal"):
         table.add_column(col, justify="right")
     for row in rows:
         table.add_row(str(row["n"]), _pct(row["on_time_fraction"]),
@@ -144,7 +151,8 @@ def capacity(args: argparse.Namespace, console: Console) -> dict[str, Any]:
                       _pct(row["agent_cpu_per_vehicle"]), _pct(row["vehicle_cpu_per_vehicle"]),
                       str(row["metrics"]["components"]),
                       "n/a" if row.get("launch_s") is None else f"{row['launch_s']:.1f} s",
-                      f"{row['load_average']:.1f}")
+                      f"{row['load_average']:.1f}",
+                      "n/a" if row["machine_cpu"] is None else _pct(row["machine_cpu"]["steal"]))
     console.print(table)
     keeping = [r["n"] for r in rows
                if r["on_time_fraction"] is not None and r["on_time_fraction"] >= ON_TIME_GOAL]
