@@ -23,7 +23,7 @@ run: venv
 test: venv
 	$(BIN)/pip install --quiet -e '.[test]'
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --durations=25
 
 lint: venv
 	$(BIN)/ruff check .
