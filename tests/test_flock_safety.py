@@ -14,7 +14,7 @@ from law_support import config_law
 from swarm_bridge.config import load_config
 from swarm_bridge.errors import ConfigError
 from swarm_bridge.flock.law import agent_command, swarm_command
-from swarm_bridge.flock.safety import SafetyFilter, stacked_qp
+from swarm_bridge.flock.safety import SafetyFilter, finite_rows, stacked_qp
 from swarm_bridge.numsim import hold_step, simulate
 from swarm_bridge.scenario import draw_initial
 
@@ -198,7 +198,7 @@ def test_qpsolvers_path_agrees_with_direct_clarabel() -> None:
     G, h = safety.constraints(own, np.broadcast_to(own[None], (5, 5, 4)), ~np.eye(5, dtype=bool))
     nominal = np.tile([[3.0, 3.0]], (5, 1))
     normals, offsets = safety._normals, safety._offsets  # type: ignore[attr-defined]
-    direct = safety._solve(G, h, nominal, own)
+    direct = safety._solve(*finite_rows(G, h), nominal, own)
     P, q, A, b = stacked_qp(G, h, normals, offsets, nominal)
     via = qpsolvers.solve_qp(P, q, A, b, solver="clarabel").reshape(5, 3)[:, :2]
     np.testing.assert_allclose(direct, via, atol=1e-4)

@@ -71,7 +71,7 @@ def saturate(vectors: np.ndarray, limit: float) -> np.ndarray:
     """Scale each row of ``vectors`` (M, f) down to norm ``limit`` where it is larger."""
     if math.isinf(limit):
         return vectors
-    norm = np.linalg.norm(vectors, axis=1)
+    norm = np.sqrt(np.add.reduce(vectors * vectors, axis=1))  # np.linalg.norm's own formula
     scale = np.where(norm > limit, limit / np.maximum(norm, 1e-300), 1.0)
     return vectors * scale[:, None]
 
@@ -85,12 +85,18 @@ def dead_zone(vectors: np.ndarray, width: float | np.ndarray) -> np.ndarray:
 
 
 def cosine_fade(x: np.ndarray | float) -> np.ndarray:
-    """1 for x <= 0, ``(1 + cos(pi x)) / 2`` on (0, 1), 0 for x >= 1 (a smooth cut-off).
+    """1 for x <= 0, ``(1 + cos(pi x)) / 2`` on (0, 1), 0 for x >= 1 and NaN (a smooth
+    cut-off).
 
-    The cosine is evaluated only on (0, 1), where it is needed.
+    x is clipped to [0, 1] (NaN to 1) and the formula evaluated everywhere, in place: at
+    0 and 1 it is exactly 1 and 0 (``cos(pi)`` is -1.0 in double precision), and a few
+    numpy calls cost less than selecting the ramp's elements.
     """
-    x = np.asarray(x, dtype=float)
-    out = np.where(x <= 0.0, 1.0, 0.0)
-    ramp = (x > 0.0) & (x < 1.0)
-    out[ramp] = 0.5 * (1.0 + np.cos(np.pi * x[ramp]))
+    out = np.array(x, dtype=float)
+    np.fmin(out, 1.0, out=out)
+    np.fmax(out, 0.0, out=out)
+    np.multiply(out, np.pi, out=out)
+    np.cos(out, out=out)
+    out += 1.0
+    out *= 0.5
     return out

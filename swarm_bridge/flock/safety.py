@@ -268,10 +268,32 @@ class SafetyFilter:
         -------
         G : (M, C, f) row normals (unit vectors); h : (M, C) right-hand sides, m/s^2.
             Rows implied by ``|u| <= a`` (``h >= a``) or not applicable are ``+inf``.
+            The Q pairwise rows come first (one per slot), then the agent's own rows
+            (:meth:`_own_rows`). The filter itself works on the few rows that can bind
+            (:meth:`_pair_rows`), not on this dense form.
         """
         f = self.dim
+        m_count, q_count = valid.shape
+        near, normal_n, h_n = self._pair_rows(own, others, valid, margin)
+        normal = np.zeros((f, m_count * q_count))
+        normal[:, near] = normal_n
+        h_rows = np.full(m_count * q_count, np.inf)
+        h_rows[near] = h_n
+        G_own, h_own = self._own_rows(own)
+        # (M, C, f) as a view of (f, M, C): the einsums over the rows stay contiguous
+        G = np.concatenate([normal.reshape(f, m_count, q_count), G_own.transpose(2, 0, 1)],
+                           axis=2).transpose(1, 2, 0)
+        h = np.concatenate([h_rows.reshape(m_count, q_count), h_own], axis=1)
+        return G, np.where(h >= self.max_accel, np.inf, h)
+
+    def _pair_rows(self, own: np.ndarray, others: np.ndarray, valid: np.ndarray,
+                   margin: SlotMargin | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pairwise rows that can bind, as flat vectors: their flat indices (n,) into
+        (M, Q), ascending, their normals (f, n) and right-hand sides (n,), m/s^2 (a row
+        with ``h >= a`` is among them where it is within reach; the other slots' rows
+        are ``+inf``). Arguments as in :meth:`constraints`."""
+        f = self.dim
         alpha = self.alpha
-        p, v = own[:, :f], own[:, f:]
         # -dp and -dv (p_j - p_i, v_j - v_i), component-major (f, M, Q): the row normal
         # -n_ij = -dp / |dp| and the products below are the same numbers, computed over
         # contiguous rows of slots
@@ -302,13 +324,16 @@ class SafetyFilter:
         root = np.sqrt(2.0 * both * np.maximum(gap, MIN_GAP))
         h_pair = root + pv
         rhs = self._kappa(h_pair) + both * pv / root + bend
-        normal = np.zeros_like(away)
-        normal.reshape(f, -1)[:, near] = normal_n
-        h_rows = np.full(rho2.shape, np.inf)
-        h_rows.reshape(-1)[near] = np.where(rhs >= 0.0, 0.5 * rhs, rhs)
-        rows_G = [normal.transpose(1, 2, 0)]
-        rows_h = [h_rows]
+        return near, normal_n, np.where(rhs >= 0.0, 0.5 * rhs, rhs)
 
+    def _own_rows(self, own: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of the agent alone, G (M, S, f) and h (M, S), m/s^2 (``+inf`` where
+        not applicable): the speed barrier, the geofence, the altitude bounds and the
+        obstacles, in this order; S = 0 without any of them."""
+        f = self.dim
+        p, v = own[:, :f], own[:, f:]
+        rows_G: list[np.ndarray] = []
+        rows_h: list[np.ndarray] = []
         speed = np.sqrt(np.einsum("mf,mf->m", v, v))
         if math.isfinite(self.speed_limit):
             moving = speed > 0.0
@@ -357,11 +382,11 @@ class SafetyFilter:
             rows_G.append(G_o)
             rows_h.append(np.where(off_axis, h_o, np.inf))
 
-        # (M, C, f) as a view of (f, M, C): the einsums over the rows stay contiguous
+        if not rows_G:
+            return np.zeros((own.shape[0], 0, f)), np.zeros((own.shape[0], 0))
+        # (M, S, f) as a view of (f, M, S), as the pairwise rows' storage
         G = np.concatenate([rows.transpose(2, 0, 1) for rows in rows_G], axis=2).transpose(1, 2, 0)
-        h = np.concatenate(rows_h, axis=1)
-        h = np.where(h >= self.max_accel, np.inf, h)
-        return G, h
+        return G, np.concatenate(rows_h, axis=1)
 
     def _kappa(self, h: np.ndarray) -> np.ndarray:
         """The class-K function of the certificate ``dh/dt >= -gamma h^3``, m/s^2."""
@@ -404,22 +429,32 @@ class SafetyFilter:
         """
         started = time.perf_counter()
         stats = self.stats
-        good = np.all(np.isfinite(own), axis=1) & np.all(np.isfinite(nominal), axis=1)
-        for column in range(others.shape[2]):
-            valid = valid & np.isfinite(others[..., column])
-        if not np.all(good):
+        good = np.isfinite(own).all(axis=1) & np.isfinite(nominal).all(axis=1)
+        valid = valid & np.isfinite(others).all(axis=2)
+        if not good.all():
             stats.invalid += int(np.count_nonzero(~good))
             own = np.where(good[:, None], own, 0.0)
             nominal = np.where(good[:, None], nominal, 0.0)
-        G, h = self.constraints(own, others, valid, margin)
-        lhs = np.einsum("mcf,mf->mc", G, nominal)
-        norm = np.sqrt(np.einsum("mf,mf->m", nominal, nominal))
-        active = np.any(lhs > h + TOLERANCE, axis=1) | (norm > self.max_accel * (1 + 1e-12))
+        # the rows of constraints() with h < a, as flat vectors: the pairwise ones that
+        # can bind (a few of the Q slots) and the agent's own
+        near, normal_n, h_n = self._pair_rows(own, others, valid, margin)
+        binding = h_n < self.max_accel
+        rows = near[binding] // valid.shape[1]
+        normal_n, h_n = normal_n[:, binding], h_n[binding]
+        G_own, h_own = self._own_rows(own)
+        h_own = np.where(h_own >= self.max_accel, np.inf, h_own)
+        active = np.zeros(own.shape[0], dtype=bool)
+        active[rows[np.einsum("fk,fk->k", normal_n, nominal.T[:, rows]) > h_n + TOLERANCE]] = True
+        if h_own.shape[1]:
+            active |= np.any(np.einsum("msf,mf->ms", G_own, nominal) > h_own + TOLERANCE, axis=1)
+        active |= np.sqrt(np.einsum("mf,mf->m", nominal, nominal)) > self.max_accel * (1 + 1e-12)
         out = nominal.copy()
         index = np.flatnonzero(active)
         if index.size:
             solve_started = time.perf_counter()
-            out[index] = self._solve(G[index], h[index], nominal[index], own[index])
+            G, h = _active_rows(index, own.shape[0], rows, normal_n, h_n, G_own[index],
+                                h_own[index])
+            out[index] = self._solve(G, h, nominal[index], own[index])
             stats.solve_seconds += time.perf_counter() - solve_started
         stats.agent_ticks += own.shape[0]
         stats.modified += int(index.size)
@@ -430,28 +465,33 @@ class SafetyFilter:
                own: np.ndarray) -> np.ndarray:
         """Solve the QPs of the K active agents; count the fallbacks.
 
-        A planar flock's QPs with solver ``clarabel`` are first solved exactly by
-        :func:`~swarm_bridge.flock.planar_qp.planar_qp` (the projection onto a polygon,
-        certified by its KKT conditions; the tests check it against Clarabel); the
-        others (f = 3, no certified optimum: infeasible or degenerate) go to the solver
-        in one call, as all of them do with any other solver.
+        ``G`` (K, R, f) and ``h`` (K, R) are each agent's finite rows first, padded as
+        :func:`finite_rows` makes them. A planar flock's QPs with solver ``clarabel`` are
+        first solved exactly by :func:`~swarm_bridge.flock.planar_qp.planar_qp` (the
+        projection onto a polygon, certified by its KKT conditions; the tests check it
+        against Clarabel); the others (f = 3, no certified optimum: infeasible or
+        degenerate) go to the solver in one call, as all of them do with any other solver.
         """
         f = self.dim
         normals, offsets = self._normals, self._offsets  # type: ignore[attr-defined]
         u = np.empty_like(nominal)
         rest = np.arange(nominal.shape[0])
         if f == 2 and self.solver == "clarabel":
-            G_k, h_k = finite_rows(G, h)
             K = nominal.shape[0]
             u, solved = planar_qp(
-                np.concatenate([G_k, np.broadcast_to(normals, (K, *normals.shape))], axis=1),
-                np.concatenate([h_k, np.broadcast_to(offsets, (K, offsets.size))], axis=1),
+                np.concatenate([G, np.broadcast_to(normals, (K, *normals.shape))], axis=1),
+                np.concatenate([h, np.broadcast_to(offsets, (K, offsets.size))], axis=1),
                 nominal)
             self.stats.exact += int(np.count_nonzero(solved))
             rest = np.flatnonzero(~solved)
             if not rest.size:
                 return u
-        P, q, A, b = stacked_qp(G[rest], h[rest], normals, offsets, nominal[rest])
+            # the unsolved agents' rows, padded to the most of them (as finite_rows of
+            # their rows alone: a finite row's normal is a unit vector, padding is zero)
+            G, h = G[rest], h[rest]
+            used = int(np.count_nonzero(np.any(G != 0.0, axis=(0, 2))))
+            G, h = G[:, :used], h[:, :used]
+        P, q, A, b = stacked_qp(G, h, normals, offsets, nominal[rest])
         x = _solve_stacked(self.solver, P, q, A, b)
         self.stats.solves += 1
         if x is None or not np.all(np.isfinite(x)):
@@ -473,6 +513,40 @@ def _tangential_sq(e: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Squared horizontal speed (m^2/s^2) of ``v`` (..., f) across the unit normals ``e``."""
     along = np.einsum("...f,...f->...", e, v)
     return np.maximum(np.einsum("...f,...f->...", v[..., :2], v[..., :2]) - along**2, 0.0)
+
+
+def _active_rows(index: np.ndarray, m_count: int, rows: np.ndarray, normal: np.ndarray,
+                 h: np.ndarray, G_own: np.ndarray,
+                 h_own: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The finite rows of the K agents ``index`` (K,) among M = ``m_count``, laid out as
+    :func:`finite_rows` lays out those of :meth:`SafetyFilter.constraints` (each agent's
+    in their order, then padding): G (K, R, f), h (K, R).
+
+    ``rows`` (n,) are the agents of the pairwise rows (ascending), ``normal`` (f, n) and
+    ``h`` (n,) those rows; ``G_own`` (K, S, f) and ``h_own`` (K, S) the agents' own rows.
+    """
+    K = index.size
+    f = normal.shape[0]
+    rank = np.full(m_count, -1)
+    rank[index] = np.arange(K)
+    agent = rank[rows]
+    take = (agent >= 0) & np.isfinite(h)
+    agent = agent[take]
+    count = np.bincount(agent, minlength=K)
+    position = np.arange(agent.size) - (np.cumsum(count) - count)[agent]
+    finite_own = np.isfinite(h_own)
+    total = count + finite_own.sum(axis=1)
+    width = int(total.max()) if K else 0
+    G = np.zeros((K, width, f))
+    h_k = np.full((K, width), UNUSED_RHS)
+    G[agent, position] = normal[:, take].T
+    h_k[agent, position] = h[take]
+    if finite_own.any():
+        k, s = np.nonzero(finite_own)
+        at = count[k] + np.cumsum(finite_own, axis=1)[k, s] - 1
+        G[k, at] = G_own[k, s]
+        h_k[k, at] = h_own[k, s]
+    return G, h_k
 
 
 RELAX_WEIGHT = 1e4

@@ -81,6 +81,7 @@ from typing import TYPE_CHECKING, Annotated, NamedTuple
 import numpy as np
 
 from swarm_bridge.flock.geometry import (
+    Geometry,
     cosine_fade,
     dead_zone,
     neighbour_geometry,
@@ -163,15 +164,15 @@ def _scattered(values: np.ndarray, flat: np.ndarray, shape: tuple[int, ...]) -> 
 
 
 def smoothstep(x: np.ndarray) -> np.ndarray:
-    """``3 x^2 - 2 x^3`` of x clipped to [0, 1]."""
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+    """``3 x^2 - 2 x^3`` of x clipped to [0, 1] (a new array)."""
+    return smoothstep_inplace(np.array(x, dtype=float))
 
 
 def smoothstep_inplace(x: np.ndarray) -> np.ndarray:
-    """:func:`smoothstep` of a float array, written over ``x`` (same values, one
-    temporary instead of four; for the inner loop of the coverage test)."""
-    np.clip(x, 0.0, 1.0, out=x)
+    """:func:`smoothstep` of a float array, written over ``x`` (one temporary; the clip
+    as a maximum and a minimum, which cost less than ``np.clip`` on small arrays)."""
+    np.maximum(x, 0.0, out=x)
+    np.minimum(x, 1.0, out=x)
     ramp = 2.0 * x
     np.subtract(3.0, ramp, out=ramp)
     x *= x
@@ -227,6 +228,53 @@ def _cone(normal: list[np.ndarray], direction: list[np.ndarray] | np.ndarray,
     return cone
 
 
+def _coverage(geo: Geometry, sight: np.ndarray, points: np.ndarray, rows: np.ndarray,
+              open_: np.ndarray, d: float) -> np.ndarray:
+    """(P,) in [0, 1]: how far the slots at the flat indices ``points`` into (M, Q), of
+    agents ``rows`` (P,), are reached through one of the agent's nearest neighbours at
+    least d / 2 nearer (the cone test, :func:`_cone`), where ``open_`` (P,); meaningless
+    elsewhere, and only exact below one half (a slot covered to one half is silenced:
+    ``smoothstep(1 - 2 covered)`` is 0 from there on).
+
+    The maximum over the candidate coverers (the K nearest slots in ``sight`` (M, Q)) in
+    two passes: the first ``DENSE_COVERERS`` together at every slot, (2, M, Q), then the
+    other K - 2 at once, (K - 2, F), at the F open points still below one half (one in
+    ten of a lattice's), so that every temporary stays small and the numpy calls few.
+    Their unit vectors, distances and weights are taken per point from a (f + 2, K, M)
+    table, a row at a time.
+    """
+    m_count, q_count = sight.shape
+    f = geo.unit.shape[2]
+    k = min(COVERERS, q_count)
+    if k < q_count:
+        near = np.argpartition(np.where(sight, geo.distance, np.inf), k - 1, axis=1)[:, :k]
+    else:
+        near = np.broadcast_to(np.arange(q_count), (m_count, q_count))
+    agent = np.arange(m_count)[:, None]
+    coverers = np.empty((f + 2, k, m_count))
+    coverers[:f] = geo.unit.transpose(2, 1, 0)[:, near.T, agent.T]  # (f, K, M)
+    r_near = geo.distance[agent, near]
+    coverers[f] = r_near.T
+    coverers[f + 1] = np.where(sight[agent, near], shell_weight(r_near, d, COVER_FULL,
+                                                                COVER_OUTER), 0.0).T
+    units = geo.unit.transpose(2, 0, 1)  # the (f, M, Q) storage
+    twice = 2.0 * np.maximum(geo.distance, 1e-9)
+    dense = coverers[:, :min(DENSE_COVERERS, k), :, None]  # (f + 2, 2, M, 1)
+    best = _cone(dense[:f], units[:, None], dense[f], twice, geo.distance, dense[f + 1],
+                 d).max(axis=0).reshape(-1)[points]
+    if k <= DENSE_COVERERS:
+        return best
+    # the open points still below one half, as indices into the points
+    still = np.flatnonzero(open_ & (best < 0.5))
+    at = points[still]
+    rest = np.take(coverers[:, DENSE_COVERERS:].reshape(-1, m_count), rows[still], axis=1)
+    rest = rest.reshape(f + 2, k - DENSE_COVERERS, still.size)
+    cone = _cone(rest[:f], np.take(units.reshape(f, -1), at, axis=1)[:, None],
+                 rest[f], twice.reshape(-1)[at], geo.distance.reshape(-1)[at], rest[f + 1], d)
+    best[still] = np.maximum(best[still], cone.max(axis=0))
+    return best
+
+
 def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                  valid: np.ndarray, centroid: np.ndarray | None = None) -> SpacedTerms:
     """The shift, the approach velocity and the reference (M, 2f) of each agent
@@ -257,64 +305,29 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     attract = np.where(latticed[:, None], dead_zone(attract, cfg.pull_tolerance * d), attract)
     shift = saturate(attract + np.einsum("mq,mqf->mf", squeeze, geo.unit), cfg.shift_limit * d)
 
-    # coverage of the agents in sight by the nearest shell neighbours
-    k = min(COVERERS, q_count)
-    if k < q_count:
-        near = np.argpartition(np.where(sight, geo.distance, np.inf), k - 1, axis=1)[:, :k]
-    else:
-        near = np.broadcast_to(np.arange(q_count), (m_count, q_count))
-    agent = np.arange(m_count)[:, None]
-    r_near = geo.distance[agent, near]
-    w_near = np.where(sight[agent, near],
-                      shell_weight(r_near, d, COVER_FULL, COVER_OUTER), 0.0)
-    n_near = geo.unit[agent, near]
-
-    def covered(directions: np.ndarray, distances: np.ndarray, open_: np.ndarray) -> np.ndarray:
-        """(M, P) in [0, 1]: how far points at unit ``directions`` (M, P, f) and
-        ``distances`` (M, P) m are reached through a neighbour at least d / 2 nearer,
-        where ``open_`` (M, P); meaningless elsewhere, and only exact below one half (a
-        point covered to one half is silenced: ``smoothstep(1 - 2 covered)`` is 0 from
-        there on).
-
-        The maximum over the candidate coverers (the K nearest) in two passes: the first
-        ``DENSE_COVERERS`` over (M, P), then the other K - 2 at once, (K - 2, F), at
-        the F open points still below one half (one in ten of a lattice's), so that
-        every temporary stays small and the numpy calls few.
-        """
-        best = np.zeros(distances.shape)
-        twice = 2.0 * np.maximum(distances, 1e-9)
-        for slot in range(min(DENSE_COVERERS, k)):
-            cone = _cone([n_near[:, slot, axis, None] for axis in range(f)],
-                         [directions[..., axis] for axis in range(f)],
-                         r_near[:, slot, None], twice, distances, w_near[:, slot, None], d)
-            np.maximum(best, cone, out=best)
-        if k <= DENSE_COVERERS:
-            return best
-        # the open points still below one half, as flat indices into (M, P)
-        flat = np.flatnonzero(open_ & (best < 0.5))
-        rows = flat // distances.shape[1]
-        rest = slice(DENSE_COVERERS, k)
-        cone = _cone([n_near[rows, rest, axis].T for axis in range(f)],
-                     directions.transpose(2, 0, 1).reshape(f, -1)[:, flat],
-                     r_near[rows, rest].T, twice.reshape(-1)[flat],
-                     distances.reshape(-1)[flat], w_near[rows, rest].T, d)
-        best.reshape(-1)[flat] = np.maximum(best.reshape(-1)[flat], cone.max(axis=0))
-        return best
-
-    beyond = sight & (w < 1.0)
-    gap = (geo.distance - cfg.shell * d) / (cfg.approach_ramp * d)
+    # coverage of the agents in sight beyond the full shell weight by the nearest
+    # neighbours, computed at those slots alone (flat indices into (M, Q)): the approach
+    # weight is 0 at every other slot
+    beyond = np.flatnonzero(sight & (w < 1.0))
+    beyond_rows = beyond // q_count
+    distance_b = geo.distance.reshape(-1)[beyond]
     member = _scattered(shell_weight(distance_c, d, cfg.member_radius - 0.5, cfg.member_radius),
                         close, valid.shape)
-    embedded = np.minimum(member.sum(axis=1), 1.0)[:, None]
-    reach = 1.0 - embedded + embedded * smoothstep_inplace((geo.distance - FAR * law.c)
-                                                            / ((1.0 - FAR) * law.c))
-    coverage = covered(geo.unit, geo.distance, beyond & (reach > 0.0))
-    approach_weight = np.where(beyond, (1.0 - w) * reach
-                               * smoothstep_inplace(1.0 - 2.0 * coverage), 0.0)
-    pull = np.einsum("mq,mqf->mf", approach_weight * smoothstep(gap), geo.unit) / (
+    embedded = np.minimum(member.sum(axis=1), 1.0)
+    embedded_b = embedded[beyond_rows]
+    reach = (1.0 - embedded_b) + embedded_b * smoothstep_inplace(
+        (distance_b - FAR * law.c) / ((1.0 - FAR) * law.c))
+    coverage = _coverage(geo, sight, beyond, beyond_rows, reach > 0.0, d)
+    weight_b = (1.0 - w.reshape(-1)[beyond]) * reach * smoothstep_inplace(1.0 - 2.0 * coverage)
+    approach_weight = np.zeros(valid.shape)
+    approach_weight.reshape(-1)[beyond] = weight_b
+    gap = (distance_b - cfg.shell * d) / (cfg.approach_ramp * d)
+    pull = np.einsum("mq,mqf->mf", _scattered(weight_b * smoothstep_inplace(gap), beyond,
+                                              valid.shape), geo.unit) / (
         np.maximum(approach_weight.sum(axis=1), 1.0)[:, None])
     pull = saturate(pull, 1.0)
     drawn = np.sqrt(np.einsum("mf,mf->m", pull, pull))
+    embedded = embedded[:, None]
     approach = (cfg.approach_speed * (1.0 - embedded)
                 + cfg.embedded_approach_speed * embedded) * pull
 
