@@ -307,9 +307,12 @@ class SafetyFilter:
         # with margins (states of some age) every row is computed
         candidates = valid & (rho2 > 0.0)
         if margin is None:
-            reach = pair_reach(np.sqrt(np.max(np.where(valid, dv2, 0.0), axis=1, initial=0.0)),
+            fastest = np.sqrt(np.max(dv2, axis=1, where=valid, initial=0.0))
+            # a single agent's as a Python float: numpy's cost per call on arrays of one
+            # exceeds the formula's
+            reach = pair_reach(fastest if fastest.size > 1 else float(fastest[0]),
                                self.distance + self.margin, both, self.gamma, self.max_accel)
-            candidates &= rho2 < (reach * reach)[:, None]
+            candidates &= rho2 < np.reshape(reach * reach, (-1, 1))
         near = np.flatnonzero(candidates)
         away_n, closing_n = away.reshape(f, -1)[:, near], closing.reshape(f, -1)[:, near]
         rho_n, dv2_n = np.sqrt(rho2.reshape(-1)[near]), dv2.reshape(-1)[near]
@@ -430,30 +433,32 @@ class SafetyFilter:
         started = time.perf_counter()
         stats = self.stats
         good = np.isfinite(own).all(axis=1) & np.isfinite(nominal).all(axis=1)
-        valid = valid & np.isfinite(others).all(axis=2)
+        valid = valid & np.isfinite(others[..., 0])
+        for column in range(1, others.shape[2]):  # a column at a time: (M, Q) rows, not 2f
+            valid &= np.isfinite(others[..., column])
         if not good.all():
             stats.invalid += int(np.count_nonzero(~good))
             own = np.where(good[:, None], own, 0.0)
             nominal = np.where(good[:, None], nominal, 0.0)
         # the rows of constraints() with h < a, as flat vectors: the pairwise ones that
         # can bind (a few of the Q slots) and the agent's own
+        # the rows as flat vectors: the pairwise ones that can bind (a few of the Q slots)
+        # and the agent's own. The activity test needs no "h >= a" rule: a unit normal
+        # times a command within the bound never exceeds such a row, and a command
+        # beyond it is active anyway
         near, normal_n, h_n = self._pair_rows(own, others, valid, margin)
-        binding = h_n < self.max_accel
-        rows = near[binding] // valid.shape[1]
-        normal_n, h_n = normal_n[:, binding], h_n[binding]
+        rows = near // valid.shape[1]
         G_own, h_own = self._own_rows(own)
-        h_own = np.where(h_own >= self.max_accel, np.inf, h_own)
-        active = np.zeros(own.shape[0], dtype=bool)
+        active = np.sqrt(np.einsum("mf,mf->m", nominal, nominal)) > self.max_accel * (1 + 1e-12)
         active[rows[np.einsum("fk,fk->k", normal_n, nominal.T[:, rows]) > h_n + TOLERANCE]] = True
         if h_own.shape[1]:
-            active |= np.any(np.einsum("msf,mf->ms", G_own, nominal) > h_own + TOLERANCE, axis=1)
-        active |= np.sqrt(np.einsum("mf,mf->m", nominal, nominal)) > self.max_accel * (1 + 1e-12)
+            active |= (np.einsum("msf,mf->ms", G_own, nominal) > h_own + TOLERANCE).any(axis=1)
         out = nominal.copy()
         index = np.flatnonzero(active)
         if index.size:
             solve_started = time.perf_counter()
             G, h = _active_rows(index, own.shape[0], rows, normal_n, h_n, G_own[index],
-                                h_own[index])
+                                h_own[index], self.max_accel)
             out[index] = self._solve(G, h, nominal[index], own[index])
             stats.solve_seconds += time.perf_counter() - solve_started
         stats.agent_ticks += own.shape[0]
@@ -516,25 +521,26 @@ def _tangential_sq(e: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _active_rows(index: np.ndarray, m_count: int, rows: np.ndarray, normal: np.ndarray,
-                 h: np.ndarray, G_own: np.ndarray,
-                 h_own: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 h: np.ndarray, G_own: np.ndarray, h_own: np.ndarray,
+                 max_accel: float) -> tuple[np.ndarray, np.ndarray]:
     """The finite rows of the K agents ``index`` (K,) among M = ``m_count``, laid out as
     :func:`finite_rows` lays out those of :meth:`SafetyFilter.constraints` (each agent's
     in their order, then padding): G (K, R, f), h (K, R).
 
     ``rows`` (n,) are the agents of the pairwise rows (ascending), ``normal`` (f, n) and
     ``h`` (n,) those rows; ``G_own`` (K, S, f) and ``h_own`` (K, S) the agents' own rows.
+    The finite rows are those of ``h < max_accel`` (the bound implies the others).
     """
     K = index.size
     f = normal.shape[0]
     rank = np.full(m_count, -1)
     rank[index] = np.arange(K)
     agent = rank[rows]
-    take = (agent >= 0) & np.isfinite(h)
+    take = (agent >= 0) & (h < max_accel) & (h > -np.inf)
     agent = agent[take]
     count = np.bincount(agent, minlength=K)
     position = np.arange(agent.size) - (np.cumsum(count) - count)[agent]
-    finite_own = np.isfinite(h_own)
+    finite_own = (h_own < max_accel) & (h_own > -np.inf)
     total = count + finite_own.sum(axis=1)
     width = int(total.max()) if K else 0
     G = np.zeros((K, width, f))
