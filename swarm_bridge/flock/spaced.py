@@ -135,6 +135,9 @@ DENSE_COVERERS = 2
 """The first two coverers are tested at every slot, the others only where an agent is not
 yet covered to one half (nine in ten of a lattice's slots are by then): a speed-up, the
 same approach weights."""
+ONE_PASS = 2048
+"""The coverers are all tested at every slot at once where M Q K is at most this (the
+same maximum as the two passes of :func:`_coverage`)."""
 FAR = 0.7
 """An agent with shell neighbours approaches only agents farther than this share of c."""
 COVER_FULL, COVER_OUTER = 1.5, 2.0
@@ -259,10 +262,13 @@ def _coverage(geo: Geometry, sight: np.ndarray, points: np.ndarray, rows: np.nda
                                                                 COVER_OUTER), 0.0).T
     units = geo.unit.transpose(2, 0, 1)  # the (f, M, Q) storage
     twice = 2.0 * np.maximum(geo.distance, 1e-9)
-    dense = coverers[:, :min(DENSE_COVERERS, k), :, None]  # (f + 2, 2, M, 1)
+    # a small batch (the live agent's) tests every coverer at every slot in one pass:
+    # fewer numpy calls where their cost per call outweighs the arithmetic
+    first = k if m_count * q_count * k <= ONE_PASS else min(DENSE_COVERERS, k)
+    dense = coverers[:, :first, :, None]  # (f + 2, first, M, 1)
     best = _cone(dense[:f], units[:, None], dense[f], twice, geo.distance, dense[f + 1],
                  d).max(axis=0).reshape(-1)[points]
-    if k <= DENSE_COVERERS:
+    if first == k:
         return best
     # the open points still below one half, as indices into the points
     still = np.flatnonzero(open_ & (best < 0.5))
