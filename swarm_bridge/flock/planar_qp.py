@@ -84,14 +84,19 @@ def planar_qp(G: np.ndarray, h: np.ndarray, nominal: np.ndarray) -> tuple[np.nda
     cy = np.concatenate([nominal[:, 1:], projected[..., 1], vy.reshape(K, V * C)], axis=1)
     ok = np.concatenate([np.ones((K, 1), dtype=bool), projected_ok,
                          vertex_ok.reshape(K, V * C)], axis=1)
-    rows = gx[:, None, :] * cx[..., None]
-    rows += gy[:, None, :] * cy[..., None]
-    rows -= h[:, None, :]
-    ok &= rows.max(axis=2) <= FEASIBLE
+    # feasibility of the candidates that passed KKT (most vertices do not), (n, C)
+    k, j = np.nonzero(ok)
+    rows = gx[k] * cx[k, j, None]
+    rows += gy[k] * cy[k, j, None]
+    rows -= h[k]
+    ok[k, j] = rows.max(axis=1, initial=-np.inf) <= FEASIBLE
     ex, ey = cx - nominal[:, 0, None], cy - nominal[:, 1, None]
     distance = np.where(ok, ex * ex + ey * ey, np.inf)
     best = np.argmin(distance, axis=1)
     agent = np.arange(K)
     solved = np.isfinite(distance[agent, best])
-    u = np.where(solved[:, None], np.stack([cx[agent, best], cy[agent, best]], axis=1), nominal)
+    chosen = np.empty((K, 2))
+    chosen[:, 0] = cx[agent, best]
+    chosen[:, 1] = cy[agent, best]
+    u = np.where(solved[:, None], chosen, nominal)
     return u, solved

@@ -482,11 +482,14 @@ class SafetyFilter:
         u = np.empty_like(nominal)
         rest = np.arange(nominal.shape[0])
         if f == 2 and self.solver == "clarabel":
-            K = nominal.shape[0]
-            u, solved = planar_qp(
-                np.concatenate([G, np.broadcast_to(normals, (K, *normals.shape))], axis=1),
-                np.concatenate([h, np.broadcast_to(offsets, (K, offsets.size))], axis=1),
-                nominal)
+            K, R = h.shape
+            G_all = np.empty((K, R + offsets.size, f))
+            G_all[:, :R] = G
+            G_all[:, R:] = normals
+            h_all = np.empty((K, R + offsets.size))
+            h_all[:, :R] = h
+            h_all[:, R:] = offsets
+            u, solved = planar_qp(G_all, h_all, nominal)
             self.stats.exact += int(np.count_nonzero(solved))
             rest = np.flatnonzero(~solved)
             if not rest.size:
