@@ -44,6 +44,11 @@ def reference_cosine_fade(x):
     return np.where(x <= 0.0, 1.0, np.where(x < 1.0, 0.5 * (1.0 + np.cos(np.pi * x)), 0.0))
 
 
+def reference_smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
 @st.composite
 def batches(draw):
     """own (M, 2f), others (M, Q, 2f) and valid (M, Q), with coincident agents."""
@@ -85,7 +90,14 @@ def test_average_is_the_reference(batch, aggregation: bool) -> None:
 def test_cosine_fade_and_smoothstep_are_the_formulas(values: list[float]) -> None:
     x = np.array(values)
     np.testing.assert_array_equal(cosine_fade(x), reference_cosine_fade(x))
-    np.testing.assert_array_equal(smoothstep_inplace(x.copy()), smoothstep(x))
+    np.testing.assert_array_equal(smoothstep(x), reference_smoothstep(x))
+    np.testing.assert_array_equal(smoothstep_inplace(x.copy()), reference_smoothstep(x))
+
+
+def test_cosine_fade_ends_and_non_finite_values() -> None:
+    x = np.array([0.0, 1.0, -np.inf, np.inf, np.nan, 0.5])
+    np.testing.assert_array_equal(cosine_fade(x), [1.0, 0.0, 1.0, 0.0, 0.0, 0.5])
+    assert cosine_fade(2.0).shape == ()
 
 
 @settings(max_examples=40, deadline=None)
