@@ -67,14 +67,14 @@ def flocks(draw):
     few to a hundred slots (both coverage passes), with a coincident slot."""
     dim = draw(st.sampled_from([2, 3]))
     m = draw(st.integers(1, 6))
-    q = draw(st.sampled_from([1, 3, 9, 40, 90]))
+    q = draw(st.sampled_from([0, 1, 3, 9, 40, 90]))
     spread = draw(st.floats(10.0, 90.0))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     own = np.concatenate([rng.uniform(-spread, spread, (m, dim)),
                           rng.uniform(-3.0, 3.0, (m, dim))], axis=1)
     others = np.concatenate([rng.uniform(-spread, spread, (m, q, dim)),
                              rng.uniform(-3.0, 3.0, (m, q, dim))], axis=2)
-    others[:, 0, :dim] = own[:, :dim]
+    others[:, :1, :dim] = own[:, None, :dim]
     valid = rng.random((m, q)) < 0.85
     return dim, own, others, valid
 

@@ -433,9 +433,9 @@ class SafetyFilter:
         started = time.perf_counter()
         stats = self.stats
         good = np.isfinite(own).all(axis=1) & np.isfinite(nominal).all(axis=1)
-        valid = valid & np.isfinite(others[..., 0])
+        valid = valid & _finite_column(others, 0)
         for column in range(1, others.shape[2]):  # a column at a time: (M, Q) rows, not 2f
-            valid &= np.isfinite(others[..., column])
+            valid &= _finite_column(others, column)
         if not good.all():
             stats.invalid += int(np.count_nonzero(~good))
             own = np.where(good[:, None], own, 0.0)
@@ -515,6 +515,16 @@ class SafetyFilter:
         """``-v`` (1/s) limited to the braking acceleration: the last-resort command (K, f)."""
         speed = np.sqrt(np.einsum("kf,kf->k", velocity, velocity))
         return -velocity * np.minimum(1.0, self.alpha / np.maximum(speed, 1e-12))[:, None]
+
+
+def _finite_column(others: np.ndarray, column: int) -> np.ndarray:
+    """Which of ``others[..., column]`` (M, Q) are finite, neighbour states (M, Q, S); where
+    every agent sees the same states (a swarm's (Q, S) broadcast to (M, Q, S), stride 0
+    on M, as :func:`~swarm_bridge.flock.law.swarm_command` passes them), tested once,
+    (1, Q)."""
+    if others.shape[0] > 1 and others.strides[0] == 0:
+        return np.isfinite(others[0, :, column])[None, :]
+    return np.isfinite(others[..., column])
 
 
 def _tangential_sq(e: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -249,6 +249,8 @@ def _coverage(geo: Geometry, sight: np.ndarray, points: np.ndarray, rows: np.nda
     m_count, q_count = sight.shape
     f = geo.unit.shape[2]
     k = min(COVERERS, q_count)
+    if k == 0:  # no neighbour slots: nothing to cover
+        return np.zeros(points.size)
     if k < q_count:
         near = np.argpartition(np.where(sight, geo.distance, np.inf), k - 1, axis=1)[:, :k]
     else:
