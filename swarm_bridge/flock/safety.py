@@ -307,12 +307,16 @@ class SafetyFilter:
         # with margins (states of some age) every row is computed
         candidates = valid & (rho2 > 0.0)
         if margin is None:
-            fastest = np.sqrt(np.max(dv2, axis=1, where=valid, initial=0.0))
+            fastest = np.sqrt(np.where(valid, dv2, 0.0).max(axis=1, initial=0.0))
             # a single agent's as a Python float: numpy's cost per call on arrays of one
             # exceeds the formula's
-            reach = pair_reach(fastest if fastest.size > 1 else float(fastest[0]),
-                               self.distance + self.margin, both, self.gamma, self.max_accel)
-            candidates &= rho2 < np.reshape(reach * reach, (-1, 1))
+            if fastest.size == 1:
+                candidates &= rho2 < pair_reach(float(fastest[0]), self.distance + self.margin,
+                                                both, self.gamma, self.max_accel) ** 2
+            else:
+                reach = pair_reach(fastest, self.distance + self.margin, both, self.gamma,
+                                   self.max_accel)
+                candidates &= rho2 < (reach * reach)[:, None]
         near = np.flatnonzero(candidates)
         away_n, closing_n = away.reshape(f, -1)[:, near], closing.reshape(f, -1)[:, near]
         rho_n, dv2_n = np.sqrt(rho2.reshape(-1)[near]), dv2.reshape(-1)[near]
