@@ -255,14 +255,14 @@ def _coverage(geo: Geometry, sight: np.ndarray, points: np.ndarray, rows: np.nda
         near = np.argpartition(np.where(sight, geo.distance, np.inf), k - 1, axis=1)[:, :k]
     else:
         near = np.broadcast_to(np.arange(q_count), (m_count, q_count))
-    agent = np.arange(m_count)[:, None]
-    coverers = np.empty((f + 2, k, m_count))
-    coverers[:f] = geo.unit.transpose(2, 1, 0)[:, near.T, agent.T]  # (f, K, M)
-    r_near = geo.distance[agent, near]
-    coverers[f] = r_near.T
-    coverers[f + 1] = np.where(sight[agent, near], shell_weight(r_near, d, COVER_FULL,
-                                                                COVER_OUTER), 0.0).T
+    flat = near + q_count * np.arange(m_count)[:, None]  # (M, K) flat indices into (M, Q)
     units = geo.unit.transpose(2, 0, 1)  # the (f, M, Q) storage
+    coverers = np.empty((f + 2, k, m_count))
+    coverers[:f] = np.take(units.reshape(f, -1), flat.T, axis=1)  # (f, K, M)
+    r_near = geo.distance.reshape(-1)[flat]
+    coverers[f] = r_near.T
+    coverers[f + 1] = np.where(sight.reshape(-1)[flat], shell_weight(r_near, d, COVER_FULL,
+                                                                     COVER_OUTER), 0.0).T
     twice = 2.0 * np.maximum(geo.distance, 1e-9)
     # a small batch (the live agent's) tests every coverer at every slot in one pass:
     # fewer numpy calls where their cost per call outweighs the arithmetic
