@@ -444,12 +444,10 @@ class SafetyFilter:
             stats.invalid += int(np.count_nonzero(~good))
             own = np.where(good[:, None], own, 0.0)
             nominal = np.where(good[:, None], nominal, 0.0)
-        # the rows of constraints() with h < a, as flat vectors: the pairwise ones that
-        # can bind (a few of the Q slots) and the agent's own
-        # the rows as flat vectors: the pairwise ones that can bind (a few of the Q slots)
-        # and the agent's own. The activity test needs no "h >= a" rule: a unit normal
-        # times a command within the bound never exceeds such a row, and a command
-        # beyond it is active anyway
+        # the rows of constraints() as flat vectors: the pairwise ones that can bind (a
+        # few of the Q slots) and the agent's own. The activity test needs no "h >= a"
+        # rule: a unit normal times a command within the bound never exceeds such a row,
+        # and a command beyond it is active anyway
         near, normal_n, h_n = self._pair_rows(own, others, valid, margin)
         rows = near // valid.shape[1]
         G_own, h_own = self._own_rows(own)

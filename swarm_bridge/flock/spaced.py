@@ -211,13 +211,13 @@ def spaced(law: FlockLaw, own: np.ndarray, others: np.ndarray, valid: np.ndarray
     return -(own - reference) @ law.K.T
 
 
-def _cone(normal: list[np.ndarray], direction: list[np.ndarray] | np.ndarray,
+def _cone(normal: np.ndarray, direction: np.ndarray,
           r: np.ndarray, twice: np.ndarray, distance: np.ndarray, weight: np.ndarray,
           d: float) -> np.ndarray:
-    """How fully a coverer (unit vector ``normal`` per axis, at ``r`` m, shell weight
-    ``weight``) covers the points in ``direction`` (per axis) at ``distance`` m
+    """How fully a coverer (unit vector ``normal``, (f, ...), at ``r`` m, shell weight
+    ``weight``) covers the points at unit ``direction`` (f, ...) and ``distance`` m
     (``twice`` = 2 distance): the cone test times the "at least d/2 nearer" test, both
-    smoothed; any shapes that broadcast."""
+    smoothed; any shapes that broadcast (after the leading component axis)."""
     cos = normal[0] * direction[0]
     for axis in range(1, len(normal)):
         cos += normal[axis] * direction[axis]
@@ -242,9 +242,10 @@ def _coverage(geo: Geometry, sight: np.ndarray, points: np.ndarray, rows: np.nda
     The maximum over the candidate coverers (the K nearest slots in ``sight`` (M, Q)) in
     two passes: the first ``DENSE_COVERERS`` together at every slot, (2, M, Q), then the
     other K - 2 at once, (K - 2, F), at the F open points still below one half (one in
-    ten of a lattice's), so that every temporary stays small and the numpy calls few.
-    Their unit vectors, distances and weights are taken per point from a (f + 2, K, M)
-    table, a row at a time.
+    ten of a lattice's), so that every temporary stays small and the numpy calls few; a
+    small batch (M Q K <= ``ONE_PASS``) tests all K at every slot in the first pass.
+    The coverers' unit vectors, distances and weights are held in one (f + 2, K, M)
+    table, taken by flat index.
     """
     m_count, q_count = sight.shape
     f = geo.unit.shape[2]
