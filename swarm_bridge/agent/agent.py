@@ -36,6 +36,7 @@ SYSTEM_TIME again to tell the two apart. Once the reboot is seen, whatever the p
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 
@@ -75,7 +76,7 @@ from swarm_bridge.frames import SwarmFrame
 from swarm_bridge.link import LinkError, MavlinkLink
 from swarm_bridge.link.interface import AutopilotLink
 from swarm_bridge.share.bus import SwarmBus
-from swarm_bridge.share.codec import StatusFlags
+from swarm_bridge.share.codec import StateRecord, StatusFlags
 from swarm_bridge.share.neighbours import Neighbours, NeighbourTable
 
 log = logging.getLogger("swarm_bridge.agent")
@@ -478,13 +479,14 @@ class Agent:
         return True
 
     def _tick(self, now: float, batch: LawBatch | None) -> None:
-        """One control tick at UNIX time ``now``: publish the own state, then send the
-        command (left in ``batch`` if the flock law computes it), or, taking off or in the
+        """One control tick at UNIX time ``now``: publish the own state (left in ``batch``
+        if there is one), then send the command (left in ``batch`` if the flock law
+        computes it), or, taking off or in the
         air, brake through the autopilot (:meth:`ControlTick.stop`) when the own fix is
         stale or the tick is more than ``agent.max_lateness`` periods late."""
         fresh = self._own_state()
         if fresh:
-            self._publish()
+            self._publish(batch)
         elif self.sysid is not None:
             self.stats.stale_own += 1
         if not self.commanding or (not fresh and self.phase not in COMMANDING):
@@ -549,7 +551,9 @@ class Agent:
             self.stats.errors += 1
             self.log.exception("unexpected error sending the flock command")
 
-    def _publish(self) -> None:
+    def _publish(self, batch: LawBatch | None) -> None:
+        """Publish the own state (when ``batch`` runs, if there is one), after checking
+        that nobody else publishes under the agent's sysid."""
         publisher = self.publisher
         if publisher is None or self.sysid is None:
             return
@@ -564,8 +568,19 @@ class Agent:
             self.log.every("impostor", 5.0, "another agent publishes as sysid %d (at %s): give "
                            "every vehicle its own SYSID_THISMAV / MAV_SYS_ID", self.sysid,
                            tuple(round(v, 1) for v in got.record.position))
-        if publisher.publish(record):
-            self.impostors.published(record)
+        if batch is None:
+            self._put(publisher, record)
+        else:
+            batch.publish(functools.partial(self._put, publisher, record))
+
+    def _put(self, publisher: StatePublisher, record: StateRecord) -> None:
+        """Put ``record`` on the bus and note it as the agent's own; never raises."""
+        try:
+            if publisher.publish(record):
+                self.impostors.published(record)
+        except Exception:  # the loop must survive a bug; it is logged with its traceback
+            self.stats.errors += 1
+            self.log.exception("unexpected error publishing the state")
 
     # ---------------------------------------------------------------- shutdown
     @property

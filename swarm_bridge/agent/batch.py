@@ -8,6 +8,13 @@ them one new law, :func:`~swarm_bridge.agent.control.law_with_goal`) with one
 :func:`~swarm_bridge.flock.law.flock_command` call, own states (M, 2f) among neighbours
 padded to (M, Q, 2f) with invalid slots, the safety filter's QPs batched as it does them.
 Then each agent sends its own. A batch of one is the standalone agent's.
+
+The agents' state publications wait in the batch too (:meth:`LawBatch.publish`) and go out
+first in :meth:`LawBatch.run`, back to back: Zenoh's transmission pipeline wakes its
+sending thread for the first sample of a burst and batches the rest, where one put every
+few hundred microseconds woke it for each (about 35 us of the caller's CPU per put in a
+SITL worker's client session receiving 3,500 samples/s, 8 us in bursts of 16: the wake-up
+is a system call, and on a loaded machine the woken thread preempts the caller).
 """
 
 from __future__ import annotations
@@ -63,6 +70,11 @@ class LawBatch:
 
     def __init__(self) -> None:
         self._pending: list[tuple[Sender, Decision]] = []
+        self._puts: list[Callable[[], None]] = []
+
+    def publish(self, put: Callable[[], None]) -> None:
+        """Leave a state publication (``put``, which never raises) to :meth:`run`."""
+        self._puts.append(put)
 
     def add(self, send: Sender, decision: Decision) -> None:
         """Leave ``decision`` (its ``law`` set) to compute; ``send`` gets the command."""
@@ -70,9 +82,12 @@ class LawBatch:
         self._pending.append((send, decision))
 
     def run(self) -> None:
-        """Compute every pending command, one call per law, and send each; never raises
-        (after a failed batched call each agent computes its own, so an error is counted
-        by the agent it belongs to)."""
+        """Make the pending publications, then compute every pending command, one call
+        per law, and send each; never raises (after a failed batched call each agent
+        computes its own, so an error is counted by the agent it belongs to)."""
+        puts, self._puts = self._puts, []
+        for put in puts:
+            put()
         pending, self._pending = self._pending, []
         groups: dict[int, list[tuple[Sender, Decision]]] = {}
         for item in pending:

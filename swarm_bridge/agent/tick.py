@@ -109,6 +109,8 @@ class Neighbourhood:
         neighbour is younger (a neighbourhood that falls silent together, the bus lost, is
         the law's brake at ``agent.neighbour_timeout``, :attr:`BrakeCause.NEIGHBOURS`)."""
         table = self.bus.table()
+        if not now - table.oldest() > age:  # the common case: no state that old at all
+            return None
         ages = now - table.time
         others = table.present.copy()
         others[self.table.own_sysid] = False

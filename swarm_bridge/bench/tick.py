@@ -63,7 +63,8 @@ SPACING = 12.0
 SETTLED = frozenset({AgentPhase.FLOCKING, AgentPhase.FAILED, AgentPhase.PILOT})
 WARMUP = 40
 LOCK_STEP = {"agent.max_lateness": 1.0e6, "agent.max_age": 60.0,
-             "agent.neighbour_timeout": 60.0, "agent.heartbeat_timeout": 60.0}
+             "agent.neighbour_timeout": 60.0, "agent.heartbeat_timeout": 60.0,
+             "agent.old_neighbour_age": 60.0}
 """The benchmark's agents' limits on lateness (periods) and ages (s): from N = 100 or so,
 one process needs longer than a control period to step all its agents, and on a loaded
 machine a played period can take a second or more; the agents would brake for late ticks

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -43,6 +43,7 @@ class StateTable:
     present: np.ndarray
     time: np.ndarray
     state: np.ndarray
+    _cache: dict[str, float] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def empty(cls) -> StateTable:
@@ -61,6 +62,7 @@ class StateTable:
     def put(self, sysid: int, time: float, position: Sequence[float],
             velocity: Sequence[float]) -> None:
         """Hold the state of ``sysid`` (UNIX s, ENU m, ENU m/s)."""
+        self._cache.clear()
         self.present[sysid] = True
         self.time[sysid] = time
         self.state[:, sysid] = (position[0], position[1], velocity[0], velocity[1],
@@ -71,8 +73,18 @@ class StateTable:
         :attr:`state` for a planar flock, a copy in 3-D)."""
         return self.state[:4] if dim == 2 else self.state[_SPATIAL]
 
+    def oldest(self) -> float:
+        """UNIX time (s) of the oldest state held (``inf`` if none), computed once until
+        the next :meth:`put` or :meth:`drop` (readers of one snapshot share it)."""
+        oldest = self._cache.get("oldest")
+        if oldest is None:
+            oldest = self._cache["oldest"] = float(
+                self.time.min(initial=np.inf, where=self.present))
+        return oldest
+
     def drop(self, sysid: int) -> None:
         """Forget the state of ``sysid``."""
+        self._cache.clear()
         self.present[sysid] = False
         self.time[sysid] = -np.inf
 
