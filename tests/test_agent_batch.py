@@ -1,4 +1,5 @@
-"""Batched flock commands equal the ones computed agent by agent."""
+"""Batched flock commands, filtered hold commands and state publications: the same as
+agent by agent."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from swarm_bridge.agent.batch import LawBatch
-from swarm_bridge.agent.control import horizontal_command, law_with_goal
+from swarm_bridge.agent.control import hold_command, hold_nominal, horizontal_command, law_with_goal
 from swarm_bridge.agent.tick import Decision
 from swarm_bridge.config import load_config
 from swarm_bridge.flock.law import FlockLaw
@@ -99,3 +100,37 @@ def test_agents_with_other_laws_are_computed_apart_and_a_failure_is_theirs() -> 
                                        rtol=1e-9, atol=1e-9)
         else:
             assert command is None  # the moved group's call failed: each computes its own
+
+
+def test_hold_commands_are_filtered_in_one_batch_each_as_alone() -> None:
+    law = _law("spaced.toml")
+    assert law.safety is not None
+    rng = np.random.default_rng(5)
+    decisions, holds = [], []
+    for k, decision in enumerate(_decisions(law, rng, 10)):
+        assert decision.neighbours is not None
+        hold_law = law_with_goal(law, decision.own[:2] + rng.uniform(-5.0, 5.0, 2))
+        holds.append(hold_law)
+        decisions.append(dataclasses.replace(
+            decision, law=None, command=hold_nominal(hold_law, decision.own),
+            safety=hold_law.safety, neighbours=decision.neighbours[: 3 + k]))
+    sent = _batched(decisions)
+    for k, decision in enumerate(decisions):
+        alone = hold_command(holds[k], decision.own, decision.neighbours)
+        np.testing.assert_allclose(sent[k], alone, rtol=1e-5, atol=1e-5)  # QP tolerance
+    unfiltered = [d.command for d in decisions]
+    assert any(not np.allclose(sent[k], unfiltered[k]) for k in range(len(decisions)))
+
+
+def test_publications_go_out_when_the_batch_runs_before_the_commands() -> None:
+    law = _law("spaced.toml")
+    order: list[str] = []
+    batch = LawBatch()
+    for k, decision in enumerate(_decisions(law, np.random.default_rng(2), 3)):
+        batch.publish(lambda k=k: order.append(f"put {k}"))
+        batch.add(lambda d, c, k=k: order.append(f"send {k}"), decision)
+    assert not order
+    batch.run()
+    assert order == ["put 0", "put 1", "put 2", "send 0", "send 1", "send 2"]
+    batch.run()
+    assert len(order) == 6  # each once

@@ -505,7 +505,7 @@ class Agent:
                                           self.link.fix_time, self.neighbourhood,
                                           flocking=self.phase is AgentPhase.FLOCKING,
                                           climbing=self.phase in TAKING_CONTROL)
-        if batch is not None and decision.law is not None:
+        if batch is not None and decision.pending:
             batch.add(self._send, decision)
         else:
             self.controller.send(decision, self.controller.command_of(decision))

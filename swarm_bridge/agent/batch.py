@@ -7,7 +7,11 @@ agents that share one law object (a worker's agents share theirs, and a ``goto``
 them one new law, :func:`~swarm_bridge.agent.control.law_with_goal`) with one
 :func:`~swarm_bridge.flock.law.flock_command` call, own states (M, 2f) among neighbours
 padded to (M, Q, 2f) with invalid slots, the safety filter's QPs batched as it does them.
-Then each agent sends its own. A batch of one is the standalone agent's.
+Then each agent sends its own. A batch of one is the standalone agent's. So are hold and
+brake commands among neighbours (waiting for ``start``, holding, braking for stale
+neighbours): their safety filter, per agent about five times the cost of a batched
+agent's, runs once for all the agents that share the filter, on the commands the agents
+computed (:attr:`~swarm_bridge.agent.tick.Decision.safety`).
 
 The agents' state publications wait in the batch too (:meth:`LawBatch.publish`) and go out
 first in :meth:`LawBatch.run`, back to back: Zenoh's transmission pipeline wakes its
@@ -25,7 +29,7 @@ from collections.abc import Callable
 import numpy as np
 
 from swarm_bridge.agent.tick import ControlTick, Decision
-from swarm_bridge.flock.law import FlockLaw, flock_command
+from swarm_bridge.flock.law import flock_command
 from swarm_bridge.flock.stale import SlotMargin
 
 log = logging.getLogger("swarm_bridge.agent")
@@ -66,7 +70,8 @@ def padded_margin(decisions: list[Decision], slots: int) -> SlotMargin | None:
 
 
 class LawBatch:
-    """Decisions waiting for the flock law, computed together by :meth:`run`."""
+    """Decisions waiting for the flock law or the safety filter, computed together by
+    :meth:`run`, and state publications waiting to be made."""
 
     def __init__(self) -> None:
         self._pending: list[tuple[Sender, Decision]] = []
@@ -77,37 +82,49 @@ class LawBatch:
         self._puts.append(put)
 
     def add(self, send: Sender, decision: Decision) -> None:
-        """Leave ``decision`` (its ``law`` set) to compute; ``send`` gets the command."""
-        assert decision.law is not None and decision.neighbours is not None
+        """Leave ``decision`` (its ``law`` or ``safety`` set) to compute; ``send`` gets
+        the command."""
+        assert decision.pending and decision.neighbours is not None
         self._pending.append((send, decision))
 
     def run(self) -> None:
         """Make the pending publications, then compute every pending command, one call
-        per law, and send each; never raises (after a failed batched call each agent
-        computes its own, so an error is counted by the agent it belongs to)."""
+        per law and one per safety filter, and send each; never raises (after a failed
+        batched call each agent computes its own, so an error is counted by the agent it
+        belongs to)."""
         puts, self._puts = self._puts, []
         for put in puts:
             put()
         pending, self._pending = self._pending, []
-        groups: dict[int, list[tuple[Sender, Decision]]] = {}
+        groups: dict[tuple[bool, int], list[tuple[Sender, Decision]]] = {}
         for item in pending:
-            groups.setdefault(id(item[1].law), []).append(item)
+            decision = item[1]
+            key = ((True, id(decision.law)) if decision.law is not None
+                   else (False, id(decision.safety)))
+            groups.setdefault(key, []).append(item)
         for items in groups.values():
-            law = items[0][1].law
-            assert law is not None
+            decisions = [d for _, d in items]
             try:
-                commands = _commands(law, [d for _, d in items])
+                commands = _commands(decisions)
             except Exception:
-                log.exception("batched flock command of %d agents failed: one by one",
-                              len(items))
+                log.exception("batched %s of %d agents failed: one by one",
+                              "flock command" if decisions[0].law is not None
+                              else "safety filter", len(items))
                 commands = None
             for k, (send, decision) in enumerate(items):
                 send(decision, None if commands is None else commands[k])
 
 
-def _commands(law: FlockLaw, decisions: list[Decision]) -> np.ndarray:
+def _commands(decisions: list[Decision]) -> np.ndarray:
+    """The commands (M, f) of decisions that share their law (or, with none, their safety
+    filter)."""
     if len(decisions) == 1:
         return ControlTick.command_of(decisions[0])[None, :]
     own, others, valid = padded(decisions)
     margin = padded_margin(decisions, others.shape[1])
-    return np.asarray(flock_command(law, own, others, valid, margin), dtype=float)
+    law, safety = decisions[0].law, decisions[0].safety
+    if law is not None:
+        return np.asarray(flock_command(law, own, others, valid, margin), dtype=float)
+    assert safety is not None
+    nominal = np.stack([d.command for d in decisions])
+    return np.asarray(safety(own, others, valid, nominal, margin), dtype=float)

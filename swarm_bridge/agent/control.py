@@ -21,6 +21,7 @@ import functools
 import numpy as np
 
 from swarm_bridge.flock.law import FlockLaw, agent_command
+from swarm_bridge.flock.safety import SafetyFilter
 from swarm_bridge.flock.stale import SlotMargin
 
 
@@ -56,20 +57,32 @@ def horizontal_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,
     return np.asarray(agent_command(law, own, neighbours, margin), dtype=float)
 
 
-def hold_command(hold_law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,
-                 margin: SlotMargin | None = None) -> np.ndarray:
-    """Brake and return to ``hold_law``'s destination (f,): the core with no neighbours,
-    then, with a safety filter, filtered against ``neighbours`` (q, 2f), known up to
-    ``margin`` ((q,) per neighbour), so that a holding or climbing vehicle still keeps
-    clear of the others."""
-    command = horizontal_command(hold_law, own, np.empty((0, own.shape[0])))
-    if hold_law.safety is None or len(neighbours) == 0:
-        return command
+def hold_nominal(hold_law: FlockLaw, own: np.ndarray) -> np.ndarray:
+    """The hold command (f,) m/s^2 ENU of state ``own`` (2f,) before the safety filter:
+    the core with no neighbours, braking and returning to ``hold_law``'s destination."""
+    return horizontal_command(hold_law, own, np.empty((0, own.shape[0])))
+
+
+def filtered(safety: SafetyFilter, own: np.ndarray, neighbours: np.ndarray,
+             command: np.ndarray, margin: SlotMargin | None = None) -> np.ndarray:
+    """``command`` (f,) of state ``own`` (2f,) through the safety filter against
+    ``neighbours`` (q, 2f, at least one), known up to ``margin`` ((q,) per neighbour)."""
     valid = np.ones((1, len(neighbours)), dtype=bool)
     if margin is not None:
         margin = margin.batch_of_one()
-    return hold_law.safety(own[None, :], neighbours[None, :, :], valid, command[None, :],
-                           margin)[0]
+    return safety(own[None, :], neighbours[None, :, :], valid, command[None, :], margin)[0]
+
+
+def hold_command(hold_law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,
+                 margin: SlotMargin | None = None) -> np.ndarray:
+    """Brake and return to ``hold_law``'s destination (f,): :func:`hold_nominal`, then,
+    with a safety filter, :func:`filtered` against ``neighbours`` (q, 2f), known up to
+    ``margin`` ((q,) per neighbour), so that a holding or climbing vehicle still keeps
+    clear of the others."""
+    command = hold_nominal(hold_law, own)
+    if hold_law.safety is None or len(neighbours) == 0:
+        return command
+    return filtered(hold_law.safety, own, neighbours, command, margin)
 
 
 def full_accel(dim: int, command: np.ndarray, z: float, vz: float, z_target: float,

@@ -35,11 +35,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_bridge.agent.control import full_accel, hold_command, horizontal_command, law_with_goal
+from swarm_bridge.agent.control import (
+    filtered,
+    full_accel,
+    hold_nominal,
+    horizontal_command,
+    law_with_goal,
+)
 from swarm_bridge.agent.logs import AgentLog
 from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.agent.stats import AgentStats
 from swarm_bridge.flock.law import FlockLaw
+from swarm_bridge.flock.safety import SafetyFilter
 from swarm_bridge.flock.stale import SlotMargin, age_margin
 from swarm_bridge.frames import NED_TO_ENU, GlobalFix, SwarmFrame
 from swarm_bridge.link import LinkError
@@ -173,8 +180,9 @@ class Decision:
     computes those of many agents in one batched call, :mod:`swarm_bridge.agent.batch`),
     their safety filter keeping ``margin`` (what the states' ages leave unknown, (q,)
     per neighbour, :mod:`swarm_bridge.flock.stale`; None: no filter or
-    ``agent.age_margin`` off); otherwise ``command`` (f,) m/s^2 is already known (hold,
-    brake).
+    ``agent.age_margin`` off); otherwise ``command`` (f,) m/s^2 is the hold or brake
+    command, final, or, when ``safety`` is set, still to filter against ``neighbours``
+    (keeping ``margin``), batched as the law's.
     """
 
     now: float
@@ -185,6 +193,12 @@ class Decision:
     neighbours: np.ndarray | None = None
     command: np.ndarray | None = None
     margin: SlotMargin | None = None
+    safety: SafetyFilter | None = None
+
+    @property
+    def pending(self) -> bool:
+        """The command is still to compute: the law's, or the safety filter's."""
+        return self.law is not None or self.safety is not None
 
 
 class ControlTick:
@@ -303,10 +317,15 @@ class ControlTick:
 
     @staticmethod
     def command_of(decision: Decision) -> np.ndarray:
-        """The decision's command (f,) m/s^2 ENU, computed alone if it is the law's."""
+        """The decision's command (f,) m/s^2 ENU, computed alone if it is the law's or
+        still to filter."""
         if decision.law is None:
             assert decision.command is not None
-            return decision.command
+            if decision.safety is None:
+                return decision.command
+            assert decision.neighbours is not None
+            return filtered(decision.safety, decision.own, decision.neighbours,
+                            decision.command, decision.margin)
         assert decision.neighbours is not None
         return horizontal_command(decision.law, decision.own, decision.neighbours,
                                   decision.margin)
@@ -314,7 +333,8 @@ class ControlTick:
     def decide(self, now: float, position: np.ndarray, velocity: np.ndarray, fix_time: float,
                neighbourhood: Neighbourhood, flocking: bool, climbing: bool) -> Decision:
         """This tick's :class:`Decision` (see :meth:`fly`): hold and brake commands are
-        computed here, the flock law's is left to compute."""
+        computed here, the flock law's is left to compute, and so is the safety filter
+        of a hold or brake command among neighbours."""
         advance = min(max(now - fix_time, 0.0), self.config.max_extrapolation)
         position = position + velocity * advance
         own = np.concatenate([position[: self.dim], velocity[: self.dim]])
@@ -326,24 +346,26 @@ class ControlTick:
             self._end_brake(log=False)
         elif self.flocking_since is None:
             self.flocking_since = now
-        if flocking and self._brake(now, position, neighbourhood):
-            assert self.brake_law is not None
-            others = neighbourhood.states(now)
-            command = hold_command(self.brake_law, own, others,
-                                   self._margin(neighbourhood, others, now - fix_time, own))
-        elif flocking:
+        if flocking and not self._brake(now, position, neighbourhood):
             others = neighbourhood.states(now)
             return Decision(now, position, velocity, own, law=self.law, neighbours=others,
                             margin=self._margin(neighbourhood, others, now - fix_time, own))
+        if flocking:  # braking: the states tell when to fly on
+            hold_law = self.brake_law
+            others = neighbourhood.states(now)
         else:
             if self.hold_law is None:
                 self.hold_at(position, climb=climbing)
-            assert self.hold_law is not None
+            hold_law = self.hold_law
             others = (neighbourhood.states(now) if self.law.safety is not None
                       else np.empty((0, own.shape[0])))  # the filter alone uses them
-            command = hold_command(self.hold_law, own, others,
-                                   self._margin(neighbourhood, others, now - fix_time, own))
-        return Decision(now, position, velocity, own, command=command)
+        assert hold_law is not None
+        command = hold_nominal(hold_law, own)
+        if hold_law.safety is None or not len(others):
+            return Decision(now, position, velocity, own, command=command)
+        return Decision(now, position, velocity, own, neighbours=others, command=command,
+                        margin=self._margin(neighbourhood, others, now - fix_time, own),
+                        safety=hold_law.safety)
 
     def _margin(self, neighbourhood: Neighbourhood, others: np.ndarray, own_age: float,
                 own: np.ndarray) -> SlotMargin | None:
