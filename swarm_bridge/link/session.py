@@ -804,8 +804,11 @@ class MavlinkLink:
         self.stats.sent_setpoints += 1
 
     def _send_heartbeat(self) -> None:
+        """The companion's 1 Hz HEARTBEAT, packed by the frame writer (pymavlink's own
+        ``heartbeat_send`` cost a hosted agent two thirds of what its 20 setpoints a
+        second cost, in bench tick)."""
         try:
-            self.master.mav.heartbeat_send(
+            self._writer().heartbeat_send(
                 mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                 mavlink.MAV_STATE_ACTIVE)
         except OSError as exc:
