@@ -53,7 +53,7 @@ from swarm_bridge.link import LinkError
 from swarm_bridge.link.interface import AutopilotLink
 from swarm_bridge.link.setpoint_form import SetpointForm, setpoint_form_for
 from swarm_bridge.share.bus import SwarmBus
-from swarm_bridge.share.neighbours import Neighbours, NeighbourTable
+from swarm_bridge.share.neighbours import Neighbours, NeighbourTable, StateTable
 
 MAX_POSITION = 1.0e6
 """m; a larger own position is implausible telemetry."""
@@ -89,16 +89,27 @@ class Neighbourhood:
         """UNIX time (s) of the newest neighbour state seen (None before any)."""
         self.ages = np.empty(0)
         """Ages (q,) s of the states the last :meth:`states` returned."""
+        self._read: tuple[float, StateTable] | None = None  # (now, the table read then)
+
+    def snapshot(self, now: float) -> StateTable:
+        """The bus's table, read once per decision instant ``now`` (UNIX s): the
+        old-neighbour check and the selection of one tick share it."""
+        read = self._read
+        if read is None or read[0] != now:
+            read = self._read = (now, self.bus.table())
+        return read[1]
 
     def states(self, now: float) -> np.ndarray:
         """Fresh neighbour states (q, 2f) at UNIX time ``now``; non-finite rows dropped."""
-        neighbours = self.table.select(self.bus.table(), now, self.dim)
+        neighbours = self.table.select(self.snapshot(now), now, self.dim)
         states, ages = neighbours.states, neighbours.ages
         self.last = neighbours
         self.ages = ages
         if not len(neighbours):
             return states
-        if not np.isfinite(states).all():
+        # one sum is not finite if any term is not (the fast path); the full check tells
+        # an overflowing sum of huge finite values from a NaN or an infinity
+        if not math.isfinite(states.sum()) and not np.isfinite(states).all():
             good = np.isfinite(states).all(axis=1)
             self.stats.neighbours_dropped += int(np.count_nonzero(~good))
             states, ages = states[good], ages[good]
@@ -115,7 +126,7 @@ class Neighbourhood:
         the table does, as (sysid, age s, distance m); None if there is none, or if no
         neighbour is younger (a neighbourhood that falls silent together, the bus lost, is
         the law's brake at ``agent.neighbour_timeout``, :attr:`BrakeCause.NEIGHBOURS`)."""
-        table = self.bus.table()
+        table = self.snapshot(now)
         if not now - table.oldest() > age:  # the common case: no state that old at all
             return None
         ages = now - table.time
