@@ -113,7 +113,7 @@ def test_hold_commands_are_filtered_in_one_batch_each_as_alone() -> None:
         holds.append(hold_law)
         decisions.append(dataclasses.replace(
             decision, law=None, command=hold_nominal(hold_law, decision.own),
-            safety=hold_law.safety, neighbours=decision.neighbours[: 3 + k]))
+            safety=hold_law.safety, neighbours=decision.neighbours[: 3 * k]))  # 0: none
     sent = _batched(decisions)
     for k, decision in enumerate(decisions):
         alone = hold_command(holds[k], decision.own, decision.neighbours)

@@ -127,4 +127,10 @@ def _commands(decisions: list[Decision]) -> np.ndarray:
         return np.asarray(flock_command(law, own, others, valid, margin), dtype=float)
     assert safety is not None
     nominal = np.stack([d.command for d in decisions])
-    return np.asarray(safety(own, others, valid, nominal, margin), dtype=float)
+    alone = np.empty((len(decisions), 0, own.shape[1]))  # the filter's own constraints
+    commands = np.array(safety(own, alone, valid[:, :0], nominal, None), dtype=float)
+    near = valid.any(axis=1)  # with neighbours: filtered against them too
+    if near.any():
+        kept = None if margin is None else SlotMargin(margin.distance[near], margin.speed[near])
+        commands[near] = safety(own[near], others[near], valid[near], commands[near], kept)
+    return commands

@@ -58,15 +58,22 @@ def horizontal_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,
 
 
 def hold_nominal(hold_law: FlockLaw, own: np.ndarray) -> np.ndarray:
-    """The hold command (f,) m/s^2 ENU of state ``own`` (2f,) before the safety filter:
-    the core with no neighbours, braking and returning to ``hold_law``'s destination."""
-    return horizontal_command(hold_law, own, np.empty((0, own.shape[0])))
+    """The hold command (f,) m/s^2 ENU of state ``own`` (2f,) before any safety filter:
+    the core with no neighbours, braking and returning to ``hold_law``'s destination,
+    limited to ``max_accel``."""
+    return horizontal_command(_unfiltered(hold_law), own, np.empty((0, own.shape[0])))
+
+
+@functools.lru_cache(maxsize=256)
+def _unfiltered(law: FlockLaw) -> FlockLaw:
+    return law if law.safety is None else dataclasses.replace(law, safety=None)
 
 
 def filtered(safety: SafetyFilter, own: np.ndarray, neighbours: np.ndarray,
              command: np.ndarray, margin: SlotMargin | None = None) -> np.ndarray:
     """``command`` (f,) of state ``own`` (2f,) through the safety filter against
-    ``neighbours`` (q, 2f, at least one), known up to ``margin`` ((q,) per neighbour)."""
+    ``neighbours`` (q, 2f; none: the filter's own constraints alone, as the law applies
+    it), known up to ``margin`` ((q,) per neighbour)."""
     valid = np.ones((1, len(neighbours)), dtype=bool)
     if margin is not None:
         margin = margin.batch_of_one()
@@ -75,14 +82,19 @@ def filtered(safety: SafetyFilter, own: np.ndarray, neighbours: np.ndarray,
 
 def hold_command(hold_law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,
                  margin: SlotMargin | None = None) -> np.ndarray:
-    """Brake and return to ``hold_law``'s destination (f,): :func:`hold_nominal`, then,
-    with a safety filter, :func:`filtered` against ``neighbours`` (q, 2f), known up to
+    """Brake and return to ``hold_law``'s destination (f,): :func:`hold_nominal` through
+    the law's safety filter, as the core applies it with no neighbours (speed, geofence,
+    obstacles), then :func:`filtered` against ``neighbours`` (q, 2f), known up to
     ``margin`` ((q,) per neighbour), so that a holding or climbing vehicle still keeps
     clear of the others."""
     command = hold_nominal(hold_law, own)
-    if hold_law.safety is None or len(neighbours) == 0:
+    safety = hold_law.safety
+    if safety is None:
         return command
-    return filtered(hold_law.safety, own, neighbours, command, margin)
+    command = filtered(safety, own, neighbours[:0], command)
+    if len(neighbours) == 0:
+        return command
+    return filtered(safety, own, neighbours, command, margin)
 
 
 def full_accel(dim: int, command: np.ndarray, z: float, vz: float, z_target: float,

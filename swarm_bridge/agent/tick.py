@@ -192,8 +192,9 @@ class Decision:
     their safety filter keeping ``margin`` (what the states' ages leave unknown, (q,)
     per neighbour, :mod:`swarm_bridge.flock.stale`; None: no filter or
     ``agent.age_margin`` off); otherwise ``command`` (f,) m/s^2 is the hold or brake
-    command, final, or, when ``safety`` is set, still to filter against ``neighbours``
-    (keeping ``margin``), batched as the law's.
+    command, final, or, when ``safety`` is set, still to filter: by the filter's own
+    constraints (as the law applies them with no neighbours), then against
+    ``neighbours`` (keeping ``margin``; none: the first step alone), batched as the law's.
     """
 
     now: float
@@ -334,9 +335,13 @@ class ControlTick:
             assert decision.command is not None
             if decision.safety is None:
                 return decision.command
-            assert decision.neighbours is not None
-            return filtered(decision.safety, decision.own, decision.neighbours,
-                            decision.command, decision.margin)
+            neighbours = decision.neighbours
+            assert neighbours is not None
+            command = filtered(decision.safety, decision.own, neighbours[:0], decision.command)
+            if not len(neighbours):
+                return command
+            return filtered(decision.safety, decision.own, neighbours, command,
+                            decision.margin)
         assert decision.neighbours is not None
         return horizontal_command(decision.law, decision.own, decision.neighbours,
                                   decision.margin)
@@ -372,7 +377,7 @@ class ControlTick:
                       else np.empty((0, own.shape[0])))  # the filter alone uses them
         assert hold_law is not None
         command = hold_nominal(hold_law, own)
-        if hold_law.safety is None or not len(others):
+        if hold_law.safety is None:
             return Decision(now, position, velocity, own, command=command)
         return Decision(now, position, velocity, own, neighbours=others, command=command,
                         margin=self._margin(neighbourhood, others, now - fix_time, own),
