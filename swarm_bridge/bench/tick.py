@@ -62,17 +62,18 @@ SPACING = 12.0
 """m between the vehicles on their grid."""
 SETTLED = frozenset({AgentPhase.FLOCKING, AgentPhase.FAILED, AgentPhase.PILOT})
 WARMUP = 40
+"""Control periods played and stepped before the measured ones (2 s at 20 Hz)."""
 LOCK_STEP = {"agent.max_lateness": 1.0e6, "agent.max_age": 60.0,
              "agent.neighbour_timeout": 60.0, "agent.heartbeat_timeout": 60.0,
              "agent.old_neighbour_age": 60.0}
 """The benchmark's agents' limits on lateness (periods) and ages (s): from N = 100 or so,
 one process needs longer than a control period to step all its agents, and on a loaded
-machine a played period can take a second or more; the agents would brake for late ticks
-and stale neighbour states instead of flocking. The lock step measures the work of a
-flocking tick, not whether one process keeps real time."""
+machine a played period can take a second or more; the agents would brake for late ticks,
+stale neighbour states and neighbours older than ``agent.old_neighbour_age`` instead of
+flocking (the old-neighbour check itself still runs at every tick). The lock step
+measures the work of a flocking tick, not whether one process keeps real time."""
 VEHICLES_READY = 60.0
 """s for ``vehicle-sim`` to bind its ports and say so."""
-"""Control periods played and stepped before the measured ones (2 s at 20 Hz)."""
 
 
 def register(kinds: argparse._SubParsersAction) -> None:
