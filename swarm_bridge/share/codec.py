@@ -15,6 +15,21 @@ Wire format (version 1), little-endian, 73 bytes::
 
 :func:`decode_state` refuses anything it cannot vouch for and says why in
 :attr:`StateDecodeError.reason`, so that the bus can count rejects by reason.
+
+The agreed-centroid record (version 1, optional), the Zenoh attachment of the same state
+put: the publisher's estimate of its flock's centroid (:mod:`swarm_bridge.flock.centroid`),
+little-endian, 37 bytes::
+
+    offset size  field
+    0      1     version (uint8) = 1
+    1      4     seq (uint32), the seq of the state it is attached to
+    5      24    offset z x, y, z (3 x float64), m, swarm ENU frame: the estimate minus
+                 the state's position (z = 0 in a planar flock)
+    29     8     degree D (float64) >= 0: the sum of the publisher's sight weights
+
+A receiver without this record (an older peer) sees the v1 state alone; the state payload
+is the same either way. :func:`decode_centroid` says why it refused one in
+:attr:`CentroidDecodeError.reason`.
 """
 
 from __future__ import annotations
@@ -40,6 +55,17 @@ MIN_TIME = 946684800.0
 MODE_LENGTH = 8
 
 REASONS = ("length", "version", "sysid", "non_finite", "implausible", "mode")
+
+
+CENTROID_VERSION = 1
+_CENTROID = struct.Struct("<BI3dd")
+CENTROID_SIZE = _CENTROID.size
+MAX_OFFSET = 1.0e6
+"""m: a centroid offset |z| above this is implausible."""
+MAX_DEGREE = 254.0
+"""A degree above this (a sum of at most 254 other members' weights, each <= 1) is
+implausible."""
+CENTROID_REASONS = ("length", "version", "seq", "non_finite", "implausible")
 
 
 class Flavour(IntEnum):
@@ -187,3 +213,78 @@ def decode_state(payload: bytes, key_sysid: int | None, *, now: float | None = N
         raise StateDecodeError("mode", f"mode bytes {raw_mode!r}")
     return StateRecord(sysid, seq, stamp, (px, py, pz), (vx, vy, vz), flags_enum,
                        flavour_enum, text)
+
+
+class CentroidDecodeError(ValueError):
+    """A centroid record was refused; :attr:`reason` is one of :data:`CENTROID_REASONS`."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        super().__init__(f"centroid record rejected ({reason}): {detail}")
+
+
+@dataclass(frozen=True)
+class CentroidRecord:
+    """One agent's agreed-centroid estimate, attached to one of its states.
+
+    Attributes
+    ----------
+    seq: the seq of the :class:`StateRecord` it belongs to (uint32).
+    offset: m, swarm ENU frame: the estimate minus that state's position.
+    degree: the sum of the publisher's sight weights D (>= 0), for the Metropolis weights.
+    """
+
+    seq: int
+    offset: tuple[float, float, float]
+    degree: float
+
+
+def encode_centroid(record: CentroidRecord) -> bytes:
+    """The 37-byte wire form of ``record`` (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        If a field cannot be represented or would be refused (seq outside uint32, not
+        three offset values, non-finite values, |offset| > :data:`MAX_OFFSET`, a degree
+        outside 0..:data:`MAX_DEGREE`).
+    """
+    if not 0 <= record.seq <= 0xFFFFFFFF:
+        raise ValueError(f"seq must be a uint32, got {record.seq}")
+    if len(record.offset) != 3:
+        raise ValueError("the offset must have three ENU components")
+    x, y, z = map(float, record.offset)
+    degree = float(record.degree)
+    if not all(math.isfinite(v) for v in (x, y, z, degree)):
+        raise ValueError(f"non-finite centroid record {record}")
+    if math.hypot(x, y, z) > MAX_OFFSET or not 0.0 <= degree <= MAX_DEGREE:
+        raise ValueError(f"implausible centroid record {record}")
+    return _CENTROID.pack(CENTROID_VERSION, record.seq, x, y, z, degree)
+
+
+def decode_centroid(attachment: bytes, seq: int) -> CentroidRecord:
+    """Decode and check a centroid record attached to the state numbered ``seq``.
+
+    Raises
+    ------
+    CentroidDecodeError
+        With ``reason`` "length", "version", "seq" (not the state's), "non_finite" or
+        "implausible" (|offset| > :data:`MAX_OFFSET`, a degree < 0 or > :data:`MAX_DEGREE`).
+    """
+    if len(attachment) != CENTROID_SIZE:
+        raise CentroidDecodeError("length", f"{len(attachment)} bytes, expected {CENTROID_SIZE}")
+    if attachment[0] != CENTROID_VERSION:
+        raise CentroidDecodeError("version",
+                                  f"version {attachment[0]}, expected {CENTROID_VERSION}")
+    _, got, x, y, z, degree = _CENTROID.unpack(attachment)
+    if got != seq:
+        raise CentroidDecodeError("seq", f"record seq {got}, state seq {seq}")
+    if not math.isfinite(x + y + z + degree):
+        values = (x, y, z, degree)
+        if not all(math.isfinite(v) for v in values):
+            raise CentroidDecodeError("non_finite", f"offset/degree {values}")
+    if math.hypot(x, y, z) > MAX_OFFSET:
+        raise CentroidDecodeError("implausible", f"offset {(x, y, z)} beyond {MAX_OFFSET} m")
+    if not 0.0 <= degree <= MAX_DEGREE:
+        raise CentroidDecodeError("implausible", f"degree {degree} outside 0..{MAX_DEGREE}")
+    return CentroidRecord(got, (x, y, z), degree)
