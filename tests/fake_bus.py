@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 from swarm_bridge.share.bus import Received
-from swarm_bridge.share.codec import StateRecord
+from swarm_bridge.share.codec import CentroidRecord, StateRecord
 from swarm_bridge.share.command import SwarmCommand
 from swarm_bridge.share.neighbours import StateTable
 
@@ -14,21 +14,24 @@ class FakeMember:
     def __init__(self, bus: FakeBus, sysid: int) -> None:
         self.bus, self.sysid, self.closed = bus, sysid, False
 
-    def publish(self, record: StateRecord) -> None:
+    def publish(self, record: StateRecord, centroid: CentroidRecord | None = None) -> None:
         self.bus.published.append(record)
+        self.bus.centroids.append(centroid)
 
     def close(self) -> None:
         self.closed = True
 
 
 class FakeBus:
-    """``records`` are the states others publish; ``published`` what the agents put."""
+    """``records`` are the states others publish; ``published`` what the agents put, and
+    ``centroids`` the centroid records attached (None: none)."""
 
     swarm = "unit"
 
     def __init__(self) -> None:
         self.records: dict[int, Received] = {}
         self.published: list[StateRecord] = []
+        self.centroids: list[CentroidRecord | None] = []
         self.commands: list[SwarmCommand] = []
 
     def command_cursor(self) -> int:

@@ -564,7 +564,7 @@ class Agent:
             self.log.every("impostor", 5.0, "another agent publishes as sysid %d (at %s): give "
                            "every vehicle its own SYSID_THISMAV / MAV_SYS_ID", self.sysid,
                            tuple(round(v, 1) for v in got.record.position))
-        if publisher.publish(record):
+        if publisher.publish(record, self.controller.centroid_record()):
             self.impostors.published(record)
 
     # ---------------------------------------------------------------- shutdown

@@ -4,7 +4,8 @@ A host steps the agents whose ticks fall due together with one :class:`LawBatch`
 whose tick needs the flock law leaves its :class:`~swarm_bridge.agent.tick.Decision` in the
 batch instead of computing it, and :meth:`LawBatch.run` computes the commands of all the
 agents that share one law object (a worker's agents share theirs, and a ``goto`` gives
-them one new law, :func:`~swarm_bridge.agent.control.law_with_goal`) with one
+them one new law, :func:`~swarm_bridge.agent.control.law_with_goal`) and navigate by agreed
+centroid estimates (a (M, f) ``centroid``) or each by its own, with one
 :func:`~swarm_bridge.flock.law.flock_command` call, own states (M, 2f) among neighbours
 padded to (M, Q, 2f) with invalid slots, the safety filter's QPs batched as it does them.
 Then each agent sends its own. A batch of one is the standalone agent's.
@@ -74,9 +75,9 @@ class LawBatch:
         (after a failed batched call each agent computes its own, so an error is counted
         by the agent it belongs to)."""
         pending, self._pending = self._pending, []
-        groups: dict[int, list[tuple[Sender, Decision]]] = {}
-        for item in pending:
-            groups.setdefault(id(item[1].law), []).append(item)
+        groups: dict[tuple[int, bool], list[tuple[Sender, Decision]]] = {}
+        for item in pending:  # agreed centroid estimates or each agent's own: two calls
+            groups.setdefault((id(item[1].law), item[1].centroid is None), []).append(item)
         for items in groups.values():
             law = items[0][1].law
             assert law is not None
@@ -95,4 +96,6 @@ def _commands(law: FlockLaw, decisions: list[Decision]) -> np.ndarray:
         return ControlTick.command_of(decisions[0])[None, :]
     own, others, valid = padded(decisions)
     margin = padded_margin(decisions, others.shape[1])
-    return np.asarray(flock_command(law, own, others, valid, margin), dtype=float)
+    centroid = (None if decisions[0].centroid is None
+                else np.stack([d.centroid for d in decisions]))  # type: ignore[misc]
+    return np.asarray(flock_command(law, own, others, valid, margin, centroid), dtype=float)

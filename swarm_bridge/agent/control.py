@@ -20,7 +20,7 @@ import functools
 
 import numpy as np
 
-from swarm_bridge.flock.law import FlockLaw, agent_command
+from swarm_bridge.flock.law import FlockLaw, agent_command, flock_command
 from swarm_bridge.flock.stale import SlotMargin
 
 
@@ -50,10 +50,17 @@ def _with_goal(law: FlockLaw, point: tuple[float, ...]) -> FlockLaw:
 
 
 def horizontal_command(law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,
-                       margin: SlotMargin | None = None) -> np.ndarray:
+                       margin: SlotMargin | None = None,
+                       centroid: np.ndarray | None = None) -> np.ndarray:
     """The flock command (f,) m/s^2 ENU of state ``own`` (2f,) among ``neighbours`` (q, 2f),
-    known to the safety filter up to ``margin`` ((q,) per neighbour; None: exact)."""
-    return np.asarray(agent_command(law, own, neighbours, margin), dtype=float)
+    known to the safety filter up to ``margin`` ((q,) per neighbour; None: exact),
+    navigating by the agreed centroid estimate ``centroid`` (f,) ENU m (None: its own)."""
+    if centroid is None:
+        return np.asarray(agent_command(law, own, neighbours, margin), dtype=float)
+    valid = np.ones((1, neighbours.shape[0]), dtype=bool)
+    return np.asarray(flock_command(law, own[None, :], neighbours[None, :, :], valid,
+                                    None if margin is None else margin.batch_of_one(),
+                                    centroid[None, :])[0], dtype=float)
 
 
 def hold_command(hold_law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,

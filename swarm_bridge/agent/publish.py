@@ -9,7 +9,13 @@ from swarm_bridge.agent.phases import COMMANDING, AgentPhase
 from swarm_bridge.agent.stats import AgentStats
 from swarm_bridge.link import modes as link_modes
 from swarm_bridge.share.bus import Member
-from swarm_bridge.share.codec import MODE_LENGTH, Flavour, StateRecord, StatusFlags
+from swarm_bridge.share.codec import (
+    MODE_LENGTH,
+    CentroidRecord,
+    Flavour,
+    StateRecord,
+    StatusFlags,
+)
 
 FLAVOURS = {link_modes.ARDUPILOT: Flavour.ARDUPILOT, link_modes.PX4: Flavour.PX4}
 """Link flavour name -> the flavour on the wire (else UNKNOWN)."""
@@ -66,10 +72,13 @@ class StatePublisher:
         self._seq = (self._seq + 1) & 0xFFFFFFFF
         return record
 
-    def publish(self, record: StateRecord) -> bool:
-        """Put ``record`` on the bus; False (counted, warned) if it could not be sent."""
+    def publish(self, record: StateRecord,
+                centroid: tuple[tuple[float, float, float], float] | None = None) -> bool:
+        """Put ``record`` on the bus, with the agreed-centroid record ``centroid`` (offset
+        ENU m, degree) attached if given; False (counted, warned) if it could not be sent."""
         try:
-            self.member.publish(record)
+            self.member.publish(record, None if centroid is None else
+                                CentroidRecord(record.seq, centroid[0], centroid[1]))
         except (ValueError, RuntimeError) as exc:
             self.stats.errors += 1
             self.log.every("publish", 5.0, "state not published: %s", exc)

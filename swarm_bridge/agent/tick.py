@@ -23,6 +23,12 @@
   cost CPU the ticks need).
 - With ``agent.age_margin`` the safety filter gets, with the neighbour states, what their
   ages and the own fix's leave unknown (:mod:`swarm_bridge.flock.stale`).
+- Agreed centroid estimates (``spaced`` navigating, ``spaced.consensus_rate`` > 0,
+  :mod:`swarm_bridge.flock.centroid`): while flocking the tick keeps the offset z_i of its
+  estimate, mixes it once per tick with the last records (z_j, D_j) of the neighbours in
+  sight that sent one, and the law navigates by ``p_i + z_i``; the state goes out with
+  (z_i, D_i) attached. With no such neighbour in sight (older peers only, or alone) the
+  law uses the agent's own estimate with the goal tolerance, as without consensus.
 
 Frames: swarm ENU (m, m/s, m/s^2) inside, NED on the link; times UNIX epoch s.
 """
@@ -39,6 +45,7 @@ from swarm_bridge.agent.control import full_accel, hold_command, horizontal_comm
 from swarm_bridge.agent.logs import AgentLog
 from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.agent.stats import AgentStats
+from swarm_bridge.flock.centroid import consensus_enabled, consensus_step, sight_weights
 from swarm_bridge.flock.law import FlockLaw
 from swarm_bridge.flock.stale import SlotMargin, age_margin
 from swarm_bridge.frames import NED_TO_ENU, GlobalFix, SwarmFrame
@@ -82,6 +89,10 @@ class Neighbourhood:
         """UNIX time (s) of the newest neighbour state seen (None before any)."""
         self.ages = np.empty(0)
         """Ages (q,) s of the states the last :meth:`states` returned."""
+        self.offsets = np.empty((0, dim))
+        """Centroid offsets z_j (q, f) m ENU of the states the last :meth:`states` returned."""
+        self.degrees = np.empty(0)
+        """Their degrees D_j (q,), -1 where a state came without a centroid record."""
 
     def states(self, now: float) -> np.ndarray:
         """Fresh neighbour states (q, 2f) at UNIX time ``now``; non-finite rows dropped."""
@@ -89,6 +100,7 @@ class Neighbourhood:
         states, ages = neighbours.states, neighbours.ages
         self.last = neighbours
         self.ages = ages
+        self.offsets, self.degrees = neighbours.offsets, neighbours.degrees
         if not len(neighbours):
             return states
         if not np.isfinite(states).all():
@@ -96,6 +108,7 @@ class Neighbourhood:
             self.stats.neighbours_dropped += int(np.count_nonzero(~good))
             states, ages = states[good], ages[good]
             self.ages = ages
+            self.offsets, self.degrees = self.offsets[good], self.degrees[good]
         newest = now - float(neighbours.ages.min())
         self.heard = newest if self.heard is None else max(self.heard, newest)
         self.stats.neighbour_ages.extend(ages)
@@ -171,8 +184,9 @@ class Decision:
     computes those of many agents in one batched call, :mod:`swarm_bridge.agent.batch`),
     their safety filter keeping ``margin`` (what the states' ages leave unknown, (q,)
     per neighbour, :mod:`swarm_bridge.flock.stale`; None: no filter or
-    ``agent.age_margin`` off); otherwise ``command`` (f,) m/s^2 is already known (hold,
-    brake).
+    ``agent.age_margin`` off), navigating by the agreed centroid estimate ``centroid``
+    (f,) ENU m (None: the agent's own estimate); otherwise ``command`` (f,) m/s^2 is
+    already known (hold, brake).
     """
 
     now: float
@@ -183,6 +197,7 @@ class Decision:
     neighbours: np.ndarray | None = None
     command: np.ndarray | None = None
     margin: SlotMargin | None = None
+    centroid: np.ndarray | None = None
 
 
 class ControlTick:
@@ -232,6 +247,11 @@ class ControlTick:
         """The law with its destination where a :attr:`BrakeCause.NEIGHBOURS` brake began."""
         self.flocking_since: float | None = None
         """UNIX time (s) the current stretch of flocking began."""
+        self.offset: np.ndarray | None = None
+        """The agreed centroid estimate's offset z_i (f,) m ENU from the own position
+        (None: not flocking, or no consensus); 0 when a stretch of flocking begins."""
+        self.degree = 0.0
+        """D_i, the sum of the sight weights of the last consensus step."""
         self._brake_logged = False  # the current brake's begin was logged (so is its end)
 
     def use_form_for(self, flavour: str, frame: SwarmFrame) -> None:
@@ -307,7 +327,7 @@ class ControlTick:
             return decision.command
         assert decision.neighbours is not None
         return horizontal_command(decision.law, decision.own, decision.neighbours,
-                                  decision.margin)
+                                  decision.margin, decision.centroid)
 
     def decide(self, now: float, position: np.ndarray, velocity: np.ndarray, fix_time: float,
                neighbourhood: Neighbourhood, flocking: bool, climbing: bool) -> Decision:
@@ -321,6 +341,7 @@ class ControlTick:
             self._end_brake()
         if not flocking:
             self.flocking_since = None
+            self.offset = None
             self._end_brake(log=False)
         elif self.flocking_since is None:
             self.flocking_since = now
@@ -332,7 +353,8 @@ class ControlTick:
         elif flocking:
             others = neighbourhood.states(now)
             return Decision(now, position, velocity, own, law=self.law, neighbours=others,
-                            margin=self._margin(neighbourhood, others, now - fix_time, own))
+                            margin=self._margin(neighbourhood, others, now - fix_time, own),
+                            centroid=self._agree(own, others, neighbourhood))
         else:
             if self.hold_law is None:
                 self.hold_at(position, climb=climbing)
@@ -342,6 +364,37 @@ class ControlTick:
             command = hold_command(self.hold_law, own, others,
                                    self._margin(neighbourhood, others, now - fix_time, own))
         return Decision(now, position, velocity, own, command=command)
+
+    def centroid_record(self) -> tuple[tuple[float, float, float], float] | None:
+        """What the next published state carries of the agreed estimate: (z_i as ENU x, y,
+        z m, D_i), or None (not flocking, or no consensus)."""
+        if self.offset is None:
+            return None
+        z = self.offset.tolist()
+        return (z[0], z[1], z[2] if self.dim == 3 else 0.0), self.degree
+
+    def _agree(self, own: np.ndarray, others: np.ndarray,
+               neighbourhood: Neighbourhood) -> np.ndarray | None:
+        """One consensus step of the offset z_i with the neighbours ``others`` (q, 2f) that
+        sent a centroid record; the agreed estimate (f,) ENU m to navigate by, or None (no
+        consensus, or no such neighbour in sight: the agent's own estimate)."""
+        law = self.law
+        if not consensus_enabled(law):
+            self.offset = None
+            return None
+        f = self.dim
+        if self.offset is None:
+            self.offset = np.zeros(f)
+        seen = sight_weights(law, own[None, :], others[None, :, :],
+                             (neighbourhood.degrees >= 0.0)[None, :])
+        self.degree = float(seen.sum())
+        if self.degree == 0.0:
+            return None
+        self.offset = consensus_step(law, own[None, :], others[None, :, :], seen,
+                                     self.offset[None, :], neighbourhood.offsets[None, :, :],
+                                     neighbourhood.degrees[None, :],
+                                     1.0 / self.config.rate)[0]
+        return own[:f] + self.offset
 
     def _margin(self, neighbourhood: Neighbourhood, others: np.ndarray, own_age: float,
                 own: np.ndarray) -> SlotMargin | None:

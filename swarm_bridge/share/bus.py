@@ -41,7 +41,16 @@ from types import TracebackType
 import zenoh
 
 from swarm_bridge.share.cells import CellGrid, CellPublisher, CellSubscriptions
-from swarm_bridge.share.codec import StateDecodeError, StateRecord, decode_state, encode_state
+from swarm_bridge.share.codec import (
+    CentroidDecodeError,
+    CentroidRecord,
+    StateDecodeError,
+    StateRecord,
+    decode_centroid,
+    decode_state,
+    encode_centroid,
+    encode_state,
+)
 from swarm_bridge.share.command import (
     CommandDecodeError,
     SwarmCommand,
@@ -74,10 +83,13 @@ class Received:
     record: the decoded :class:`~swarm_bridge.share.codec.StateRecord`.
     received: s, UNIX epoch (``time.time()``) when the sample was taken from Zenoh's queue
         by a read of the bus (within a control period of its arrival).
+    centroid: the valid agreed-centroid record attached to it, or None (none attached, an
+        older peer, or refused: counted in :attr:`ShareStats.centroids_rejected`).
     """
 
     record: StateRecord
     received: float
+    centroid: CentroidRecord | None = None
 
 
 @dataclass(frozen=True)
@@ -96,6 +108,10 @@ class ShareStats:
     leaves: liveliness tokens that disappeared.
     commands: distinct commands received (repeats of one payload count once).
     commands_rejected: command samples refused, by reason.
+    centroids: agreed-centroid records accepted with an accepted state.
+    centroids_rejected: agreed-centroid records refused, by the decoder's reason
+        ("length", "version", "seq", "non_finite", "implausible"); their states are kept
+        (the member is left out of the consensus only).
     """
 
     received: int = 0
@@ -105,6 +121,8 @@ class ShareStats:
     leaves: int = 0
     commands: int = 0
     commands_rejected: dict[str, int] = field(default_factory=dict)
+    centroids: int = 0
+    centroids_rejected: dict[str, int] = field(default_factory=dict)
 
 
 class _Counters:
@@ -118,10 +136,13 @@ class _Counters:
         self.leaves = 0
         self.commands = 0
         self.commands_rejected: dict[str, int] = {}
+        self.centroids = 0
+        self.centroids_rejected: dict[str, int] = {}
 
     def snapshot(self) -> ShareStats:
         return ShareStats(self.received, self.accepted, dict(self.rejected), self.joins,
-                          self.leaves, self.commands, dict(self.commands_rejected))
+                          self.leaves, self.commands, dict(self.commands_rejected),
+                          self.centroids, dict(self.centroids_rejected))
 
 
 def _is_newer(new: StateRecord, held: StateRecord) -> bool:
@@ -220,17 +241,30 @@ class SwarmBus:
             except StateDecodeError as exc:
                 self._reject(exc.reason)
                 return
+            attachment = sample.attachment
+            centroid, refused = None, None
+            if attachment is not None:
+                try:
+                    centroid = decode_centroid(attachment.to_bytes(), record.seq)
+                except CentroidDecodeError as exc:
+                    refused = exc.reason
             with self._lock:
                 self._counters.received += 1
                 held = self._states.get(sysid)
                 if held is not None and not _is_newer(record, held.record):
                     self._counters.rejected["stale"] = self._counters.rejected.get("stale", 0) + 1
                     return
-                self._states[sysid] = Received(record, arrived)
+                self._states[sysid] = Received(record, arrived, centroid)
                 if sysid in self._alive:
-                    self._table.put(sysid, record.time, record.position, record.velocity)
+                    self._table.put(sysid, record.time, record.position, record.velocity,
+                                    centroid)
                     self._snapshot = None
                 self._counters.accepted += 1
+                if centroid is not None:
+                    self._counters.centroids += 1
+                elif refused is not None:
+                    rejected = self._counters.centroids_rejected
+                    rejected[refused] = rejected.get(refused, 0) + 1
         except Exception:  # a bug must not kill the reader; it is counted
             self._reject("error")
 
@@ -258,7 +292,7 @@ class SwarmBus:
                     held = self._states.get(sysid)
                     if held is not None:
                         self._table.put(sysid, held.record.time, held.record.position,
-                                        held.record.velocity)
+                                        held.record.velocity, held.centroid)
                         self._snapshot = None
             elif sysid in self._alive:
                 self._alive.discard(sysid)
@@ -451,9 +485,10 @@ class Member:
         """The cell the member's states are published in (None: no cells, or no state yet)."""
         return None if self._cell is None else self._cell.cell
 
-    def publish(self, record: StateRecord) -> None:
+    def publish(self, record: StateRecord, centroid: CentroidRecord | None = None) -> None:
         """Publish ``record`` on ``PREFIX/<swarm>/state/<sysid>`` and, on a bus with cells,
-        on its cell key too; its sysid must be ours.
+        on its cell key too; its sysid must be ours. A ``centroid`` record (its seq the
+        state's) goes as the attachment of the same puts.
 
         Raises
         ------
@@ -467,11 +502,16 @@ class Member:
         if record.sysid != self.sysid:
             raise ValueError(f"record sysid {record.sysid} on member {self.sysid}")
         payload = encode_state(record)
+        attachment = None
+        if centroid is not None:
+            if centroid.seq != record.seq:
+                raise ValueError(f"centroid record seq {centroid.seq} on state {record.seq}")
+            attachment = encode_centroid(centroid)
         if self._cell is not None:  # first: a position without a cell publishes nothing
             x, y = record.position[0], record.position[1]
-            self._cell.put(payload, x, y)
+            self._cell.put(payload, x, y, attachment)
             self._bus._moved(self.sysid, x, y)
-        self._publisher.put(payload)
+        self._publisher.put(payload, attachment=attachment)
 
     def close(self) -> None:
         """Undeclare the liveliness token (the swarm sees us leave at once) and the publisher."""

@@ -172,9 +172,10 @@ class CellPublisher:
         self.cell: Cell | None = None
         self._publisher: zenoh.Publisher | None = None
 
-    def put(self, payload: bytes, x: float, y: float) -> None:
-        """Publish ``payload`` (an encoded state at ENU ``(x, y)`` m) under the member's cell,
-        re-declaring the publisher if the position moved it to another cell."""
+    def put(self, payload: bytes, x: float, y: float, attachment: bytes | None = None) -> None:
+        """Publish ``payload`` (an encoded state at ENU ``(x, y)`` m, with its
+        ``attachment``) under the member's cell, re-declaring the publisher if the position
+        moved it to another cell."""
         cell = self.grid.published(x, y, self.cell)
         if cell != self.cell or self._publisher is None:
             if self._publisher is not None:
@@ -182,7 +183,7 @@ class CellPublisher:
             self._publisher = self._session.declare_publisher(
                 cell_key(self._prefix, self._swarm, cell, self._sysid))
             self.cell = cell
-        self._publisher.put(payload)
+        self._publisher.put(payload, attachment=attachment)
 
     def undeclare(self) -> None:
         """Undeclare the publisher (no more states under a cell key)."""

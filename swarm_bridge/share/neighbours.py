@@ -18,12 +18,15 @@ import numpy as np
 
 if TYPE_CHECKING:
     from swarm_bridge.share.bus import Received
+    from swarm_bridge.share.codec import CentroidRecord
 
 
 SYSIDS = 256
 """Rows of a :class:`StateTable`: one per MAVLink sysid 0..255 (0 never holds a state)."""
 _SPATIAL = np.array([0, 1, 4, 2, 3, 5])
 """The rows of :attr:`StateTable.state` in a 3-D flock's order: x, y, z, vx, vy, vz."""
+_NO_CENTROID = (0.0, 0.0, 0.0, -1.0)
+"""A :attr:`StateTable.centroid` column without a record: no offset, degree -1."""
 
 
 @dataclass(frozen=True)
@@ -38,33 +41,43 @@ class StateTable:
     state: (6, 256) float, rows ``x, y, vx, vy, z, vz`` (ENU m, m/s, swarm frame): one
         block whose first four rows are a planar flock's ``[p; v]``, so that a selection
         takes a member's state in one contiguous copy.
+    centroid: (4, 256) float, rows ``z_x, z_y, z_z, D``: the agreed-centroid record that
+        came with each held state (:class:`~swarm_bridge.share.codec.CentroidRecord`, ENU m
+        and the degree), ``D = -1`` where the state came without a valid one.
     """
 
     present: np.ndarray
     time: np.ndarray
     state: np.ndarray
+    centroid: np.ndarray
 
     @classmethod
     def empty(cls) -> StateTable:
         """A table with no state (its arrays are written in place by :meth:`put`)."""
         return cls(np.zeros(SYSIDS, dtype=bool), np.full(SYSIDS, -np.inf),
-                   np.zeros((6, SYSIDS)))
+                   np.zeros((6, SYSIDS)), _no_centroids())
 
     @classmethod
     def of(cls, latest: Mapping[int, Received]) -> StateTable:
         """The table of a sysid -> :class:`~swarm_bridge.share.bus.Received` mapping."""
         table = cls.empty()
         for sysid, got in latest.items():
-            table.put(sysid, got.record.time, got.record.position, got.record.velocity)
+            table.put(sysid, got.record.time, got.record.position, got.record.velocity,
+                      got.centroid)
         return table
 
     def put(self, sysid: int, time: float, position: Sequence[float],
-            velocity: Sequence[float]) -> None:
-        """Hold the state of ``sysid`` (UNIX s, ENU m, ENU m/s)."""
+            velocity: Sequence[float], centroid: CentroidRecord | None = None) -> None:
+        """Hold the state of ``sysid`` (UNIX s, ENU m, ENU m/s) and the centroid record
+        that came with it (None: none)."""
         self.present[sysid] = True
         self.time[sysid] = time
         self.state[:, sysid] = (position[0], position[1], velocity[0], velocity[1],
                                 position[2], velocity[2])
+        if centroid is None:
+            self.centroid[:, sysid] = _NO_CENTROID
+        else:
+            self.centroid[:, sysid] = (*centroid.offset, centroid.degree)
 
     def block(self, dim: int) -> np.ndarray:
         """The states as (2 dim, 256) rows ``[p; v]`` of a ``dim``-D flock (a view of
@@ -75,10 +88,16 @@ class StateTable:
         """Forget the state of ``sysid``."""
         self.present[sysid] = False
         self.time[sysid] = -np.inf
+        self.centroid[:, sysid] = _NO_CENTROID
 
     def copy(self) -> StateTable:
         """A snapshot that later :meth:`put` calls on this table do not change."""
-        return StateTable(self.present.copy(), self.time.copy(), self.state.copy())
+        return StateTable(self.present.copy(), self.time.copy(), self.state.copy(),
+                          self.centroid.copy())
+
+
+def _no_centroids() -> np.ndarray:
+    return np.repeat(np.array(_NO_CENTROID)[:, None], SYSIDS, axis=1)
 
 
 @dataclass(frozen=True)
@@ -91,11 +110,16 @@ class Neighbours:
     states: (q, 2*dim) float array, ENU ``[p; v]`` (m, m/s), positions advanced to ``now``.
     ages: (q,) float array, s, ``now - record.time`` (not clipped; negative if the
         sender's clock runs ahead).
+    offsets: (q, dim) float array, m ENU: the centroid offsets z_j of their records (0
+        where none came).
+    degrees: (q,) float array: their degrees D_j, -1 where no record came with the state.
     """
 
     sysids: np.ndarray
     states: np.ndarray
     ages: np.ndarray
+    offsets: np.ndarray
+    degrees: np.ndarray
 
     def __len__(self) -> int:
         return int(self.sysids.shape[0])
@@ -148,4 +172,6 @@ class NeighbourTable:
         block = table.block(dim).take(rows, axis=1)
         dt = np.minimum(np.maximum(ages, 0.0), self.max_extrapolation)
         block[:dim] += block[dim:] * dt
-        return Neighbours(rows.astype(np.int64, copy=False), block.T.copy(), ages)
+        centroid = table.centroid.take(rows, axis=1)
+        return Neighbours(rows.astype(np.int64, copy=False), block.T.copy(), ages,
+                          centroid[:dim].T, centroid[3])
