@@ -104,7 +104,8 @@ def test_one_consensus_step_per_tick_and_the_record_published(flights: list[Flig
     others = np.array([[[20.0, 0.0, 0.0, 0.0], [0.0, 14.0, 0.0, 0.0]]])  # by sysid: 7, 8
     seen = sight_weights(law, own[None], others, np.array([[True, False]]))
     expected = consensus_step(law, own[None], others, seen, np.zeros((1, 2)),
-                              np.zeros((1, 2, 2)), np.array([[1.0, -1.0]]), 0.05)[0]
+                              np.zeros((1, 2, 2)), np.array([[1.0, -1.0]]), 0.05,
+                              np.array([0.0]))[0]  # its D as published: the start tick's
     np.testing.assert_allclose(controller.offset, expected, atol=1e-6)
     assert controller.offset[0] > 0.0 and controller.degree == pytest.approx(1.0)
     command = horizontal_command(law, own, others[0], None, own[:2] + expected)
@@ -154,9 +155,10 @@ def test_a_new_stretch_of_flocking_starts_from_the_own_position(flights: list[Fl
     tick()
     assert flight.agent.phase is AgentPhase.FLOCKING
     assert flight.bus.centroids[-1] is None        # published before this tick's step
-    np.testing.assert_allclose(controller.offset, first, atol=1e-6)
+    np.testing.assert_array_equal(controller.offset, [0.0, 0.0])  # no mixing yet
     tick()
-    assert flight.bus.centroids[-1] is not None
+    assert flight.bus.centroids[-1].offset == (0.0, 0.0, 0.0)     # z = 0 published first
+    np.testing.assert_allclose(controller.offset, first, atol=1e-6)
 
 
 def test_a_batch_with_agreed_estimates_equals_one_by_one(flights: list[Flight]) -> None:

@@ -377,23 +377,31 @@ class ControlTick:
                neighbourhood: Neighbourhood) -> np.ndarray | None:
         """One consensus step of the offset z_i with the neighbours ``others`` (q, 2f) that
         sent a centroid record; the agreed estimate (f,) ENU m to navigate by, or None (no
-        consensus, or no such neighbour in sight: the agent's own estimate)."""
+        consensus, the first tick of a stretch of flocking, or no such neighbour in sight:
+        the agent's own estimate).
+
+        Both sides of a pair should mix with the same values, or the sum of the offsets
+        (the agreed point) drifts: the neighbours hold this agent's last published z_i
+        (the current one: the state goes out before the step) and D_i (the previous
+        step's), so the Metropolis weights use that D_i, and the first tick of a stretch
+        publishes z_i = 0 without mixing (its neighbours mix with it from the next)."""
         law = self.law
         if not consensus_enabled(law):
             self.offset = None
             return None
         f = self.dim
-        if self.offset is None:
-            self.offset = np.zeros(f)
+        if self.offset is None:  # a new stretch: publish z = 0 once before mixing
+            self.offset, self.degree = np.zeros(f), 0.0
+            return None
         seen = sight_weights(law, own[None, :], others[None, :, :],
                              (neighbourhood.degrees >= 0.0)[None, :])
-        self.degree = float(seen.sum())
+        published, self.degree = self.degree, float(seen.sum())
         if self.degree == 0.0:
             return None
         self.offset = consensus_step(law, own[None, :], others[None, :, :], seen,
                                      self.offset[None, :], neighbourhood.offsets[None, :, :],
-                                     neighbourhood.degrees[None, :],
-                                     1.0 / self.config.rate)[0]
+                                     neighbourhood.degrees[None, :], 1.0 / self.config.rate,
+                                     np.array([published]))[0]
         return own[:f] + self.offset
 
     def _margin(self, neighbourhood: Neighbourhood, others: np.ndarray, own_age: float,

@@ -65,16 +65,21 @@ def sight_weights(law: FlockLaw, own: np.ndarray, others: np.ndarray,
 
 def consensus_step(law: FlockLaw, own: np.ndarray, others: np.ndarray, seen: np.ndarray,
                    offset: np.ndarray, others_offset: np.ndarray,
-                   others_degree: np.ndarray, dt: float) -> np.ndarray:
+                   others_degree: np.ndarray, dt: float,
+                   degree: np.ndarray | None = None) -> np.ndarray:
     """The new offsets z_i (M, f), m, after one tick of length ``dt`` (s).
 
     own (M, 2f) and others (M, Q, 2f) states, ``seen`` (M, Q) their
     :func:`sight_weights`; ``offset`` (M, f) the agents' offsets z_i, ``others_offset``
     (M, Q, f) their neighbours' z_j and ``others_degree`` (M, Q) the neighbours' degrees
-    D_j (the sums of their own sight weights; 0 in empty slots).
+    D_j (the sums of their own sight weights; 0 in empty slots). ``degree`` (M,): the
+    agents' own D_i in the Metropolis weights, default this tick's ``seen.sum(axis=1)``;
+    the live agent passes the one its neighbours hold (its last published), so that both
+    sides of a pair weigh it alike.
     """
     f = law.dim
-    degree = seen.sum(axis=1)
+    if degree is None:
+        degree = seen.sum(axis=1)
     metropolis = seen / (1.0 + np.maximum(degree[:, None], others_degree))
     estimate = own[:, :f] + offset
     theirs = others[..., :f] + others_offset

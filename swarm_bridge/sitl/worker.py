@@ -63,7 +63,7 @@ def worker_key(prefix: str, swarm: str, index: int) -> str:
 
 
 def agent_summary(agent: Agent) -> dict[str, Any]:
-    """Counters of one agent, JSON-ready."""
+    """Counters of one agent and its agreed centroid offset (ENU m; None: none), JSON-ready."""
     stats = agent.stats
     return {
         "sysid": agent.sysid,
@@ -75,18 +75,23 @@ def agent_summary(agent: Agent) -> dict[str, Any]:
         "setpoints": stats.setpoints_sent,
         "brakes": dict(stats.brake_causes),
         "brake_setpoints": stats.brake_setpoints,
+        "centroid_offset": (None if agent.controller.offset is None
+                            else agent.controller.offset.tolist()),
     }
 
 
 def worker_summary(index: int, agents: list[Agent]) -> dict[str, Any]:
     """Counters of every hosted agent and of the worker's shared bus: state samples
-    received and rejected, by reason (for the live view and ``bench soak``)."""
+    received and rejected, by reason, and agreed-centroid records accepted and refused
+    (for the live view and ``bench soak``)."""
     out: dict[str, Any] = {"worker": index, "agents": [agent_summary(a) for a in agents],
                            "time": time.time()}
     if agents:
         share = agents[0].bus.stats
         out["states_received"] = share.received
         out["states_rejected"] = dict(share.rejected)
+        out["centroids_received"] = share.centroids
+        out["centroids_rejected"] = dict(share.centroids_rejected)
     return out
 
 
