@@ -252,6 +252,7 @@ class ControlTick:
         (None: not flocking, or no consensus); 0 when a stretch of flocking begins."""
         self.degree = 0.0
         """D_i, the sum of the sight weights of the last consensus step."""
+        self._mixed_at = 0.0  # UNIX s of the last consensus step
         self._brake_logged = False  # the current brake's begin was logged (so is its end)
 
     def use_form_for(self, flavour: str, frame: SwarmFrame) -> None:
@@ -354,7 +355,7 @@ class ControlTick:
             others = neighbourhood.states(now)
             return Decision(now, position, velocity, own, law=self.law, neighbours=others,
                             margin=self._margin(neighbourhood, others, now - fix_time, own),
-                            centroid=self._agree(own, others, neighbourhood))
+                            centroid=self._agree(now, own, others, neighbourhood))
         else:
             if self.hold_law is None:
                 self.hold_at(position, climb=climbing)
@@ -373,7 +374,7 @@ class ControlTick:
         z = self.offset.tolist()
         return (z[0], z[1], z[2] if self.dim == 3 else 0.0), self.degree
 
-    def _agree(self, own: np.ndarray, others: np.ndarray,
+    def _agree(self, now: float, own: np.ndarray, others: np.ndarray,
                neighbourhood: Neighbourhood) -> np.ndarray | None:
         """One consensus step of the offset z_i with the neighbours ``others`` (q, 2f) that
         sent a centroid record; the agreed estimate (f,) ENU m to navigate by, or None (no
@@ -383,25 +384,30 @@ class ControlTick:
         Both sides of a pair should mix with the same values, or the sum of the offsets
         (the agreed point) drifts: the neighbours hold this agent's last published z_i
         (the current one: the state goes out before the step) and D_i (the previous
-        step's), so the Metropolis weights use that D_i, and the first tick of a stretch
-        publishes z_i = 0 without mixing (its neighbours mix with it from the next)."""
+        step's), so the Metropolis weights use that D_i (or this tick's if larger: each
+        step stays a convex combination), the step lasts the time since the last one (the
+        neighbours mixed with the held z_i through a missed tick), and the first tick of a
+        stretch publishes z_i = 0 without mixing (its neighbours mix with it from the
+        next)."""
         law = self.law
         if not consensus_enabled(law):
             self.offset = None
             return None
         f = self.dim
-        if self.offset is None:  # a new stretch: publish z = 0 once before mixing
-            self.offset, self.degree = np.zeros(f), 0.0
-            return None
         seen = sight_weights(law, own[None, :], others[None, :, :],
                              (neighbourhood.degrees >= 0.0)[None, :])
         published, self.degree = self.degree, float(seen.sum())
+        elapsed, self._mixed_at = now - self._mixed_at, now
+        if self.offset is None:  # a new stretch: publish z = 0 once before mixing
+            self.offset = np.zeros(f)
+            return None
         if self.degree == 0.0:
             return None
         self.offset = consensus_step(law, own[None, :], others[None, :, :], seen,
                                      self.offset[None, :], neighbourhood.offsets[None, :, :],
-                                     neighbourhood.degrees[None, :], 1.0 / self.config.rate,
-                                     np.array([published]))[0]
+                                     neighbourhood.degrees[None, :],
+                                     max(elapsed, 1.0 / self.config.rate),
+                                     np.array([max(published, self.degree)]))[0]
         return own[:f] + self.offset
 
     def _margin(self, neighbourhood: Neighbourhood, others: np.ndarray, own_age: float,

@@ -63,7 +63,7 @@ def worker_key(prefix: str, swarm: str, index: int) -> str:
 
 
 def agent_summary(agent: Agent) -> dict[str, Any]:
-    """Counters of one agent and its agreed centroid offset (ENU m; None: none), JSON-ready."""
+    """Counters of one agent, JSON-ready."""
     stats = agent.stats
     return {
         "sysid": agent.sysid,
@@ -75,8 +75,6 @@ def agent_summary(agent: Agent) -> dict[str, Any]:
         "setpoints": stats.setpoints_sent,
         "brakes": dict(stats.brake_causes),
         "brake_setpoints": stats.brake_setpoints,
-        "centroid_offset": (None if agent.controller.offset is None
-                            else agent.controller.offset.tolist()),
     }
 
 
