@@ -26,11 +26,12 @@ and an agreed estimate gives every agent the same anchor velocity, which moves t
 lattice without pressing it. Started at z = 0 (each agent's own position); a lone agent
 keeps z = 0 and navigates by its own position.
 
-The live agent would need each neighbour's z_j and D_j with its state (f + 1 numbers:
-m ENU, and a weight sum): an optional record beside the v1 state payload
-(docs/flock-benchmark.md, issue 11). The sum stays 0 only while each pair's exchange is
-symmetric, as in the synchronous simulator; with lost or late messages it drifts, which
-moves the agreed point (not the agreement).
+The live agent (:mod:`swarm_bridge.agent.tick`) gets each neighbour's z_j and D_j with
+its state, as an optional record attached to it
+(:func:`swarm_bridge.share.codec.decode_centroid`). The sum stays 0 only while each
+pair's exchange is symmetric, as in the synchronous simulator; with asynchronous agents,
+missed ticks and degrees that change it drifts, which moves the agreed point (not the
+agreement): measured in docs/flock-benchmark.md, "The live agent".
 Shapes as in :mod:`swarm_bridge.flock.strategies`; frame swarm ENU.
 """
 
