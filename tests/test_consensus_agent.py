@@ -15,6 +15,9 @@ import numpy as np
 import pytest
 from fake_bus import FakeBus
 from fake_link import FakeLink
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from law_support import config_law
 from test_agent_unit import ALT, Flight
 
 from swarm_bridge.agent.agent import Agent
@@ -105,7 +108,7 @@ def test_one_consensus_step_per_tick_and_the_record_published(flights: list[Flig
     seen = sight_weights(law, own[None], others, np.array([[True, False]]))
     expected = consensus_step(law, own[None], others, seen, np.zeros((1, 2)),
                               np.zeros((1, 2, 2)), np.array([[1.0, -1.0]]), 0.05,
-                              np.array([0.0]))[0]  # its D as published: the start tick's
+                              np.array([1.0]), controller.config.consensus_leak)[0]
     np.testing.assert_allclose(controller.offset, expected, atol=1e-6)
     assert controller.offset[0] > 0.0 and controller.degree == pytest.approx(1.0)
     command = horizontal_command(law, own, others[0], None, own[:2] + expected)
@@ -185,3 +188,29 @@ def test_a_batch_with_agreed_estimates_equals_one_by_one(flights: list[Flight]) 
     own_estimate = dataclasses.replace(decisions[1], centroid=None)
     assert not np.allclose(horizontal_command(law, own_estimate.own, own_estimate.neighbours),
                            sent[1])
+
+
+@settings(deadline=None, max_examples=50)
+@given(points=st.lists(st.tuples(st.floats(-60.0, 60.0), st.floats(-60.0, 60.0)),
+                       min_size=2, max_size=12),
+       seed=st.integers(0, 2**16))
+def test_published_degrees_keep_the_sum_and_the_step_convex(points, seed) -> None:
+    """Every agent weighing its own degree as the others hold it (a degree published at an
+    earlier tick, at least this tick's) keeps the sum of the offsets, and every agent's
+    step stays a convex combination (its estimate moves at most to its neighbours')."""
+    rng = np.random.default_rng(seed)
+    law = config_law(load_config(None, {"flock.strategy": "spaced",
+                                        "flock.destination": DESTINATION}))
+    states = np.hstack([np.array(points), np.zeros((len(points), 2))])
+    n = states.shape[0]
+    others = np.broadcast_to(states[None], (n, n, 4))
+    seen = sight_weights(law, states, others, ~np.eye(n, dtype=bool))
+    published = seen.sum(axis=1) + rng.uniform(0.0, 3.0, n)  # what each neighbour holds
+    offsets = rng.normal(0.0, 10.0, (n, 2))
+    stepped = consensus_step(law, states, others, seen, offsets,
+                             np.broadcast_to(offsets[None], (n, n, 2)),
+                             np.broadcast_to(published[None], (n, n)), 0.1, published)
+    np.testing.assert_allclose(stepped.sum(axis=0), offsets.sum(axis=0), atol=1e-6)
+    estimates, moved = states[:, :2] + offsets, states[:, :2] + stepped
+    low, high = estimates.min(axis=0) - 1e-9, estimates.max(axis=0) + 1e-9
+    assert np.all((moved >= low) & (moved <= high))

@@ -44,6 +44,11 @@ class AgentConfig(Section):
     # s: ... the age (the law and its filter leave out states older than max_age or
     # neighbour_timeout, and with age_margin keep a margin for younger ones)
     old_neighbour_age: Positive = 1.0
+    # 1/s: a spaced agent navigating by agreed centroid estimates (spaced.consensus_rate)
+    # pulls its estimate toward its own (the centroid of the agents in its sight) at this
+    # rate, so that what asynchronous mixing moved the agreed point by (staggered starts,
+    # missed ticks: docs/flock-benchmark.md, "The live agent") fades out; 0: off
+    consensus_leak: Annotated[float, non_negative("a rate >= 0 1/s (0: off)")] = 0.05
     # flock on the swarm command start (command) or once airborne (immediately)
     start: Start = "command"
     exit_action: ExitAction = "hold"  # on exit leave the vehicle holding or land

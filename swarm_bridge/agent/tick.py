@@ -388,7 +388,8 @@ class ControlTick:
         step stays a convex combination), the step lasts the time since the last one (the
         neighbours mixed with the held z_i through a missed tick), and the first tick of a
         stretch publishes z_i = 0 without mixing (its neighbours mix with it from the
-        next)."""
+        next). What is left (the mixing of a pair's two sides at different ticks, while
+        the estimates still disagree) ``agent.consensus_leak`` forgets."""
         law = self.law
         if not consensus_enabled(law):
             self.offset = None
@@ -407,7 +408,8 @@ class ControlTick:
                                      self.offset[None, :], neighbourhood.offsets[None, :, :],
                                      neighbourhood.degrees[None, :],
                                      max(elapsed, 1.0 / self.config.rate),
-                                     np.array([max(published, self.degree)]))[0]
+                                     np.array([max(published, self.degree)]),
+                                     self.config.consensus_leak)[0]
         return own[:f] + self.offset
 
     def _margin(self, neighbourhood: Neighbourhood, others: np.ndarray, own_age: float,

@@ -67,7 +67,7 @@ def sight_weights(law: FlockLaw, own: np.ndarray, others: np.ndarray,
 def consensus_step(law: FlockLaw, own: np.ndarray, others: np.ndarray, seen: np.ndarray,
                    offset: np.ndarray, others_offset: np.ndarray,
                    others_degree: np.ndarray, dt: float,
-                   degree: np.ndarray | None = None) -> np.ndarray:
+                   degree: np.ndarray | None = None, leak: float = 0.0) -> np.ndarray:
     """The new offsets z_i (M, f), m, after one tick of length ``dt`` (s).
 
     own (M, 2f) and others (M, Q, 2f) states, ``seen`` (M, Q) their
@@ -76,18 +76,29 @@ def consensus_step(law: FlockLaw, own: np.ndarray, others: np.ndarray, seen: np.
     D_j (the sums of their own sight weights; 0 in empty slots). ``degree`` (M,): the
     agents' own D_i in the Metropolis weights, default this tick's ``seen.sum(axis=1)``;
     the live agent passes the one its neighbours hold (its last published), so that both
-    sides of a pair weigh it alike.
+    sides of a pair weigh it alike. ``leak`` (1/s, the live agent's
+    ``agent.consensus_leak``): after mixing, each estimate moves ``min(leak dt, 1)`` of
+    the way to the agent's own estimate, the sight-weighted mean position of itself and
+    the agents in ``seen``; that forgets what asymmetric mixing moved the mean of the
+    estimates by (the sum is no longer kept: the mean tends to the mean of the own
+    estimates, the centroid itself where the flock is within 0.75 b of every agent).
     """
     f = law.dim
+    sight = seen.sum(axis=1)
     if degree is None:
-        degree = seen.sum(axis=1)
+        degree = sight
     metropolis = seen / (1.0 + np.maximum(degree[:, None], others_degree))
     estimate = own[:, :f] + offset
     theirs = others[..., :f] + others_offset
     pull = (np.matmul(metropolis[:, None, :], theirs)[:, 0]
             - metropolis.sum(axis=1)[:, None] * estimate)
     kappa = min(law.spaced.consensus_rate * dt, 1.0)
-    return offset + kappa * pull
+    mixed = offset + kappa * pull
+    if leak <= 0.0:
+        return mixed
+    own_estimate = (own[:, :f] + np.matmul(seen[:, None, :], others[..., :f])[:, 0]) / (
+        1.0 + sight)[:, None]
+    return mixed + min(leak * dt, 1.0) * (own_estimate - own[:, :f] - mixed)
 
 
 def swarm_consensus_step(law: FlockLaw, states: np.ndarray, offsets: np.ndarray,
