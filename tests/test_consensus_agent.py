@@ -214,3 +214,32 @@ def test_published_degrees_keep_the_sum_and_the_step_convex(points, seed) -> Non
     estimates, moved = states[:, :2] + offsets, states[:, :2] + stepped
     low, high = estimates.min(axis=0) - 1e-9, estimates.max(axis=0) + 1e-9
     assert np.all((moved >= low) & (moved <= high))
+
+
+def test_the_leak_forgets_a_drifted_agreed_point() -> None:
+    """A flock within sight whose estimates agree on a point 5 m off its centroid (what
+    asynchronous mixing leaves) comes back to the centroid with ``agent.consensus_leak``,
+    and stays off without it."""
+    law = config_law(load_config(None, {"flock.strategy": "spaced",
+                                        "flock.destination": DESTINATION}))
+    leak = load_config(None, {}).agent.consensus_leak
+    rng = np.random.default_rng(5)
+    states = np.hstack([rng.uniform(-25.0, 25.0, (10, 2)), np.zeros((10, 2))])
+    n = states.shape[0]
+    others = np.broadcast_to(states[None], (n, n, 4))
+    seen = sight_weights(law, states, others, ~np.eye(n, dtype=bool))
+    centroid = states[:, :2].mean(axis=0)
+    drifted = centroid + np.array([5.0, 0.0]) - states[:, :2]
+    ends = []
+    for rate in (leak, 0.0):
+        offsets = drifted
+        for _ in range(round(60.0 / 0.05)):  # 60 s of 20 Hz ticks
+            offsets = consensus_step(law, states, others, seen, offsets,
+                                     np.broadcast_to(offsets[None], (n, n, 2)),
+                                     np.broadcast_to(seen.sum(axis=1)[None], (n, n)), 0.05,
+                                     leak=rate)
+        ends.append(states[:, :2] + offsets)
+    with_leak, without = ends
+    assert leak > 0.0
+    assert np.abs(with_leak - centroid).max() < 0.5           # e^-3 of 5 m, and agreed
+    assert np.abs(without - centroid - np.array([5.0, 0.0])).max() < 1e-9
