@@ -1,6 +1,7 @@
 """Share: the swarm's state, membership and commands over Zenoh (DESIGN section 3).
 
-- :mod:`.codec`: the fixed binary state record and its strict decoder.
+- :mod:`.codec`: the fixed binary state record and its strict decoder, and the optional
+  agreed-centroid record attached to a state.
 - :mod:`.keys`: key expressions ``PREFIX/<swarm>/state/<sysid>``, ``.../alive/<sysid>``,
   ``.../command`` and their parsers.
 - :mod:`.command`: the swarm command record (start, hold, land, goto).
