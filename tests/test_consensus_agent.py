@@ -26,7 +26,7 @@ from swarm_bridge.agent.control import horizontal_command
 from swarm_bridge.agent.phases import AgentPhase
 from swarm_bridge.agent.tick import Decision
 from swarm_bridge.config import load_config
-from swarm_bridge.flock.centroid import consensus_step, sight_weights
+from swarm_bridge.flock.centroid import agent_consensus_step, consensus_step, sight_weights
 from swarm_bridge.link import modes
 from swarm_bridge.share.bus import Received
 from swarm_bridge.share.codec import (
@@ -243,3 +243,29 @@ def test_the_leak_forgets_a_drifted_agreed_point() -> None:
     assert leak > 0.0
     assert np.abs(with_leak - centroid).max() < 0.5           # e^-3 of 5 m, and agreed
     assert np.abs(without - centroid - np.array([5.0, 0.0])).max() < 1e-9
+
+
+@settings(deadline=None, max_examples=60)
+@given(count=st.integers(0, 15), seed=st.integers(0, 2**16), dim=st.sampled_from([2, 3]),
+       leak=st.sampled_from([0.0, 0.05, 1.0]), published=st.floats(0.0, 20.0))
+def test_the_agents_step_is_the_swarms_step_of_one(count, seed, dim, leak, published) -> None:
+    rng = np.random.default_rng(seed)
+    law = config_law(load_config(None, {"flock.strategy": "spaced", "swarm.dim": dim,
+                                        "flock.destination": [60.0, 0.0, 20.0][:dim]}))
+    own = np.concatenate([rng.uniform(-50.0, 50.0, dim), rng.normal(0.0, 1.0, dim)])
+    others = np.hstack([rng.uniform(-100.0, 100.0, (count, dim)),
+                        rng.normal(0.0, 1.0, (count, dim))])
+    valid = rng.random(count) < 0.7
+    offset, others_offset = rng.normal(0.0, 10.0, dim), rng.normal(0.0, 10.0, (count, dim))
+    others_degree = np.where(valid, rng.uniform(0.0, 20.0, count), -1.0)
+    got, degree = agent_consensus_step(law, own, others, valid, offset, others_offset,
+                                       others_degree, 0.05, published, leak)
+    seen = sight_weights(law, own[None], others[None], valid[None])
+    assert degree == pytest.approx(float(seen.sum()), abs=1e-12)
+    if degree == 0.0:
+        np.testing.assert_array_equal(got, offset)
+        return
+    want = consensus_step(law, own[None], others[None], seen, offset[None], others_offset[None],
+                          others_degree[None], 0.05, np.array([max(published, degree)]),
+                          leak)[0]
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)

@@ -45,7 +45,7 @@ from swarm_bridge.agent.control import full_accel, hold_command, horizontal_comm
 from swarm_bridge.agent.logs import AgentLog
 from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.agent.stats import AgentStats
-from swarm_bridge.flock.centroid import consensus_enabled, consensus_step, sight_weights
+from swarm_bridge.flock.centroid import agent_consensus_step, consensus_enabled
 from swarm_bridge.flock.law import FlockLaw
 from swarm_bridge.flock.stale import SlotMargin, age_margin
 from swarm_bridge.frames import NED_TO_ENU, GlobalFix, SwarmFrame
@@ -395,22 +395,16 @@ class ControlTick:
             self.offset = None
             return None
         f = self.dim
-        seen = sight_weights(law, own[None, :], others[None, :, :],
-                             (neighbourhood.degrees >= 0.0)[None, :])
-        published, self.degree = self.degree, float(seen.sum())
+        first = self.offset is None  # a new stretch: publish z = 0 once before mixing
+        offset = np.zeros(f) if first else self.offset
         elapsed, self._mixed_at = now - self._mixed_at, now
-        if self.offset is None:  # a new stretch: publish z = 0 once before mixing
-            self.offset = np.zeros(f)
-            return None
-        if self.degree == 0.0:
-            return None
-        self.offset = consensus_step(law, own[None, :], others[None, :, :], seen,
-                                     self.offset[None, :], neighbourhood.offsets[None, :, :],
-                                     neighbourhood.degrees[None, :],
-                                     max(elapsed, 1.0 / self.config.rate),
-                                     np.array([max(published, self.degree)]),
-                                     self.config.consensus_leak)[0]
-        return own[:f] + self.offset
+        mixed, degree = agent_consensus_step(
+            law, own, others, neighbourhood.degrees >= 0.0, offset, neighbourhood.offsets,
+            neighbourhood.degrees, max(elapsed, 1.0 / self.config.rate), self.degree,
+            self.config.consensus_leak)
+        self.degree = degree
+        self.offset = offset if first else mixed
+        return None if first or degree == 0.0 else own[:f] + self.offset
 
     def _margin(self, neighbourhood: Neighbourhood, others: np.ndarray, own_age: float,
                 own: np.ndarray) -> SlotMargin | None:

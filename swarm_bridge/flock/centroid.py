@@ -101,6 +101,40 @@ def consensus_step(law: FlockLaw, own: np.ndarray, others: np.ndarray, seen: np.
     return mixed + min(leak * dt, 1.0) * (own_estimate - own[:, :f] - mixed)
 
 
+def agent_consensus_step(law: FlockLaw, own: np.ndarray, others: np.ndarray,
+                         valid: np.ndarray, offset: np.ndarray, others_offset: np.ndarray,
+                         others_degree: np.ndarray, dt: float, published: float,
+                         leak: float = 0.0) -> tuple[np.ndarray, float]:
+    """One agent's :func:`consensus_step` and :func:`sight_weights` in one (the live
+    agent's tick, M = 1, in fewer array operations): the new offset z_i (f,) m and this
+    tick's degree D_i.
+
+    own (2f,) and others (q, 2f) states, ``valid`` (q,) the neighbours that sent a record,
+    ``offset`` (f,) z_i, ``others_offset`` (q, f) and ``others_degree`` (q,) their records;
+    the Metropolis weights use ``max(published, D_i)`` as the own degree. The same numbers
+    as ``consensus_step(..., degree=[max(published, D_i)], leak=leak)`` (tested).
+    """
+    f = law.dim
+    delta = others[:, :f] - own[:f]
+    distance = np.sqrt(np.einsum("qf,qf->q", delta, delta))
+    # cosine_fade's numbers in four ufuncs: cos(0) = 1 and cos(pi) = -1 exactly
+    ramp = np.minimum(np.maximum((distance / law.b - SIGHT_FULL) / (1.0 - SIGHT_FULL), 0.0),
+                      1.0)
+    seen = 0.5 * (1.0 + np.cos(np.pi * ramp))
+    seen[~(valid & (distance < law.b) & (distance > 0.0))] = 0.0
+    degree = float(seen.sum())
+    if degree == 0.0:
+        return offset, degree
+    metropolis = seen / (1.0 + np.maximum(max(published, degree), others_degree))
+    estimate = own[:f] + offset
+    pull = metropolis @ (others[:, :f] + others_offset) - metropolis.sum() * estimate
+    mixed = offset + min(law.spaced.consensus_rate * dt, 1.0) * pull
+    if leak <= 0.0:
+        return mixed, degree
+    own_estimate = (own[:f] + seen @ others[:, :f]) / (1.0 + degree)
+    return mixed + min(leak * dt, 1.0) * (own_estimate - own[:f] - mixed), degree
+
+
 def swarm_consensus_step(law: FlockLaw, states: np.ndarray, offsets: np.ndarray,
                          dt: float) -> np.ndarray:
     """:func:`consensus_step` of a whole swarm (N, 2f) whose agents all see each other's
