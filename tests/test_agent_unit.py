@@ -164,7 +164,8 @@ def test_non_finite_neighbour_never_reaches_a_setpoint(flying: Flight, bad: tupl
 def test_non_finite_command_is_skipped_and_counted(flying: Flight, monkeypatch: Any) -> None:
     import swarm_bridge.agent.tick as tick_module
     monkeypatch.setattr(tick_module, "horizontal_command",
-                        lambda law, own, others, margin=None, centroid=None: np.array([math.nan, 0.0]))
+                        lambda law, own, others, margin=None, centroid=None:
+                        np.array([math.nan, 0.0]))
     skipped = flying.agent.stats.setpoints_skipped
     flying.step()
     assert flying.sent == [] and flying.agent.stats.setpoints_skipped == skipped + 1
