@@ -568,15 +568,19 @@ class Agent:
             self.log.every("impostor", 5.0, "another agent publishes as sysid %d (at %s): give "
                            "every vehicle its own SYSID_THISMAV / MAV_SYS_ID", self.sysid,
                            tuple(round(v, 1) for v in got.record.position))
+        # the agreed-centroid record as it is now, before this tick's consensus step
+        centroid = self.controller.centroid_record()
         if batch is None:
-            self._put(publisher, record)
+            self._put(publisher, record, centroid)
         else:
-            batch.publish(functools.partial(self._put, publisher, record))
+            batch.publish(functools.partial(self._put, publisher, record, centroid))
 
-    def _put(self, publisher: StatePublisher, record: StateRecord) -> None:
-        """Put ``record`` on the bus and note it as the agent's own; never raises."""
+    def _put(self, publisher: StatePublisher, record: StateRecord,
+             centroid: tuple[tuple[float, float, float], float] | None) -> None:
+        """Put ``record`` on the bus with the agreed-centroid record ``centroid`` (offset ENU
+        m, degree; None: none) and note it as the agent's own; never raises."""
         try:
-            if publisher.publish(record):
+            if publisher.publish(record, centroid):
                 self.impostors.published(record)
         except Exception:  # the loop must survive a bug; it is logged with its traceback
             self.stats.errors += 1

@@ -4,7 +4,8 @@ A host steps the agents whose ticks fall due together with one :class:`LawBatch`
 whose tick needs the flock law leaves its :class:`~swarm_bridge.agent.tick.Decision` in the
 batch instead of computing it, and :meth:`LawBatch.run` computes the commands of all the
 agents that share one law object (a worker's agents share theirs, and a ``goto`` gives
-them one new law, :func:`~swarm_bridge.agent.control.law_with_goal`) with one
+them one new law, :func:`~swarm_bridge.agent.control.law_with_goal`) and navigate by agreed
+centroid estimates (a (M, f) ``centroid``) or each by its own, with one
 :func:`~swarm_bridge.flock.law.flock_command` call, own states (M, 2f) among neighbours
 padded to (M, Q, 2f) with invalid slots, the safety filter's QPs batched as it does them.
 Then each agent sends its own. A batch of one is the standalone agent's. So are hold and
@@ -96,11 +97,11 @@ class LawBatch:
         for put in puts:
             put()
         pending, self._pending = self._pending, []
-        groups: dict[tuple[bool, int], list[tuple[Sender, Decision]]] = {}
-        for item in pending:
-            decision = item[1]
-            key = ((True, id(decision.law)) if decision.law is not None
-                   else (False, id(decision.safety)))
+        groups: dict[tuple[bool, int, bool], list[tuple[Sender, Decision]]] = {}
+        for item in pending:  # per law (agreed centroid estimates or each agent's own: two
+            decision = item[1]  # calls) and per safety filter of hold and brake commands
+            key = ((True, id(decision.law), decision.centroid is None) if decision.law is not None
+                   else (False, id(decision.safety), True))
             groups.setdefault(key, []).append(item)
         for items in groups.values():
             decisions = [d for _, d in items]
@@ -124,7 +125,9 @@ def _commands(decisions: list[Decision]) -> np.ndarray:
     margin = padded_margin(decisions, others.shape[1])
     law, safety = decisions[0].law, decisions[0].safety
     if law is not None:
-        return np.asarray(flock_command(law, own, others, valid, margin), dtype=float)
+        centroid = (None if decisions[0].centroid is None
+                    else np.stack([d.centroid for d in decisions]))  # type: ignore[misc]
+        return np.asarray(flock_command(law, own, others, valid, margin, centroid), dtype=float)
     assert safety is not None
     nominal = np.stack([d.command for d in decisions])
     alone = np.empty((len(decisions), 0, own.shape[1]))  # the filter's own constraints

@@ -23,6 +23,12 @@
   cost CPU the ticks need).
 - With ``agent.age_margin`` the safety filter gets, with the neighbour states, what their
   ages and the own fix's leave unknown (:mod:`swarm_bridge.flock.stale`).
+- Agreed centroid estimates (``spaced`` navigating, ``spaced.consensus_rate`` > 0,
+  :mod:`swarm_bridge.flock.centroid`): while flocking the tick keeps the offset z_i of its
+  estimate, mixes it once per tick with the last records (z_j, D_j) of the neighbours in
+  sight that sent one, and the law navigates by ``p_i + z_i``; the state goes out with
+  (z_i, D_i) attached. With no such neighbour in sight (older peers only, or alone) the
+  law uses the agent's own estimate with the goal tolerance, as without consensus.
 
 Frames: swarm ENU (m, m/s, m/s^2) inside, NED on the link; times UNIX epoch s.
 """
@@ -45,6 +51,7 @@ from swarm_bridge.agent.control import (
 from swarm_bridge.agent.logs import AgentLog
 from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.agent.stats import AgentStats
+from swarm_bridge.flock.centroid import agent_consensus_step, consensus_enabled
 from swarm_bridge.flock.law import FlockLaw
 from swarm_bridge.flock.safety import SafetyFilter
 from swarm_bridge.flock.stale import SlotMargin, age_margin
@@ -89,6 +96,10 @@ class Neighbourhood:
         """UNIX time (s) of the newest neighbour state seen (None before any)."""
         self.ages = np.empty(0)
         """Ages (q,) s of the states the last :meth:`states` returned."""
+        self.offsets = np.empty((0, dim))
+        """Centroid offsets z_j (q, f) m ENU of the states the last :meth:`states` returned."""
+        self.degrees = np.empty(0)
+        """Their degrees D_j (q,), -1 where a state came without a centroid record."""
         self._read: tuple[float, StateTable] | None = None  # (now, the table read then)
 
     def snapshot(self, now: float) -> StateTable:
@@ -105,6 +116,7 @@ class Neighbourhood:
         states, ages = neighbours.states, neighbours.ages
         self.last = neighbours
         self.ages = ages
+        self.offsets, self.degrees = neighbours.offsets, neighbours.degrees
         if not len(neighbours):
             return states
         # one sum is not finite if any term is not (the fast path); the full check tells
@@ -114,6 +126,7 @@ class Neighbourhood:
             self.stats.neighbours_dropped += int(np.count_nonzero(~good))
             states, ages = states[good], ages[good]
             self.ages = ages
+            self.offsets, self.degrees = self.offsets[good], self.degrees[good]
         newest = now - float(neighbours.ages.min())
         self.heard = newest if self.heard is None else max(self.heard, newest)
         self.stats.neighbour_ages.extend(ages)
@@ -191,9 +204,10 @@ class Decision:
     computes those of many agents in one batched call, :mod:`swarm_bridge.agent.batch`),
     their safety filter keeping ``margin`` (what the states' ages leave unknown, (q,)
     per neighbour, :mod:`swarm_bridge.flock.stale`; None: no filter or
-    ``agent.age_margin`` off); otherwise ``command`` (f,) m/s^2 is the hold or brake
-    command, final, or, when ``safety`` is set, still to filter: by the filter's own
-    constraints (as the law applies them with no neighbours), then against
+    ``agent.age_margin`` off), navigating by the agreed centroid estimate ``centroid``
+    (f,) ENU m (None: the agent's own estimate); otherwise ``command`` (f,) m/s^2 is the
+    hold or brake command, final, or, when ``safety`` is set, still to filter: by the
+    filter's own constraints (as the law applies them with no neighbours), then against
     ``neighbours`` (keeping ``margin``; none: the first step alone), batched as the law's.
     """
 
@@ -206,6 +220,7 @@ class Decision:
     command: np.ndarray | None = None
     margin: SlotMargin | None = None
     safety: SafetyFilter | None = None
+    centroid: np.ndarray | None = None
 
     @property
     def pending(self) -> bool:
@@ -260,6 +275,12 @@ class ControlTick:
         """The law with its destination where a :attr:`BrakeCause.NEIGHBOURS` brake began."""
         self.flocking_since: float | None = None
         """UNIX time (s) the current stretch of flocking began."""
+        self.offset: np.ndarray | None = None
+        """The agreed centroid estimate's offset z_i (f,) m ENU from the own position
+        (None: not flocking, or no consensus); 0 when a stretch of flocking begins."""
+        self.degree = 0.0
+        """D_i, the sum of the sight weights of the last consensus step."""
+        self._mixed_at = 0.0  # UNIX s of the last consensus step
         self._brake_logged = False  # the current brake's begin was logged (so is its end)
 
     def use_form_for(self, flavour: str, frame: SwarmFrame) -> None:
@@ -344,7 +365,7 @@ class ControlTick:
                             decision.margin)
         assert decision.neighbours is not None
         return horizontal_command(decision.law, decision.own, decision.neighbours,
-                                  decision.margin)
+                                  decision.margin, decision.centroid)
 
     def decide(self, now: float, position: np.ndarray, velocity: np.ndarray, fix_time: float,
                neighbourhood: Neighbourhood, flocking: bool, climbing: bool) -> Decision:
@@ -359,13 +380,15 @@ class ControlTick:
             self._end_brake()
         if not flocking:
             self.flocking_since = None
+            self.offset = None
             self._end_brake(log=False)
         elif self.flocking_since is None:
             self.flocking_since = now
         if flocking and not self._brake(now, position, neighbourhood):
             others = neighbourhood.states(now)
             return Decision(now, position, velocity, own, law=self.law, neighbours=others,
-                            margin=self._margin(neighbourhood, others, now - fix_time, own))
+                            margin=self._margin(neighbourhood, others, now - fix_time, own),
+                            centroid=self._agree(now, own, others, neighbourhood))
         if flocking:  # braking: the states tell when to fly on
             hold_law = self.brake_law
             others = neighbourhood.states(now)
@@ -382,6 +405,46 @@ class ControlTick:
         return Decision(now, position, velocity, own, neighbours=others, command=command,
                         margin=self._margin(neighbourhood, others, now - fix_time, own),
                         safety=hold_law.safety)
+
+    def centroid_record(self) -> tuple[tuple[float, float, float], float] | None:
+        """What the next published state carries of the agreed estimate: (z_i as ENU x, y,
+        z m, D_i), or None (not flocking, or no consensus)."""
+        if self.offset is None:
+            return None
+        z = self.offset.tolist()
+        return (z[0], z[1], z[2] if self.dim == 3 else 0.0), self.degree
+
+    def _agree(self, now: float, own: np.ndarray, others: np.ndarray,
+               neighbourhood: Neighbourhood) -> np.ndarray | None:
+        """One consensus step of the offset z_i with the neighbours ``others`` (q, 2f) that
+        sent a centroid record; the agreed estimate (f,) ENU m to navigate by, or None (no
+        consensus, the first tick of a stretch of flocking, or no such neighbour in sight:
+        the agent's own estimate).
+
+        Both sides of a pair should mix with the same values, or the sum of the offsets
+        (the agreed point) drifts: the neighbours hold this agent's last published z_i
+        (the current one: the state goes out before the step) and D_i (the previous
+        step's), so the Metropolis weights use that D_i (or this tick's if larger: each
+        step stays a convex combination), the step lasts the time since the last one (the
+        neighbours mixed with the held z_i through a missed tick), and the first tick of a
+        stretch publishes z_i = 0 without mixing (its neighbours mix with it from the
+        next). What is left (the mixing of a pair's two sides at different ticks, while
+        the estimates still disagree) ``agent.consensus_leak`` forgets."""
+        law = self.law
+        if not consensus_enabled(law):
+            self.offset = None
+            return None
+        f = self.dim
+        first = self.offset is None  # a new stretch: publish z = 0 once before mixing
+        offset = np.zeros(f) if first else self.offset
+        elapsed, self._mixed_at = now - self._mixed_at, now
+        mixed, degree = agent_consensus_step(
+            law, own, others, neighbourhood.degrees >= 0.0, offset, neighbourhood.offsets,
+            neighbourhood.degrees, max(elapsed, 1.0 / self.config.rate), self.degree,
+            self.config.consensus_leak)
+        self.degree = degree
+        self.offset = offset if first else mixed
+        return None if first or degree == 0.0 else own[:f] + self.offset
 
     def _margin(self, neighbourhood: Neighbourhood, others: np.ndarray, own_age: float,
                 own: np.ndarray) -> SlotMargin | None:

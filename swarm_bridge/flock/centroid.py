@@ -26,11 +26,12 @@ and an agreed estimate gives every agent the same anchor velocity, which moves t
 lattice without pressing it. Started at z = 0 (each agent's own position); a lone agent
 keeps z = 0 and navigates by its own position.
 
-The live agent would need each neighbour's z_j and D_j with its state (f + 1 numbers:
-m ENU, and a weight sum): an optional record beside the v1 state payload
-(docs/flock-benchmark.md, issue 11). The sum stays 0 only while each pair's exchange is
-symmetric, as in the synchronous simulator; with lost or late messages it drifts, which
-moves the agreed point (not the agreement).
+The live agent (:mod:`swarm_bridge.agent.tick`) gets each neighbour's z_j and D_j with
+its state, as an optional record attached to it
+(:func:`swarm_bridge.share.codec.decode_centroid`). The sum stays 0 only while each
+pair's exchange is symmetric, as in the synchronous simulator; with asynchronous agents,
+missed ticks and degrees that change it drifts, which moves the agreed point (not the
+agreement): measured in docs/flock-benchmark.md, "The live agent".
 Shapes as in :mod:`swarm_bridge.flock.strategies`; frame swarm ENU.
 """
 
@@ -65,23 +66,73 @@ def sight_weights(law: FlockLaw, own: np.ndarray, others: np.ndarray,
 
 def consensus_step(law: FlockLaw, own: np.ndarray, others: np.ndarray, seen: np.ndarray,
                    offset: np.ndarray, others_offset: np.ndarray,
-                   others_degree: np.ndarray, dt: float) -> np.ndarray:
+                   others_degree: np.ndarray, dt: float,
+                   degree: np.ndarray | None = None, leak: float = 0.0) -> np.ndarray:
     """The new offsets z_i (M, f), m, after one tick of length ``dt`` (s).
 
     own (M, 2f) and others (M, Q, 2f) states, ``seen`` (M, Q) their
     :func:`sight_weights`; ``offset`` (M, f) the agents' offsets z_i, ``others_offset``
     (M, Q, f) their neighbours' z_j and ``others_degree`` (M, Q) the neighbours' degrees
-    D_j (the sums of their own sight weights; 0 in empty slots).
+    D_j (the sums of their own sight weights; 0 in empty slots). ``degree`` (M,): the
+    agents' own D_i in the Metropolis weights, default this tick's ``seen.sum(axis=1)``;
+    the live agent passes the one its neighbours hold (its last published), so that both
+    sides of a pair weigh it alike. ``leak`` (1/s, the live agent's
+    ``agent.consensus_leak``): after mixing, each estimate moves ``min(leak dt, 1)`` of
+    the way to the agent's own estimate, the sight-weighted mean position of itself and
+    the agents in ``seen``; that forgets what asymmetric mixing moved the mean of the
+    estimates by (the sum is no longer kept: the mean tends to the mean of the own
+    estimates, the centroid itself where the flock is within 0.75 b of every agent).
     """
     f = law.dim
-    degree = seen.sum(axis=1)
+    sight = seen.sum(axis=1)
+    if degree is None:
+        degree = sight
     metropolis = seen / (1.0 + np.maximum(degree[:, None], others_degree))
     estimate = own[:, :f] + offset
     theirs = others[..., :f] + others_offset
     pull = (np.matmul(metropolis[:, None, :], theirs)[:, 0]
             - metropolis.sum(axis=1)[:, None] * estimate)
     kappa = min(law.spaced.consensus_rate * dt, 1.0)
-    return offset + kappa * pull
+    mixed = offset + kappa * pull
+    if leak <= 0.0:
+        return mixed
+    own_estimate = (own[:, :f] + np.matmul(seen[:, None, :], others[..., :f])[:, 0]) / (
+        1.0 + sight)[:, None]
+    return mixed + min(leak * dt, 1.0) * (own_estimate - own[:, :f] - mixed)
+
+
+def agent_consensus_step(law: FlockLaw, own: np.ndarray, others: np.ndarray,
+                         valid: np.ndarray, offset: np.ndarray, others_offset: np.ndarray,
+                         others_degree: np.ndarray, dt: float, published: float,
+                         leak: float = 0.0) -> tuple[np.ndarray, float]:
+    """One agent's :func:`consensus_step` and :func:`sight_weights` in one (the live
+    agent's tick, M = 1, in fewer array operations): the new offset z_i (f,) m and this
+    tick's degree D_i.
+
+    own (2f,) and others (q, 2f) states, ``valid`` (q,) the neighbours that sent a record,
+    ``offset`` (f,) z_i, ``others_offset`` (q, f) and ``others_degree`` (q,) their records;
+    the Metropolis weights use ``max(published, D_i)`` as the own degree. The same numbers
+    as ``consensus_step(..., degree=[max(published, D_i)], leak=leak)`` (tested).
+    """
+    f = law.dim
+    delta = others[:, :f] - own[:f]
+    distance = np.sqrt(np.einsum("qf,qf->q", delta, delta))
+    # cosine_fade's numbers in four ufuncs: cos(0) = 1 and cos(pi) = -1 exactly
+    ramp = np.minimum(np.maximum((distance / law.b - SIGHT_FULL) / (1.0 - SIGHT_FULL), 0.0),
+                      1.0)
+    seen = 0.5 * (1.0 + np.cos(np.pi * ramp))
+    seen[~(valid & (distance < law.b) & (distance > 0.0))] = 0.0
+    degree = float(seen.sum())
+    if degree == 0.0:
+        return offset, degree
+    metropolis = seen / (1.0 + np.maximum(max(published, degree), others_degree))
+    estimate = own[:f] + offset
+    pull = metropolis @ (others[:, :f] + others_offset) - metropolis.sum() * estimate
+    mixed = offset + min(law.spaced.consensus_rate * dt, 1.0) * pull
+    if leak <= 0.0:
+        return mixed, degree
+    own_estimate = (own[:f] + seen @ others[:, :f]) / (1.0 + degree)
+    return mixed + min(leak * dt, 1.0) * (own_estimate - own[:f] - mixed), degree
 
 
 def swarm_consensus_step(law: FlockLaw, states: np.ndarray, offsets: np.ndarray,

@@ -80,13 +80,16 @@ def agent_summary(agent: Agent) -> dict[str, Any]:
 
 def worker_summary(index: int, agents: list[Agent]) -> dict[str, Any]:
     """Counters of every hosted agent and of the worker's shared bus: state samples
-    received and rejected, by reason (for the live view and ``bench soak``)."""
+    received and rejected, by reason, and agreed-centroid records accepted and refused
+    (for the live view and ``bench soak``)."""
     out: dict[str, Any] = {"worker": index, "agents": [agent_summary(a) for a in agents],
                            "time": time.time()}
     if agents:
         share = agents[0].bus.stats
         out["states_received"] = share.received
         out["states_rejected"] = dict(share.rejected)
+        out["centroids_received"] = share.centroids
+        out["centroids_rejected"] = dict(share.centroids_rejected)
     return out
 
 
