@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 GRAVITY = 9.80665  # m/s^2
@@ -30,18 +31,33 @@ def limit_norm2(x: float, y: float, limit: float) -> tuple[float, float]:
     return x, y
 
 
-@dataclass
 class Limits:
-    """Physical limits: ``tilt`` (rad), ``climb_accel`` (m/s^2 up), ``speed`` (m/s)."""
+    """Physical limits: ``tilt`` (rad), ``climb_accel`` (m/s^2 up), ``speed`` (m/s).
 
-    tilt: float = math.radians(30.0)
-    climb_accel: float = 6.0
-    speed: float = 25.0
+    ``horizontal_accel`` (m/s^2), the largest horizontal acceleration the tilt limit allows,
+    is kept with ``tilt`` (the physics step reads it every step)."""
+
+    __slots__ = ("_tilt", "climb_accel", "horizontal_accel", "speed")
+
+    def __init__(self, tilt: float = math.radians(30.0), climb_accel: float = 6.0,
+                 speed: float = 25.0) -> None:
+        self.tilt = tilt
+        self.climb_accel = climb_accel
+        self.speed = speed
 
     @property
-    def horizontal_accel(self) -> float:
-        """Largest horizontal acceleration the tilt limit allows (m/s^2)."""
-        return GRAVITY * math.tan(self.tilt)
+    def tilt(self) -> float:
+        """Largest lean angle, rad."""
+        return self._tilt
+
+    @tilt.setter
+    def tilt(self, value: float) -> None:
+        self._tilt = value
+        self.horizontal_accel = GRAVITY * math.tan(value)
+
+    def __repr__(self) -> str:
+        return (f"Limits(tilt={self._tilt!r}, climb_accel={self.climb_accel!r}, "
+                f"speed={self.speed!r})")
 
 
 @dataclass
@@ -57,12 +73,18 @@ class Wind:
     rng: random.Random = field(default_factory=random.Random)
     _gn: float = 0.0
     _ge: float = 0.0
+    _mean: tuple[float, float, float, float] = field(  # speed, direction, north, east
+        default=(0.0, 0.0, 0.0, 0.0), init=False, repr=False, compare=False)
 
     @property
     def velocity(self) -> tuple[float, float]:
         """(north, east) wind velocity, m/s, NED."""
-        d = math.radians(self.direction)
-        return (-self.speed * math.cos(d) + self._gn, -self.speed * math.sin(d) + self._ge)
+        speed, direction, n, e = self._mean
+        if speed != self.speed or direction != self.direction:
+            d = math.radians(self.direction)
+            n, e = -self.speed * math.cos(d), -self.speed * math.sin(d)
+            self._mean = (self.speed, self.direction, n, e)
+        return (n + self._gn, e + self._ge)
 
     def step(self, dt: float) -> None:
         """Advance the gust process by ``dt`` seconds."""
@@ -94,7 +116,9 @@ class Battery:
         self.current = current
         used = current * dt / 3.6  # mAh
         self.consumed_mah += used
-        self.soc = max(0.0, self.soc - used / max(self.capacity, 1.0))
+        capacity = self.capacity
+        soc = self.soc - used / (capacity if capacity > 1.0 else 1.0)
+        self.soc = soc if soc > 0.0 else 0.0
 
 
 class PointMass:
@@ -124,16 +148,25 @@ class PointMass:
         ``thrust_on`` false (disarmed) means no thrust: the vehicle falls or rests.
         """
         lim = self.limits
-        if thrust_on:
-            ax, ay = limit_norm2(cmd[0], cmd[1], lim.horizontal_accel)
-            az = clamp(cmd[2], -lim.climb_accel, GRAVITY)
-        else:
-            ax, ay, az = 0.0, 0.0, GRAVITY
-        k = dt / max(self.tau, dt) if thrust_on else 1.0
         acc = self.acc
-        acc[0] += (ax - acc[0]) * k
-        acc[1] += (ay - acc[1]) * k
-        acc[2] += (az - acc[2]) * k
+        if thrust_on:
+            ax, ay, az = cmd
+            n = math.hypot(ax, ay)
+            limit = lim.horizontal_accel
+            if n > limit > 0.0:
+                s = limit / n
+                ax, ay = ax * s, ay * s
+            lo = -lim.climb_accel
+            az = lo if az < lo else GRAVITY if az > GRAVITY else az
+            tau = self.tau
+            k = dt / (dt if dt > tau else tau)
+            acc[0] += (ax - acc[0]) * k
+            acc[1] += (ay - acc[1]) * k
+            acc[2] += (az - acc[2]) * k
+        else:
+            acc[0] += -acc[0]
+            acc[1] += -acc[1]
+            acc[2] += GRAVITY - acc[2]
         vel = self.vel
         pos = self.pos
         if self.on_ground and acc[2] >= 0.0:
@@ -145,26 +178,28 @@ class PointMass:
             return
         airborne = thrust_on and not self.on_ground
         drag = self.drag if (airborne or pos[2] < -0.05) else 0.0
-        vel[0] += (acc[0] + drag * (wind[0] - vel[0])) * dt
-        vel[1] += (acc[1] + drag * (wind[1] - vel[1])) * dt
-        vel[2] += (acc[2] - drag * vel[2]) * dt
-        vh = math.hypot(vel[0], vel[1])
-        if vh > lim.speed:
-            s = lim.speed / vh
-            vel[0] *= s
-            vel[1] *= s
-        vel[2] = clamp(vel[2], -lim.speed, lim.speed * 2.0)
-        pos[0] += vel[0] * dt
-        pos[1] += vel[1] * dt
-        pos[2] += vel[2] * dt
-        if pos[2] >= 0.0 and vel[2] >= 0.0:
+        vx = vel[0] + (acc[0] + drag * (wind[0] - vel[0])) * dt
+        vy = vel[1] + (acc[1] + drag * (wind[1] - vel[1])) * dt
+        vz = vel[2] + (acc[2] - drag * vel[2]) * dt
+        speed = lim.speed
+        vh = math.hypot(vx, vy)
+        if vh > speed:
+            s = speed / vh
+            vx *= s
+            vy *= s
+        vz = -speed if vz < -speed else speed * 2.0 if vz > speed * 2.0 else vz
+        vel[0], vel[1], vel[2] = vx, vy, vz
+        pos[0] += vx * dt
+        pos[1] += vy * dt
+        z = pos[2] = pos[2] + vz * dt
+        if z >= 0.0 and vz >= 0.0:
             # ground contact: no penetration, friction stops horizontal motion
             pos[2] = 0.0
             vel[0] = vel[1] = vel[2] = 0.0
             acc[0] = acc[1] = 0.0
             acc[2] = min(acc[2], 0.0)
             self.on_ground = True
-        elif pos[2] < -0.01 or vel[2] < 0.0:
+        elif z < -0.01 or vz < 0.0:
             self.on_ground = False
         self.yaw = (self.yaw + self.yaw_rate * dt + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -189,7 +224,7 @@ def sqrt_controller(error: float, kp: float, accel: float) -> float:
     return math.copysign(math.sqrt(2.0 * accel * (e - 0.5 * linear)), error)
 
 
-def pos_vel_control(pos: list[float], vel: list[float],
+def pos_vel_control(pos: Sequence[float], vel: Sequence[float],
                     p_t: tuple[float, float, float] | None,
                     v_t: tuple[float, float, float],
                     a_ff: tuple[float, float, float],
@@ -213,8 +248,12 @@ def pos_vel_control(pos: list[float], vel: list[float],
             vx += vh * ex / eh
             vy += vh * ey / eh
         vz += sqrt_controller(p_t[2] - pos[2], kp_z, accel_z)
-    vx, vy = limit_norm2(vx, vy, v_max_xy)
-    vz = clamp(vz, -v_up, v_dn)
+    n = math.hypot(vx, vy)
+    if n > v_max_xy > 0.0:
+        s = v_max_xy / n
+        vx, vy = vx * s, vy * s
+    lo = -v_up
+    vz = lo if vz < lo else v_dn if vz > v_dn else vz
     return (a_ff[0] + kv_xy * (vx - vel[0]),
             a_ff[1] + kv_xy * (vy - vel[1]),
             a_ff[2] + kv_z * (vz - vel[2]))

@@ -73,7 +73,8 @@ class MissionService:
     def update(self, now: float) -> None:
         """Transfer re-requests and timeouts."""
         self.now = now
-        self.protocol.update(now)
+        if self.protocol.transfer is not None:
+            self.protocol.update(now)
 
     def mission_current(self) -> Any:
         """MISSION_CURRENT for the telemetry stream."""

@@ -7,11 +7,11 @@ parameters (``WPNAV_*`` or ``MPC_*``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from vehicle_sim.physics import GRAVITY, clamp, limit_norm2, pos_vel_control
-from vehicle_sim.vehicle.state import wrap_pi
 from vehicle_sim.vehicle.takeoff_ramp import TakeoffRamp
 
 if TYPE_CHECKING:
@@ -55,6 +55,9 @@ class PositionControl:
     def __init__(self, vehicle: Vehicle) -> None:
         self.v = vehicle
         self.gains = vehicle.flavour.gains(vehicle.params)
+        # (horizontal, climb, descent) m/s from the parameters (the vehicle renews it
+        # whenever a parameter is set)
+        self.param_speeds = vehicle.flavour.speeds(vehicle.params)
         self.integral = [0.0, 0.0, 0.0]  # m/s^2 NED: the velocity loop's integral
         self.input_tc = 0.0  # s: SIM_AIN_TC
         self.input_jerk = 0.0  # m/s^3: SIM_AIN_JERK (0 = no limit)
@@ -67,8 +70,10 @@ class PositionControl:
 
     def speeds(self) -> tuple[float, float, float]:
         """(horizontal, climb, descent) limits, m/s."""
-        vxy, vup, vdn = self.v.flavour.speeds(self.v.params)
         o = self.speed_override
+        if o[0] is None and o[1] is None and o[2] is None:
+            return self.param_speeds
+        vxy, vup, vdn = self.param_speeds
         return (vxy if o[0] is None else o[0], vup if o[1] is None else o[1],
                 vdn if o[2] is None else o[2])
 
@@ -91,7 +96,7 @@ class PositionControl:
         plus the velocity error's integral when the gains have one (one call per step)."""
         v = self.v
         g = self.gains
-        cmd = pos_vel_control(list(v.estimated_position()), v.pm.vel, pos, vel, acc, v_xy,
+        cmd = pos_vel_control(v.estimated_position(), v.pm.vel, pos, vel, acc, v_xy,
                               v_up, v_dn, g.kp_xy, g.kv_xy, g.kp_z, g.kv_z,
                               g.position_accel, g.position_accel)
         if g.ki_xy <= 0.0 and g.ki_z <= 0.0:
@@ -184,5 +189,6 @@ class PositionControl:
                 return
             if t.yaw is not None:
                 v.yaw_target = t.yaw
-        pm.yaw_rate = clamp(YAW_GAIN * wrap_pi(v.yaw_target - pm.yaw), -self.yaw_slew,
-                            self.yaw_slew)
+        rate = YAW_GAIN * ((v.yaw_target - pm.yaw + math.pi) % (2.0 * math.pi) - math.pi)
+        slew = self.yaw_slew
+        pm.yaw_rate = -slew if rate < -slew else slew if rate > slew else rate

@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from vehicle_sim.physics import GRAVITY, Battery, GpsNoise, Limits, PointMass, Wind
 from vehicle_sim.vehicle.boot import Boot
 from vehicle_sim.vehicle.commands import CommandTable
-from vehicle_sim.vehicle.control import PositionControl
+from vehicle_sim.vehicle.control import IDLE, PositionControl
 from vehicle_sim.vehicle.endpoint import Endpoint, VehicleStats
 from vehicle_sim.vehicle.failsafe import Failsafes
 from vehicle_sim.vehicle.flavour import LOW_BATTERY_SOC, flavour_named
@@ -213,7 +213,8 @@ class Vehicle:
         now = self.now = self.clock()
         if self.reboot_due is not None and now >= self.reboot_due:
             self.reboot()
-        self.signing.tick()
+        if self.signing.enabled:
+            self.signing.tick()
         if self.param_protocol.queue:
             self.param_protocol.drain()
         self.missions.update(now)
@@ -233,6 +234,9 @@ class Vehicle:
         self.control.input_tc = max(p["SIM_AIN_TC"], 0.0)
         self.control.input_jerk = max(p["SIM_AIN_JERK"], 0.0)
         self.control.gains = self.flavour.gains(p)
+        self.control.param_speeds = self.flavour.speeds(p)
+        # (action parameter, 0 = off; timeout s) of the GCS failsafe, read every step
+        self.gcs_failsafe_setting = self.flavour.gcs_failsafe(p)
         # a new capacity keeps the charge state: the pack is swapped for a full-size one
         self.battery.capacity = max(p[self.flavour.battery_capacity_param], 1.0)
 
@@ -390,26 +394,31 @@ class Vehicle:
         timeouts (GCS heartbeat, offboard signal) run on the clock the messages came in by.
         """
         dt = self.dt
-        self.now = self.clock()
+        now = self.now = self.clock()
         self.sim_time += dt
-        self.failsafes.check(self.now)
+        self.failsafes.check(now)
         if not self.boot_state.done:
             self.boot_state.update()
-        cmd = self.flight_mode.run(dt) if self.armed else (0.0, 0.0, GRAVITY)
+        cmd = self.flight_mode.run(dt) if self.armed else IDLE
         self.cmd_acc = cmd
-        self.wind.step(dt)
-        self.gps.step(dt)
+        wind = self.wind
+        if wind.gust > 0.0:
+            wind.step(dt)
+        gps = self.gps
+        if gps.sigma > 0.0:
+            gps.step(dt)
         pm = self.pm
-        pm.step(dt, cmd, self.armed, self.wind.velocity)
-        if self.armed or pm.yaw_rate:
+        armed = self.armed
+        pm.step(dt, cmd, armed, wind.velocity)
+        if armed or pm.yaw_rate:
             self.control.yaw()
         self.land_detector.update(dt)
-        if self.armed:
+        if armed:
             if self.landed:
                 amps = CURRENT_ARMED_IDLE
             else:
-                amps = CURRENT_HOVER + CURRENT_PER_ACCEL * math.hypot(self.pm.acc[0],
-                                                                      self.pm.acc[1])
+                acc = pm.acc
+                amps = CURRENT_HOVER + CURRENT_PER_ACCEL * math.hypot(acc[0], acc[1])
         else:
             amps = CURRENT_DISARMED
         self.battery.step(dt, amps)

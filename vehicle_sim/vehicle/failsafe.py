@@ -73,7 +73,7 @@ class Failsafes:
             self.execute(v.flavour.offboard_loss_action(v.params), "offboard loss")
         if self.gcs_last_hb < 0 or self.gcs_failsafe or not v.armed:
             return
-        act, timeout = v.flavour.gcs_failsafe(v.params)
+        act, timeout = v.gcs_failsafe_setting
         if act == 0 or now - self.gcs_last_hb <= timeout:
             return
         self.gcs_failsafe = True
