@@ -144,8 +144,7 @@ class TlogWriter:
         self._pack = struct.Struct(">Q").pack
 
     def write(self, buf: bytes) -> None:
-        self._f.write(self._pack(int(time.time() * 1e6)))
-        self._f.write(buf)
+        self._f.write(self._pack(int(time.time() * 1e6)) + buf)
 
     def flush(self) -> None:
         self._f.flush()

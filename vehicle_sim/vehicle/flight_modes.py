@@ -172,7 +172,7 @@ class Guided(FlightMode):
         t = v.target
         ctl = v.control
         vxy, vup, vdn = ctl.speeds()
-        est = list(v.estimated_position())
+        est = v.estimated_position()
         opts = int(v.params["GUID_OPTIONS"])
         a, pv, pp = t.acc, t.vel, t.pos
         assert pp is not None

@@ -57,6 +57,11 @@ RELATIVE_ALT_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
 Vec3 = tuple[float, float, float]
 
 
+def _sane(u: Vec3, limit: float) -> bool:
+    """Every component of ``u`` is finite and within ``limit`` (NaN fails the comparison)."""
+    return abs(u[0]) <= limit and abs(u[1]) <= limit and abs(u[2]) <= limit
+
+
 class SetpointDecoder:
     """Turns setpoint messages into the vehicle's :attr:`Vehicle.target`."""
 
@@ -140,11 +145,10 @@ class SetpointDecoder:
         if not (use_pos or use_vel or use_acc) and tm & YAW_IGNORE and tm & YAW_RATE_IGNORE:
             v.stats.setpoints_ignored += 1
             return
-        for used, vals, lim in ((use_pos, pos, MAX_SANE_POS), (use_vel, vel, MAX_SANE_VEL),
-                                (use_acc, acc, MAX_SANE_ACC)):
-            if used and not all(math.isfinite(x) and abs(x) <= lim for x in vals):
-                self.refuse("Setpoint refused: non-finite or huge value")
-                return
+        if ((use_pos and not _sane(pos, MAX_SANE_POS)) or (use_vel and not _sane(vel, MAX_SANE_VEL))
+                or (use_acc and not _sane(acc, MAX_SANE_ACC))):
+            self.refuse("Setpoint refused: non-finite or huge value")
+            return
         use_yaw = not tm & YAW_IGNORE
         use_yaw_rate = not tm & YAW_RATE_IGNORE
         if (use_yaw and not math.isfinite(yaw)) or (use_yaw_rate and not math.isfinite(yaw_rate)):
