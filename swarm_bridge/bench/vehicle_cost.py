@@ -5,24 +5,33 @@ service calls per simulated second, as the fleet's loop does when it keeps up), 
 flying in GUIDED (ArduPilot) or OFFBOARD (PX4) with what a swarm agent gives it: a GCS
 HEARTBEAT at 1 Hz, the agent's SET_MESSAGE_INTERVAL streams
 (:data:`swarm_bridge.agent.take_control.STREAMS`, GLOBAL_POSITION_INT at the default
-``agent.stream_rate``) and a velocity SET_POSITION_TARGET_LOCAL_NED per control tick
-(``agent.rate``). Every frame is really sent (``sendto`` on a UDP socket to a sink).
-Only the vehicles' work is timed (process CPU time, so other processes' load does not
-count): the inbound frames are packed before the window. The figure is CPU seconds per
-vehicle per simulated second, i.e. the fraction of a core one vehicle needs in real time.
+``agent.stream_rate``) and a setpoint per control tick (``agent.rate``) in the form the
+agent sends that autopilot (:mod:`swarm_bridge.link.setpoint_form`): ArduPilot an
+acceleration-only SET_POSITION_TARGET_LOCAL_NED with GUID_OPTIONS bits 4+5, PX4 a
+SET_POSITION_TARGET_GLOBAL_INT with position, velocity and acceleration feed-forward; the
+commanded acceleration (0.5 m/s^2) changes sign every second, so the vehicles stay near
+their hover point. Every frame is really sent (``sendto`` on a UDP socket to a sink) and
+written to a tlog per vehicle, as ``sitl`` does by default. Only the vehicles' work is
+timed (process CPU time, so other processes' load does not count): the inbound frames are
+packed before the window. The figure is CPU seconds per vehicle per simulated second, i.e.
+the fraction of a core one vehicle needs in real time.
 """
 
 from __future__ import annotations
 
 import socket
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_bridge.agent.params import AgentConfig
-from swarm_bridge.agent.take_control import STREAMS
+from swarm_bridge.agent.take_control import GUID_OPTIONS_RAW_ACCEL, STREAMS
+from swarm_bridge.link.session import ACCEL_TYPE_MASK, POSITION_TARGET_TYPE_MASK
 from vehicle_sim import FleetConfig, Vehicle
+from vehicle_sim.fleet import TlogWriter
 
 M = mavlink
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -32,6 +41,7 @@ KEY = bytes(range(32))  # the signing key of a signed run
 TAKEOFF_ALT = 10.0  # m
 PX4_OFFBOARD = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)  # PX4 main mode OFFBOARD
 AP_GUIDED = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
+SETPOINT_ACCEL = 0.5  # m/s^2 north and east, the sign flipped every second
 
 
 class _Sink:
@@ -74,10 +84,19 @@ class _Agents:
         p = [*params, *([0.0] * (7 - len(params)))]
         return self.pack(M.MAVLink_command_long_message(sysid, 1, cmd, 0, *p))
 
-    def setpoint(self, sysid: int) -> bytes:
-        """A velocity setpoint (NED m/s), as the agent's velocity form."""
+    def setpoint(self, v: Vehicle, accel: float) -> bytes:
+        """The agent's setpoint for ``v``'s autopilot commanding ``accel`` m/s^2 north and
+        east: ArduPilot acceleration only (LOCAL_NED), PX4 the reference state at the hover
+        point with the acceleration as feed-forward (GLOBAL_INT, AMSL)."""
+        if v.px4:
+            h = v.home
+            return self.pack(M.MAVLink_set_position_target_global_int_message(
+                0, v.sysid, 1, M.MAV_FRAME_GLOBAL_INT, POSITION_TARGET_TYPE_MASK,
+                round(h.lat * 1e7), round(h.lon * 1e7), h.alt + TAKEOFF_ALT, 0, 0, 0,
+                accel, accel, 0, 0, 0))
         return self.pack(M.MAVLink_set_position_target_local_ned_message(
-            0, sysid, 1, M.MAV_FRAME_LOCAL_NED, 0xDC7, 0, 0, 0, 0.5, 0.2, 0, 0, 0, 0, 0, 0))
+            0, v.sysid, 1, M.MAV_FRAME_LOCAL_NED, ACCEL_TYPE_MASK, 0, 0, 0, 0, 0, 0,
+            accel, accel, 0, 0, 0))
 
 
 def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
@@ -90,8 +109,13 @@ def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
                         signing_key=KEY if signed else None) for k in range(count)]
     for v in vehicles:
         v.set_param("SIM_BOOT_TIME", 0.0)  # the cost of flying, not of the boot's wait
+        if not v.px4:
+            v.set_param("GUID_OPTIONS", GUID_OPTIONS_RAW_ACCEL)  # as the agent sets it
     agents = _Agents(signed)
     sink = _Sink()
+    tlog_dir = tempfile.TemporaryDirectory(prefix="vehicle-cost-")
+    tlogs = [TlogWriter(Path(tlog_dir.name) / f"vehicle_{v.sysid}.tlog") for v in vehicles]
+    per_second = round(1.0 / STEP)
     tick = max(1, round(1.0 / (agent.rate * STEP)))
 
     def run(steps: int, inbound: dict[int, list[tuple[Vehicle, bytes]]]) -> None:
@@ -108,14 +132,15 @@ def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
         inbound: dict[int, list[tuple[Vehicle, bytes]]] = {}
         for i in range(steps):
             if setpoints and i % tick == 0:
-                inbound[i] = [(v, agents.setpoint(v.sysid)) for v in vehicles]
-            if i % round(1.0 / STEP) == 0:
+                accel = SETPOINT_ACCEL if (i // per_second) % 2 == 0 else -SETPOINT_ACCEL
+                inbound[i] = [(v, agents.setpoint(v, accel)) for v in vehicles]
+            if i % per_second == 0:
                 inbound.setdefault(i, []).extend((v, agents.heartbeat()) for v in vehicles)
         return inbound
 
     try:
-        for v in vehicles:
-            v.attach(sink, [])
+        for v, tlog in zip(vehicles, tlogs, strict=True):
+            v.attach(sink, [], tlog)
             frames = [agents.heartbeat()]
             for message_id, rate in STREAMS:
                 hz = agent.stream_rate if rate is None else rate
@@ -149,6 +174,9 @@ def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
         cpu = time.process_time() - cpu0
     finally:
         sink.close()
+        for tlog in tlogs:
+            tlog.close()
+        tlog_dir.cleanup()
     simulated = steps * STEP
     return {
         "flavour": flavour, "vehicles": count, "signed": signed,

@@ -70,6 +70,11 @@ class MissionService:
         self.now = now
         return self.protocol.handle(msg, now)
 
+    @property
+    def busy(self) -> bool:
+        """A transfer is under way."""
+        return self.protocol.transfer is not None
+
     def update(self, now: float) -> None:
         """Transfer re-requests and timeouts."""
         self.now = now

@@ -139,6 +139,7 @@ class Vehicle:
                                        lambda: self.flavour.default_intervals(self.params),
                                        self.now)
         self._last_housekeeping = self.now
+        self._quiet_until = -math.inf  # clock s before which service() has nothing to do
 
     # ------------------------------------------------------------------ state
     @property
@@ -206,11 +207,17 @@ class Vehicle:
     def on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         """Handle one UDP datagram from ``addr``; never raises."""
         self.now = self.clock()
+        self._quiet_until = -math.inf  # a message may leave work for the next service
         self.endpoint.receive(data, addr, self.now)
 
     def service(self) -> None:
-        """Send every stream message that is due, queued PARAM_VALUEs, housekeeping."""
+        """Send every stream message that is due, queued PARAM_VALUEs, housekeeping.
+
+        Until the earliest of these is due (:meth:`_next_work`) and while no message came
+        in and no entry point changed the state, a call only reads the clock."""
         now = self.now = self.clock()
+        if now < self._quiet_until:
+            return
         if self.reboot_due is not None and now >= self.reboot_due:
             self.reboot()
         if self.signing.enabled:
@@ -222,6 +229,16 @@ class Vehicle:
             self._last_housekeeping = now
             self.endpoint.expire_peers(now)
         self.streams.service(now)
+        self._quiet_until = self._next_work()
+
+    def _next_work(self) -> float:
+        """Clock time (s) of the next thing :meth:`service` does: a stream message, the
+        housekeeping, a scheduled reboot; ``-inf`` (every call) while PARAM_VALUEs are
+        queued, a mission transfer is under way or the signing clock must be kept."""
+        if self.signing.enabled or self.param_protocol.queue or self.missions.busy:
+            return -math.inf
+        due = min(self.streams.next_send, self._last_housekeeping + HOUSEKEEPING_INTERVAL)
+        return due if self.reboot_due is None else min(due, self.reboot_due)
 
     # ------------------------------------------------------------------ parameters
     def _apply_limits(self) -> None:
@@ -245,6 +262,7 @@ class Vehicle:
         the stored value. Raises ``KeyError`` for names this flavour does not have and
         ``ValueError`` for non-finite values."""
         stored = self.params.set(name, value)
+        self._quiet_until = -math.inf
         if name.startswith("SR0_") or name == "MAV_0_MODE":
             self.streams.reset(self.now)
         self._apply_limits()
@@ -258,6 +276,7 @@ class Vehicle:
         msg_id = getattr(M, f"MAVLINK_MSG_ID_{name}", None)
         if not (math.isfinite(rate) and 0.0 <= rate <= MAX_RATE):
             raise ValueError(f"stream {name}: rate must be 0..{MAX_RATE:g} Hz, got {rate!r}")
+        self._quiet_until = -math.inf
         if msg_id is None or not self.streams.set_boot_rate(msg_id, rate, self.now):
             raise ValueError(f"stream {name}: not a message the {self.flavour.name} vehicle "
                              "streams")
@@ -348,6 +367,7 @@ class Vehicle:
         """Restart the autopilot ``delay`` s from now (after an accepted reboot command's
         ACK has gone out)."""
         self.reboot_due = self.now + delay
+        self._quiet_until = -math.inf
 
     def reboot(self) -> None:
         """Restart the autopilot now, as a power cycle or watchdog reset would.
@@ -384,6 +404,7 @@ class Vehicle:
         self.streams.overrides.clear()
         self.streams.reset(self.now)
         self._last_housekeeping = self.now
+        self._quiet_until = -math.inf
 
     # ------------------------------------------------------------------ physics tick
     def step(self) -> None:

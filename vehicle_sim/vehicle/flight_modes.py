@@ -144,7 +144,7 @@ class Guided(FlightMode):
                 v.target = Target(POSITION, list(v.hold_target), stamp=v.sim_time,
                                   type_mask=MASK_POSITION)
             return cmd
-        return super().run(dt)
+        return FlightMode.run(self, dt)
 
     def fly(self, dt: float) -> Accel:
         v = self.v

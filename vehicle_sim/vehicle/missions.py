@@ -48,6 +48,11 @@ class Missions:
         """Any mission message (upload, download, clear, ack, set current, guided item)."""
         self.service.handle(msg, self.v.now)
 
+    @property
+    def busy(self) -> bool:
+        """A mission transfer is under way (:meth:`update` has re-requests and timeouts)."""
+        return self.service.busy
+
     def update(self, now: float) -> None:
         """Re-requests and timeouts of a transfer under way."""
         self.service.update(now)

@@ -156,6 +156,11 @@ class StreamScheduler:
         self.reset(now)
         return True
 
+    @property
+    def next_send(self) -> float:
+        """Clock time (s) before which :meth:`service` sends nothing."""
+        return self._next_any
+
     def interval(self, msg_id: int) -> float:
         """Current interval of ``msg_id`` (s, 0 = not streamed)."""
         return self.intervals.get(msg_id, 0.0)
