@@ -433,8 +433,8 @@ class Vehicle:
         pm.step(dt, cmd, armed, wind.velocity)
         if armed or pm.yaw_rate:
             self.control.yaw()
-        self.land_detector.update(dt)
-        if armed:
+        self.land_detector.update(dt)  # may disarm (touchdown, auto-disarm)
+        if self.armed:
             if self.landed:
                 amps = CURRENT_ARMED_IDLE
             else:
