@@ -110,6 +110,58 @@ def test_spaced_approach_draws_the_lone_agent_and_the_front_only() -> None:
     np.testing.assert_allclose(terms.approach[others], 0.0, atol=1e-12)
 
 
+def test_spaced_approach_follows_the_drawing_agents_velocity() -> None:
+    # spaced.arrival_gain > 0: the approach is relative to the agents it is drawn to, so a
+    # lone agent behind a moving patch closes in along the patch's motion, and with the
+    # approach in full charge of its reference (weights summing to at least 1)
+    law = law_for("spaced")
+    patch = lattice(1)
+    rest = at_rest(np.vstack([patch, [[50.0, 0.0]]]))
+    moving = at_rest(np.vstack([patch, [[50.0, 0.0]]]), (0.0, 2.0))
+    n = rest.shape[0]
+    valid = ~np.eye(n, dtype=bool)
+    still = spaced_terms(law, rest, np.broadcast_to(rest[None], (n, n, 4)), valid)
+    follow = spaced_terms(law, moving, np.broadcast_to(moving[None], (n, n, 4)), valid)
+    assert still.approach_weight[-1].sum() >= 1.0
+    np.testing.assert_allclose(follow.approach[-1], still.approach[-1] + [0.0, 2.0], atol=1e-12)
+    np.testing.assert_allclose(follow.reference[-1, 2:], follow.approach[-1], atol=1e-12)
+    # the earlier absolute approach (arrival_gain 0) ignores the patch's velocity
+    old = law_for("spaced", **{"spaced.arrival_gain": 0.0})
+    absolute = spaced_terms(old, moving, np.broadcast_to(moving[None], (n, n, 4)), valid)
+    assert absolute.approach[-1, 1] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("gap", [1.35, 1.45])
+def test_spaced_approach_brakes_linearly_onto_the_spacing(gap: float) -> None:
+    # within the braking curve, the approach speed is arrival_gain x (distance - d), times
+    # the approach weight (the faded shell and membership): no quadratic creep at the edge
+    law = law_for("spaced")
+    states = at_rest(np.array([[0.0, 0.0], [gap * D, 0.0]]))
+    terms = spaced_terms(law, states, np.broadcast_to(states[None], (2, 2, 4)),
+                         ~np.eye(2, dtype=bool))
+    weight = terms.approach_weight[0, 1]
+    assert 0.0 < weight < 1.0
+    expected = weight * law.spaced.arrival_gain * (gap - 1.0) * D
+    np.testing.assert_allclose(terms.approach[0], [expected, 0.0], rtol=1e-9)
+
+
+def test_spaced_lone_agent_joins_a_patch_and_settles_with_the_filter() -> None:
+    # a small case of the braking approach: an agent 45 m off a 7-patch lands on the
+    # spacing, and the flock comes to rest as one lattice without a pair below Ds
+    config = load_config(None, {"swarm.n": 8, "flock.strategy": "spaced",
+                                "safety.enabled": True, "sim.duration": 40.0})
+    initial = at_rest(np.vstack([lattice(1), [[45.0, 20.0]]]))
+    result = simulate(config, np.arange(1, 9), initial, sampled=True)
+    metrics = compute_metrics(result.times, result.states, dim=2, d=D, c=30.0,
+                              destination=None, strategy="spaced", seed=None)
+    assert metrics.components == 1
+    assert metrics.min_separation is not None
+    assert metrics.min_separation >= config.safety.safety_distance(config.flock)
+    assert metrics.spacing_ratio == pytest.approx(1.0, abs=0.1)
+    assert metrics.velocity_mismatch < 0.05
+    assert metrics.convergence_time is not None
+
+
 def test_spaced_line_of_three_has_no_approach() -> None:
     # the far end (2 d away) is reached through the middle agent: covered
     law = law_for("spaced")
@@ -192,6 +244,7 @@ def test_olfati_saber_algorithm_2_only_with_a_destination() -> None:
     ("spaced.embedded_approach_speed", -1.0),
     ("spaced.approach_ramp", -1.0), ("spaced.anchor", 0.0), ("spaced.goal_ramp", "inf"),
     ("spaced.coordination", 0.0), ("spaced.shift_limit", -0.1), ("spaced.pull", 1.0),
+    ("spaced.arrival_gain", -0.5), ("spaced.arrival_gain", "nan"),
     ("olfati_saber.a", 6.0), ("olfati_saber.h", 1.0), ("olfati_saber.r_ratio", 1.0),
     ("olfati_saber.epsilon", 0.0), ("olfati_saber.gamma_agent", "always"),
     ("olfati_saber.c1", -1.0),

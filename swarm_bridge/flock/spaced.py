@@ -31,15 +31,23 @@ at spacing d moving together, not a compressed blob:
    with nothing in sight brakes, as in the paper).
 3. Approach only where the flock does not already reach (cohesion that vanishes in a
    connected flock). An agent j in sight (< b) but outside the shell draws agent i at
-   up to ``approach_speed`` (a velocity reference toward j that replaces the consensus
-   in proportion, ramped from 0 at the shell's edge to full speed ``approach_ramp`` d
-   beyond it) unless j is *covered*: one of i's nearest neighbours k (within 1.5 d,
-   fading out at 2 d), at least d/2 nearer to i than j, is also nearer to j than i is
-   (``cos angle(n_ik, n_ij) > |p_k - p_i| / (2 |p_j - p_i|)``, with a smooth margin), so
-   that j is reached through k. Coverage above one half silences j completely, and an
-   agent that is part of the flock (a neighbour within ``member_radius`` d, fully
-   within 0.5 d less) is drawn only toward agents beyond 0.7 c, and only at
-   ``embedded_approach_speed`` (1.5 m/s: merging sub-flocks, not rushing). The member
+   up to ``approach_speed`` unless j is *covered* (below). The approach is a velocity
+   reference relative to j: j's velocity plus ``min(approach speed, arrival_gain x
+   (|p_j - p_i| - d))`` toward j, a braking curve that lands on the spacing in
+   exponential time (Vasarhelyi et al. 2018 brake onto a distance the same way), and it
+   replaces the consensus in proportion to the drawing weights' sum (up to 1), so pulls
+   that nearly cancel hold an agent with the agents round it instead of letting it
+   coast. (``arrival_gain`` 0: the earlier absolute reference toward j, ramped from 0 at
+   the shell's edge to full speed ``approach_ramp`` d beyond it and in charge only in
+   proportion to the net pull: agents at the flock's edge crept in quadratically, and
+   in navigation an agent drawn to the moving flock lagged it.) Covered: one of i's
+   nearest neighbours k (within 1.5 d, fading out at 2 d), at least d/2 nearer to i than
+   j, is also nearer to j than i is (``cos angle(n_ik, n_ij) > |p_k - p_i| / (2 |p_j -
+   p_i|)``, with a smooth margin), so that j is reached through k. Coverage above one
+   half silences j completely, and an agent that is part of the flock (a neighbour
+   within ``member_radius`` d, fully within 0.5 d less) is drawn only toward agents
+   beyond 0.7 c, and only at ``embedded_approach_speed`` (1.5 m/s: merging sub-flocks,
+   not rushing). The member
    radius reaches past the shell so that an agent sitting in a hole of the lattice (all
    its neighbours at 1.3 to 1.6 d) is not chased round it at the full approach speed
    by pulls that cancel. In a
@@ -128,6 +136,11 @@ class SpacedConfig(Section):
     # consensus, :mod:`swarm_bridge.flock.centroid`, where the simulator carries them);
     # 0 = each agent's own estimate from its sight
     consensus_rate: Tolerance = 10.0
+    # 1/s: the approach toward an agent j is relative to j's velocity, at
+    # min(approach speed, arrival_gain x (|p_j - p_i| - d)), a braking curve that lands on
+    # the spacing in exponential time; 0 = the earlier absolute approach, ramped from the
+    # shell's edge over approach_ramp
+    arrival_gain: Tolerance = 0.7
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
@@ -330,15 +343,26 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     weight_b = (1.0 - w.reshape(-1)[beyond]) * reach * smoothstep_inplace(1.0 - 2.0 * coverage)
     approach_weight = np.zeros(valid.shape)
     approach_weight.reshape(-1)[beyond] = weight_b
-    gap = (distance_b - cfg.shell * d) / (cfg.approach_ramp * d)
-    pull = np.einsum("mq,mqf->mf", _scattered(weight_b * smoothstep_inplace(gap), beyond,
-                                              valid.shape), geo.unit) / (
-        np.maximum(approach_weight.sum(axis=1), 1.0)[:, None])
-    pull = saturate(pull, 1.0)
-    drawn = np.sqrt(np.einsum("mf,mf->m", pull, pull))
-    embedded = embedded[:, None]
-    approach = (cfg.approach_speed * (1.0 - embedded)
-                + cfg.embedded_approach_speed * embedded) * pull
+    speed = cfg.approach_speed * (1.0 - embedded) + cfg.embedded_approach_speed * embedded
+    total = approach_weight.sum(axis=1)
+    if cfg.arrival_gain > 0.0:
+        # toward each drawing agent at its velocity plus the braking curve's speed, the
+        # weights normalised as the reference's share: pulls that cancel hold the agent
+        # with the agents round it instead of letting it coast
+        share_b = np.minimum(cfg.arrival_gain * np.maximum(distance_b - d, 0.0)
+                             / speed[beyond_rows], 1.0)
+        toward = np.einsum("mq,mqf->mf", _scattered(weight_b * share_b, beyond, valid.shape),
+                           geo.unit)
+        follow = np.einsum("mq,mqf->mf", approach_weight, others[..., f:])
+        approach = (speed[:, None] * toward + follow) / np.maximum(total, 1.0)[:, None]
+        drawn = np.minimum(total, 1.0)
+    else:
+        gap = (distance_b - cfg.shell * d) / (cfg.approach_ramp * d)
+        pull = saturate(np.einsum("mq,mqf->mf", _scattered(weight_b * smoothstep_inplace(gap),
+                                                           beyond, valid.shape), geo.unit)
+                        / np.maximum(total, 1.0)[:, None], 1.0)
+        drawn = np.sqrt(np.einsum("mf,mf->m", pull, pull))
+        approach = speed[:, None] * pull
 
     if law.goal is None:
         anchor = np.zeros((m_count, f))
