@@ -58,9 +58,7 @@ def test_a_batch_gives_every_agent_its_own_command(config: str, dim: int) -> Non
     sent = _batched(decisions)
     for k, decision in enumerate(decisions):
         alone = horizontal_command(law, decision.own, decision.neighbours)
-        # equal nominals (to rounding) give the same QP solution to the solver's accuracy:
-        # Clarabel's default tolerances are 1e-8, and the 3-D filter is solved by Clarabel
-        np.testing.assert_allclose(sent[k], alone, rtol=1e-9, atol=1e-7)
+        np.testing.assert_allclose(sent[k], alone, rtol=1e-9, atol=1e-9)
 
 
 def test_a_batch_keeps_each_agents_own_age_margins() -> None:

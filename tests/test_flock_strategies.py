@@ -18,6 +18,8 @@ from swarm_bridge.metrics import compute_metrics
 from swarm_bridge.numsim import simulate
 
 D = 12.0
+ARRIVAL = {"spaced.arrival_gain": 0.7}
+"""The braking, relative approach (off by default), at the gain measured for navigation."""
 
 
 def law_for(strategy: str, **overrides: object) -> FlockLaw:
@@ -114,7 +116,7 @@ def test_spaced_approach_follows_the_drawing_agents_velocity() -> None:
     # spaced.arrival_gain > 0: the approach is relative to the agents it is drawn to, so a
     # lone agent behind a moving patch closes in along the patch's motion, and with the
     # approach in full charge of its reference (weights summing to at least 1)
-    law = law_for("spaced")
+    law = law_for("spaced", **ARRIVAL)
     patch = lattice(1)
     rest = at_rest(np.vstack([patch, [[50.0, 0.0]]]))
     moving = at_rest(np.vstack([patch, [[50.0, 0.0]]]), (0.0, 2.0))
@@ -125,8 +127,8 @@ def test_spaced_approach_follows_the_drawing_agents_velocity() -> None:
     assert still.approach_weight[-1].sum() >= 1.0
     np.testing.assert_allclose(follow.approach[-1], still.approach[-1] + [0.0, 2.0], atol=1e-12)
     np.testing.assert_allclose(follow.reference[-1, 2:], follow.approach[-1], atol=1e-12)
-    # the earlier absolute approach (arrival_gain 0) ignores the patch's velocity
-    old = law_for("spaced", **{"spaced.arrival_gain": 0.0})
+    # the absolute approach (arrival_gain 0, the default) ignores the patch's velocity
+    old = law_for("spaced")
     absolute = spaced_terms(old, moving, np.broadcast_to(moving[None], (n, n, 4)), valid)
     assert absolute.approach[-1, 1] == pytest.approx(0.0, abs=1e-12)
 
@@ -135,7 +137,7 @@ def test_spaced_approach_follows_the_drawing_agents_velocity() -> None:
 def test_spaced_approach_brakes_linearly_onto_the_spacing(gap: float) -> None:
     # within the braking curve, the approach speed is arrival_gain x (distance - d), times
     # the approach weight (the faded shell and membership): no quadratic creep at the edge
-    law = law_for("spaced")
+    law = law_for("spaced", **ARRIVAL)
     states = at_rest(np.array([[0.0, 0.0], [gap * D, 0.0]]))
     terms = spaced_terms(law, states, np.broadcast_to(states[None], (2, 2, 4)),
                          ~np.eye(2, dtype=bool))
@@ -149,7 +151,7 @@ def test_spaced_lone_agent_joins_a_patch_and_settles_with_the_filter() -> None:
     # a small case of the braking approach: an agent 45 m off a 7-patch lands on the
     # spacing, and the flock comes to rest as one lattice without a pair below Ds
     config = load_config(None, {"swarm.n": 8, "flock.strategy": "spaced",
-                                "safety.enabled": True, "sim.duration": 40.0})
+                                "safety.enabled": True, "sim.duration": 40.0, **ARRIVAL})
     initial = at_rest(np.vstack([lattice(1), [[45.0, 20.0]]]))
     result = simulate(config, np.arange(1, 9), initial, sampled=True)
     metrics = compute_metrics(result.times, result.states, dim=2, d=D, c=30.0,

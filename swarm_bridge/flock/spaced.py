@@ -31,16 +31,17 @@ at spacing d moving together, not a compressed blob:
    with nothing in sight brakes, as in the paper).
 3. Approach only where the flock does not already reach (cohesion that vanishes in a
    connected flock). An agent j in sight (< b) but outside the shell draws agent i at
-   up to ``approach_speed`` unless j is *covered* (below). The approach is a velocity
-   reference relative to j: j's velocity plus ``min(approach speed, arrival_gain x
+   up to ``approach_speed`` unless j is *covered* (below). The approach can be a
+   velocity reference relative to j: j's velocity plus ``min(approach speed, arrival_gain x
    (|p_j - p_i| - d))`` toward j, a braking curve that lands on the spacing in
    exponential time (Vasarhelyi et al. 2018 brake onto a distance the same way), and it
    replaces the consensus in proportion to the drawing weights' sum (up to 1), so pulls
    that nearly cancel hold an agent with the agents round it instead of letting it
-   coast. (``arrival_gain`` 0: the earlier absolute reference toward j, ramped from 0 at
-   the shell's edge to full speed ``approach_ramp`` d beyond it and in charge only in
-   proportion to the net pull: agents at the flock's edge crept in quadratically, and
-   in navigation an agent drawn to the moving flock lagged it.) Covered: one of i's
+   coast. That is with ``arrival_gain`` > 0; with 0 (the default) the reference is
+   absolute, toward j at a speed ramped from 0 at the shell's edge to full speed
+   ``approach_ramp`` d beyond it, in charge in proportion to the net pull: agents at the
+   flock's edge creep in quadratically, and in navigation an agent drawn to the moving
+   flock lags it (measured in docs/flock-benchmark.md). Covered: one of i's
    nearest neighbours k (within 1.5 d, fading out at 2 d), at least d/2 nearer to i than
    j, is also nearer to j than i is (``cos angle(n_ik, n_ij) > |p_k - p_i| / (2 |p_j -
    p_i|)``, with a smooth margin), so that j is reached through k. Coverage above one
@@ -136,11 +137,12 @@ class SpacedConfig(Section):
     # consensus, :mod:`swarm_bridge.flock.centroid`, where the simulator carries them);
     # 0 = each agent's own estimate from its sight
     consensus_rate: Tolerance = 10.0
-    # 1/s: the approach toward an agent j is relative to j's velocity, at
+    # 1/s: > 0, the approach toward an agent j is relative to j's velocity, at
     # min(approach speed, arrival_gain x (|p_j - p_i| - d)), a braking curve that lands on
-    # the spacing in exponential time; 0 = the earlier absolute approach, ramped from the
+    # the spacing in exponential time (0.7 settles navigation faster at N = 20 and 50, not
+    # aggregation: docs/flock-benchmark.md); 0 = the absolute approach, ramped from the
     # shell's edge over approach_ramp
-    arrival_gain: Tolerance = 0.7
+    arrival_gain: Tolerance = 0.0
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
