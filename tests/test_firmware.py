@@ -240,10 +240,15 @@ def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flig
         assert gcs.armed
         form = setpoint_form_for(gcs.flavour, flight.frame)
         hover = np.zeros(3)
-        if flight.kind == PX4:  # back into OFFBOARD: setpoints first, then the mode
+        if flight.kind == PX4:  # back into OFFBOARD: setpoints first, then the mode, the
+            # setpoints going on while the request awaits its ack (without them for
+            # COM_OF_LOSS_T, PX4 would leave OFFBOARD again at once)
             _fly(flight, gcs, form, lambda v: hover - v, 1.5)
-            gcs.wait(gcs.set_mode("OFFBOARD"), 10.0)
+            request = gcs.set_mode("OFFBOARD")
+            _fly(flight, gcs, form, lambda v: hover - v, 10.0, until=lambda: request.done)
+            request.check()
         _fly(flight, gcs, form, lambda v: hover - v, 2.0)
+        assert gcs.in_control_mode, f"{flight.kind} in {gcs.mode} before the step"
         velocity = _fly(flight, gcs, form, lambda v: np.array([0.0, 1.0, -v[2]]), 3.0)
         print(f"{flight.kind}: after 1 m/s^2 north for 3 s from hover: v_north "
               f"{velocity[1]:.2f} m/s (ideal 3.0)")
@@ -254,12 +259,14 @@ def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flig
 
 
 def _fly(flight: Flight, gcs: MavlinkLink, form: SetpointForm,
-         command: Callable[[np.ndarray], np.ndarray], seconds: float) -> np.ndarray:
+         command: Callable[[np.ndarray], np.ndarray], seconds: float,
+         until: Callable[[], bool] = lambda: False) -> np.ndarray:
     """Send ``command(velocity)`` (ENU m/s^2 from ENU m/s) through ``form`` at 20 Hz for
-    ``seconds`` while the agents go on; return the last ENU velocity (m/s)."""
+    ``seconds`` (or until ``until()``) while the agents go on; return the last ENU
+    velocity (m/s)."""
     end = time.monotonic() + seconds
     velocity = np.zeros(3)
-    while time.monotonic() < end:
+    while time.monotonic() < end and not until():
         gcs.poll()
         for agent in flight.agents:
             agent.step()
