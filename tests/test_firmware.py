@@ -249,10 +249,13 @@ def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flig
             request.check()
         _fly(flight, gcs, form, lambda v: hover - v, 2.0)
         assert gcs.in_control_mode, f"{flight.kind} in {gcs.mode} before the step"
-        velocity = _fly(flight, gcs, form, lambda v: np.array([0.0, 1.0, -v[2]]), 3.0)
+        gaps: list[float] = []
+        velocity = _fly(flight, gcs, form, lambda v: np.array([0.0, 1.0, -v[2]]), 3.0, gaps=gaps)
         print(f"{flight.kind}: after 1 m/s^2 north for 3 s from hover: v_north "
-              f"{velocity[1]:.2f} m/s (ideal 3.0)")
-        assert velocity[1] > 1.5
+              f"{velocity[1]:.2f} m/s (ideal 3.0); {len(gaps)} setpoints, longest gap "
+              f"{max(gaps, default=0.0):.2f} s, in {gcs.mode}")
+        assert velocity[1] > 1.5, (f"{len(gaps)} setpoints, longest gap "
+                                   f"{max(gaps, default=0.0):.2f} s, mode {gcs.mode}")
     finally:
         gcs.close()
         killed.link.close()
@@ -260,12 +263,14 @@ def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flig
 
 def _fly(flight: Flight, gcs: MavlinkLink, form: SetpointForm,
          command: Callable[[np.ndarray], np.ndarray], seconds: float,
-         until: Callable[[], bool] = lambda: False) -> np.ndarray:
+         until: Callable[[], bool] = lambda: False,
+         gaps: list[float] | None = None) -> np.ndarray:
     """Send ``command(velocity)`` (ENU m/s^2 from ENU m/s) through ``form`` at 20 Hz for
     ``seconds`` (or until ``until()``) while the agents go on; return the last ENU
-    velocity (m/s)."""
+    velocity (m/s). ``gaps`` gets the s since the previous setpoint of each one sent."""
     end = time.monotonic() + seconds
     velocity = np.zeros(3)
+    sent = time.monotonic()
     while time.monotonic() < end and not until():
         gcs.poll()
         for agent in flight.agents:
@@ -274,7 +279,11 @@ def _fly(flight: Flight, gcs: MavlinkLink, form: SetpointForm,
         if fix is not None:
             position = flight.frame.to_enu(fix.lat, fix.lon, fix.alt)
             velocity = NED_TO_ENU @ fix.velocity_ned
-            form.send(gcs, command(velocity), position, velocity, time.monotonic())
+            now = time.monotonic()
+            form.send(gcs, command(velocity), position, velocity, now)
+            if gaps is not None:
+                gaps.append(now - sent)
+            sent = now
         time.sleep(0.05)
     return velocity
 
