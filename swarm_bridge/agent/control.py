@@ -95,9 +95,16 @@ def hold_command(hold_law: FlockLaw, own: np.ndarray, neighbours: np.ndarray,
     ``margin`` ((q,) per neighbour), so that a holding or climbing vehicle still keeps
     clear of the others."""
     command = hold_nominal(hold_law, own)
-    safety = hold_law.safety
-    if safety is None:
+    if hold_law.safety is None:
         return command
+    return filtered_hold(hold_law.safety, own, neighbours, command, margin)
+
+
+def filtered_hold(safety: SafetyFilter, own: np.ndarray, neighbours: np.ndarray,
+                  command: np.ndarray, margin: SlotMargin | None = None) -> np.ndarray:
+    """A hold or brake ``command`` (f,) of state ``own`` (2f,) through ``safety``: by its
+    own constraints first (as the law applies them with no neighbours), then against
+    ``neighbours`` (q, 2f; none: the first step alone), known up to ``margin``."""
     command = filtered(safety, own, neighbours[:0], command)
     if len(neighbours) == 0:
         return command

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_bridge.agent.control import (
-    filtered,
+    filtered_hold,
     full_accel,
     hold_nominal,
     horizontal_command,
@@ -356,13 +356,9 @@ class ControlTick:
             assert decision.command is not None
             if decision.safety is None:
                 return decision.command
-            neighbours = decision.neighbours
-            assert neighbours is not None
-            command = filtered(decision.safety, decision.own, neighbours[:0], decision.command)
-            if not len(neighbours):
-                return command
-            return filtered(decision.safety, decision.own, neighbours, command,
-                            decision.margin)
+            assert decision.neighbours is not None
+            return filtered_hold(decision.safety, decision.own, decision.neighbours,
+                                 decision.command, decision.margin)
         assert decision.neighbours is not None
         return horizontal_command(decision.law, decision.own, decision.neighbours,
                                   decision.margin, decision.centroid)
