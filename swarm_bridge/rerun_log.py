@@ -7,6 +7,9 @@ Entities (swarm ENU frame, metres; timeline ``time``, seconds from the start of 
   (``Arrows3D``);
 - ``swarm/links``: one segment per pair closer than c, who sees whom in the
   neighbourhood graph (``LineStrips3D``);
+- ``swarm/agreed_centroid``: the live agents' agreed flock-centroid estimates, one point
+  per agent that sent one, labelled with its sysid (``Points3D``; only ``monitor`` has
+  them, and only while the flock navigates);
 - ``world/obstacles``: the vertical cylinders, static (``Cylinders3D``), and
   ``world/destination`` the navigation destination, static (``Points3D``);
 - ``metrics/<name>``: components, min separation (m), spacing (m) and velocity
@@ -67,9 +70,11 @@ class FlockLog:
                     static=True)
 
     def log(self, t: float, sysids: np.ndarray, positions: np.ndarray,
-            velocities: np.ndarray) -> None:
+            velocities: np.ndarray,
+            agreed: dict[int, tuple[float, float, float]] | None = None) -> None:
         """One sample at ``t`` (s on the timeline): positions and velocities (N, 3), ENU m
-        and m/s, of the agents ``sysids`` (N,), their links and the flock metrics."""
+        and m/s, of the agents ``sysids`` (N,), their links and the flock metrics, and the
+        agreed centroid estimates (ENU m) by sysid, if any."""
         import rerun as rr
 
         rec = self.rec
@@ -79,6 +84,10 @@ class FlockLog:
         rec.log("swarm/velocity", rr.Arrows3D(origins=p, vectors=v))
         ii, jj = np.nonzero(np.triu(pairwise_distances(p) < self.c, k=1))
         rec.log("swarm/links", rr.LineStrips3D(np.stack([p[ii], p[jj]], axis=1)))
+        if agreed:
+            rec.log("swarm/agreed_centroid", rr.Points3D(
+                list(agreed.values()), labels=[str(s) for s in agreed], radii=0.5,
+                colors=[200, 60, 60]))
         series = run_series(np.concatenate([p, v], axis=-1)[None], 3, self.c)
         for name, values in series.items():
             value = float(values[0])

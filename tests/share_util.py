@@ -6,7 +6,7 @@ import socket
 import time
 from collections.abc import Callable
 
-from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
+from swarm_bridge.share.codec import CentroidRecord, Flavour, StateRecord, StatusFlags
 from swarm_bridge.share.params import ZenohConfig
 
 
@@ -50,15 +50,19 @@ def record(sysid: int = 7, seq: int = 1, t: float | None = None, **kw: object) -
 class Publishing:
     """Publish a member's state at ``rate`` Hz from a thread, as an agent would (ENU m, m/s).
 
-    ``with Publishing(bus.member(3)):`` ...; the position moves at 1 m/s east.
+    ``with Publishing(bus.member(3)):`` ...; the position moves at 1 m/s east. With
+    ``centroid=(dx, dy, dz)`` each state carries an agreed-centroid record of that offset
+    (ENU m) and degree 2.
     """
 
-    def __init__(self, member: object, rate: float = 20.0, mode: str = "GUIDED") -> None:
+    def __init__(self, member: object, rate: float = 20.0, mode: str = "GUIDED",
+                 centroid: tuple[float, float, float] | None = None) -> None:
         import threading
 
         self.member = member
         self.period = 1.0 / rate
         self.mode = mode
+        self.centroid = centroid
         self.seq = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -67,9 +71,12 @@ class Publishing:
         t0 = time.time()
         while not self._stop.is_set():
             now = time.time()
+            attached = None if self.centroid is None else CentroidRecord(
+                self.seq, self.centroid, 2.0)
             self.member.publish(record(  # type: ignore[attr-defined]
                 sysid=self.member.sysid, seq=self.seq, t=now,  # type: ignore[attr-defined]
-                position=(now - t0, 2.0, 10.0), velocity=(1.0, 0.0, 0.0), mode=self.mode))
+                position=(now - t0, 2.0, 10.0), velocity=(1.0, 0.0, 0.0), mode=self.mode),
+                attached)
             self.seq += 1
             self._stop.wait(self.period)
 

@@ -20,13 +20,17 @@ from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.session import open_session
 
 pytestmark = pytest.mark.protocol
-FIELDS = {"t", "sysid", "flavour", "mode", "armed", "x", "y", "z", "vx", "vy", "vz", "age"}
+FIELDS = {"t", "sysid", "flavour", "mode", "armed", "x", "y", "z", "vx", "vy", "vz", "age",
+          "centroid"}
+OFFSET = (4.0, -3.0, 0.5)
+"""m, ENU: the agreed-centroid offset member 3 attaches to its states."""
 
 
 def test_monitor_json_lines():
     port = free_port()
     with open_session(listen_config(port)) as session, SwarmBus(session, "mon") as bus, \
-            Publishing(bus.member(3), mode="GUIDED"), Publishing(bus.member(12), mode="LOITER"):
+            Publishing(bus.member(3), mode="GUIDED", centroid=OFFSET), \
+            Publishing(bus.member(12), mode="LOITER"):
         proc = subprocess.run(
             swarm_bridge_cmd("monitor", "--json", "--swarm", "mon", "--zenoh-connect",
                              f"tcp/127.0.0.1:{port}", "--count", "12", "--duration", "30",
@@ -41,6 +45,12 @@ def test_monitor_json_lines():
         assert row["y"] == 2.0 and row["z"] == 10.0 and row["vx"] == 1.0
         assert 0.0 <= row["age"] < 2.0
         assert row["mode"] == {3: "GUIDED", 12: "LOITER"}[row["sysid"]]
+        if row["sysid"] == 3:  # the estimate is the state's position plus the offset
+            agreed = row["centroid"]
+            assert agreed["degree"] == 2.0
+            assert [agreed[k] - row[k] for k in "xyz"] == pytest.approx(OFFSET)
+        else:
+            assert row["centroid"] is None
     assert {row["sysid"] for row in lines} == {3, 12}
     for sysid in (3, 12):   # each line is a new update of that member
         seqs = [row["seq"] for row in lines if row["sysid"] == sysid]
@@ -60,11 +70,12 @@ def test_monitor_stops_cleanly_on_sigint_and_table_mode():
     start_up = _cli_start_up_seconds()
     port = free_port()
     with open_session(listen_config(port)) as session, SwarmBus(session, "mon") as bus, \
-            Publishing(bus.member(4)):
+            Publishing(bus.member(4), centroid=OFFSET):
         proc = subprocess.Popen(
             swarm_bridge_cmd("monitor", "--swarm", "mon", "--zenoh-connect",
                              f"tcp/127.0.0.1:{port}"),
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=subprocess_env())
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            env={**subprocess_env(), "COLUMNS": "160"})  # wide enough for every column
         try:
             time.sleep(2.0 + 2.0 * start_up)
             proc.send_signal(signal.SIGINT)
@@ -75,6 +86,8 @@ def test_monitor_stops_cleanly_on_sigint_and_table_mode():
                 proc.communicate()
     assert proc.returncode == 0, err
     assert "swarm mon" in out and "GUIDED" in out
+    assert "agreed" in out and "agreed-centroid records accepted" in out
+    assert ", -1.0" in out   # the estimate's north: the state's 2.0 m plus the offset's -3.0
     assert "Traceback" not in err
 
 

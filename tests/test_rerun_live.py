@@ -125,7 +125,7 @@ def test_monitor_streams_every_poll_to_a_recording(tmp_path: Path, configs_dir: 
     port = free_port()
     saved = tmp_path / "monitor.rrd"
     with open_session(listen_config(port)) as session, SwarmBus(session, "mon") as bus, \
-            Publishing(bus.member(3)), Publishing(bus.member(12)):
+            Publishing(bus.member(3), centroid=(5.0, 0.0, 0.0)), Publishing(bus.member(12)):
         proc = subprocess.run(
             swarm_bridge_cmd("monitor", "--json", "--config", str(configs_dir / "obstacles.toml"),
                              "--swarm", "mon", "--zenoh-connect", f"tcp/127.0.0.1:{port}",
@@ -142,3 +142,6 @@ def test_monitor_streams_every_poll_to_a_recording(tmp_path: Path, configs_dir: 
     assert rows["/world/obstacles"] == 1
     agents = run("rrd", "print", "-vvv", "--entity", "/swarm/agents", str(saved))
     assert "[3, 12]" in agents  # both members, labelled with their sysids
+    assert 1 <= rows["/swarm/agreed_centroid"] <= polls
+    agreed = run("rrd", "print", "-vvv", "--entity", "/swarm/agreed_centroid", str(saved))
+    assert "[3]" in agreed and "[3, 12]" not in agreed  # only member 3 sent an estimate

@@ -5,14 +5,18 @@ age (s since the measurement), flags. With ``--json``: one JSON object per line 
 and update (a member whose latest state changed since the previous poll, polled at
 ``--rate``), with ``t`` (s, UNIX epoch of the line), ``sysid``, ``seq``, ``flavour``,
 ``mode``, ``armed``, ``flags``, ``x``, ``y``, ``z`` (m, ENU), ``vx``, ``vy``, ``vz`` (m/s,
-ENU), ``speed`` (m/s) and ``age`` (s). Stops on SIGINT/SIGTERM, after ``--duration`` s or
-after ``--count`` lines (JSON) or refreshes (table).
+ENU), ``speed`` (m/s), ``age`` (s) and ``centroid``: the member's agreed flock-centroid
+estimate while the flock navigates (``{"x", "y", "z"}``, ENU m: the state's position plus
+the offset of the record attached to it, and ``degree``, its sight-weight sum D), or
+``null`` when its state carries no valid record. The table shows the estimate's east and
+north in an ``agreed`` column while some member sends one. Stops on SIGINT/SIGTERM, after
+``--duration`` s or after ``--count`` lines (JSON) or refreshes (table).
 
 ``--rerun``, ``--rerun-connect ADDR`` and ``--rerun-save FILE.rrd`` also stream every
 poll to Rerun (:mod:`swarm_bridge.rerun_live`): the members with a state, advanced to
 the poll time by their velocity as a neighbour table does (at most 0.5 s), their
-velocities, the links closer than ``flock.c``, the config's obstacles and the flock
-metrics, on the timeline ``time`` (s since the first poll).
+velocities, the links closer than ``flock.c``, the members' agreed centroid estimates, the
+config's obstacles and the flock metrics, on the timeline ``time`` (s since the first poll).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from swarm_bridge.config import Config, load_config
 from swarm_bridge.rerun_live import RerunError, add_rerun_options, open_flock_log, rerun_target
 from swarm_bridge.rerun_log import FlockLog
 from swarm_bridge.share.bus import Received, SwarmBus
-from swarm_bridge.share.codec import StatusFlags
+from swarm_bridge.share.codec import CentroidRecord, StateRecord, StatusFlags
 from swarm_bridge.share.session import ZenohOpenError, open_session
 from swarm_bridge.sitl.recorder import snapshot_states
 
@@ -59,16 +63,27 @@ def flag_names(flags: StatusFlags) -> list[str]:
     return [f.name.lower() for f in StatusFlags if f.name and flags & f]
 
 
+def agreed_centroid(record: StateRecord, centroid: CentroidRecord) -> tuple[float, float, float]:
+    """A member's agreed flock-centroid estimate, ENU m: its state's position plus the
+    offset of the centroid record attached to that state."""
+    position, offset = record.position, centroid.offset
+    return (position[0] + offset[0], position[1] + offset[1], position[2] + offset[2])
+
+
 def member_row(sysid: int, received: Received, now: float) -> dict[str, Any]:
     """The JSON object of one member's latest state at ``now`` (s, UNIX epoch)."""
     rec = received.record
     x, y, z = rec.position
     vx, vy, vz = rec.velocity
+    centroid = received.centroid
     return {
         "t": round(now, 3), "sysid": sysid, "seq": rec.seq, "flavour": rec.flavour.name.lower(),
         "mode": rec.mode, "armed": bool(rec.flags & StatusFlags.ARMED),
         "flags": flag_names(rec.flags), "x": x, "y": y, "z": z, "vx": vx, "vy": vy, "vz": vz,
         "speed": math.sqrt(vx * vx + vy * vy + vz * vz), "age": round(now - rec.time, 4),
+        "centroid": None if centroid is None else {
+            **dict(zip("xyz", agreed_centroid(rec, centroid), strict=True)),
+            "degree": centroid.degree},
     }
 
 
@@ -120,7 +135,10 @@ class RerunMembers:
             self.start = now
         sysids = sorted(latest)
         states, _ = snapshot_states(latest, sysids, now)
-        self.log.log(now - self.start, np.array(sysids), states[:, :3], states[:, 3:])
+        agreed = {sysid: agreed_centroid(got.record, got.centroid)
+                  for sysid, got in sorted(latest.items()) if got.centroid is not None}
+        self.log.log(now - self.start, np.array(sysids), states[:, :3], states[:, 3:],
+                     agreed=agreed)
 
     def close(self) -> None:
         self.log.close()
@@ -203,19 +221,28 @@ def _table(bus: SwarmBus, swarm: str) -> Any:
     stats = bus.stats
     now = time.time()
     rejected = ", ".join(f"{k} {v}" for k, v in sorted(stats.rejected.items())) or "none"
+    centroids_rejected = ", ".join(
+        f"{k} {v}" for k, v in sorted(stats.centroids_rejected.items())) or "none"
     table = Table(
         title=f"swarm {swarm}: {len(latest)} members with state, {len(bus.members())} alive",
         caption=f"{stats.accepted} states accepted, rejected: {rejected}; "
+                f"{stats.centroids} agreed-centroid records accepted, rejected: "
+                f"{centroids_rejected}; "
                 f"{stats.joins} joins, {stats.leaves} leaves (ENU m, m/s, s)",
     )
-    for name in ("sysid", "flavour", "mode", "armed", "x", "y", "z", "speed", "age", "flags"):
+    rows = [member_row(sysid, latest[sysid], now) for sysid in sorted(latest)]
+    navigating = any(row["centroid"] is not None for row in rows)
+    names = ("sysid", "flavour", "mode", "armed", "x", "y", "z", "speed", "age") \
+        + (("agreed",) if navigating else ()) + ("flags",)
+    for name in names:
         table.add_column(name, justify="right" if name not in ("flavour", "mode", "flags")
                          else "left")
-    for sysid in sorted(latest):
-        row = member_row(sysid, latest[sysid], now)
-        table.add_row(
-            str(sysid), row["flavour"], row["mode"], "yes" if row["armed"] else "no",
-            f"{row['x']:.1f}", f"{row['y']:.1f}", f"{row['z']:.1f}", f"{row['speed']:.1f}",
-            f"{row['age']:.2f}", " ".join(f for f in row["flags"] if f != "armed"),
-        )
+    for row in rows:
+        agreed = row["centroid"]
+        cells = [str(row["sysid"]), row["flavour"], row["mode"], "yes" if row["armed"] else "no",
+                 f"{row['x']:.1f}", f"{row['y']:.1f}", f"{row['z']:.1f}", f"{row['speed']:.1f}",
+                 f"{row['age']:.2f}"]
+        if navigating:
+            cells.append("-" if agreed is None else f"{agreed['x']:.1f}, {agreed['y']:.1f}")
+        table.add_row(*cells, " ".join(f for f in row["flags"] if f != "armed"))
     return table
