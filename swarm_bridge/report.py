@@ -13,6 +13,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from swarm_bridge.fixed_text import format_rows
 from swarm_bridge.metrics import Metrics
 
 TRAJECTORY_HEADER = "t,sysid,x,y,z,vx,vy,vz"
@@ -30,29 +31,29 @@ def spatial_states(states: np.ndarray, dim: int, altitude: float) -> np.ndarray:
     return out
 
 
-TRAJECTORY_ROW = "%.3f,%d,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f\n"
-"""The printf format of one ``trajectory.csv`` row: t (s), sysid, ENU x y z (m), vx vy vz (m/s)."""
-ROWS_PER_WRITE = 4096
-"""Rows formatted by one ``%`` operation (one C call instead of one per row)."""
+TRAJECTORY_DECIMALS: list[int | None] = [3, None, 4, 4, 4, 4, 4, 4]
+"""The printf format of a ``trajectory.csv`` row, ``%.3f,%d,%.4f,...``: t (s), sysid, ENU
+x y z (m), vx vy vz (m/s) (:func:`swarm_bridge.fixed_text.printf_format`)."""
+ROWS_PER_WRITE = 1 << 15
+"""Rows formatted at once (a few MB of layout, :func:`swarm_bridge.fixed_text.format_rows`)."""
 
 
 def write_trajectory_csv(path: str | Path, times: np.ndarray, sysids: np.ndarray,
                          states6: np.ndarray) -> None:
     """One row per vehicle per sample; ``states6`` (T, N, 6) ENU m and m/s.
 
-    The bytes of ``numpy.savetxt`` with the row format :data:`TRAJECTORY_ROW`, formatted
-    a block of rows at a time.
+    The bytes of ``numpy.savetxt`` with the row format of :data:`TRAJECTORY_DECIMALS`,
+    formatted a block of rows at a time on whole columns (:mod:`swarm_bridge.fixed_text`).
     """
     t, n, _ = states6.shape
     table = np.empty((t * n, 8))
     table[:, 0] = np.repeat(times, n)
     table[:, 1] = np.tile(sysids, t)
     table[:, 2:] = states6.reshape(t * n, 6)
-    with open(path, "w", encoding="ascii") as out:
-        out.write(TRAJECTORY_HEADER + "\n")
+    with open(path, "wb") as out:
+        out.write(TRAJECTORY_HEADER.encode("ascii") + b"\n")
         for start in range(0, t * n, ROWS_PER_WRITE):
-            block = table[start:start + ROWS_PER_WRITE]
-            out.write(TRAJECTORY_ROW * block.shape[0] % tuple(block.ravel().tolist()))
+            out.write(format_rows(table[start:start + ROWS_PER_WRITE], TRAJECTORY_DECIMALS))
 
 
 def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
