@@ -1,18 +1,19 @@
 """Plots of a run: six snapshots like the paper's Figs. 4-5, and the metric time series.
 
-Inputs are in the swarm ENU frame (east x, north y), metres.
+Inputs are in the swarm ENU frame (east x, north y), metres. Drawn with matplotlib's
+object-oriented API (a :class:`~matplotlib.figure.Figure` on an Agg canvas): pyplot, its
+figure manager and its import are not needed to write a PNG.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
 from swarm_bridge.flock.geometry import pairwise_distances
 from swarm_bridge.metrics import run_series
@@ -23,6 +24,16 @@ SNAPSHOT_MARGINS = {"left": 0.06, "right": 0.99, "bottom": 0.06, "top": 0.93, "w
 SERIES_MARGINS = {"left": 0.1, "right": 0.98, "bottom": 0.05, "top": 0.99, "hspace": 0.06}
 """Fixed figure margins (fractions of the figure) where ``tight_layout`` would measure
 every tick label once more: a third of a figure's time, for the same layout."""
+TITLE_Y = 1.0
+"""Axes fraction of the snapshots' titles: where matplotlib puts them when no tick label
+is above the axes, given so that it does not measure every axis' labels to find out."""
+
+
+def _figure(**size: float) -> Figure:
+    """A figure on its own Agg canvas (no pyplot: nothing to close afterwards)."""
+    figure = Figure(**size)
+    FigureCanvasAgg(figure)
+    return figure
 
 
 def plot_snapshots(path: str | Path, times: np.ndarray, states: np.ndarray, *, c: float,
@@ -40,14 +51,15 @@ def plot_snapshots(path: str | Path, times: np.ndarray, states: np.ndarray, *, c
     lo = np.concatenate(corners).min(axis=0) - 5.0
     hi = np.concatenate(corners).max(axis=0) + 5.0
     picks = np.linspace(0, len(times) - 1, SNAPSHOTS).round().astype(int)
-    fig, axes = plt.subplots(2, 3, figsize=(13, 8.5), sharex=True, sharey=True)
+    fig = _figure(figsize=(13, 8.5))
+    axes = fig.subplots(2, 3, sharex=True, sharey=True)
     for ax, k in zip(axes.flat, picks, strict=True):
         # one collection per kind of line: the trails (N) and the graph edges (up to
         # N (N - 1) / 2) drawn as thousands of separate Line2D cost seconds per figure
         ax.add_collection(LineCollection(positions[: k + 1].transpose(1, 0, 2), lw=0.6,
                                          color="0.7", zorder=2))
         for e, n, r in obstacles:
-            ax.add_patch(plt.Circle((e, n), r, color="0.45", alpha=0.6, zorder=1))
+            ax.add_patch(Circle((e, n), r, color="0.45", alpha=0.6, zorder=1))
         now = positions[k]
         dist = pairwise_distances(now)
         ii, jj = np.nonzero(np.triu(dist < c, k=1))
@@ -56,7 +68,7 @@ def plot_snapshots(path: str | Path, times: np.ndarray, states: np.ndarray, *, c
         ax.scatter(now[:, 0], now[:, 1], s=18, color="tab:red", zorder=3)
         if destination is not None:
             ax.scatter([destination[0]], [destination[1]], marker="x", s=60, color="k", zorder=4)
-        ax.set_title(f"t = {times[k]:.1f} s")
+        ax.set_title(f"t = {times[k]:.1f} s", y=TITLE_Y)
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal")
@@ -68,7 +80,6 @@ def plot_snapshots(path: str | Path, times: np.ndarray, states: np.ndarray, *, c
     fig.suptitle(title or "flock snapshots (edges: distance < c)")
     fig.subplots_adjust(**SNAPSHOT_MARGINS)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def plot_series(path: str | Path, times: np.ndarray, states: np.ndarray, *, dim: int,
@@ -81,7 +92,8 @@ def plot_series(path: str | Path, times: np.ndarray, states: np.ndarray, *, dim:
     """
     if series is None:
         series = run_series(states, dim, c)
-    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    fig = _figure(figsize=(9, 10))
+    axes = fig.subplots(4, 1, sharex=True)
     axes[0].step(times, series["components"], where="post")
     axes[0].set_ylabel("components")
     axes[0].set_ylim(bottom=0)
@@ -102,4 +114,3 @@ def plot_series(path: str | Path, times: np.ndarray, states: np.ndarray, *, dim:
         ax.grid(True, lw=0.3)
     fig.subplots_adjust(**SERIES_MARGINS)
     fig.savefig(path, dpi=100)
-    plt.close(fig)
