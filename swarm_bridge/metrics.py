@@ -114,30 +114,61 @@ SERIES_BATCH = 1 << 16
 core's L2 cache): samples are measured in batches of about this many pairs."""
 
 
+def below_threshold(c: float) -> float:
+    """The smallest double t with ``sqrt(t) >= c`` (c >= 0): for every double s,
+    ``sqrt(s) < c`` exactly when ``s < t`` (sqrt is correctly rounded, so monotone), so a
+    distance is compared with c without taking its square root."""
+    t = c * c
+    while t > 0.0 and math.sqrt(np.nextafter(t, 0.0)) >= c:
+        t = float(np.nextafter(t, 0.0))
+    while math.sqrt(t) < c:
+        t = float(np.nextafter(t, math.inf))
+    return t
+
+
+def _squared_distances(positions: np.ndarray) -> np.ndarray:
+    """(B, N, N) squared distances of (B, N, k) positions, m^2: the squares that
+    :func:`~swarm_bridge.flock.geometry.pairwise_distances` takes the root of, summed in
+    its order."""
+    square = None
+    for k in range(positions.shape[-1]):
+        diff = positions[..., :, None, k] - positions[..., None, :, k]
+        diff *= diff
+        square = diff if square is None else np.add(square, diff, out=square)
+    return square
+
+
 def run_series(states: np.ndarray, dim: int, c: float) -> dict[str, np.ndarray]:
     """Per-sample components, min separation (m), spacing (m) and velocity mismatch (m/s).
 
     ``states`` (T, N, 2f). The same numbers as :func:`component_count`,
     :func:`min_separation`, :func:`spacing_mean` and :func:`velocity_mismatch` sample by
-    sample, computed a batch of samples at a time (one distance array per batch).
+    sample, computed a batch of samples at a time (one distance array per batch): the
+    squared distances, compared with c by :func:`below_threshold` and with the square
+    root taken of the nearest alone (the root of the smallest square is the smallest
+    distance, sqrt being monotone).
     """
     count, n = states.shape[:2]
+    velocities = states[..., dim:]
     series = {
         "components": np.full(count, n),
         "min_separation": np.full(count, math.inf),
         "spacing": np.full(count, math.nan),
-        "velocity_mismatch": np.array([velocity_mismatch(s[:, dim:]) for s in states]),
+        # velocity_mismatch's formula, every sample at once
+        "velocity_mismatch": np.sqrt(np.add.reduce(np.square(
+            velocities - velocities.mean(axis=1)[:, None, :]), axis=2)).max(axis=1),
     }
     if n < 2:
         return series
     batch = max(1, SERIES_BATCH // (n * n))
     diagonal = np.arange(n)
+    threshold = below_threshold(c)
     for start in range(0, count, batch):
         part = slice(start, start + batch)
-        dist = pairwise_distances(states[part, :, :dim])
-        series["components"][part] = _block_components(dist < c)
-        dist[:, diagonal, diagonal] = np.inf
-        nearest = dist.min(axis=2)
+        square = _squared_distances(states[part, :, :dim])
+        series["components"][part] = _block_components(square < threshold)
+        square[:, diagonal, diagonal] = np.inf
+        nearest = np.sqrt(square.min(axis=2))
         series["min_separation"][part] = nearest.min(axis=1)
         series["spacing"][part] = nearest.mean(axis=1)
     return series

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from unittest.mock import patch
 
 import numpy as np
@@ -11,6 +12,7 @@ from hypothesis import strategies as st
 
 from swarm_bridge import metrics
 from swarm_bridge.metrics import (
+    below_threshold,
     component_count,
     compute_metrics,
     convergence_time,
@@ -97,3 +99,22 @@ def test_run_series_is_each_samples_metrics(seed: int, n: int, samples: int, dim
         assert series["min_separation"][t] == min_separation(s[:, :dim])
         np.testing.assert_array_equal(series["spacing"][t], spacing_mean(s[:, :dim]))
         assert series["velocity_mismatch"][t] == velocity_mismatch(s[:, dim:])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, 1e6), st.integers(-3, 3))
+def test_below_threshold_compares_squares_as_their_roots(c: float, step: int) -> None:
+    t = below_threshold(c)
+    s = t
+    for _ in range(abs(step)):
+        s = float(np.nextafter(s, np.inf if step > 0 else 0.0))
+    assert (math.sqrt(s) < c) == (s < t)
+
+
+def test_run_series_counts_a_pair_exactly_at_c_as_apart() -> None:
+    # 3-4-5 triangles: a pair exactly c = 5 m apart is not an edge (distance < c)
+    states = np.zeros((1, 3, 4))
+    states[0, 1, :2] = [3.0, 4.0]
+    states[0, 2, :2] = [6.0, 8.0]
+    assert run_series(states, 2, 5.0)["components"][0] == component_count(states[0, :, :2], 5.0)
+    assert run_series(states, 2, 5.0 + 1e-12)["components"][0] == 1
