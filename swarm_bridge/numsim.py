@@ -68,6 +68,29 @@ def hold_step(states: np.ndarray, command: np.ndarray, dt: float) -> np.ndarray:
     return np.concatenate([p + dt * v + 0.5 * dt * dt * command, v + dt * command], axis=1)
 
 
+class HeldStep:
+    """:func:`hold_step` written over ``states`` (N, 2f) in place, the command's two
+    products computed once per hold: the same numbers, without new arrays at every step."""
+
+    def __init__(self, states: np.ndarray, dim: int, dt: float) -> None:
+        self.p, self.v, self.dt = states[:, :dim], states[:, dim:], dt
+        self.scratch = np.empty_like(self.p)
+        self.hold(np.zeros_like(self.p))
+
+    def hold(self, command: np.ndarray) -> None:
+        """Hold ``command`` (N, f), m/s^2, from the next step on."""
+        self.dp = 0.5 * self.dt * self.dt * command  # hold_step's dt^2 a / 2 term
+        self.dv = self.dt * command
+
+    def step(self) -> None:
+        """One step of length dt: ``p += dt v + dt^2 a / 2`` (in hold_step's order of
+        additions), then ``v += dt a``."""
+        np.multiply(self.dt, self.v, out=self.scratch)
+        self.p += self.scratch
+        self.p += self.dp
+        self.v += self.dv
+
+
 def simulate(config: Config, sysids: np.ndarray, initial: np.ndarray,
              progress: Callable[[float], None] | None = None,
              law: FlockLaw | None = None, sampled: bool | None = None) -> SimResult:
@@ -97,8 +120,8 @@ def simulate(config: Config, sysids: np.ndarray, initial: np.ndarray,
     states = np.array(initial, dtype=float)
     times = [0.0]
     samples = [states.copy()]
-    command = np.zeros((states.shape[0], dim))
     offsets = np.zeros((states.shape[0], dim)) if consensus_enabled(law) else None
+    held = HeldStep(states, dim, dt)
     for step in range(1, steps + 1):
         if not sampled:
             if offsets is not None:
@@ -108,9 +131,9 @@ def simulate(config: Config, sysids: np.ndarray, initial: np.ndarray,
             if (step - 1) % tick == 0:
                 if offsets is not None:
                     offsets = swarm_consensus_step(law, states, offsets, tick * dt)
-                command = swarm_command(law, states,
-                                        None if offsets is None else states[:, :dim] + offsets)
-            states = hold_step(states, command, dt)
+                held.hold(swarm_command(law, states,
+                                        None if offsets is None else states[:, :dim] + offsets))
+            held.step()
         if step % every == 0 or step == steps:
             times.append(step * dt)
             samples.append(states.copy())
