@@ -11,8 +11,6 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.sparse import csr_array
-from scipy.sparse.csgraph import connected_components
 
 from swarm_bridge.flock.geometry import pairwise_distances
 from swarm_bridge.flock.obstacles import Cylinders, clearance
@@ -61,9 +59,7 @@ def component_count(positions: np.ndarray, c: float) -> int:
     n = positions.shape[0]
     if n <= 1:
         return n
-    adjacency = csr_array(pairwise_distances(positions) < c)
-    count, _ = connected_components(adjacency, directed=False)
-    return int(count)
+    return int(_block_components((pairwise_distances(positions) < c)[None])[0])
 
 
 def min_separation(positions: np.ndarray) -> float:
@@ -180,7 +176,8 @@ def _block_components(adjacency: np.ndarray) -> np.ndarray:
 
     A graph is connected when everything is reached from node 0, found for the whole
     batch at once by growing the reached set one hop per pass (a batched matrix-vector
-    product); only the graphs that are not connected are counted one by one.
+    product); only the graphs that are not connected are counted, by
+    :func:`_label_components`.
     """
     weights = adjacency.astype(float)
     reached = np.zeros(adjacency.shape[:2], dtype=bool)
@@ -191,9 +188,25 @@ def _block_components(adjacency: np.ndarray) -> np.ndarray:
             break
         reached = grown
     counts = np.ones(adjacency.shape[0], dtype=int)
-    for index in np.flatnonzero(~reached.all(axis=1)):
-        counts[index], _ = connected_components(csr_array(adjacency[index]), directed=False)
+    apart = np.flatnonzero(~reached.all(axis=1))
+    if apart.size:
+        counts[apart] = _label_components(adjacency[apart])
     return counts
+
+
+def _label_components(adjacency: np.ndarray) -> np.ndarray:
+    """Connected components of each of B graphs, (B, N, N) symmetric adjacency with a
+    true diagonal: every node takes the smallest label among itself and its neighbours
+    until nothing changes (then each component holds its smallest node's index), and the
+    components are the nodes that kept their own label."""
+    n = adjacency.shape[1]
+    nodes = np.arange(n)
+    labels = np.broadcast_to(nodes, adjacency.shape[:2])
+    while True:
+        smallest = np.where(adjacency, labels[:, None, :], n).min(axis=2)
+        if np.array_equal(smallest, labels):
+            return (labels == nodes).sum(axis=1)
+        labels = smallest
 
 
 def compute_metrics(times: np.ndarray, states: np.ndarray, *, dim: int, d: float, c: float,

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.sparse import csr_array
+from scipy.sparse.csgraph import connected_components
 
 from swarm_bridge import metrics
 from swarm_bridge.metrics import (
@@ -118,3 +120,13 @@ def test_run_series_counts_a_pair_exactly_at_c_as_apart() -> None:
     states[0, 2, :2] = [6.0, 8.0]
     assert run_series(states, 2, 5.0)["components"][0] == component_count(states[0, :, :2], 5.0)
     assert run_series(states, 2, 5.0 + 1e-12)["components"][0] == 1
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 40), st.floats(2.0, 60.0))
+def test_component_count_is_scipys(seed: int, n: int, c: float) -> None:
+    rng = np.random.default_rng(seed)
+    positions = rng.uniform(-60.0, 60.0, (n, 2))
+    adjacency = np.linalg.norm(positions[:, None] - positions[None], axis=2) < c
+    expected, _ = connected_components(csr_array(adjacency), directed=False)
+    assert component_count(positions, c) == expected

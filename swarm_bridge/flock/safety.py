@@ -77,15 +77,18 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from swarm_bridge.flock.geometry import relative
 from swarm_bridge.flock.obstacles import Cylinders, surface_geometry
 from swarm_bridge.flock.params import FlockConfig, SafetyConfig
 from swarm_bridge.flock.planar_qp import planar_qp
 from swarm_bridge.flock.stale import SlotMargin
+
+if TYPE_CHECKING:  # imported where a QP is stacked: a run whose QPs all take the exact
+    import scipy.sparse as sp  # planar path (or none) never loads scipy
 
 MIN_GAP = 1e-3
 """m: |dp| - Ds (and fence clearance) is clamped to at least this in the square root."""
@@ -606,6 +609,8 @@ def stacked_qp(G: np.ndarray, h: np.ndarray, normals: np.ndarray, offsets: np.nd
     directly in CSC form; rows with ``h = inf`` are dropped, or padded with all-zero rows
     where agents have different numbers of active rows.
     """
+    import scipy.sparse as sp
+
     K, f = nominal.shape
     G_k, h_k = finite_rows(G, h)
     rows = h_k.shape[1]
