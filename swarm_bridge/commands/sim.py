@@ -14,6 +14,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from swarm_bridge.commands.run_options import add_run_options, initial_states, run_overrides
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.errors import ConfigError
+from swarm_bridge.heap import keep_freed_memory
 from swarm_bridge.metrics import flock_metrics, run_series
 from swarm_bridge.numsim import simulate
 from swarm_bridge.plots import plot_series, plot_snapshots
@@ -52,6 +53,7 @@ def load_run_config(args: argparse.Namespace, extra: dict[str, Any] | None = Non
 
 
 def run(args: argparse.Namespace) -> int:
+    keep_freed_memory()  # the law's large temporaries reuse the heap (swarm_bridge.heap)
     config = load_run_config(args)
     try:
         sysids, initial = initial_states(config, args.initial)
