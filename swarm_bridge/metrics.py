@@ -196,14 +196,17 @@ def _block_components(adjacency: np.ndarray) -> np.ndarray:
 
 def _label_components(adjacency: np.ndarray) -> np.ndarray:
     """Connected components of each of B graphs, (B, N, N) symmetric adjacency with a
-    true diagonal: every node takes the smallest label among itself and its neighbours
-    until nothing changes (then each component holds its smallest node's index), and the
+    true diagonal: every node takes the smallest label among itself and its neighbours,
+    then its label's label (pointer jumping: a chain's labels travel twice as far per
+    pass), until nothing changes. A label is always a node of the same component and
+    never grows, so each component ends with its smallest node's index, and the
     components are the nodes that kept their own label."""
     n = adjacency.shape[1]
     nodes = np.arange(n)
     labels = np.broadcast_to(nodes, adjacency.shape[:2])
     while True:
         smallest = np.where(adjacency, labels[:, None, :], n).min(axis=2)
+        smallest = np.take_along_axis(smallest, smallest, axis=1)
         if np.array_equal(smallest, labels):
             return (labels == nodes).sum(axis=1)
         labels = smallest

@@ -130,3 +130,10 @@ def test_component_count_is_scipys(seed: int, n: int, c: float) -> None:
     adjacency = np.linalg.norm(positions[:, None] - positions[None], axis=2) < c
     expected, _ = connected_components(csr_array(adjacency), directed=False)
     assert component_count(positions, c) == expected
+
+
+def test_component_count_of_chains_and_loners() -> None:
+    # a 60-agent chain at 10 m (one component, 59 hops) beside 5 loners 100 m apart
+    chain = np.stack([np.arange(60) * 10.0, np.zeros(60)], axis=1)
+    loners = np.stack([np.arange(5) * 100.0, np.full(5, 500.0)], axis=1)
+    assert component_count(np.concatenate([chain, loners]), 15.0) == 6
