@@ -107,7 +107,7 @@ def simulate(config: Config, sysids: np.ndarray, initial: np.ndarray,
         law = FlockLaw.from_sections(config.flock, config.swarm.dim, safety=config.safety,
                                      olfati_saber=config.olfati_saber, spaced=config.spaced,
                                      obstacles=config.obstacles,
-                                     altitudes=config.altitude_bounds)
+                                     altitudes=config.altitude_bounds, load_solver=False)
     dim = config.swarm.dim
     if initial.ndim != 2 or initial.shape[1] != 2 * dim:
         raise ValueError(f"initial states must be (N, {2 * dim}); got {initial.shape}")

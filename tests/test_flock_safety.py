@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -287,3 +290,20 @@ def test_live_entry_point_filters_with_neighbour_velocities() -> None:
     assert agent_command(law, own, oncoming)[0] < -2.0  # brakes for the closing speed
     bad = np.array([[math.nan, 0.0, 0.0, 0.0], [20.0, 0.0, -8.0, 0.0]])
     assert np.all(np.isfinite(agent_command(law, own, bad)))
+
+
+def test_the_law_loads_its_filters_solver_when_built() -> None:
+    # a live agent must not wait a third of a second for the import at its first QP
+    # that needs the solver; the simulator (load_solver=False) leaves it to that QP
+    code = ("import sys\n"
+            "from pathlib import Path\n"
+            "from swarm_bridge.config import load_config\n"
+            "from swarm_bridge.flock.law import FlockLaw\n"
+            "c = load_config(Path('configs/spaced.toml'))\n"
+            "FlockLaw.from_sections(c.flock, 2, safety=c.safety, load_solver=False)\n"
+            "print('clarabel' in sys.modules)\n"
+            "FlockLaw.from_sections(c.flock, 2, safety=c.safety)\n"
+            "print('clarabel' in sys.modules and 'scipy.sparse' in sys.modules)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, check=True, cwd=Path(__file__).resolve().parent.parent)
+    assert done.stdout.split() == ["False", "True"]

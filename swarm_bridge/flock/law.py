@@ -12,6 +12,7 @@ from swarm_bridge.flock.obstacles import Cylinders
 from swarm_bridge.flock.olfati_saber import OlfatiSaberConfig
 from swarm_bridge.flock.params import FlockConfig, SafetyConfig, weight_matrix
 from swarm_bridge.flock.safety import SafetyFilter
+from swarm_bridge.flock.safety import load_solver as safety_solver
 from swarm_bridge.flock.spaced import SpacedConfig
 from swarm_bridge.flock.stale import SlotMargin
 from swarm_bridge.flock.strategies import get_strategy
@@ -50,17 +51,22 @@ class FlockLaw:
                       olfati_saber: OlfatiSaberConfig | None = None,
                       spaced: SpacedConfig | None = None,
                       obstacles: tuple[tuple[float, float, float], ...] = (),
-                      altitudes: tuple[float, float] | None = None) -> FlockLaw:
+                      altitudes: tuple[float, float] | None = None,
+                      load_solver: bool = True) -> FlockLaw:
         """Build the law from validated sections: ``[flock]``, the flock dimension f
         (``swarm.dim``), and optionally ``[safety]`` (the filter when it is enabled),
         the strategies' own sections (their defaults where not given), the obstacles
         ``(east, north, radius)``, m (``Config.obstacles``) and a 3-D flock's altitude
         bounds ``(floor, ceiling)``, m ENU up (``Config.altitude_bounds``: barriers of
-        the filter)."""
+        the filter). ``load_solver``: with a filter, import its QP solver now
+        (:func:`~swarm_bridge.flock.safety.load_solver`; False: at its first QP that
+        needs it, for the simulator)."""
         get_strategy(flock.strategy)
         Q = weight_matrix(flock.Q, 2 * dim)
         R = weight_matrix(flock.R, dim)
         Q_g = weight_matrix(flock.Q_g, 2 * dim) if flock.Q_g is not None else Q
+        if safety is not None and safety.enabled and load_solver:
+            safety_solver(safety.solver)
         goal = None
         if flock.destination is not None:
             velocity = flock.destination_velocity or (0.0,) * dim

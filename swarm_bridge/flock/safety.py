@@ -74,6 +74,7 @@ limits the damage.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -87,8 +88,8 @@ from swarm_bridge.flock.params import FlockConfig, SafetyConfig
 from swarm_bridge.flock.planar_qp import planar_qp
 from swarm_bridge.flock.stale import SlotMargin
 
-if TYPE_CHECKING:  # imported where a QP is stacked: a run whose QPs all take the exact
-    import scipy.sparse as sp  # planar path (or none) never loads scipy
+if TYPE_CHECKING:  # imported where a QP is stacked (or by load_solver): a simulation
+    import scipy.sparse as sp  # whose QPs all take the exact planar path never loads scipy
 
 MIN_GAP = 1e-3
 """m: |dp| - Ds (and fence clearance) is clamped to at least this in the square root."""
@@ -634,6 +635,16 @@ def stacked_qp(G: np.ndarray, h: np.ndarray, normals: np.ndarray, offsets: np.nd
                       shape=(K * (f + 1), K * (f + 1)))
     q = np.concatenate([-nominal, np.full((K, 1), RELAX_WEIGHT)], axis=1).reshape(-1)
     return P, q, A, b
+
+
+def load_solver(solver: str) -> None:
+    """Import what a QP at the solver needs (scipy.sparse and ``clarabel``, or
+    ``qpsolvers`` for another solver name) now, not at the first QP that needs it: that
+    import takes a third of a CPU-second, which a live agent's tick cannot wait for. The
+    numerical simulator, with no deadline, leaves it to that QP
+    (:meth:`~swarm_bridge.flock.law.FlockLaw.from_sections`)."""
+    importlib.import_module("scipy.sparse")
+    importlib.import_module("clarabel" if solver == "clarabel" else "qpsolvers")
 
 
 def _solve_stacked(solver: str, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix,
