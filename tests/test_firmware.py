@@ -225,6 +225,7 @@ def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flig
     to an acceleration-only setpoint stays near 1 m/s)."""
     _airborne(flight)
     killed = flight.agents.pop(1)
+    lost = time.monotonic()
     gcs = flight.observe(1)
     try:
         flight.step(5.0)  # longer than GUID_TIMEOUT (3 s) and COM_OF_LOSS_T (1 s)
@@ -236,7 +237,8 @@ def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flig
             return slow and gcs.in_control_mode == (flight.kind == ARDUCOPTER)
 
         drive(flight.agents, stopped, 30.0, f"{flight.kind} vehicle stopped")
-        print(f"{flight.kind}: the killed agent's vehicle stopped in {gcs.mode}")
+        print(f"{flight.kind}: the killed agent's vehicle stopped in {gcs.mode}, "
+              f"{time.monotonic() - lost:.1f} s after the kill")
         assert gcs.armed
         form = setpoint_form_for(gcs.flavour, flight.frame)
         hover = np.zeros(3)
@@ -249,13 +251,16 @@ def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flig
             request.check()
         _fly(flight, gcs, form, lambda v: hover - v, 2.0)
         assert gcs.in_control_mode, f"{flight.kind} in {gcs.mode} before the step"
+        fix = gcs.fix
+        start = (f"from {flight.frame.to_enu(fix.lat, fix.lon, fix.alt)[2]:.1f} m up, "
+                 f"landed state {gcs.landed_state}") if fix is not None else "no fix"
         gaps: list[float] = []
         velocity = _fly(flight, gcs, form, lambda v: np.array([0.0, 1.0, -v[2]]), 3.0, gaps=gaps)
         print(f"{flight.kind}: after 1 m/s^2 north for 3 s from hover: v_north "
               f"{velocity[1]:.2f} m/s (ideal 3.0); {len(gaps)} setpoints, longest gap "
-              f"{max(gaps, default=0.0):.2f} s, in {gcs.mode}")
+              f"{max(gaps, default=0.0):.2f} s, in {gcs.mode}, {start}")
         assert velocity[1] > 1.5, (f"{len(gaps)} setpoints, longest gap "
-                                   f"{max(gaps, default=0.0):.2f} s, mode {gcs.mode}")
+                                   f"{max(gaps, default=0.0):.2f} s, mode {gcs.mode}, {start}")
     finally:
         gcs.close()
         killed.link.close()
