@@ -15,6 +15,7 @@ agent`` process sharing their Zenoh session.
 
 from __future__ import annotations
 
+import math
 import signal
 import subprocess
 import time
@@ -220,9 +221,15 @@ def test_mode_change_gives_the_pilot_control(flight: Flight) -> None:
 def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flight) -> None:
     """The agent of vehicle 2 stops stepping (what a kill looks like to the vehicle):
     ArduCopter stops after GUID_TIMEOUT and stays in GUIDED; PX4 leaves OFFBOARD after
-    COM_OF_LOSS_T. Then 1 m/s^2 north for 3 s from hover, in the agent's setpoint form,
-    flies the vehicle north at more than half the ideal 3 m/s (PX4's open-loop response
-    to an acceleration-only setpoint stays near 1 m/s)."""
+    COM_OF_LOSS_T. Then, back at ALT, 1 m/s^2 north for 3 s from hover, in the agent's
+    setpoint form, flies the vehicle north at more than half the ideal 3 m/s (PX4's
+    open-loop response to an acceleration-only setpoint stays near 1 m/s).
+
+    PX4 SIH has no RC (COM_RC_IN_MODE 1, manual control lost), so the Position mode its
+    offboard-loss failsafe picks (COM_OBL_RC_ACT 0) flies PX4's descend set-point: level,
+    MPC_LAND_SPEED (0.7 m/s) down, no horizontal hold. A vehicle left in it for about 14 s
+    lands, and a step from the ground does not fly; so the vehicle is taken back into
+    OFFBOARD as soon as it has left it, and climbs back to ALT before the step."""
     _airborne(flight)
     killed = flight.agents.pop(1)
     lost = time.monotonic()
@@ -232,30 +239,35 @@ def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flig
 
         def stopped() -> bool:
             gcs.poll()
+            if flight.kind == PX4:  # out of OFFBOARD (descending, not braking)
+                return gcs.mode != "" and not gcs.in_control_mode
             fix = gcs.fix
             slow = fix is not None and np.linalg.norm(fix.velocity_ned[:2]) < 0.3
-            return slow and gcs.in_control_mode == (flight.kind == ARDUCOPTER)
+            return slow and gcs.in_control_mode
 
         drive(flight.agents, stopped, 30.0, f"{flight.kind} vehicle stopped")
-        print(f"{flight.kind}: the killed agent's vehicle stopped in {gcs.mode}, "
-              f"{time.monotonic() - lost:.1f} s after the kill")
+        print(f"{flight.kind}: the killed agent's vehicle, {killed.position[2]:.1f} m up at the "
+              f"kill, stopped in {gcs.mode} {time.monotonic() - lost:.1f} s after it, at "
+              f"{_altitude(flight, gcs):.1f} m")
         assert gcs.armed
         form = setpoint_form_for(gcs.flavour, flight.frame)
-        hover = np.zeros(3)
+        hold = _hold_at(ALT)
         if flight.kind == PX4:  # back into OFFBOARD: setpoints first, then the mode, the
             # setpoints going on while the request awaits its ack (without them for
             # COM_OF_LOSS_T, PX4 would leave OFFBOARD again at once)
-            _fly(flight, gcs, form, lambda v: hover - v, 1.5)
+            _fly(flight, gcs, form, hold, 1.5)
             request = gcs.set_mode("OFFBOARD")
-            _fly(flight, gcs, form, lambda v: hover - v, 10.0, until=lambda: request.done)
+            _fly(flight, gcs, form, hold, 10.0, until=lambda: request.done)
             request.check()
-        _fly(flight, gcs, form, lambda v: hover - v, 2.0)
+        _fly(flight, gcs, form, hold, 30.0, until=lambda: _hovering_at(flight, gcs, ALT))
+        _fly(flight, gcs, form, hold, 2.0)
         assert gcs.in_control_mode, f"{flight.kind} in {gcs.mode} before the step"
-        fix = gcs.fix
-        start = (f"from {flight.frame.to_enu(fix.lat, fix.lon, fix.alt)[2]:.1f} m up, "
-                 f"landed state {gcs.landed_state}") if fix is not None else "no fix"
+        up = _altitude(flight, gcs)
+        start = f"from {up:.1f} m up, landed state {gcs.landed_state}"
+        assert abs(up - ALT) < 1.5, f"{flight.kind} not back at {ALT} m: {start}"
         gaps: list[float] = []
-        velocity = _fly(flight, gcs, form, lambda v: np.array([0.0, 1.0, -v[2]]), 3.0, gaps=gaps)
+        velocity = _fly(flight, gcs, form, lambda p, v: np.array([0.0, 1.0, -v[2]]), 3.0,
+                        gaps=gaps)
         print(f"{flight.kind}: after 1 m/s^2 north for 3 s from hover: v_north "
               f"{velocity[1]:.2f} m/s (ideal 3.0); {len(gaps)} setpoints, longest gap "
               f"{max(gaps, default=0.0):.2f} s, in {gcs.mode}, {start}")
@@ -266,13 +278,38 @@ def test_killed_agent_vehicle_stops_then_an_acceleration_step_flies(flight: Flig
         killed.link.close()
 
 
-def _fly(flight: Flight, gcs: MavlinkLink, form: SetpointForm,
-         command: Callable[[np.ndarray], np.ndarray], seconds: float,
-         until: Callable[[], bool] = lambda: False,
+Command = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""ENU m/s^2 from the ENU position (m) and velocity (m/s)."""
+
+
+def _hold_at(altitude: float) -> Command:
+    """Brake horizontally and settle at ``altitude`` (m, ENU up): a damped second order
+    of about 1.4 s^-1 (1.5 m/s^2 at most)."""
+    def command(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        up = 2.0 * (altitude - position[2]) - 2.0 * velocity[2]
+        return np.array([-velocity[0], -velocity[1], float(np.clip(up, -1.5, 1.5))])
+    return command
+
+
+def _altitude(flight: Flight, gcs: MavlinkLink) -> float:
+    """The vehicle's height (m, ENU up) by the observer's last fix (nan before any)."""
+    fix = gcs.fix
+    return math.nan if fix is None else float(flight.frame.to_enu(fix.lat, fix.lon, fix.alt)[2])
+
+
+def _hovering_at(flight: Flight, gcs: MavlinkLink, altitude: float) -> bool:
+    """Within 0.5 m of ``altitude`` and slower than 0.3 m/s, by the observer's last fix."""
+    fix = gcs.fix
+    return (fix is not None and abs(_altitude(flight, gcs) - altitude) < 0.5
+            and float(np.linalg.norm(fix.velocity_ned)) < 0.3)
+
+
+def _fly(flight: Flight, gcs: MavlinkLink, form: SetpointForm, command: Command,
+         seconds: float, until: Callable[[], bool] = lambda: False,
          gaps: list[float] | None = None) -> np.ndarray:
-    """Send ``command(velocity)`` (ENU m/s^2 from ENU m/s) through ``form`` at 20 Hz for
-    ``seconds`` (or until ``until()``) while the agents go on; return the last ENU
-    velocity (m/s). ``gaps`` gets the s since the previous setpoint of each one sent."""
+    """Send ``command(position, velocity)`` (ENU m/s^2 from ENU m and m/s) through ``form``
+    at 20 Hz for ``seconds`` (or until ``until()``) while the agents go on; return the last
+    ENU velocity (m/s). ``gaps`` gets the s since the previous setpoint of each one sent."""
     end = time.monotonic() + seconds
     velocity = np.zeros(3)
     sent = time.monotonic()
@@ -285,7 +322,7 @@ def _fly(flight: Flight, gcs: MavlinkLink, form: SetpointForm,
             position = flight.frame.to_enu(fix.lat, fix.lon, fix.alt)
             velocity = NED_TO_ENU @ fix.velocity_ned
             now = time.monotonic()
-            form.send(gcs, command(velocity), position, velocity, now)
+            form.send(gcs, command(position, velocity), position, velocity, now)
             if gaps is not None:
                 gaps.append(now - sent)
             sent = now
