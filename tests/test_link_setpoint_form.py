@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -46,8 +47,8 @@ def test_px4_reference_integrates_the_command_from_the_measured_state() -> None:
     form = FeedForwardForm(FRAME)
     accel = np.array([0.0, 1.0, 0.0])  # 1 m/s^2 north
     start = np.array([5.0, -3.0, 10.0])
-    for k in range(21):  # 1 s at 20 Hz, the vehicle not moving at all
-        form.send(link, accel, start, np.zeros(3), k * 0.05)
+    for k in range(21):  # 1 s at 20 Hz, the vehicle at the reference's velocity, held back
+        form.send(link, accel, start, accel * k * 0.05, k * 0.05)
     point, velocity, ff = link.sent[-1][1]
     np.testing.assert_allclose(ff, ENU_TO_NED @ accel)
     np.testing.assert_allclose(velocity, [1.0, 0.0, 0.0], atol=1e-9)  # NED: north 1 m/s
@@ -63,6 +64,37 @@ def test_px4_reference_stays_near_the_measurement() -> None:
     point, velocity, _ = link.sent[-1][1]
     assert np.all(np.abs(velocity) <= 2.0 + 1e-9)
     assert np.all(np.abs(FRAME.to_enu(*point)) <= 3.0 + 1e-3)
+
+
+def test_px4_reference_velocity_relaxes_towards_the_measured_one() -> None:
+    form = FeedForwardForm(FRAME, relax_time=5.0)
+    position, velocity = form.reference(np.zeros(3), np.zeros(3), np.array([0.0, 0.0, 1.0]),
+                                        0.0)
+    for k in range(1, 101):  # 5 s at 20 Hz, no command, the vehicle measured at rest there
+        position, velocity = form.reference(np.zeros(3), position, np.zeros(3), k * 0.05)
+    assert 0.3 < velocity[2] < 0.4  # about exp(-1) of the 1 m/s it started with
+
+
+def _lone_px4_rise(relax_time: float) -> float:
+    """m the vehicle rises over the last 30 s of 60 s after a climb ended at 0.3 m/s up,
+    as a lone agent flies it on PX4: the law only damps the measured velocity (k_v =
+    sqrt 3), which GLOBAL_POSITION_INT gives in whole cm/s; PX4 flies the reference."""
+    form = FeedForwardForm(FRAME, relax_time=relax_time)
+    z, vz = 20.0, 0.3
+    heights = []
+    for k in range(1200):  # 60 s at 20 Hz
+        measured = np.array([0.0, 0.0, round(vz * 100.0) / 100.0])
+        accel = -np.sqrt(3.0) * measured
+        position, velocity = form.reference(accel, np.array([0.0, 0.0, z]), measured,
+                                            k * 0.05)
+        z, vz = position[2], velocity[2]  # PX4's loops keep the vehicle on the reference
+        heights.append(z)
+    return heights[-1] - heights[600]
+
+
+def test_px4_lone_agent_does_not_creep_on_a_velocity_the_telemetry_rounds_away() -> None:
+    assert _lone_px4_rise(math.inf) > 0.1  # the unrelaxed reference creeps for good
+    assert abs(_lone_px4_rise(5.0)) < 0.01
 
 
 def test_px4_reference_restarts_after_a_pause() -> None:
