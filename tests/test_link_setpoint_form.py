@@ -75,6 +75,14 @@ def test_px4_reference_velocity_relaxes_towards_the_measured_one() -> None:
     assert 0.3 < velocity[2] < 0.4  # about exp(-1) of the 1 m/s it started with
 
 
+def test_px4_reference_velocity_does_not_relax_towards_a_vehicle_catching_up() -> None:
+    form = FeedForwardForm(FRAME, relax_time=5.0, relax_offset=0.5)
+    form.reference(np.zeros(3), np.zeros(3), np.zeros(3), 0.0)
+    behind = np.array([0.0, 0.0, -2.0])  # 2 m below the reference, climbing at 1.5 m/s
+    _, velocity = form.reference(np.zeros(3), behind, np.array([0.0, 0.0, 1.5]), 0.05)
+    np.testing.assert_allclose(velocity, np.zeros(3))
+
+
 def _lone_px4_rise(relax_time: float) -> float:
     """m the vehicle rises over the last 30 s of 60 s after a climb ended at 0.3 m/s up,
     as a lone agent flies it on PX4: the law only damps the measured velocity (k_v =

@@ -18,12 +18,15 @@ The flock law assumes a double integrator: the vehicle's acceleration is the com
   kept within ``max_offset`` / ``max_lead`` of it; on an axis where it is held at
   ``max_offset`` ahead of the vehicle (PX4's take-off spool-up and climb ramp hold the
   vehicle back) its velocity does not lead away from the vehicle's, so that PX4 does not
-  later catch up with a wound-up reference and overshoot. Its velocity also relaxes
-  towards the measured one over ``relax_time``: the command reacts to the measured
-  velocity only, and a reference velocity the measurement does not show would stay for
-  good, flown faithfully by PX4. GLOBAL_POSITION_INT gives the velocity in whole cm/s, so
-  a lone agent (no neighbours: the law only damps the velocity) had kept 0.48 cm/s from
-  the end of its climb, its command exactly zero, and crept up 0.29 m a minute.
+  later catch up with a wound-up reference and overshoot. On an axis where the vehicle
+  keeps within ``relax_offset`` of it, its velocity also relaxes towards the measured one
+  over ``relax_time``: the command reacts to the measured velocity only, and a reference
+  velocity the measurement does not show would stay for good, flown faithfully by PX4.
+  GLOBAL_POSITION_INT gives the velocity in whole cm/s, so a lone agent (no neighbours:
+  the law only damps the velocity) had kept 0.48 cm/s from the end of its climb, its
+  command exactly zero, and crept up 0.29 m a minute. (Further behind, the vehicle is
+  catching up, faster than the reference: relaxing there would speed the reference up
+  and overshoot the climb.)
 
 The form is chosen once per flavour (:func:`setpoint_form_for`): :class:`AccelerationForm`
 for ArduPilot (and an unknown autopilot), :class:`FeedForwardForm` for PX4.
@@ -59,6 +62,8 @@ MAX_GAP = 0.5
 """s: after a longer pause between setpoints the reference restarts at the measurement."""
 RELAX_TIME = 5.0
 """s: time constant over which the reference velocity relaxes towards the measured one."""
+RELAX_OFFSET = 0.5
+"""m: ... on an axis where the reference is this close to the measured position."""
 
 
 ZERO_VELOCITY = np.zeros(3)
@@ -92,12 +97,13 @@ class FeedForwardForm:
 
     def __init__(self, frame: SwarmFrame, max_offset: float = MAX_OFFSET,
                  max_lead: float = MAX_LEAD, max_gap: float = MAX_GAP,
-                 relax_time: float = RELAX_TIME) -> None:
+                 relax_time: float = RELAX_TIME, relax_offset: float = RELAX_OFFSET) -> None:
         self.frame = frame
         self.max_offset = float(max_offset)
         self.max_lead = float(max_lead)
         self.max_gap = float(max_gap)
         self.relax_time = float(relax_time)
+        self.relax_offset = float(relax_offset)
         self._position: np.ndarray | None = None  # ENU m, reference
         self._velocity: np.ndarray | None = None  # ENU m/s, reference
         self._last: float | None = None  # s
@@ -126,7 +132,8 @@ class FeedForwardForm:
                   now: float) -> tuple[np.ndarray, np.ndarray]:
         """Advance the reference double integrator by ``accel`` over the time since the
         last call, its velocity relaxing towards the measured ``velocity`` over
-        ``relax_time``, and return its (position, velocity), kept near the measurement."""
+        ``relax_time`` where it is within ``relax_offset`` of ``position``, and return its
+        (position, velocity), kept near the measurement."""
         gap = None if self._last is None else now - self._last
         self._last = now
         if (self._position is None or self._velocity is None or gap is None
@@ -135,8 +142,11 @@ class FeedForwardForm:
         else:
             ref_pos = self._position + self._velocity * gap + 0.5 * accel * gap ** 2
             ref_vel = self._velocity + accel * gap
-            # towards the measured velocity: what the command cannot see does not stay
-            ref_vel = ref_vel + (velocity - ref_vel) * min(1.0, gap / self.relax_time)
+            # towards the measured velocity where the vehicle follows: what the command
+            # cannot see does not stay
+            near = np.abs(self._position - position) < self.relax_offset
+            relax = (velocity - ref_vel) * min(1.0, gap / self.relax_time)
+            ref_vel = np.where(near, ref_vel + relax, ref_vel)
             # on an axis the vehicle does not keep up on, the reference waits at max_offset
             # ahead without also leading in velocity: a reference that ran on would be
             # wound up when the vehicle can follow again (PX4's take-off spool-up and climb
