@@ -498,17 +498,22 @@ class Agent:
             return
         if self._brake_if_late(self.clock.lateness, "control tick"):
             return
-        if self.phase in AIRBORNE_CONTROL and self._brake_for_old_neighbour(now):
+        if self.phase in AIRBORNE_CONTROL and self._brake_for_old_neighbour(now, batch):
             return
-        assert self.neighbourhood is not None and self.link.fix_time is not None
-        decision = self.controller.decide(now, self.position, self.velocity,
-                                          self.link.fix_time, self.neighbourhood,
+        neighbourhood, fix_time = self.neighbourhood, self.link.fix_time
+        assert neighbourhood is not None and fix_time is not None
+        decision = self.controller.decide(now, self.position, self.velocity, fix_time,
+                                          neighbourhood,
                                           flocking=self.phase is AgentPhase.FLOCKING,
-                                          climbing=self.phase in TAKING_CONTROL)
-        if batch is not None and decision.pending:
-            batch.add(self._send, decision)
-        else:
+                                          climbing=self.phase in TAKING_CONTROL, batch=batch)
+        if batch is None or not decision.pending:
             self.controller.send(decision, self.controller.command_of(decision))
+        elif decision.selecting:
+            batch.add_selecting(self._send, decision, neighbourhood.table,
+                                neighbourhood.snapshot(now, batch), self.dim,
+                                functools.partial(self._among, now - fix_time))
+        else:
+            batch.add(self._send, decision)
 
     def _brake_if_late(self, late: float, what: str) -> bool:
         """Brake through the autopilot (:attr:`BrakeCause.LATE_TICK`) if ``what`` comes
@@ -520,14 +525,15 @@ class Agent:
                              f"{self.period:g} s)")
         return True
 
-    def _brake_for_old_neighbour(self, now: float) -> bool:
+    def _brake_for_old_neighbour(self, now: float, batch: LawBatch | None) -> bool:
         """Brake through the autopilot (:attr:`BrakeCause.OLD_NEIGHBOUR`) if a live
         neighbour within ``agent.old_neighbour_range`` was last heard longer ago than
-        ``agent.old_neighbour_age`` while another was heard since; True if so."""
+        ``agent.old_neighbour_age`` while another was heard since (in the table of the
+        ``batch``, if there is one); True if so."""
         reach, limit = self.acfg.old_neighbour_range, self.acfg.old_neighbour_age
         assert self.neighbourhood is not None
-        old = (self.neighbourhood.old_near(now, self.position, reach, limit) if reach > 0.0
-               else None)
+        old = (self.neighbourhood.old_near(now, self.position, reach, limit, batch)
+               if reach > 0.0 else None)
         if old is None:
             return False
         sysid, age, distance = old
@@ -536,6 +542,23 @@ class Agent:
                              f"ago (agent.old_neighbour_range = {reach:g} m, "
                              f"agent.old_neighbour_age = {limit:g} s)")
         return True
+
+    def _among(self, own_age: float, decision: Decision,
+               neighbours: Neighbours | None) -> Decision | None:
+        """The flock-law ``decision`` among the ``neighbours`` a batch selected (None: the
+        batched selection failed: selected here from the bus's table),
+        the own fix ``own_age`` s old (:meth:`ControlTick.among`); None after an error,
+        which is logged and counted; never raises."""
+        neighbourhood = self.neighbourhood
+        assert neighbourhood is not None
+        try:
+            if neighbours is None:
+                neighbours = neighbourhood.select(decision.now)
+            return self.controller.among(decision, neighbourhood, neighbours, own_age)
+        except Exception:  # the loop must survive a bug; it is logged with its traceback
+            self.stats.errors += 1
+            self.log.exception("unexpected error completing the flock command")
+            return None
 
     def _send(self, decision: Decision, command: np.ndarray | None) -> None:
         """Send a command computed in a batch (None: compute this agent's own), or brake if

@@ -14,6 +14,13 @@ neighbours): their safety filter, per agent about five times the cost of a batch
 agent's, runs once for all the agents that share the filter, on the commands the agents
 computed (:attr:`~swarm_bridge.agent.tick.Decision.safety`).
 
+The neighbours of those flock-law decisions are selected in the batch too, all in one call
+(:func:`~swarm_bridge.share.neighbours.select_many`, each agent's own selection, element for
+element), from one snapshot of the neighbour table: the one the first of the batch's agents
+read (:meth:`LawBatch.table`); each agent's decision is completed among its own
+(:meth:`~swarm_bridge.agent.tick.ControlTick.among`) before the law's call. One select per
+agent was about a sixth of a tick at N = 200.
+
 The agents' state publications wait in the batch too (:meth:`LawBatch.publish`) and go out
 first in :meth:`LawBatch.run`, back to back: Zenoh's transmission pipeline wakes its
 sending thread for the first sample of a burst and batches the rest, where one put every
@@ -26,18 +33,40 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarm_bridge.agent.tick import ControlTick, Decision
 from swarm_bridge.flock.law import flock_command
 from swarm_bridge.flock.stale import SlotMargin
+from swarm_bridge.share.neighbours import Neighbours, NeighbourTable, StateTable, select_many
+
+if TYPE_CHECKING:
+    from swarm_bridge.share.bus import SwarmBus
 
 log = logging.getLogger("swarm_bridge.agent")
 
 Sender = Callable[[Decision, np.ndarray | None], None]
 """Sends one agent's command (f,) m/s^2 ENU for its decision (None: the batched call
 failed, the agent computes its own); never raises."""
+Completer = Callable[[Decision, Neighbours | None], Decision | None]
+"""Completes one agent's flock-law decision (:attr:`~swarm_bridge.agent.tick.Decision.selecting`)
+among the neighbours the batch selected for it (None: the batched selection failed, the
+agent selects its own); None if it could not (counted by the agent); never raises."""
+
+
+@dataclass(frozen=True)
+class _Selecting:
+    """A flock-law decision whose neighbours the batch selects."""
+
+    send: Sender
+    decision: Decision
+    selector: NeighbourTable
+    table: StateTable
+    dim: int
+    complete: Completer
 
 
 def padded(decisions: list[Decision]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -76,7 +105,19 @@ class LawBatch:
 
     def __init__(self) -> None:
         self._pending: list[tuple[Sender, Decision]] = []
+        self._selecting: list[_Selecting] = []
         self._puts: list[Callable[[], None]] = []
+        self._tables: dict[int, StateTable] = {}
+
+    def table(self, bus: SwarmBus) -> StateTable:
+        """The neighbour table of ``bus`` (:meth:`~swarm_bridge.share.bus.SwarmBus.table`)
+        as first read during this batch: the agents stepped together decide on one
+        snapshot (at most the few milliseconds of their steps older than their own read
+        would be), so that :meth:`run` selects all their neighbours in one call."""
+        table = self._tables.get(id(bus))
+        if table is None:
+            table = self._tables[id(bus)] = bus.table()
+        return table
 
     def publish(self, put: Callable[[], None]) -> None:
         """Leave a state publication (``put``, which never raises) to :meth:`run`."""
@@ -88,6 +129,15 @@ class LawBatch:
         assert decision.pending and decision.neighbours is not None
         self._pending.append((send, decision))
 
+    def add_selecting(self, send: Sender, decision: Decision, selector: NeighbourTable,
+                      table: StateTable, dim: int, complete: Completer) -> None:
+        """Leave a flock-law ``decision`` whose neighbours are still to select (by
+        ``selector`` from ``table``, for a ``dim``-D flock): :meth:`run` selects those of
+        every such decision in one call per table, ``complete`` makes each the decision
+        among them, and its command is computed with the others'."""
+        assert decision.selecting
+        self._selecting.append(_Selecting(send, decision, selector, table, dim, complete))
+
     def run(self) -> None:
         """Make the pending publications, then compute every pending command, one call
         per law and one per safety filter, and send each; never raises (after a failed
@@ -96,7 +146,9 @@ class LawBatch:
         puts, self._puts = self._puts, []
         for put in puts:
             put()
-        pending, self._pending = self._pending, []
+        self._tables = {}
+        selecting, self._selecting = self._selecting, []
+        pending, self._pending = self._pending + _selected(selecting), []
         groups: dict[tuple[bool, int, bool], list[tuple[Sender, Decision]]] = {}
         for item in pending:  # per law (agreed centroid estimates or each agent's own: two
             decision = item[1]  # calls) and per safety filter of hold and brake commands
@@ -114,6 +166,31 @@ class LawBatch:
                 commands = None
             for k, (send, decision) in enumerate(items):
                 send(decision, None if commands is None else commands[k])
+
+
+def _selected(selecting: list[_Selecting]) -> list[tuple[Sender, Decision]]:
+    """The decisions of ``selecting`` among their neighbours, selected in one call per
+    table and flock dimension (:func:`~swarm_bridge.share.neighbours.select_many`); the
+    ones their agents could not complete are left out."""
+    groups: dict[tuple[int, int], list[_Selecting]] = {}
+    for item in selecting:
+        groups.setdefault((id(item.table), item.dim), []).append(item)
+    out = []
+    for items in groups.values():
+        first = items[0]
+        try:
+            selected: list[Neighbours | None] = list(select_many(
+                first.table, [i.selector for i in items], [i.decision.now for i in items],
+                first.dim))
+        except Exception:
+            log.exception("batched neighbour selection of %d agents failed: one by one",
+                          len(items))
+            selected = [None] * len(items)
+        for item, neighbours in zip(items, selected, strict=True):
+            decision = item.complete(item.decision, neighbours)
+            if decision is not None:
+                out.append((item.send, decision))
+    return out
 
 
 def _commands(decisions: list[Decision]) -> np.ndarray:

@@ -38,6 +38,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -61,6 +62,9 @@ from swarm_bridge.link.interface import AutopilotLink
 from swarm_bridge.link.setpoint_form import SetpointForm, setpoint_form_for
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.neighbours import Neighbours, NeighbourTable, StateTable
+
+if TYPE_CHECKING:
+    from swarm_bridge.agent.batch import LawBatch
 
 MAX_POSITION = 1.0e6
 """m; a larger own position is implausible telemetry."""
@@ -102,17 +106,31 @@ class Neighbourhood:
         """Their degrees D_j (q,), -1 where a state came without a centroid record."""
         self._read: tuple[float, StateTable] | None = None  # (now, the table read then)
 
-    def snapshot(self, now: float) -> StateTable:
+    def snapshot(self, now: float, batch: LawBatch | None = None) -> StateTable:
         """The bus's table, read once per decision instant ``now`` (UNIX s): the
-        old-neighbour check and the selection of one tick share it."""
+        old-neighbour check and the selection of one tick share it. With a ``batch``, the
+        table the batch read first (:meth:`~swarm_bridge.agent.batch.LawBatch.table`): the
+        agents stepped together select from one table, in one call."""
+        if batch is not None:
+            return batch.table(self.bus)
         read = self._read
         if read is None or read[0] != now:
             read = self._read = (now, self.bus.table())
         return read[1]
 
-    def states(self, now: float) -> np.ndarray:
+    def select(self, now: float, batch: LawBatch | None = None) -> Neighbours:
+        """The neighbours at UNIX time ``now`` as the table selects them, before
+        :meth:`accept` (the table of :meth:`snapshot`)."""
+        return self.table.select(self.snapshot(now, batch), now, self.dim)
+
+    def states(self, now: float, batch: LawBatch | None = None) -> np.ndarray:
         """Fresh neighbour states (q, 2f) at UNIX time ``now``; non-finite rows dropped."""
-        neighbours = self.table.select(self.snapshot(now), now, self.dim)
+        return self.accept(self.select(now, batch), now)
+
+    def accept(self, neighbours: Neighbours, now: float) -> np.ndarray:
+        """The states (q, 2f) of the ``neighbours`` selected at UNIX time ``now``,
+        non-finite rows dropped and counted; remembered as the last decision's (ages,
+        records, the newest state heard)."""
         states, ages = neighbours.states, neighbours.ages
         self.last = neighbours
         self.ages = ages
@@ -132,14 +150,15 @@ class Neighbourhood:
         self.stats.neighbour_ages.extend(ages)
         return states
 
-    def old_near(self, now: float, position: np.ndarray, reach: float,
-                 age: float) -> tuple[int, float, float] | None:
+    def old_near(self, now: float, position: np.ndarray, reach: float, age: float,
+                 batch: LawBatch | None = None) -> tuple[int, float, float] | None:
         """The nearest live neighbour whose newest state is older than ``age`` s within
         ``reach`` m of ``position`` (ENU, the flock's axes), its last position advanced as
         the table does, as (sysid, age s, distance m); None if there is none, or if no
         neighbour is younger (a neighbourhood that falls silent together, the bus lost, is
-        the law's brake at ``agent.neighbour_timeout``, :attr:`BrakeCause.NEIGHBOURS`)."""
-        table = self.snapshot(now)
+        the law's brake at ``agent.neighbour_timeout``, :attr:`BrakeCause.NEIGHBOURS`).
+        ``batch``: the table of :meth:`snapshot`."""
+        table = self.snapshot(now, batch)
         if not now - table.oldest() > age:  # the common case: no state that old at all
             return None
         ages = now - table.time
@@ -226,6 +245,12 @@ class Decision:
     def pending(self) -> bool:
         """The command is still to compute: the law's, or the safety filter's."""
         return self.law is not None or self.safety is not None
+
+    @property
+    def selecting(self) -> bool:
+        """The flock law's decision before its neighbours are selected (a batch selects
+        them, :meth:`ControlTick.among` completes it)."""
+        return self.law is not None and self.neighbours is None
 
 
 class ControlTick:
@@ -364,10 +389,14 @@ class ControlTick:
                                   decision.margin, decision.centroid)
 
     def decide(self, now: float, position: np.ndarray, velocity: np.ndarray, fix_time: float,
-               neighbourhood: Neighbourhood, flocking: bool, climbing: bool) -> Decision:
+               neighbourhood: Neighbourhood, flocking: bool, climbing: bool,
+               batch: LawBatch | None = None) -> Decision:
         """This tick's :class:`Decision` (see :meth:`fly`): hold and brake commands are
         computed here, the flock law's is left to compute, and so is the safety filter
-        of a hold or brake command among neighbours."""
+        of a hold or brake command among neighbours. With a ``batch`` the neighbours are
+        those of the batch's table, and the flock law's decision is returned before its
+        neighbours are selected (:attr:`Decision.selecting`): the batch selects those of
+        all its agents in one call, and :meth:`among` completes each."""
         advance = min(max(now - fix_time, 0.0), self.config.max_extrapolation)
         position = position + velocity * advance
         own = np.concatenate([position[: self.dim], velocity[: self.dim]])
@@ -381,18 +410,18 @@ class ControlTick:
         elif self.flocking_since is None:
             self.flocking_since = now
         if flocking and not self._brake(now, position, neighbourhood):
-            others = neighbourhood.states(now)
-            return Decision(now, position, velocity, own, law=self.law, neighbours=others,
-                            margin=self._margin(neighbourhood, others, now - fix_time, own),
-                            centroid=self._agree(now, own, others, neighbourhood))
+            decision = Decision(now, position, velocity, own, law=self.law)
+            if batch is not None:
+                return decision
+            return self.among(decision, neighbourhood, neighbourhood.select(now), now - fix_time)
         if flocking:  # braking: the states tell when to fly on
             hold_law = self.brake_law
-            others = neighbourhood.states(now)
+            others = neighbourhood.states(now, batch)
         else:
             if self.hold_law is None:
                 self.hold_at(position, climb=climbing)
             hold_law = self.hold_law
-            others = (neighbourhood.states(now) if self.law.safety is not None
+            others = (neighbourhood.states(now, batch) if self.law.safety is not None
                       else np.empty((0, own.shape[0])))  # the filter alone uses them
         assert hold_law is not None
         command = hold_nominal(hold_law, own)
@@ -401,6 +430,18 @@ class ControlTick:
         return Decision(now, position, velocity, own, neighbours=others, command=command,
                         margin=self._margin(neighbourhood, others, now - fix_time, own),
                         safety=hold_law.safety)
+
+    def among(self, decision: Decision, neighbourhood: Neighbourhood, neighbours: Neighbours,
+              own_age: float) -> Decision:
+        """The flock law's ``decision`` (:attr:`Decision.selecting`) among the
+        ``neighbours`` selected at its instant, with the safety margin their ages and the
+        own fix's (``own_age`` s) leave and this tick's consensus step."""
+        now, own = decision.now, decision.own
+        others = neighbourhood.accept(neighbours, now)
+        return Decision(now, decision.position, decision.velocity, own, law=decision.law,
+                        neighbours=others,
+                        margin=self._margin(neighbourhood, others, own_age, own),
+                        centroid=self._agree(now, own, others, neighbourhood))
 
     def centroid_record(self) -> tuple[tuple[float, float, float], float] | None:
         """What the next published state carries of the agreed estimate: (z_i as ENU x, y,

@@ -187,3 +187,44 @@ class NeighbourTable:
         centroid = table.centroid.take(rows, axis=1)
         return Neighbours(rows.astype(np.int64, copy=False), block.T.copy(), ages,
                           centroid[:dim].T, centroid[3])
+
+
+def select_many(table: StateTable, selectors: Sequence[NeighbourTable], nows: Sequence[float],
+                dim: int) -> list[Neighbours]:
+    """:meth:`NeighbourTable.select` of several agents on one table, in one set of array
+    operations: agent ``k`` selects with ``selectors[k]`` at its decision instant
+    ``nows[k]`` (s, UNIX epoch), and gets the same neighbours, states, ages and records as
+    its own select would give (the same operations on the same numbers, element by element;
+    property-tested). A host stepping many agents together pays the array operations once
+    instead of once per agent."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim}")
+    m = len(selectors)
+    if len(nows) != m:
+        raise ValueError(f"{m} selectors and {len(nows)} decision instants")
+    if not m:
+        return []
+    now = np.array(nows, dtype=float)
+    own = np.array([s.own_sysid for s in selectors])
+    max_age = np.array([s.max_age for s in selectors])
+    extrapolation = np.array([s.max_extrapolation for s in selectors])
+    all_ages = now[:, None] - table.time  # (M, 256)
+    keep = ~(all_ages > max_age[:, None])  # an absent member's age is inf
+    keep[np.arange(m), own] = False
+    agent, rows = keep.nonzero()  # row-major: each agent's sysids in ascending order
+    ages = all_ages[agent, rows]
+    block = table.block(dim).take(rows, axis=1)
+    dt = np.minimum(np.maximum(ages, 0.0), extrapolation.take(agent))
+    block[:dim] += block[dim:] * dt
+    states = block.T.copy()
+    centroid = table.centroid.take(rows, axis=1)
+    offsets, degrees = centroid[:dim].T, centroid[3]
+    ends = np.cumsum(np.count_nonzero(keep, axis=1)).tolist()
+    sysids = rows.astype(np.int64, copy=False)
+    out = []
+    start = 0
+    for end in ends:
+        out.append(Neighbours(sysids[start:end], states[start:end], ages[start:end],
+                              offsets[start:end], degrees[start:end]))
+        start = end
+    return out

@@ -1,0 +1,58 @@
+"""select_many: one call for several agents gives each exactly its own select's neighbours."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from swarm_bridge.share.codec import CentroidRecord
+from swarm_bridge.share.neighbours import NeighbourTable, StateTable, select_many
+
+NOW = 1.8e9
+
+finite = st.floats(-1.0e3, 1.0e3, allow_nan=False)
+odd = st.one_of(finite, st.sampled_from([float("nan"), float("inf"), -float("inf")]))
+member = st.tuples(st.integers(1, 255), st.floats(-0.5, 3.0), st.tuples(odd, odd, odd),
+                   st.tuples(finite, finite, finite), st.booleans(), finite)
+agent = st.tuples(st.integers(1, 255), st.floats(-0.2, 0.5), st.floats(0.05, 2.0),
+                  st.floats(0.0, 1.0))
+
+
+def _table(members: list, dropped: list[int]) -> StateTable:
+    table = StateTable.empty()
+    for sysid, age, position, velocity, with_record, degree in members:
+        record = (CentroidRecord(0, (position[0], 1.0, -2.0), abs(degree) % 254.0)
+                  if with_record else None)
+        table.put(sysid, NOW - age, position, velocity, record)
+    for sysid in dropped:
+        table.drop(sysid)
+    return table
+
+
+@settings(deadline=None, max_examples=200)
+@given(members=st.lists(member, max_size=40), dropped=st.lists(st.integers(1, 255), max_size=5),
+       agents=st.lists(agent, min_size=1, max_size=20), dim=st.sampled_from([2, 3]))
+def test_the_batched_selection_is_each_agents_own(members, dropped, agents, dim) -> None:
+    table = _table(members, dropped)
+    selectors = [NeighbourTable(own, max_age, extrapolation)
+                 for own, _, max_age, extrapolation in agents]
+    nows = [NOW + later for _, later, _, _ in agents]
+    batched = select_many(table, selectors, nows, dim)
+    assert len(batched) == len(agents)
+    for selector, now, got in zip(selectors, nows, batched, strict=True):
+        alone = selector.select(table, now, dim)
+        assert got.sysids.dtype == alone.sysids.dtype
+        for name in ("sysids", "states", "ages", "offsets", "degrees"):
+            mine, theirs = getattr(got, name), getattr(alone, name)
+            assert mine.shape == theirs.shape, name
+            np.testing.assert_array_equal(mine, theirs, err_msg=name)  # bit for bit, NaN too
+
+
+def test_no_agents_and_a_wrong_dimension() -> None:
+    assert select_many(StateTable.empty(), [], [], 2) == []
+    with pytest.raises(ValueError, match="dim"):
+        select_many(StateTable.empty(), [NeighbourTable(1, 1.0, 0.5)], [NOW], 4)
+    with pytest.raises(ValueError, match="decision instants"):
+        select_many(StateTable.empty(), [NeighbourTable(1, 1.0, 0.5)], [], 2)
