@@ -1,4 +1,5 @@
-"""select_many: one call for several agents gives each exactly its own select's neighbours."""
+"""Bulk operations on the neighbour table: select_many gives each agent exactly its own
+select's neighbours, put_many writes what a put per sample writes."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_bridge.share.codec import CentroidRecord
+from swarm_bridge.share.bus import Received
+from swarm_bridge.share.codec import CentroidRecord, Flavour, StateRecord, StatusFlags
 from swarm_bridge.share.neighbours import NeighbourTable, StateTable, select_many
 
 NOW = 1.8e9
@@ -56,3 +58,26 @@ def test_no_agents_and_a_wrong_dimension() -> None:
         select_many(StateTable.empty(), [NeighbourTable(1, 1.0, 0.5)], [NOW], 4)
     with pytest.raises(ValueError, match="decision instants"):
         select_many(StateTable.empty(), [NeighbourTable(1, 1.0, 0.5)], [], 2)
+
+
+received = st.tuples(st.integers(1, 255), st.floats(0.0, 3.0), st.tuples(odd, odd, odd),
+                     st.tuples(finite, finite, finite), st.booleans(), finite)
+
+
+@settings(deadline=None, max_examples=100)
+@given(before=st.lists(member, max_size=10), samples=st.lists(received, max_size=30))
+def test_a_bulk_write_is_the_samples_written_one_by_one(before, samples) -> None:
+    """StateTable.put_many (the bus's drain) leaves the table as a put per sample."""
+    one_by_one, bulk = _table(before, []), _table(before, [])
+    latest: dict[int, Received] = {}
+    for sysid, age, position, velocity, with_record, degree in samples:
+        centroid = CentroidRecord(0, (1.0, position[1], 0.0), abs(degree) % 254.0) \
+            if with_record else None
+        record = StateRecord(sysid, 0, NOW - age, position, velocity, StatusFlags(0),
+                             Flavour.PX4, "OFFBOARD")
+        one_by_one.put(sysid, record.time, position, velocity, centroid)
+        latest[sysid] = Received(record, NOW, centroid)
+    bulk.put_many(latest)
+    for name in ("present", "time", "state", "centroid"):
+        np.testing.assert_array_equal(getattr(bulk, name), getattr(one_by_one, name), name)
+    assert bulk.oldest() == one_by_one.oldest()

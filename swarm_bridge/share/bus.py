@@ -38,6 +38,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from types import TracebackType
 
+import msgspec
 import zenoh
 
 from swarm_bridge.share.cells import CellGrid, CellPublisher, CellSubscriptions
@@ -67,6 +68,7 @@ from swarm_bridge.share.keys import (
 )
 from swarm_bridge.share.neighbours import StateTable
 
+_PUT = zenoh.SampleKind.PUT
 COMMAND_HISTORY = 1024
 """Commands a bus keeps for :meth:`SwarmBus.commands_since`; older ones are forgotten."""
 STATE_RING = 16384
@@ -74,9 +76,8 @@ STATE_RING = 16384
 at 20 Hz); older ones are dropped unseen."""
 
 
-@dataclass(frozen=True)
-class Received:
-    """A valid state record and when it arrived.
+class Received(msgspec.Struct, frozen=True):
+    """A valid state record and when it arrived (a frozen struct, as the records).
 
     Attributes
     ----------
@@ -213,16 +214,27 @@ class SwarmBus:
     # ----------------------------------------------------------------- Zenoh samples
     def _drain(self) -> None:
         """Decode and store every state sample Zenoh queued since the last read (in the
-        caller's thread; one drainer at a time, so samples are stored in arrival order)."""
+        caller's thread; one drainer at a time, so samples are stored in arrival order):
+        each decoded and checked on its own, then all stored under one hold of the lock,
+        their table columns written in one go."""
         with self._drain_lock:
             if self._closed:
                 return
             receive = self._state_subscriber.try_recv
+            arrived = time.time()
+            decoded = []
             while (sample := receive()) is not None:
-                self._on_state(sample)
+                got = self._decode(sample, arrived)
+                if got is not None:
+                    decoded.append(got)
+            if decoded:
+                self._store(decoded)
 
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        arrived = time.time()
+    def _decode(self, sample: zenoh.Sample,
+                arrived: float) -> tuple[int, Received, str | None] | None:
+        """A state sample taken from the queue at UNIX time ``arrived`` (s) as (sysid, what
+        is stored, the reason its centroid record was refused or None); None if it is
+        refused (counted)."""
         try:
             key = str(sample.key_expr)
             sysid = self._key_sysid.get(key)
@@ -231,16 +243,16 @@ class SwarmBus:
                     sysid = sysid_from_key(key)
                 except ValueError:
                     self._reject("key")
-                    return
+                    return None
                 self._key_sysid[key] = sysid
-            if sample.kind != zenoh.SampleKind.PUT:
+            if sample.kind != _PUT:
                 self._reject("delete")
-                return
+                return None
             try:
                 record = decode_state(sample.payload.to_bytes(), sysid, now=arrived)
             except StateDecodeError as exc:
                 self._reject(exc.reason)
-                return
+                return None
             attachment = sample.attachment
             centroid, refused = None, None
             if attachment is not None:
@@ -248,25 +260,35 @@ class SwarmBus:
                     centroid = decode_centroid(attachment.to_bytes(), record.seq)
                 except CentroidDecodeError as exc:
                     refused = exc.reason
-            with self._lock:
-                self._counters.received += 1
-                held = self._states.get(sysid)
-                if held is not None and not _is_newer(record, held.record):
-                    self._counters.rejected["stale"] = self._counters.rejected.get("stale", 0) + 1
-                    return
-                self._states[sysid] = Received(record, arrived, centroid)
-                if sysid in self._alive:
-                    self._table.put(sysid, record.time, record.position, record.velocity,
-                                    centroid)
-                    self._snapshot = None
-                self._counters.accepted += 1
-                if centroid is not None:
-                    self._counters.centroids += 1
-                elif refused is not None:
-                    rejected = self._counters.centroids_rejected
-                    rejected[refused] = rejected.get(refused, 0) + 1
+            return sysid, Received(record, arrived, centroid), refused
         except Exception:  # a bug must not kill the reader; it is counted
             self._reject("error")
+            return None
+
+    def _store(self, decoded: list[tuple[int, Received, str | None]]) -> None:
+        """Store decoded samples in arrival order: each one newer than the state held
+        becomes its member's latest; the live members' table columns are written once."""
+        with self._lock:
+            counters, states, alive = self._counters, self._states, self._alive
+            changed: dict[int, Received] = {}
+            for sysid, got, refused in decoded:
+                counters.received += 1
+                held = states.get(sysid)
+                if held is not None and not _is_newer(got.record, held.record):
+                    counters.rejected["stale"] = counters.rejected.get("stale", 0) + 1
+                    continue
+                states[sysid] = got
+                if sysid in alive:
+                    changed[sysid] = got
+                counters.accepted += 1
+                if got.centroid is not None:
+                    counters.centroids += 1
+                elif refused is not None:
+                    rejected = counters.centroids_rejected
+                    rejected[refused] = rejected.get(refused, 0) + 1
+            if changed:
+                self._table.put_many(changed)
+                self._snapshot = None
 
     def _reject(self, reason: str) -> None:
         with self._lock:

@@ -81,6 +81,23 @@ class StateTable:
         else:
             self.centroid[:, sysid] = (*centroid.offset, centroid.degree)
 
+    def put_many(self, latest: Mapping[int, Received]) -> None:
+        """:meth:`put` of every sysid -> :class:`~swarm_bridge.share.bus.Received` of
+        ``latest``, in one write per array."""
+        if not latest:
+            return
+        self._cache.clear()
+        columns = np.fromiter(latest, dtype=np.intp, count=len(latest))
+        got = list(latest.values())
+        self.present[columns] = True
+        self.time[columns] = [g.record.time for g in got]
+        self.state[:, columns] = np.array(
+            [(r.position[0], r.position[1], r.velocity[0], r.velocity[1], r.position[2],
+              r.velocity[2]) for r in (g.record for g in got)], dtype=float).T
+        self.centroid[:, columns] = np.array(
+            [_NO_CENTROID if g.centroid is None else (*g.centroid.offset, g.centroid.degree)
+             for g in got], dtype=float).T
+
     def block(self, dim: int) -> np.ndarray:
         """The states as (2 dim, 256) rows ``[p; v]`` of a ``dim``-D flock (a view of
         :attr:`state` for a planar flock, a copy in 3-D)."""
