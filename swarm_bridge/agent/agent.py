@@ -554,7 +554,8 @@ class Agent:
         try:
             if neighbours is None:
                 neighbours = neighbourhood.select(decision.now)
-            return self.controller.among(decision, neighbourhood, neighbours, own_age)
+            return self.controller.among(decision, neighbourhood, neighbours, own_age,
+                                         batch=True)
         except Exception:  # the loop must survive a bug; it is logged with its traceback
             self.stats.errors += 1
             self.log.exception("unexpected error completing the flock command")

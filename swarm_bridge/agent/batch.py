@@ -31,6 +31,7 @@ is a system call, and on a loaded machine the woken thread preempts the caller).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -38,7 +39,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarm_bridge.agent.tick import ControlTick, Decision
+from swarm_bridge.agent.tick import ConsensusStep, ControlTick, Decision
+from swarm_bridge.flock.centroid import agent_consensus_step, agents_consensus_step
 from swarm_bridge.flock.law import flock_command
 from swarm_bridge.flock.stale import SlotMargin
 from swarm_bridge.share.neighbours import Neighbours, NeighbourTable, StateTable, select_many
@@ -73,14 +75,20 @@ def padded(decisions: list[Decision]) -> tuple[np.ndarray, np.ndarray, np.ndarra
     """Own states (M, 2f), neighbour states (M, Q, 2f) and their validity (M, Q) of
     ``decisions`` for one call; an empty slot holds the agent's own state (as the diagonal
     of :func:`~swarm_bridge.flock.law.swarm_command`), marked invalid."""
-    own = np.stack([d.own for d in decisions])
-    counts = [0 if d.neighbours is None else len(d.neighbours) for d in decisions]
+    return padded_states([d.own for d in decisions], [d.neighbours for d in decisions])
+
+
+def padded_states(owns: list[np.ndarray], neighbours: list[np.ndarray | None]
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`padded` of own states (2f,) and their neighbours' (q, 2f) (None: none)."""
+    own = np.stack(owns)
+    counts = [0 if n is None else len(n) for n in neighbours]
     slots = max(counts, default=0)
     others = np.repeat(own[:, None, :], slots, axis=1)
-    valid = np.zeros((len(decisions), slots), dtype=bool)
-    for k, (decision, count) in enumerate(zip(decisions, counts, strict=True)):
+    valid = np.zeros((len(owns), slots), dtype=bool)
+    for k, (states, count) in enumerate(zip(neighbours, counts, strict=True)):
         if count:
-            others[k, :count] = decision.neighbours
+            others[k, :count] = states
             valid[k, :count] = True
     return own, others, valid
 
@@ -186,11 +194,70 @@ def _selected(selecting: list[_Selecting]) -> list[tuple[Sender, Decision]]:
             log.exception("batched neighbour selection of %d agents failed: one by one",
                           len(items))
             selected = [None] * len(items)
+        completed = []
         for item, neighbours in zip(items, selected, strict=True):
             decision = item.complete(item.decision, neighbours)
             if decision is not None:
-                out.append((item.send, decision))
+                completed.append((item.send, decision))
+        out.extend(_agreed(completed))
     return out
+
+
+def _agreed(items: list[tuple[Sender, Decision]]) -> list[tuple[Sender, Decision]]:
+    """``items`` with their decisions' consensus steps computed, one call per law and
+    leak (:func:`~swarm_bridge.flock.centroid.agents_consensus_step`; a group of one by
+    the agent's own step), and the agreed estimates set; a decision whose step fails
+    alone is left out (logged)."""
+    groups: dict[tuple[int, float], list[int]] = {}
+    for k, (_, decision) in enumerate(items):
+        step = decision.consensus
+        if step is not None:
+            groups.setdefault((id(step.law), step.leak), []).append(k)
+    if not groups:
+        return items
+    out: list[tuple[Sender, Decision] | None] = list(items)
+    for members in groups.values():
+        steps = [s for k in members if (s := items[k][1].consensus) is not None]
+        try:
+            results = _consensus(steps) if len(steps) > 1 else None
+        except Exception:
+            log.exception("batched consensus step of %d agents failed: one by one",
+                          len(steps))
+            results = None
+        for j, k in enumerate(members):
+            send, decision = items[k]
+            step = decision.consensus
+            assert step is not None
+            try:
+                mixed, degree = (results[0][j], float(results[1][j])) if results is not None \
+                    else agent_consensus_step(step.law, step.own, step.others, step.valid,
+                                              step.offset, step.others_offset,
+                                              step.others_degree, step.dt, step.published,
+                                              step.leak)
+                out[k] = (send, dataclasses.replace(decision, consensus=None,
+                                                    centroid=step.done(mixed, degree)))
+            except Exception:
+                log.exception("consensus step failed: no command at this tick")
+                out[k] = None
+    return [item for item in out if item is not None]
+
+
+def _consensus(steps: list[ConsensusStep]) -> tuple[np.ndarray, np.ndarray]:
+    """The new offsets (M, f) and degrees (M,) of consensus steps of one law and leak."""
+    first = steps[0]
+    f = first.law.dim
+    own, others, valid = padded_states([s.own for s in steps], [s.others for s in steps])
+    slots = others.shape[1]
+    seen = np.zeros_like(valid)
+    offsets, degrees = np.zeros((len(steps), slots, f)), np.zeros((len(steps), slots))
+    for k, step in enumerate(steps):
+        count = step.valid.shape[0]
+        seen[k, :count] = step.valid
+        offsets[k, :count] = step.others_offset
+        degrees[k, :count] = step.others_degree
+    return agents_consensus_step(
+        first.law, own, others, seen, np.stack([s.offset for s in steps]), offsets, degrees,
+        np.array([s.dt for s in steps]), np.array([s.published for s in steps]), first.leak)
 
 
 def _commands(decisions: list[Decision]) -> np.ndarray:

@@ -36,7 +36,9 @@ Frames: swarm ENU (m, m/s, m/s^2) inside, NED on the link; times UNIX epoch s.
 from __future__ import annotations
 
 import enum
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -214,6 +216,27 @@ RESUMED = {BrakeCause.NEIGHBOURS: "fresh neighbour states again: flocking resume
 
 
 @dataclass(frozen=True)
+class ConsensusStep:
+    """One agent's consensus step still to compute: the arguments of
+    :func:`~swarm_bridge.flock.centroid.agent_consensus_step` (``valid``: the neighbours
+    that sent a record; ``dt`` s; ``published`` the degree its neighbours hold), and
+    ``done``, which keeps the new offset and degree and gives the agreed estimate (f,)
+    ENU m to navigate by, or None (the agent's own estimate)."""
+
+    law: FlockLaw
+    own: np.ndarray
+    others: np.ndarray
+    valid: np.ndarray
+    offset: np.ndarray
+    others_offset: np.ndarray
+    others_degree: np.ndarray
+    dt: float
+    published: float
+    leak: float
+    done: Callable[[np.ndarray, float], np.ndarray | None]
+
+
+@dataclass(frozen=True)
 class Decision:
     """One tick's command, or what it is computed from.
 
@@ -224,7 +247,8 @@ class Decision:
     their safety filter keeping ``margin`` (what the states' ages leave unknown, (q,)
     per neighbour, :mod:`swarm_bridge.flock.stale`; None: no filter or
     ``agent.age_margin`` off), navigating by the agreed centroid estimate ``centroid``
-    (f,) ENU m (None: the agent's own estimate); otherwise ``command`` (f,) m/s^2 is the
+    (f,) ENU m (None: the agent's own estimate; a batch computes it from ``consensus``,
+    the tick's consensus step, first); otherwise ``command`` (f,) m/s^2 is the
     hold or brake command, final, or, when ``safety`` is set, still to filter: by the
     filter's own constraints (as the law applies them with no neighbours), then against
     ``neighbours`` (keeping ``margin``; none: the first step alone), batched as the law's.
@@ -240,6 +264,7 @@ class Decision:
     margin: SlotMargin | None = None
     safety: SafetyFilter | None = None
     centroid: np.ndarray | None = None
+    consensus: ConsensusStep | None = None
 
     @property
     def pending(self) -> bool:
@@ -432,15 +457,20 @@ class ControlTick:
                         safety=hold_law.safety)
 
     def among(self, decision: Decision, neighbourhood: Neighbourhood, neighbours: Neighbours,
-              own_age: float) -> Decision:
+              own_age: float, batch: bool = False) -> Decision:
         """The flock law's ``decision`` (:attr:`Decision.selecting`) among the
         ``neighbours`` selected at its instant, with the safety margin their ages and the
-        own fix's (``own_age`` s) leave and this tick's consensus step."""
+        own fix's (``own_age`` s) leave and this tick's consensus step (for a ``batch``,
+        left in :attr:`Decision.consensus`)."""
         now, own = decision.now, decision.own
         others = neighbourhood.accept(neighbours, now)
+        margin = self._margin(neighbourhood, others, own_age, own)
+        if batch:
+            return Decision(now, decision.position, decision.velocity, own, law=decision.law,
+                            neighbours=others, margin=margin,
+                            consensus=self.consensus(now, own, others, neighbourhood))
         return Decision(now, decision.position, decision.velocity, own, law=decision.law,
-                        neighbours=others,
-                        margin=self._margin(neighbourhood, others, own_age, own),
+                        neighbours=others, margin=margin,
                         centroid=self._agree(now, own, others, neighbourhood))
 
     def centroid_record(self) -> tuple[tuple[float, float, float], float] | None:
@@ -467,21 +497,37 @@ class ControlTick:
         stretch publishes z_i = 0 without mixing (its neighbours mix with it from the
         next). What is left (the mixing of a pair's two sides at different ticks, while
         the estimates still disagree) ``agent.consensus_leak`` forgets."""
+        step = self.consensus(now, own, others, neighbourhood)
+        if step is None:
+            return None
+        return step.done(*agent_consensus_step(
+            step.law, step.own, step.others, step.valid, step.offset, step.others_offset,
+            step.others_degree, step.dt, step.published, step.leak))
+
+    def consensus(self, now: float, own: np.ndarray, others: np.ndarray,
+                  neighbourhood: Neighbourhood) -> ConsensusStep | None:
+        """This tick's consensus step (see :meth:`_agree`) as its inputs, for the agent
+        or a batch to compute; None without consensus."""
         law = self.law
         if not consensus_enabled(law):
             self.offset = None
             return None
-        f = self.dim
         first = self.offset is None  # a new stretch: publish z = 0 once before mixing
-        offset = np.zeros(f) if first else self.offset
+        offset = np.zeros(self.dim) if first else self.offset
         elapsed, self._mixed_at = now - self._mixed_at, now
-        mixed, degree = agent_consensus_step(
-            law, own, others, neighbourhood.degrees >= 0.0, offset, neighbourhood.offsets,
-            neighbourhood.degrees, max(elapsed, 1.0 / self.config.rate), self.degree,
-            self.config.consensus_leak)
-        self.degree = degree
+        return ConsensusStep(law, own, others, neighbourhood.degrees >= 0.0, offset,
+                             neighbourhood.offsets, neighbourhood.degrees,
+                             max(elapsed, 1.0 / self.config.rate), self.degree,
+                             self.config.consensus_leak,
+                             functools.partial(self._agreed, own, offset, first))
+
+    def _agreed(self, own: np.ndarray, offset: np.ndarray, first: bool, mixed: np.ndarray,
+                degree: float) -> np.ndarray | None:
+        """Keep a step's new offset ``mixed`` and degree (only the degree on the
+        stretch's ``first`` tick); the agreed estimate to navigate by, or None."""
+        self.degree = float(degree)
         self.offset = offset if first else mixed
-        return None if first or degree == 0.0 else own[:f] + self.offset
+        return None if first or degree == 0.0 else own[: self.dim] + self.offset
 
     def _margin(self, neighbourhood: Neighbourhood, others: np.ndarray, own_age: float,
                 own: np.ndarray) -> SlotMargin | None:

@@ -145,3 +145,39 @@ def swarm_consensus_step(law: FlockLaw, states: np.ndarray, offsets: np.ndarray,
     seen = sight_weights(law, states, others, ~np.eye(n, dtype=bool))
     others_degree = np.broadcast_to(seen.sum(axis=1)[None, :], (n, n))
     return consensus_step(law, states, others, seen, offsets, others_offset, others_degree, dt)
+
+
+def agents_consensus_step(law: FlockLaw, own: np.ndarray, others: np.ndarray,
+                          valid: np.ndarray, offset: np.ndarray, others_offset: np.ndarray,
+                          others_degree: np.ndarray, dt: np.ndarray, published: np.ndarray,
+                          leak: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`agent_consensus_step` of M agents in one call (a host's batch of live
+    agents): the new offsets z_i (M, f) m and this tick's degrees D_i (M,).
+
+    own (M, 2f) and others (M, Q, 2f) states, ``valid`` (M, Q) the slots of neighbours
+    that sent a record (False in empty slots), ``offset`` (M, f), ``others_offset``
+    (M, Q, f) and ``others_degree`` (M, Q) their records, ``dt`` (M,) s each agent's step
+    and ``published`` (M,) the degrees its neighbours hold. Row k is agent k's own step
+    (the same operations, summed in another order: equal to rounding, tested); an agent
+    with nobody in sight keeps its offset.
+    """
+    f = law.dim
+    delta = others[..., :f] - own[:, None, :f]
+    distance = np.sqrt(np.einsum("mqf,mqf->mq", delta, delta))
+    ramp = np.minimum(np.maximum((distance / law.b - SIGHT_FULL) / (1.0 - SIGHT_FULL), 0.0),
+                      1.0)
+    seen = 0.5 * (1.0 + np.cos(np.pi * ramp))
+    seen[~(valid & (distance < law.b) & (distance > 0.0))] = 0.0
+    degree = seen.sum(axis=1)
+    metropolis = seen / (1.0 + np.maximum(np.maximum(published, degree)[:, None],
+                                          others_degree))
+    estimate = own[:, :f] + offset
+    pull = (np.einsum("mq,mqf->mf", metropolis, others[..., :f] + others_offset)
+            - metropolis.sum(axis=1)[:, None] * estimate)
+    mixed = offset + np.minimum(law.spaced.consensus_rate * dt, 1.0)[:, None] * pull
+    if leak > 0.0:
+        own_estimate = (own[:, :f] + np.einsum("mq,mqf->mf", seen, others[..., :f])) / (
+            1.0 + degree)[:, None]
+        mixed = mixed + np.minimum(leak * dt, 1.0)[:, None] * (own_estimate - own[:, :f]
+                                                                - mixed)
+    return np.where((degree == 0.0)[:, None], offset, mixed), degree
