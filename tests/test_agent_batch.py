@@ -3,9 +3,9 @@ agent by agent."""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -70,7 +70,7 @@ def test_a_batch_keeps_each_agents_own_age_margins() -> None:
         q = len(decision.neighbours)
         margin = age_margin(rng.uniform(0.0, 1.0, q), rng.uniform(0.0, 5.0, q), 0.05, 1.0,
                             5.0, 0.5)
-        decisions.append(dataclasses.replace(decision, margin=margin if k % 3 else None))
+        decisions.append(msgspec.structs.replace(decision, margin=margin if k % 3 else None))
     sent = _batched(decisions)
     for k, decision in enumerate(decisions):
         alone = horizontal_command(law, decision.own, decision.neighbours, decision.margin)
@@ -111,7 +111,7 @@ def test_hold_commands_are_filtered_in_one_batch_each_as_alone() -> None:
         assert decision.neighbours is not None
         hold_law = law_with_goal(law, decision.own[:2] + rng.uniform(-5.0, 5.0, 2))
         holds.append(hold_law)
-        decisions.append(dataclasses.replace(
+        decisions.append(msgspec.structs.replace(
             decision, law=None, command=hold_nominal(hold_law, decision.own),
             safety=hold_law.safety, neighbours=decision.neighbours[: 3 * k]))  # 0: none
     sent = _batched(decisions)

@@ -6,11 +6,11 @@ agreed estimates gets the commands computed one by one."""
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Iterator
 from typing import Any
 
+import msgspec
 import numpy as np
 import pytest
 from fake_bus import FakeBus
@@ -185,7 +185,7 @@ def test_a_batch_with_agreed_estimates_equals_one_by_one(flights: list[Flight]) 
         alone = horizontal_command(law, decision.own, decision.neighbours, None,
                                    decision.centroid)
         np.testing.assert_allclose(sent[k], alone, rtol=1e-9, atol=1e-9)
-    own_estimate = dataclasses.replace(decisions[1], centroid=None)
+    own_estimate = msgspec.structs.replace(decisions[1], centroid=None)
     assert not np.allclose(horizontal_command(law, own_estimate.own, own_estimate.neighbours),
                            sent[1])
 

@@ -59,8 +59,10 @@ def test_the_batched_step_is_each_agents_own(counts, seed, dim, leak) -> None:
 def test_agents_stepped_in_one_batch_fly_as_each_alone() -> None:
     """Three navigating agents stepped together (one selection, one consensus step, one
     law call) keep the offsets and send the setpoints of three twins stepped alone."""
-    batched = [navigating() for _ in range(3)]
-    alone = [navigating() for _ in range(3)]
+    # the flights' clocks lag the wall clock on a loaded machine: no brake for a late batch
+    patient = {"agent.max_lateness": 1.0e6}
+    batched = [navigating(**patient) for _ in range(3)]
+    alone = [navigating(**patient) for _ in range(3)]
     shared = FakeBus()
     for flight in batched:
         flight.agent.bus = flight.agent.neighbourhood.bus = shared  # type: ignore[union-attr]

@@ -31,12 +31,11 @@ is a system call, and on a loaded machine the woken thread preempts the caller).
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import msgspec
 import numpy as np
 
 from swarm_bridge.agent.tick import ConsensusStep, ControlTick, Decision
@@ -59,8 +58,7 @@ among the neighbours the batch selected for it (None: the batched selection fail
 agent selects its own); None if it could not (counted by the agent); never raises."""
 
 
-@dataclass(frozen=True)
-class _Selecting:
+class _Selecting(msgspec.Struct, frozen=True):
     """A flock-law decision whose neighbours the batch selects."""
 
     send: Sender
@@ -234,7 +232,7 @@ def _agreed(items: list[tuple[Sender, Decision]]) -> list[tuple[Sender, Decision
                                               step.offset, step.others_offset,
                                               step.others_degree, step.dt, step.published,
                                               step.leak)
-                out[k] = (send, dataclasses.replace(decision, consensus=None,
+                out[k] = (send, msgspec.structs.replace(decision, consensus=None,
                                                     centroid=step.done(mixed, degree)))
             except Exception:
                 log.exception("consensus step failed: no command at this tick")

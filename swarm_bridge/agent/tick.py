@@ -39,9 +39,9 @@ import enum
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import msgspec
 import numpy as np
 
 from swarm_bridge.agent.control import (
@@ -215,8 +215,7 @@ RESUMED = {BrakeCause.NEIGHBOURS: "fresh neighbour states again: flocking resume
 """What the log says when a brake's cause is gone."""
 
 
-@dataclass(frozen=True)
-class ConsensusStep:
+class ConsensusStep(msgspec.Struct, frozen=True):
     """One agent's consensus step still to compute: the arguments of
     :func:`~swarm_bridge.flock.centroid.agent_consensus_step` (``valid``: the neighbours
     that sent a record; ``dt`` s; ``published`` the degree its neighbours hold), and
@@ -236,9 +235,9 @@ class ConsensusStep:
     done: Callable[[np.ndarray, float], np.ndarray | None]
 
 
-@dataclass(frozen=True)
-class Decision:
-    """One tick's command, or what it is computed from.
+class Decision(msgspec.Struct, frozen=True):
+    """One tick's command, or what it is computed from (a frozen struct: two a tick, built
+    in a tenth of a frozen dataclass's time).
 
     ``own`` (2f,) is the state the command is for (ENU m, m/s, extrapolated to ``now``),
     ``position``/``velocity`` (3,) the same in full. When ``law`` is set the command is

@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+import msgspec
 import numpy as np
 
 if TYPE_CHECKING:
@@ -129,8 +130,7 @@ def _no_centroids() -> np.ndarray:
     return np.repeat(np.array(_NO_CENTROID)[:, None], SYSIDS, axis=1)
 
 
-@dataclass(frozen=True)
-class Neighbours:
+class Neighbours(msgspec.Struct, frozen=True):
     """The other members' states at one decision instant, sorted by sysid.
 
     Attributes
