@@ -19,7 +19,10 @@ The neighbours of those flock-law decisions are selected in the batch too, all i
 element), from one snapshot of the neighbour table: the one the first of the batch's agents
 read (:meth:`LawBatch.table`); each agent's decision is completed among its own
 (:meth:`~swarm_bridge.agent.tick.ControlTick.among`) before the law's call. One select per
-agent was about a sixth of a tick at N = 200.
+agent was about a sixth of a tick at N = 200. So are the consensus steps of agents that
+navigate by agreed centroid estimates (:class:`~swarm_bridge.agent.tick.ConsensusStep`):
+one :func:`~swarm_bridge.flock.centroid.agents_consensus_step` call per law, where each
+agent's own step was about a fifth of a navigating tick.
 
 The agents' state publications wait in the batch too (:meth:`LawBatch.publish`) and go out
 first in :meth:`LawBatch.run`, back to back: Zenoh's transmission pipeline wakes its

@@ -95,6 +95,9 @@ _KNOWN_FLAGS = int(
 )
 _FLAVOURS = {int(f): f for f in Flavour}
 _FLAGS = {value: StatusFlags(value) for value in range(_KNOWN_FLAGS + 1)}
+_MODES: dict[bytes, str] = {}
+"""Mode bytes of the states decoded lately -> their valid mode names."""
+_MODES_HELD = 256
 
 
 class StateDecodeError(ValueError):
@@ -192,9 +195,13 @@ def decode_state(payload: bytes, key_sysid: int | None, *, now: float | None = N
         values = (stamp, px, py, pz, vx, vy, vz)
         if not all(math.isfinite(v) for v in values):
             raise StateDecodeError("non_finite", f"time/position/velocity {values}")
-    if max(abs(px), abs(py), abs(pz)) > MAX_POSITION:
+    # chained comparisons, not max(abs()): the same test for finite values, cheaper (a bus
+    # decodes every member's state 20 times a second); valid mode bytes are remembered
+    if not (-MAX_POSITION <= px <= MAX_POSITION and -MAX_POSITION <= py <= MAX_POSITION
+            and -MAX_POSITION <= pz <= MAX_POSITION):
         raise StateDecodeError("implausible", f"position {(px, py, pz)} beyond {MAX_POSITION} m")
-    if max(abs(vx), abs(vy), abs(vz)) > MAX_SPEED:
+    if not (-MAX_SPEED <= vx <= MAX_SPEED and -MAX_SPEED <= vy <= MAX_SPEED
+            and -MAX_SPEED <= vz <= MAX_SPEED):
         raise StateDecodeError("implausible", f"velocity {(vx, vy, vz)} beyond {MAX_SPEED} m/s")
     clock = _time.time() if now is None else now
     if stamp < MIN_TIME or stamp > clock + MAX_FUTURE:
@@ -205,15 +212,32 @@ def decode_state(payload: bytes, key_sysid: int | None, *, now: float | None = N
     flags_enum = _FLAGS.get(flags)
     if flags_enum is None:
         raise StateDecodeError("implausible", f"unknown flag bits {flags:#x}")
-    mode = raw_mode.rstrip(b"\0")
+    text = _MODES.get(raw_mode)
+    if text is None:
+        text = _mode_text(raw_mode)
+    return StateRecord(sysid, seq, stamp, (px, py, pz), (vx, vy, vz), flags_enum,
+                       flavour_enum, text)
+
+
+def _mode_text(raw: bytes) -> str:
+    """The mode name of the 8 mode bytes of a state, remembered in :data:`_MODES`.
+
+    Raises
+    ------
+    StateDecodeError
+        With reason "mode" if the bytes are not printable ASCII, NUL padded.
+    """
+    mode = raw.rstrip(b"\0")
     try:
         text = mode.decode("ascii")
     except UnicodeDecodeError:
         text = ""
     if len(text) != len(mode) or not text.isprintable():
-        raise StateDecodeError("mode", f"mode bytes {raw_mode!r}")
-    return StateRecord(sysid, seq, stamp, (px, py, pz), (vx, vy, vz), flags_enum,
-                       flavour_enum, text)
+        raise StateDecodeError("mode", f"mode bytes {raw!r}")
+    if len(_MODES) >= _MODES_HELD:  # a swarm sends a handful of modes; garbage may send many
+        _MODES.clear()
+    _MODES[raw] = text
+    return text
 
 
 class CentroidDecodeError(ValueError):
