@@ -257,6 +257,10 @@ class MavlinkLink:
             raise ConnectError(f"cannot open MAVLink connection {connection!r}: {exc}") from exc
         _speak_mavlink2(self.master)
         self._datagrams = isinstance(self.master, mavutil.mavudp)
+        # a udpout link notes no client or broadcast address of what it receives: its
+        # socket is read directly (pymavlink's recv adds a call and the address per read)
+        self._udp_out = (self._datagrams and not self.master.udp_server
+                         and not self.master.broadcast)
         self._frames: FrameWriter | None = None
         self._timestamps = signing_timestamps
         self._next_timestamp_save = 0.0
@@ -397,7 +401,13 @@ class MavlinkLink:
         master = self.master
         if not self._datagrams or master.first_byte or master.mav.buf_len() > 0:
             return master.recv_match(blocking=False)
-        data = master.recv()
+        if self._udp_out:
+            try:
+                data = master.port.recv(mavutil.UDP_MAX_PACKET_LEN)
+            except (BlockingIOError, ConnectionRefusedError):  # as pymavlink's recv: nothing
+                return None
+        else:
+            data = master.recv()
         if not data:
             return None
         msg = decode_datagram(data, master.mav)

@@ -97,6 +97,8 @@ _FLAVOURS = {int(f): f for f in Flavour}
 _FLAGS = {value: StatusFlags(value) for value in range(_KNOWN_FLAGS + 1)}
 _MODES: dict[bytes, str] = {}
 """Mode bytes of the states decoded lately -> their valid mode names."""
+_MODE_BYTES: dict[str, bytes] = {}
+"""Mode names of the states encoded lately -> their wire bytes."""
 _MODES_HELD = 256
 
 
@@ -149,9 +151,9 @@ def encode_state(record: StateRecord) -> bytes:
         raise ValueError(f"seq must be a uint32, got {record.seq}")
     if len(record.position) != 3 or len(record.velocity) != 3:
         raise ValueError("position and velocity must have three ENU components")
-    mode = record.mode.encode("ascii", errors="strict") if record.mode.isascii() else None
-    if mode is None or len(mode) > MODE_LENGTH or not _printable(mode):
-        raise ValueError(f"mode must be <= 8 printable ASCII characters, got {record.mode!r}")
+    mode = _MODE_BYTES.get(record.mode)
+    if mode is None:
+        mode = _mode_bytes(record.mode)
     return _STRUCT.pack(
         VERSION, record.sysid, int(record.flavour), int(record.flags), record.seq,
         float(record.time), *map(float, record.position), *map(float, record.velocity), mode,
@@ -160,6 +162,24 @@ def encode_state(record: StateRecord) -> bytes:
 
 def _printable(raw: bytes) -> bool:
     return all(0x20 <= ch <= 0x7E for ch in raw)
+
+
+def _mode_bytes(mode: str) -> bytes:
+    """The wire bytes of a mode name (before the NUL padding), remembered in
+    :data:`_MODE_BYTES`.
+
+    Raises
+    ------
+    ValueError
+        If the name is not at most 8 printable ASCII characters.
+    """
+    raw = mode.encode("ascii", errors="strict") if mode.isascii() else None
+    if raw is None or len(raw) > MODE_LENGTH or not _printable(raw):
+        raise ValueError(f"mode must be <= 8 printable ASCII characters, got {mode!r}")
+    if len(_MODE_BYTES) >= _MODES_HELD:
+        _MODE_BYTES.clear()
+    _MODE_BYTES[mode] = raw
+    return raw
 
 
 def decode_state(payload: bytes, key_sysid: int | None, *, now: float | None = None) -> StateRecord:
