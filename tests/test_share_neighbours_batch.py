@@ -19,7 +19,7 @@ odd = st.one_of(finite, st.sampled_from([float("nan"), float("inf"), -float("inf
 member = st.tuples(st.integers(1, 255), st.floats(-0.5, 3.0), st.tuples(odd, odd, odd),
                    st.tuples(finite, finite, finite), st.booleans(), finite)
 agent = st.tuples(st.integers(1, 255), st.floats(-0.2, 0.5), st.floats(0.05, 2.0),
-                  st.floats(0.0, 1.0))
+                  st.one_of(st.just(0.5), st.floats(0.0, 1.0)))  # often one limit for all
 
 
 def _table(members: list, dropped: list[int]) -> StateTable:

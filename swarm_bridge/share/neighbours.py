@@ -24,6 +24,8 @@ if TYPE_CHECKING:
 
 SYSIDS = 256
 """Rows of a :class:`StateTable`: one per MAVLink sysid 0..255 (0 never holds a state)."""
+_SYSID_BITS = 8
+"""log2 of :data:`SYSIDS`."""
 _SPATIAL = np.array([0, 1, 4, 2, 3, 5])
 """The rows of :attr:`StateTable.state` in a 3-D flock's order: x, y, z, vx, vy, vz."""
 _NO_CENTROID = (0.0, 0.0, 0.0, -1.0)
@@ -52,6 +54,8 @@ class StateTable:
     state: np.ndarray
     centroid: np.ndarray
     _cache: dict[str, float] = field(default_factory=dict, compare=False, repr=False)
+    _rows: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict,
+                                                            compare=False, repr=False)
 
     @classmethod
     def empty(cls) -> StateTable:
@@ -73,6 +77,7 @@ class StateTable:
         """Hold the state of ``sysid`` (UNIX s, ENU m, ENU m/s) and the centroid record
         that came with it (None: none)."""
         self._cache.clear()
+        self._rows.clear()
         self.present[sysid] = True
         self.time[sysid] = time
         self.state[:, sysid] = (position[0], position[1], velocity[0], velocity[1],
@@ -88,6 +93,7 @@ class StateTable:
         if not latest:
             return
         self._cache.clear()
+        self._rows.clear()
         columns = np.fromiter(latest, dtype=np.intp, count=len(latest))
         got = list(latest.values())
         self.present[columns] = True
@@ -104,6 +110,15 @@ class StateTable:
         :attr:`state` for a planar flock, a copy in 3-D)."""
         return self.state[:4] if dim == 2 else self.state[_SPATIAL]
 
+    def rows(self, dim: int) -> tuple[np.ndarray, np.ndarray]:
+        """The states (256, 2 dim) ``[p; v]`` and centroid records (256, 4) by sysid row
+        (row-major copies of :meth:`block` and :attr:`centroid`, made once until the next
+        change: a batch's selection gathers whole rows of them)."""
+        rows = self._rows.get(dim)
+        if rows is None:
+            rows = self._rows[dim] = (self.block(dim).T.copy(), self.centroid.T.copy())
+        return rows
+
     def oldest(self) -> float:
         """UNIX time (s) of the oldest state held (``inf`` if none), computed once until
         the next :meth:`put` or :meth:`drop` (readers of one snapshot share it)."""
@@ -116,6 +131,7 @@ class StateTable:
     def drop(self, sysid: int) -> None:
         """Forget the state of ``sysid``."""
         self._cache.clear()
+        self._rows.clear()
         self.present[sysid] = False
         self.time[sysid] = -np.inf
         self.centroid[:, sysid] = _NO_CENTROID
@@ -224,19 +240,23 @@ def select_many(table: StateTable, selectors: Sequence[NeighbourTable], nows: Se
     now = np.array(nows, dtype=float)
     own = np.array([s.own_sysid for s in selectors])
     max_age = np.array([s.max_age for s in selectors])
-    extrapolation = np.array([s.max_extrapolation for s in selectors])
+    limits = {s.max_extrapolation for s in selectors}
     all_ages = now[:, None] - table.time  # (M, 256)
     keep = ~(all_ages > max_age[:, None])  # an absent member's age is inf
     keep[np.arange(m), own] = False
-    agent, rows = keep.nonzero()  # row-major: each agent's sysids in ascending order
-    ages = all_ages[agent, rows]
-    block = table.block(dim).take(rows, axis=1)
-    dt = np.minimum(np.maximum(ages, 0.0), extrapolation.take(agent))
-    block[:dim] += block[dim:] * dt
-    states = block.T.copy()
-    centroid = table.centroid.take(rows, axis=1)
-    offsets, degrees = centroid[:dim].T, centroid[3]
-    ends = np.cumsum(np.count_nonzero(keep, axis=1)).tolist()
+    flat = np.flatnonzero(keep)  # row-major: each agent's sysids in ascending order
+    rows = flat & (SYSIDS - 1)  # flat % SYSIDS (a power of two): a division costs more
+    ages = all_ages[keep]
+    by_row, centroids = table.rows(dim)
+    states = by_row.take(rows, axis=0)  # whole rows: the (q, 2f) layout of a select
+    extrapolation = (limits.pop() if len(limits) == 1 else  # one limit: a scalar
+                     np.array([s.max_extrapolation for s in selectors]).take(flat >> _SYSID_BITS))
+    dt = np.minimum(np.maximum(ages, 0.0), extrapolation)
+    for axis in range(dim):  # one column at a time: a (q, f) block's rows are too short
+        states[:, axis] += states[:, dim + axis] * dt
+    centroid = centroids.take(rows, axis=0)
+    offsets, degrees = centroid[:, :dim], centroid[:, 3]
+    ends = np.searchsorted(flat, np.arange(1, m + 1) * SYSIDS).tolist()  # each agent's end
     sysids = rows.astype(np.int64, copy=False)
     out = []
     start = 0
