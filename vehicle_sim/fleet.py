@@ -25,6 +25,7 @@ import pymap3d
 
 import mavsign
 from sitl_origin import DEFAULT_ORIGIN
+from vehicle_sim.batch import SteadyFlight
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS
 from vehicle_sim.physics import GpsNoise, Wind
 from vehicle_sim.vehicle import FLAVOURS, PX4, Home, Vehicle
@@ -232,6 +233,8 @@ class Fleet:
                 self.vehicles[-1].set_param(name, value)
             for name, rate in config.streams.items():
                 self.vehicles[-1].set_stream_rate(name, rate)
+        self.flight = SteadyFlight(self.vehicles, dt)
+        """Steps every vehicle; the steady ones' flight state as arrays."""
         self._sockets: list[_VehicleSocket] = []
         self._tlogs: list[TlogWriter] = []
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -295,6 +298,7 @@ class Fleet:
             v.attach(vs.sock, c.outs, tlog)
 
     def _close(self) -> None:
+        self.flight.release_all()
         loop = self._loop
         for vs in self._sockets:
             if loop is not None and not loop.is_closed():
@@ -329,6 +333,7 @@ class Fleet:
         t0 = time.monotonic()
         next_step = t0
         vehicles = self.vehicles
+        step = self.flight.step
         while not stop.is_set():
             now = time.monotonic()
             self.run_seconds = now - t0
@@ -336,8 +341,7 @@ class Fleet:
                 break
             n = 0
             while next_step <= now and n < 20:
-                for v in vehicles:
-                    v.step()
+                step()
                 next_step += dt
                 n += 1
             self.stats.steps += n
@@ -396,11 +400,12 @@ class Fleet:
         self._thread = None
 
     def call(self, fn: Callable[[], T], timeout: float = 5.0) -> T:
-        """Run ``fn()`` on the fleet's loop thread and return its result."""
+        """Run ``fn()`` on the fleet's loop thread and return its result (every vehicle's
+        objects hold its state then: :meth:`SteadyFlight.release_all`)."""
         loop = self._loop
         if loop is None:
             return fn()
-        fut: Any = asyncio.run_coroutine_threadsafe(_acall(fn), loop)
+        fut: Any = asyncio.run_coroutine_threadsafe(_acall(self.flight, fn), loop)
         return fut.result(timeout)
 
     def __enter__(self) -> Fleet:
@@ -410,5 +415,6 @@ class Fleet:
         self.stop()
 
 
-async def _acall(fn: Callable[[], T]) -> T:
+async def _acall(flight: SteadyFlight, fn: Callable[[], T]) -> T:
+    flight.release_all()  # fn sees (and may change) every vehicle's own objects
     return fn()

@@ -12,7 +12,8 @@ SET_POSITION_TARGET_GLOBAL_INT with position, velocity and acceleration feed-for
 commanded acceleration (0.5 m/s^2) changes sign every second, so the vehicles stay near
 their hover point. Every frame is really sent (``sendto`` on a UDP socket to a sink) and
 written to a tlog per vehicle, as ``sitl`` does by default. Only the vehicles' work is
-timed (process CPU time, so other processes' load does not count): the inbound frames are
+timed (process CPU time, so other processes' load does not count), stepped as the fleet
+steps them (:class:`vehicle_sim.batch.SteadyFlight`): the inbound frames are
 packed before the window. The figure is CPU seconds per vehicle per simulated second, i.e.
 the fraction of a core one vehicle needs in real time.
 """
@@ -31,6 +32,7 @@ from swarm_bridge.agent.params import AgentConfig
 from swarm_bridge.agent.take_control import GUID_OPTIONS_RAW_ACCEL, STREAMS
 from swarm_bridge.link.session import ACCEL_TYPE_MASK, POSITION_TARGET_TYPE_MASK
 from vehicle_sim import FleetConfig, Vehicle
+from vehicle_sim.batch import SteadyFlight
 from vehicle_sim.fleet import TlogWriter
 
 M = mavlink
@@ -104,13 +106,18 @@ def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
     """Time ``seconds`` of simulated flight of ``count`` vehicles; the figures."""
     agent = AgentConfig()
     clock = [1000.0]
+
+    def now() -> float:
+        return clock[0]
+
     cfg = FleetConfig(count=count, flavour=flavour)
-    vehicles = [Vehicle(1 + k, flavour, cfg.vehicle_home(k), dt=STEP, clock=lambda: clock[0],
+    vehicles = [Vehicle(1 + k, flavour, cfg.vehicle_home(k), dt=STEP, clock=now,
                         signing_key=KEY if signed else None) for k in range(count)]
     for v in vehicles:
         v.set_param("SIM_BOOT_TIME", 0.0)  # the cost of flying, not of the boot's wait
         if not v.px4:
             v.set_param("GUID_OPTIONS", GUID_OPTIONS_RAW_ACCEL)  # as the agent sets it
+    flight = SteadyFlight(vehicles, STEP)  # the fleet's stepping
     agents = _Agents(signed)
     sink = _Sink()
     tlog_dir = tempfile.TemporaryDirectory(prefix="vehicle-cost-")
@@ -121,8 +128,7 @@ def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
     def run(steps: int, inbound: dict[int, list[tuple[Vehicle, bytes]]]) -> None:
         for i in range(steps):
             clock[0] += STEP
-            for v in vehicles:
-                v.step()
+            flight.step()
             for v, frame in inbound.get(i, ()):
                 v.on_datagram(frame, PEER)
             for v in vehicles:
@@ -172,6 +178,7 @@ def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
         cpu0 = time.process_time()
         run(steps, inbound)
         cpu = time.process_time() - cpu0
+        flight.release_all()
     finally:
         sink.close()
         for tlog in tlogs:

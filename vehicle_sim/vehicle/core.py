@@ -140,6 +140,10 @@ class Vehicle:
                                        self.now)
         self._last_housekeeping = self.now
         self._quiet_until = -math.inf  # clock s before which service() has nothing to do
+        # the fleet's SteadyFlight while it holds this vehicle's flight state (its objects
+        # are then written from its arrays when read: see vehicle_sim.batch), and the row
+        self.batch: Any = None
+        self.batch_row = 0
 
     # ------------------------------------------------------------------ state
     @property
@@ -206,6 +210,8 @@ class Vehicle:
 
     def on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         """Handle one UDP datagram from ``addr``; never raises."""
+        if self.batch is not None:
+            self.batch.release(self)
         self.now = self.clock()
         self._quiet_until = -math.inf  # a message may leave work for the next service
         self.endpoint.receive(data, addr, self.now)
@@ -218,6 +224,8 @@ class Vehicle:
         now = self.now = self.clock()
         if now < self._quiet_until:
             return
+        if self.batch is not None:
+            self.batch.refresh(self)
         if self.reboot_due is not None and now >= self.reboot_due:
             self.reboot()
         if self.signing.enabled:
@@ -379,6 +387,8 @@ class Vehicle:
         kept. The firmware refuses the reboot command while armed; a test that wants a
         reboot in flight calls this directly.
         """
+        if self.batch is not None:
+            self.batch.release(self)
         self.now = self.boot = self.clock()
         self.sim_time = 0.0
         self.reboot_due = None
@@ -414,6 +424,8 @@ class Vehicle:
         so a fleet that skips steps under load never mixes it with the wall clock; link
         timeouts (GCS heartbeat, offboard signal) run on the clock the messages came in by.
         """
+        if self.batch is not None:
+            self.batch.release(self)
         dt = self.dt
         now = self.now = self.clock()
         self.sim_time += dt
