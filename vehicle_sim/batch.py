@@ -242,7 +242,12 @@ class SteadyFlight:
             inputs.append(inp)
             kinds[int(kind)] += 1
             v.batch = self
-        if rows:
+        if len(rows) == 1:
+            k = rows[0]
+            self.x[:, k] = states[0]
+            self.u[:, k] = inputs[0]
+            self.active[k] = True
+        elif rows:
             self.x[:, rows] = np.array(states).T
             self.u[:, rows] = np.array(inputs).T
             self.active[rows] = True
