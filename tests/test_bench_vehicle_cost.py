@@ -18,3 +18,4 @@ def test_vehicles_fly_in_the_agents_mode_with_its_streams(flavour, mode):
     assert r["tx_msgs_per_vehicle_s"] >= asked - 1.0
     assert r["rx_msgs_per_vehicle_s"] == pytest.approx(agent.rate + 1.0, abs=1.0)
     assert r["cpu_s"] > 0.0 and r["cpu_ms_per_vehicle_s"] > 0.0
+    assert r["in_arrays"] > 0.5  # the steady flight is stepped as arrays

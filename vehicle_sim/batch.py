@@ -112,6 +112,8 @@ class SteadyFlight:
         self.active = np.zeros(n, dtype=bool)
         self.gains: Gains | None = None
         self.steps = 0
+        self.array_steps = 0  # vehicle-steps flown in the arrays
+        self.own_steps = 0  # vehicle-steps flown by Vehicle.step
         self._outside: list[int] = list(range(n))
         self._kinds = [0, 0, 0, 0]  # rows in the arrays by kind
         for k, v in enumerate(self.vehicles):
@@ -330,10 +332,12 @@ class SteadyFlight:
                 own.extend(self._outside)
                 self._outside = []
             if self.count:
+                self.array_steps += self.count
                 with np.errstate(all="ignore"):
                     self._advance()
         for k in own:
             vehicles[k].step()
+        self.own_steps += len(own)
         self._outside = own
         self.steps += 1
         if self.steps % REFRESH_STEPS == 0 and self.count:

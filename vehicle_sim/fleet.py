@@ -257,7 +257,9 @@ class Fleet:
 
     def summary(self) -> dict[str, Any]:
         """Scheduler counters and every vehicle's receive/send counters summed (plain dict,
-        JSON-ready): what a benchmark needs to see that physics kept up and what got through.
+        JSON-ready): what a benchmark needs to see that physics kept up and what got through;
+        ``array_steps`` / ``own_steps`` are the vehicle-steps flown in the steady arrays and
+        by each vehicle's own step (:class:`SteadyFlight`).
         """
         totals: dict[str, int] = {}
         for v in self.vehicles:
@@ -266,8 +268,10 @@ class Fleet:
                     totals[name] = totals.get(name, 0) + value
             totals["rx_dropped"] = totals.get("rx_dropped", 0) + v.stats.rx_dropped
         s = self.stats
+        f = self.flight
         return {"vehicles": len(self.vehicles), "physics_rate_hz": self.config.physics_rate,
                 "ticks": s.ticks, "steps": s.steps, "skipped_steps": s.skipped_steps,
+                "array_steps": f.array_steps, "own_steps": f.own_steps,
                 "run_s": round(self.run_seconds, 3), **totals}
 
     def port(self, k: int) -> int:

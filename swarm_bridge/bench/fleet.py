@@ -326,12 +326,14 @@ def _cost_table(results: list[dict[str, Any]]) -> Table:
     t = Table(title="vehicle-sim cost: agent streams and setpoints, simulated clock")
     t.add_column("flavour", no_wrap=True)
     for col in ("vehicles", "signed", "CPU ms per vehicle-s", "% of a core per vehicle",
-                "sent msg/s per vehicle", "received msg/s per vehicle"):
+                "sent msg/s per vehicle", "received msg/s per vehicle",
+                "steps in the steady arrays"):
         t.add_column(col, justify="right")
     for r in results:
         t.add_row(r["flavour"], str(r["vehicles"]), "yes" if r["signed"] else "no",
                   f"{r['cpu_ms_per_vehicle_s']:.2f}", f"{r['cpu_ms_per_vehicle_s'] / 10:.2f}",
-                  f"{r['tx_msgs_per_vehicle_s']:.0f}", f"{r['rx_msgs_per_vehicle_s']:.0f}")
+                  f"{r['tx_msgs_per_vehicle_s']:.0f}", f"{r['rx_msgs_per_vehicle_s']:.0f}",
+                  f"{r['in_arrays']:.0%}")
     return t
 
 

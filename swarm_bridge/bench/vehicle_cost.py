@@ -175,9 +175,11 @@ def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
         inbound = flying(steps, setpoints=True)
         tx0 = sum(v.stats.tx_messages for v in vehicles)
         rx0 = sum(v.stats.rx_messages for v in vehicles)
+        array0 = flight.array_steps
         cpu0 = time.process_time()
         run(steps, inbound)
         cpu = time.process_time() - cpu0
+        in_arrays = (flight.array_steps - array0) / (steps * count)
         flight.release_all()
     finally:
         sink.close()
@@ -193,6 +195,7 @@ def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
                                        / simulated / count, 1),
         "rx_msgs_per_vehicle_s": round((sum(v.stats.rx_messages for v in vehicles) - rx0)
                                        / simulated / count, 1),
+        "in_arrays": round(in_arrays, 3),
         "modes": sorted({v.mode_name for v in vehicles}),
         "armed": sum(v.armed for v in vehicles),
         "lowest_m": round(min(v.altitude for v in vehicles), 2),
