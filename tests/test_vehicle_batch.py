@@ -1,10 +1,11 @@
 """SteadyFlight (vehicle_sim.batch) against the vehicles' own step: the same flights.
 
-Two identical groups of vehicles on one fake clock get the same datagrams; one is stepped
-by :meth:`Vehicle.step`, the other by :class:`SteadyFlight`. Their states must agree (to
-rounding: numpy's hypot may differ from math.hypot in the last bit) after every event of
-a drawn flight: setpoints of each kind the arrays fly and of kinds they do not, silences
-that run into GUID_TIMEOUT or PX4's offboard loss, mode changes.
+Two identical groups of vehicles (in a steady wind) on one fake clock get the same
+datagrams; one is stepped by :meth:`Vehicle.step`, the other by :class:`SteadyFlight`.
+Their states must agree (to rounding: numpy's hypot may differ from math.hypot in the
+last bit) after every event of a drawn flight: setpoints of each kind the arrays fly and
+of kinds they do not, silences that run into GUID_TIMEOUT or PX4's offboard loss, mode
+changes.
 """
 
 from __future__ import annotations
@@ -19,12 +20,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim import FleetConfig, Vehicle
 from vehicle_sim.batch import SteadyFlight
+from vehicle_sim.physics import Wind
 
 M = mavlink
 DT = 0.01  # s
 PEER = ("127.0.0.1", 14550)
 COUNT = 3
 ALT = 10.0  # m
+WIND = 3.0  # m/s, steady (gusts are the vehicle's own step)
 TOLERANCE = 1e-9  # m, m/s, m/s^2, rad, s
 # SET_POSITION_TARGET type masks (bits: 0-2 position, 3-5 velocity, 6-8 acceleration
 # ignored, 10 yaw, 11 yaw rate ignored)
@@ -45,7 +48,8 @@ class _Group:
             return t[0]
 
         cfg = FleetConfig(count=COUNT, flavour=flavour, spacing=20.0)
-        self.vehicles = [Vehicle(1 + k, flavour, cfg.vehicle_home(k), dt=DT, clock=now)
+        self.vehicles = [Vehicle(1 + k, flavour, cfg.vehicle_home(k), dt=DT, clock=now,
+                                 wind=Wind(speed=WIND, direction=120.0 * k))
                          for k in range(COUNT)]
         for v in self.vehicles:
             v.set_param("SIM_BOOT_TIME", 0.0)

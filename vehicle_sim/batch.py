@@ -29,6 +29,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim.physics import GRAVITY
 from vehicle_sim.vehicle.control import INTEGRAL_MAX_XY, YAW_GAIN, YAW_RATE_CMD_MAX, Gains
@@ -63,6 +64,12 @@ _STATE_ROWS = 30
  OFZ, YTGT, SLEW, YRC, RATEMODE, FLOOR, CAP) = range(42)
 _INPUT_ROWS = 42
 
+INPUT_MESSAGES = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+                            mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+                            mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT})
+"""What an agent sends at rate; their handlers change a vehicle's target and link clocks
+(GCS heartbeat, offboard signal), never its flight state."""
+_MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
 _INF = math.inf
 _ZERO = (0.0, 0.0, 0.0)
 _TWO_PI = 2.0 * math.pi
@@ -116,6 +123,7 @@ class SteadyFlight:
         self.own_steps = 0  # vehicle-steps flown by Vehicle.step
         self._outside: list[int] = list(range(n))
         self._kinds = [0, 0, 0, 0]  # rows in the arrays by kind
+        self._stale: set[int] = set()  # rows whose inputs a message may have changed
         for k, v in enumerate(self.vehicles):
             v.batch = None
             v.batch_row = k
@@ -173,7 +181,6 @@ class SteadyFlight:
         ctl = v.control
         b = v.battery
         t = v.target
-        lim = pm.limits
         dt = self.dt
         p, vel, acc = pm.pos, pm.vel, pm.acc
         v.land_detector.ground_time = 0.0
@@ -188,6 +195,15 @@ class SteadyFlight:
                  pm.yaw, pm.yaw_rate, v.sim_time, s[0], s[1], ctl._shaped_at,
                  i[0], i[1], i[2], b.soc, b.current, b.consumed_mah,
                  tp[0], tp[1], tp[2], tv[0], tv[1], tv[2], *v.cmd_acc)
+        return state, self._inputs(v, kind)
+
+    def _inputs(self, v: Vehicle, kind: float) -> tuple[float, ...]:
+        """Vehicle ``v``'s input columns as a row of ``kind`` (sets its yaw target)."""
+        pm = v.pm
+        ctl = v.control
+        t = v.target
+        lim = pm.limits
+        dt = self.dt
         vxy, vup, vdn = ctl.speeds()
         mode = v.flight_mode
         guided = type(mode) is Guided
@@ -209,6 +225,7 @@ class SteadyFlight:
         yrc = (-YAW_RATE_CMD_MAX if t.yaw_rate < -YAW_RATE_CMD_MAX else YAW_RATE_CMD_MAX
                if t.yaw_rate > YAW_RATE_CMD_MAX else t.yaw_rate) if rate_mode else 0.0
         tau = pm.tau
+        b = v.battery
         wn, we = v.wind.velocity
         off = v.gps.offset
         inputs = (cp[0], cp[1], cp[2], cv[0], cv[1], cv[2], ca[0], ca[1], ca[2],
@@ -220,7 +237,7 @@ class SteadyFlight:
                   wn, we, 0.0, off[0], off[1], off[2], v.yaw_target, ctl.yaw_slew, yrc,
                   1.0 if rate_mode else 0.0, -(2.0 * lim.speed * dt + GROUND_MARGIN),
                   b.capacity if b.capacity > 1.0 else 1.0)
-        return state, inputs
+        return inputs
 
     def _admit(self, pending: list[int]) -> list[int]:
         """Take in every vehicle of rows ``pending`` that is steady; the rows left out."""
@@ -255,6 +272,28 @@ class SteadyFlight:
             self.active[rows] = True
         return out
 
+    def _regather(self) -> None:
+        """The stale rows' inputs gathered again; a row whose kind changed is dropped
+        (and taken in again whole by the admission that follows)."""
+        vehicles = self.vehicles
+        u = self.u
+        rows: list[int] = []
+        inputs: list[tuple[float, ...]] = []
+        stale = sorted(self._stale)
+        self._stale.clear()
+        for k in stale:
+            v = vehicles[k]
+            kind = self.steady_kind(v)
+            if kind == _OUT or kind != u[KIND, k]:
+                self._drop(v, k)  # its objects hold its state (written before the message)
+                continue
+            rows.append(k)
+            inputs.append(self._inputs(v, kind))
+        if len(rows) == 1:
+            u[:, rows[0]] = inputs[0]
+        elif rows:
+            u[:, rows] = np.array(inputs).T
+
     # ---------------------------------------------------------------- write-back
     def _write_back(self, v: Vehicle, xs: list[float]) -> None:
         pm = v.pm
@@ -279,9 +318,27 @@ class SteadyFlight:
 
     def refresh(self, v: Vehicle) -> None:
         """Write ``v``'s state from the arrays into its objects (it stays in them)."""
-        self._write_back(v, self.x[:, v.batch_row].tolist())
+        k = v.batch_row
+        if k not in self._stale:  # (a stale row's objects are newer than its columns)
+            self._write_back(v, self.x[:, k].tolist())
+
+    def before_datagram(self, v: Vehicle, data: bytes) -> None:
+        """A datagram for ``v`` is about to be handled: one unsigned frame of a message
+        whose handler changes only inputs (:data:`INPUT_MESSAGES`: the target, the link
+        clocks) leaves ``v`` in the arrays, its objects written and its inputs gathered
+        again before the next step; anything else releases it."""
+        k = v.batch_row
+        n = len(data)
+        if n >= 12 and data[0] == _MAGIC_V2 and data[2] == 0 and n == 12 + data[1] \
+                and data[7] | (data[8] << 8) | (data[9] << 16) in INPUT_MESSAGES:
+            if k not in self._stale:
+                self._write_back(v, self.x[:, k].tolist())
+                self._stale.add(k)
+        else:
+            self.release(v)
 
     def _drop(self, v: Vehicle, k: int) -> None:
+        self._stale.discard(k)
         self.active[k] = False
         self._kinds[int(self.u[KIND, k])] -= 1
         self.u[KIND, k] = _OUT
@@ -292,7 +349,8 @@ class SteadyFlight:
         """Write ``v``'s state back and take it out of the arrays: its own objects are its
         state again (until a step takes it back)."""
         k = v.batch_row
-        self._write_back(v, self.x[:, k].tolist())
+        if k not in self._stale:
+            self._write_back(v, self.x[:, k].tolist())
         self._drop(v, k)
 
     def release_all(self) -> None:
@@ -302,14 +360,16 @@ class SteadyFlight:
         rows = self.x.T.tolist()
         for v in self.vehicles:
             if v.batch is self:
-                self._write_back(v, rows[v.batch_row])
+                if v.batch_row not in self._stale:
+                    self._write_back(v, rows[v.batch_row])
                 self._drop(v, v.batch_row)
 
     def refresh_all(self) -> None:
         """:meth:`refresh` every vehicle in the arrays."""
         rows = self.x.T.tolist()
+        stale = self._stale
         for v in self.vehicles:
-            if v.batch is self:
+            if v.batch is self and v.batch_row not in stale:
                 self._write_back(v, rows[v.batch_row])
 
     # ---------------------------------------------------------------- the step
@@ -317,6 +377,8 @@ class SteadyFlight:
         """One physics step of ``dt`` s of every vehicle."""
         vehicles = self.vehicles
         own: list[int] = []
+        if self._stale:
+            self._regather()
         if self._outside:
             pending, self._outside = self._outside, []
             own = self._admit(pending)

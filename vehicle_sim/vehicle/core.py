@@ -211,7 +211,7 @@ class Vehicle:
     def on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         """Handle one UDP datagram from ``addr``; never raises."""
         if self.batch is not None:
-            self.batch.release(self)
+            self.batch.before_datagram(self, data)
         self.now = self.clock()
         self._quiet_until = -math.inf  # a message may leave work for the next service
         self.endpoint.receive(data, addr, self.now)
