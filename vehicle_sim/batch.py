@@ -124,6 +124,7 @@ class SteadyFlight:
         self._outside: list[int] = list(range(n))
         self._kinds = [0, 0, 0, 0]  # rows in the arrays by kind
         self._stale: set[int] = set()  # rows whose inputs a message may have changed
+        self._written = [-1] * n  # the step after which each row was last written back
         for k, v in enumerate(self.vehicles):
             v.batch = None
             v.batch_row = k
@@ -296,6 +297,7 @@ class SteadyFlight:
 
     # ---------------------------------------------------------------- write-back
     def _write_back(self, v: Vehicle, xs: list[float]) -> None:
+        self._written[v.batch_row] = self.steps
         pm = v.pm
         pm.pos[0], pm.pos[1], pm.pos[2] = xs[PX], xs[PY], xs[PZ]
         pm.vel[0], pm.vel[1], pm.vel[2] = xs[VX], xs[VY], xs[VZ]
@@ -319,7 +321,8 @@ class SteadyFlight:
     def refresh(self, v: Vehicle) -> None:
         """Write ``v``'s state from the arrays into its objects (it stays in them)."""
         k = v.batch_row
-        if k not in self._stale:  # (a stale row's objects are newer than its columns)
+        # (a stale row's objects are newer than its columns; no step since the last write)
+        if k not in self._stale and self._written[k] != self.steps:
             self._write_back(v, self.x[:, k].tolist())
 
     def before_datagram(self, v: Vehicle, data: bytes) -> None:
@@ -332,7 +335,8 @@ class SteadyFlight:
         if n >= 12 and data[0] == _MAGIC_V2 and data[2] == 0 and n == 12 + data[1] \
                 and data[7] | (data[8] << 8) | (data[9] << 16) in INPUT_MESSAGES:
             if k not in self._stale:
-                self._write_back(v, self.x[:, k].tolist())
+                if self._written[k] != self.steps:
+                    self._write_back(v, self.x[:, k].tolist())
                 self._stale.add(k)
         else:
             self.release(v)
@@ -349,7 +353,7 @@ class SteadyFlight:
         """Write ``v``'s state back and take it out of the arrays: its own objects are its
         state again (until a step takes it back)."""
         k = v.batch_row
-        if k not in self._stale:
+        if k not in self._stale and self._written[k] != self.steps:
             self._write_back(v, self.x[:, k].tolist())
         self._drop(v, k)
 
