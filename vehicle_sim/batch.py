@@ -17,9 +17,12 @@ all rows at once before each step) and is taken back once its own step leaves it
 
 While a vehicle is in the arrays its objects (``pm``, ``battery``, ``target``, ...) are
 written from them only when something reads them: :meth:`refresh` before the vehicle sends
-telemetry, every :data:`REFRESH_STEPS` steps for readers in other threads, and
-:meth:`release` (written back, out of the arrays) before a datagram, a reboot or a direct
-step; :class:`~vehicle_sim.fleet.Fleet` releases all of them around ``call``.
+telemetry, every :data:`REFRESH_STEPS` steps for readers in other threads, before a
+heartbeat or setpoint is handled (:meth:`before_datagram`: the vehicle stays, its inputs
+are gathered again before the next step), and :meth:`release` (written back, out of the
+arrays) before any other datagram, a reboot or a direct step;
+:class:`~vehicle_sim.fleet.Fleet` releases all of them around ``call``. Python has no
+``sendmmsg``: the telemetry still goes out one ``sendto`` per frame and peer.
 """
 
 from __future__ import annotations
