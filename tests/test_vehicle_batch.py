@@ -55,7 +55,7 @@ class _Group:
             v.set_param("SIM_BOOT_TIME", 0.0)
             if not v.px4:
                 v.set_param("GUID_OPTIONS", 48)  # the agent's acceleration form
-        self.flight = SteadyFlight(self.vehicles, DT) if batched else None
+        self.flight = SteadyFlight(self.vehicles, DT, min_vehicles=1) if batched else None
         self.most_in_arrays = 0
 
     def step(self) -> None:

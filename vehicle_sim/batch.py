@@ -102,18 +102,26 @@ def _limit_norm(x: np.ndarray, y: np.ndarray, limit: np.ndarray
     return np.where(over, x * s, x), np.where(over, y * s, y)
 
 
+MIN_VEHICLES = 12
+"""A fleet smaller than this steps every vehicle by its own step: the arrays' step has a
+fixed cost of about 60-100 µs, and a vehicle's own steady step costs about 9 µs."""
+
+
 class SteadyFlight:
     """The steady vehicles of a fleet (``vehicles``, one clock and step ``dt`` s) as arrays.
 
     :meth:`step` runs one physics step of every vehicle: the steady ones here, the others
     through :meth:`Vehicle.step`; a vehicle outside is taken in at the start of a step
-    when its state allows.
+    when its state allows, in a fleet of at least ``min_vehicles``.
     """
 
-    def __init__(self, vehicles: Sequence[Vehicle], dt: float) -> None:
+    def __init__(self, vehicles: Sequence[Vehicle], dt: float,
+                 min_vehicles: int = MIN_VEHICLES) -> None:
         self.vehicles = list(vehicles)
         self.dt = dt
         n = len(self.vehicles)
+        self.enabled = n >= min_vehicles
+        """Vehicles are taken into the arrays (the fleet is large enough)."""
         self.clock: Callable[[], float] | None = self.vehicles[0].clock if n else None
         self.x = np.zeros((_STATE_ROWS, n))
         self.u = np.zeros((_INPUT_ROWS, n))
@@ -386,6 +394,12 @@ class SteadyFlight:
         own: list[int] = []
         if self._stale:
             self._regather()
+        if not self.enabled:
+            for v in vehicles:
+                v.step()
+            self.own_steps += len(vehicles)
+            self.steps += 1
+            return
         if self._outside:
             pending, self._outside = self._outside, []
             own = self._admit(pending)
