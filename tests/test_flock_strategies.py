@@ -147,6 +147,24 @@ def test_spaced_approach_brakes_linearly_onto_the_spacing(gap: float) -> None:
     np.testing.assert_allclose(terms.approach[0], [expected, 0.0], rtol=1e-9)
 
 
+@pytest.mark.parametrize(("radius", "fade", "gap", "expected"), [
+    (1.6, 0.5, 1.05, 0.0), (1.6, 0.5, 1.35, 0.5),
+    (1.6, 0.5, 1.2, 0.5 - 0.5 * math.cos(0.2 * math.pi)),
+    (1.3, 0.2, 1.05, 0.0), (1.3, 0.2, 1.2, 0.5), (1.3, 0.2, 1.3, 1.0),
+])
+def test_spaced_membership_fades_over_member_fade_below_member_radius(
+        radius: float, fade: float, gap: float, expected: float) -> None:
+    # agent 0's one neighbour (east, at gap x d) makes it a member with the weight of a
+    # cosine from member_radius - member_fade (1) to member_radius (0); a member is not
+    # drawn toward a near agent that nothing covers (north, 1.7 d: beyond the member
+    # radius, inside 0.7 c), so the approach weight of that slot is 1 - membership
+    law = law_for("spaced", **{"spaced.member_radius": radius, "spaced.member_fade": fade})
+    states = at_rest(np.array([[0.0, 0.0], [gap * D, 0.0], [0.0, 1.7 * D]]))
+    terms = spaced_terms(law, states, np.broadcast_to(states[None], (3, 3, 4)),
+                         ~np.eye(3, dtype=bool))
+    assert terms.approach_weight[0, 2] == pytest.approx(expected, abs=1e-12)
+
+
 def test_spaced_lone_agent_joins_a_patch_and_settles_with_the_filter() -> None:
     # a small case of the braking approach: an agent 45 m off a 7-patch lands on the
     # spacing, and the flock comes to rest as one lattice without a pair below Ds
@@ -247,6 +265,7 @@ def test_olfati_saber_algorithm_2_only_with_a_destination() -> None:
     ("spaced.approach_ramp", -1.0), ("spaced.anchor", 0.0), ("spaced.goal_ramp", "inf"),
     ("spaced.coordination", 0.0), ("spaced.shift_limit", -0.1), ("spaced.pull", 1.0),
     ("spaced.arrival_gain", -0.5), ("spaced.arrival_gain", "nan"),
+    ("spaced.member_fade", 0.0), ("spaced.member_fade", "inf"),
     ("olfati_saber.a", 6.0), ("olfati_saber.h", 1.0), ("olfati_saber.r_ratio", 1.0),
     ("olfati_saber.epsilon", 0.0), ("olfati_saber.gamma_agent", "always"),
     ("olfati_saber.c1", -1.0),

@@ -46,7 +46,7 @@ at spacing d moving together, not a compressed blob:
    j, is also nearer to j than i is (``cos angle(n_ik, n_ij) > |p_k - p_i| / (2 |p_j -
    p_i|)``, with a smooth margin), so that j is reached through k. Coverage above one
    half silences j completely, and an agent that is part of the flock (a neighbour
-   within ``member_radius`` d, fully within 0.5 d less) is drawn only toward agents
+   within ``member_radius`` d, fully within ``member_fade`` d less) is drawn only toward agents
    beyond 0.7 c, and only at ``embedded_approach_speed`` (1.5 m/s: merging sub-flocks,
    not rushing). The member
    radius reaches past the shell so that an agent sitting in a hole of the lattice (all
@@ -127,9 +127,11 @@ class SpacedConfig(Section):
     # d: the springs' pull toward stretched neighbours is shortened by this (a lattice
     # stops rearranging for less); the push of compressed neighbours is kept in full
     pull_tolerance: Tolerance = 0.05
-    # d: an agent with a neighbour nearer than this (fully below it minus d / 2) is part
-    # of the flock and approaches only distant gaps, at embedded_approach_speed
+    # d: an agent with a neighbour nearer than this (fully below it minus member_fade) is
+    # part of the flock and approaches only distant gaps, at embedded_approach_speed
     member_radius: Positive = 1.6
+    # d: the membership weight fades from 1 to 0 over this width below member_radius
+    member_fade: Positive = 0.5
     # d: navigation stops pulling once an agent's own centroid estimate is this near the
     # destination (not with agreed estimates: consensus_rate)
     goal_tolerance: Tolerance = 1.0
@@ -335,7 +337,8 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     beyond = np.flatnonzero(sight & (w < 1.0))
     beyond_rows = beyond // q_count
     distance_b = geo.distance.reshape(-1)[beyond]
-    member = _scattered(shell_weight(distance_c, d, cfg.member_radius - 0.5, cfg.member_radius),
+    member = _scattered(shell_weight(distance_c, d, cfg.member_radius - cfg.member_fade,
+                                     cfg.member_radius),
                         close, valid.shape)
     embedded = np.minimum(member.sum(axis=1), 1.0)
     embedded_b = embedded[beyond_rows]
