@@ -37,7 +37,7 @@ def oracle_approach_weight(law, own, others, valid):
     sight = valid & (geo.distance < law.b) & (geo.distance > 0.0)
     close = sight & (geo.distance < (max(cfg.member_radius, cfg.shell) + CLOSE_MARGIN) * d)
     w = np.where(close, shell_weight(geo.distance, d, cfg.shell_full, cfg.shell), 0.0)
-    member = np.where(close, shell_weight(geo.distance, d, cfg.member_radius - 0.5,
+    member = np.where(close, shell_weight(geo.distance, d, cfg.member_radius - cfg.member_fade,
                                           cfg.member_radius), 0.0)
     embedded = np.minimum(member.sum(axis=1), 1.0)[:, None]
     reach = 1.0 - embedded + embedded * smoothstep((geo.distance - FAR * law.c)
