@@ -40,6 +40,14 @@ def test_chunked_statustext_is_joined_and_readiness_kept_apart() -> None:
     assert answers.texts(msgs, readiness=True)[0].endswith("failures first")
 
 
+def test_a_loaded_sih_s_sensor_timeout_answers_no_step() -> None:
+    # a full CI run: PX4 SIH said this during the unknown-mode step, under load
+    msgs = [_statustext(2, "Accel #0 fail:  TIMEOUT!"), _statustext(3, "Gyro #1 fail:  TIMEOUT!"),
+            _statustext(4, "No such mode 99")]
+    assert answers.texts(msgs) == ["No such mode 99"]
+    assert answers.texts(msgs, readiness=True) == ["No such mode 99"]
+
+
 def test_param_record_keeps_only_the_answer_asked_for() -> None:
     spontaneous = mavlink.MAVLink_param_value_message(b"INS_GYROFFS_X", 0.1, 9, 1349, 65535)
     answer = mavlink.MAVLink_param_value_message(b"GUID_TIMEOUT", 3.0, 9, 1349, 65535)

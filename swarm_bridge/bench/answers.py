@@ -26,6 +26,10 @@ INT_TYPES = (M.MAV_PARAM_TYPE_INT8, M.MAV_PARAM_TYPE_INT16, M.MAV_PARAM_TYPE_INT
 READINESS_PREFIXES = ("PreArm", "Arm", "Preflight Fail", "Preflight fail", "Arming denied")
 """STATUSTEXT kinds that say why the autopilot will not arm: compared only in the arming
 steps (the firmware repeats them on its own while it is not ready)."""
+SENSOR_TIMEOUT_KINDS = ("Accel ## fail", "Gyro ## fail", "Mag ## fail", "Baro ## fail")
+"""STATUSTEXT kinds of PX4's sensor voting ("Accel #0 fail: TIMEOUT!"): a SIH whose
+lockstep a loaded host delays reports its simulated sensors late, in whichever step is
+running. They answer no step and are never compared (vehicle_sim has no such sensors)."""
 
 Record = dict[str, Any]
 Transcript = dict[str, Record]
@@ -48,9 +52,10 @@ def text_kind(text: str) -> str:
 
 def texts(msgs: list[Any], readiness: bool = False) -> list[str]:
     """The STATUSTEXTs among ``msgs`` at :data:`REPLY_SEVERITY` or worse; readiness
-    complaints only when ``readiness``."""
+    complaints only when ``readiness``; never a sensor timeout (:data:`SENSOR_TIMEOUT_KINDS`)."""
     return [text for severity, text in statustexts(msgs) if severity <= REPLY_SEVERITY
-            and (readiness or not text_kind(text).startswith(READINESS_PREFIXES))]
+            and (readiness or not text_kind(text).startswith(READINESS_PREFIXES))
+            and text_kind(text) not in SENSOR_TIMEOUT_KINDS]
 
 
 def reply(msgs: list[Any], command: int | None = None, readiness: bool = False) -> Record:
