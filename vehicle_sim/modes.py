@@ -7,6 +7,7 @@ BRAKE 17, ...). PX4: ``custom_mode = (main << 16) | (sub << 24)`` (OFFBOARD main
 ``behaviour`` names the flight-mode class that flies the mode
 (:data:`vehicle_sim.vehicle.flight_modes.BEHAVIOURS`):
 ``manual`` (hold altitude, damp velocity: no RC sticks exist), ``hold`` (position hold),
+``position`` (PX4 POSCTL: position hold with sticks, a level descent without them),
 ``guided`` (ArduPilot external targets), ``offboard`` (PX4 external setpoints),
 ``takeoff``, ``land``, ``rtl``, ``auto`` (fly the stored mission: ArduPilot AUTO, PX4
 AUTO.MISSION).
@@ -65,7 +66,7 @@ PX4_STABILIZED = px4_mode(7)
 PX4_MODES: dict[int, ModeSpec] = {m.custom_mode: m for m in (
     ModeSpec(PX4_MANUAL, "MANUAL", "manual"),
     ModeSpec(PX4_ALTCTL, "ALTCTL", "manual"),
-    ModeSpec(PX4_POSCTL, "POSCTL", "hold"),
+    ModeSpec(PX4_POSCTL, "POSCTL", "position"),
     ModeSpec(PX4_READY, "AUTO_READY", "hold"),
     ModeSpec(PX4_TAKEOFF, "AUTO_TAKEOFF", "takeoff"),
     ModeSpec(PX4_HOLD, "AUTO_LOITER", "hold"),

@@ -103,7 +103,7 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, "s", "offboard setpoint loss timeout"),
     ParamSpec("COM_OBL_RC_ACT", INT32, 0, "",
               "offboard loss action: 0 Position, 1 Altitude, 2 Manual, 3 RTL, 4 Land, "
-              "5 Hold, 6 Terminate, 7 Lockdown (0-2 hold here: no RC)"),
+              "5 Hold, 6 Terminate, 7 Lockdown (1-2 hold here; 0 without sticks descends)"),
     ParamSpec("NAV_DLL_ACT", INT32, 0, "",
               "GCS link loss action: 0 off, 1 Hold, 2 RTL, 3 Land, 5 Terminate, 6 Disarm"),
     ParamSpec("COM_DL_LOSS_T", INT32, 10, "s", "GCS link loss timeout"),
@@ -129,6 +129,8 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_RC_OVERRIDE", INT32, 1, "",
               "stick override of: 1 auto modes, 2 offboard (bitmask) -> POSCTL"),
     ParamSpec("COM_RC_STICK_OV", REAL32, 30.0, "%", "stick deflection that overrides"),
+    ParamSpec("COM_RC_LOSS_T", REAL32, 0.5, "s",
+              "manual control loss timeout (MANUAL_CONTROL / RC_CHANNELS_OVERRIDE)"),
     ParamSpec("BAT1_CAPACITY", REAL32, 5000.0, "mAh", "battery capacity"),
     ParamSpec("SIM_ACC_TC", REAL32, 0.15, "s", "first-order acceleration response time constant"),
     ParamSpec("SIM_DRAG", REAL32, 1.0, "1/s",

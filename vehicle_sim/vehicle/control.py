@@ -157,6 +157,18 @@ class PositionControl:
         return self.control((xy[0], xy[1], est[2]), (0.0, 0.0, vland), ZERO, vxy, vup,
                             max(vdn, vland))
 
+    def descend(self) -> Accel:
+        """Descend level at the flavour's landing speed with no horizontal command (NED
+        m/s^2): PX4's FlightTaskDescend (velocity [nan, nan, MPC_LAND_SPEED], acceleration
+        [0, 0, nan]); a horizontal velocity is kept, slowed only by drag."""
+        v = self.v
+        vxy, vup, vdn = self.speeds()
+        vland = v.flavour.land_speed(v.params, v.altitude, vdn)
+        vel = v.pm.vel
+        # the horizontal velocity target is the velocity itself: no horizontal feedback
+        cz = self.control(None, (vel[0], vel[1], vland), ZERO, vxy, vup, max(vdn, vland))[2]
+        return 0.0, 0.0, cz
+
     def takeoff(self) -> tuple[bool, Accel]:
         """Climb to the takeoff altitude over the takeoff point; (reached, command)."""
         v = self.v

@@ -3,8 +3,10 @@
 The parameters that choose an action are integers whose meaning each autopilot defines;
 the maps below turn them into a :class:`FailsafeAction` (PX4 ``NAV_DLL_ACT`` and
 ``COM_OBL_RC_ACT``, ArduPilot ``FS_GCS_ENABLE``). PX4's "Position" offboard-loss action
-switches to POSCTL (PX4 1.16 SIH without RC does so, and holds there); "Altitude" and
-"Manual" hold position (no sticks).
+switches to POSCTL, as PX4 1.16 does with or without RC (1.17 carries out NAV_RCL_ACT
+instead when there is no manual control); without a manual control signal POSCTL then
+descends level at MPC_LAND_SPEED and lands (``flight_modes.Position``), as the real
+PX4 1.16 SIH does. "Altitude" and "Manual" hold position here.
 """
 
 from __future__ import annotations

@@ -104,13 +104,42 @@ class FlightMode:
 
 
 class Hold(FlightMode):
-    """Position hold at the stopping point (LOITER, POSHOLD, BRAKE; PX4 HOLD, POSCTL)."""
+    """Position hold at the stopping point (LOITER, POSHOLD, BRAKE; PX4 HOLD)."""
 
     def enter(self) -> None:
         self.v.hold_target = self.v.control.stopping_point()
 
     def on_arm(self) -> None:
         self.v.hold_target = list(self.v.pm.pos)
+
+
+class Position(Hold):
+    """PX4 POSCTL: holds position with the sticks centred while a manual control signal
+    comes; without one (no MANUAL_CONTROL or RC_CHANNELS_OVERRIDE for ``COM_RC_LOSS_T``)
+    its stick flight tasks cannot start and FlightModeManager falls back to
+    FlightTaskDescend, still in POSCTL: a level descent at MPC_LAND_SPEED with no
+    horizontal command (:meth:`PositionControl.descend`) down to the land detector. The
+    real PX4 1.16 SIH does so after an offboard loss with COM_OBL_RC_ACT 0 and no RC.
+    EXTENDED_SYS_STATE stays IN_AIR (PX4 reports LANDING only in auto modes)."""
+
+    def __init__(self, vehicle: Vehicle, spec: fm.ModeSpec) -> None:
+        super().__init__(vehicle, spec)
+        self.descending = False
+
+    def enter(self) -> None:
+        super().enter()
+        self.descending = False
+
+    def fly(self, dt: float) -> Accel:
+        v = self.v
+        lost = v.rc.signal_lost(v.params["COM_RC_LOSS_T"])
+        if lost:
+            self.descending = True
+            return v.control.descend()
+        if self.descending:  # the sticks are back: the position task starts where it is
+            self.descending = False
+            v.hold_target = v.control.stopping_point()
+        return v.control.hold(v.hold_target)
 
 
 class Manual(Hold):
@@ -384,8 +413,8 @@ class Auto(FlightMode):
 
 
 BEHAVIOURS: dict[str, type[FlightMode]] = {
-    "manual": Manual, "hold": Hold, "guided": Guided, "offboard": Offboard,
-    "takeoff": Takeoff, "land": Land, "rtl": Rtl, "auto": Auto,
+    "manual": Manual, "hold": Hold, "position": Position, "guided": Guided,
+    "offboard": Offboard, "takeoff": Takeoff, "land": Land, "rtl": Rtl, "auto": Auto,
 }
 
 

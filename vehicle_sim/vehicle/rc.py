@@ -4,7 +4,8 @@ The channels (PWM µs) a ground station overrides are what RC_CHANNELS reports. 
 sticks do is the flavour's: ArduPilot's flight-mode channel ``FLTMODE_CH`` selects
 ``FLTMODE1..6`` by PWM band as a transmitter's switch would; PX4 switches an auto mode
 (``COM_RC_OVERRIDE`` bit 0) or OFFBOARD (bit 1) to POSCTL when a stick of MANUAL_CONTROL
-moves beyond ``COM_RC_STICK_OV`` percent.
+moves beyond ``COM_RC_STICK_OV`` percent. Either message is a manual control signal;
+:meth:`RcInput.signal_lost` says when none came for a timeout (PX4 ``COM_RC_LOSS_T``).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ class RcInput:
         self.override_at = -1.0e9  # clock s of the last RC_CHANNELS_OVERRIDE
         self.switch_position = 0  # last mode-switch position acted on (0: none yet)
         self.sticks = (0, 0, 0, 0)  # MANUAL_CONTROL x, y, z, r
+        self.sticks_at = -1.0e9  # clock s of the last MANUAL_CONTROL
 
     def channels(self) -> list[int]:
         """Pulse widths (µs) of the first :data:`REPORTED` channels now."""
@@ -60,6 +62,12 @@ class RcInput:
         if timeout < 0:
             return False
         return timeout == 0 or self.v.now - self.override_at <= timeout
+
+    def signal_lost(self, timeout: float) -> bool:
+        """No MANUAL_CONTROL and no accepted RC_CHANNELS_OVERRIDE for ``timeout`` s: the
+        manual control signal is lost (PX4's ``manual_control_signal_lost``; never heard
+        counts as lost)."""
+        return self.v.now - max(self.sticks_at, self.override_at) > timeout
 
     def on_override(self, msg: Any) -> None:
         """RC_CHANNELS_OVERRIDE: take the channels, then let the flavour act on them."""
@@ -77,6 +85,7 @@ class RcInput:
     def on_manual_control(self, msg: Any) -> None:
         """MANUAL_CONTROL: x, y, r in [-1000, 1000], z (throttle) in [0, 1000]."""
         self.sticks = (msg.x, msg.y, msg.z, msg.r)
+        self.sticks_at = self.v.now
         self.v.flavour.on_sticks(self.v, self)
 
     def deflection(self) -> float:
