@@ -108,6 +108,29 @@ def test_px4_posctl_holds_again_when_manual_control_returns() -> None:
     assert v.armed and not v.landed
 
 
+def test_px4_posctl_is_refused_armed_without_manual_control_and_entered_with_it() -> None:
+    rig = Rig("px4")
+    rig.take_off()
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 3) == \
+        mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert rig.v.mode == fm.PX4_HOLD
+    assert any("Position is currently not available" in t for t in rig.texts())
+    _manual_control(rig)
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 3) == mavlink.MAV_RESULT_ACCEPTED
+    assert rig.v.mode == fm.PX4_POSCTL
+
+
+def test_px4_arming_in_posctl_needs_manual_control() -> None:
+    rig = Rig("px4")
+    rig.run(1.0)
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 3) == mavlink.MAV_RESULT_ACCEPTED
+    assert rig.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == \
+        mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert any("no manual control input" in t for t in rig.texts())
+    _manual_control(rig)
+    assert rig.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+
+
 def test_motors_off_failsafe_goes_through_disarm() -> None:
     rig = Rig("px4")
     rig.take_off()

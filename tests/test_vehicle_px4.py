@@ -149,6 +149,8 @@ def test_offboard_loss_falls_back_to_com_obl_rc_act(px4: tuple[Client, Vehicle])
     assert time.monotonic() - t0 < 2.5
     assert hb.custom_mode == POSCTL  # COM_OBL_RC_ACT 0 (Position), as PX4 1.16 SIH
     c.wait("STATUSTEXT", 3, lambda m: "offboard" in m.text.lower())
+    # no MANUAL_CONTROL: POSCTL descends at MPC_LAND_SPEED (0.7 m/s), as PX4 1.16 SIH
+    c.wait("LOCAL_POSITION_NED", 4, lambda m: abs(m.vz - 0.7) < 0.15)
     # action 4 = Land
     pv = c.param_set("COM_OBL_RC_ACT", 4, INT32, bytewise=True)
     assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 4

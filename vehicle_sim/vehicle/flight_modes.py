@@ -120,11 +120,25 @@ class Position(Hold):
     FlightTaskDescend, still in POSCTL: a level descent at MPC_LAND_SPEED with no
     horizontal command (:meth:`PositionControl.descend`) down to the land detector. The
     real PX4 1.16 SIH does so after an offboard loss with COM_OBL_RC_ACT 0 and no RC.
-    EXTENDED_SYS_STATE stays IN_AIR (PX4 reports LANDING only in auto modes)."""
+    EXTENDED_SYS_STATE stays IN_AIR (PX4 reports LANDING only in auto modes). Armed and
+    without the signal, a mode change or arming into it is refused (commander's mode check
+    "No manual control input" clears its can-run and arming bits); the failsafe's fallback
+    is not a user's mode change and is never refused."""
 
     def __init__(self, vehicle: Vehicle, spec: fm.ModeSpec) -> None:
         super().__init__(vehicle, spec)
         self.descending = False
+
+    def _signal_lost(self) -> bool:
+        return self.v.rc.signal_lost(self.v.params["COM_RC_LOSS_T"])
+
+    def entry_refusal(self) -> str | None:
+        if self.v.failsafes.offboard_failsafe or not self._signal_lost():
+            return None
+        return "Switching to Position is currently not available"
+
+    def arming_refusal(self) -> str | None:
+        return "Arming denied: no manual control input" if self._signal_lost() else None
 
     def enter(self) -> None:
         super().enter()
@@ -132,8 +146,7 @@ class Position(Hold):
 
     def fly(self, dt: float) -> Accel:
         v = self.v
-        lost = v.rc.signal_lost(v.params["COM_RC_LOSS_T"])
-        if lost:
+        if self._signal_lost():
             self.descending = True
             return v.control.descend()
         if self.descending:  # the sticks are back: the position task starts where it is
