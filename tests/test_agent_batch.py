@@ -50,15 +50,21 @@ def _batched(decisions: list[Decision]) -> dict[int, np.ndarray]:
     return sent
 
 
-@pytest.mark.parametrize(("config", "dim"), [("spaced.toml", 2), ("aggregation.toml", 2),
-                                             ("spaced.toml", 3)])
-def test_a_batch_gives_every_agent_its_own_command(config: str, dim: int) -> None:
+# A 3-D agent near a constraint has its safety QP solved by Clarabel (no planar exact
+# path), in one block-diagonal problem in the batch and alone otherwise: the two optima
+# agree to the interior-point solver's accuracy (2e-8 m/s^2 in this draw), not to rounding
+# (with the filter off the commands agree to 1e-15).
+@pytest.mark.parametrize(("config", "dim", "tolerance"),
+                         [("spaced.toml", 2, 1e-9), ("aggregation.toml", 2, 1e-9),
+                          ("spaced.toml", 3, 1e-6)])
+def test_a_batch_gives_every_agent_its_own_command(config: str, dim: int,
+                                                   tolerance: float) -> None:
     law = _law(config, dim)
     decisions = _decisions(law, np.random.default_rng(7), 12)
     sent = _batched(decisions)
     for k, decision in enumerate(decisions):
         alone = horizontal_command(law, decision.own, decision.neighbours)
-        np.testing.assert_allclose(sent[k], alone, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(sent[k], alone, rtol=tolerance, atol=tolerance)
 
 
 def test_a_batch_keeps_each_agents_own_age_margins() -> None:

@@ -166,7 +166,9 @@ def test_a_new_stretch_of_flocking_starts_from_the_own_position(flights: list[Fl
 
 def test_a_batch_with_agreed_estimates_equals_one_by_one(flights: list[Flight]) -> None:
     law = navigating().agent.law
-    rng = np.random.default_rng(3)
+    # a draw where agent 1's reference is not wholly its approach's, so that its agreed
+    # centroid reaches its command (checked at the end)
+    rng = np.random.default_rng(4)
     states = np.hstack([rng.uniform(-30.0, 30.0, (6, 2)), rng.normal(0.0, 1.0, (6, 2))])
     decisions = []
     for k in range(6):

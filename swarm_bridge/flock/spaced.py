@@ -37,7 +37,7 @@ at spacing d moving together, not a compressed blob:
    exponential time (Vasarhelyi et al. 2018 brake onto a distance the same way), and it
    replaces the consensus in proportion to the drawing weights' sum (up to 1), so pulls
    that nearly cancel hold an agent with the agents round it instead of letting it
-   coast. That is with ``arrival_gain`` > 0; with 0 (the default) the reference is
+   coast. That is with ``arrival_gain`` > 0 (the default, 0.7 1/s); with 0 the reference is
    absolute, toward j at a speed ramped from 0 at the shell's edge to full speed
    ``approach_ramp`` d beyond it, in charge in proportion to the net pull: agents at the
    flock's edge creep in quadratically, and in navigation an agent drawn to the moving
@@ -49,9 +49,10 @@ at spacing d moving together, not a compressed blob:
    within ``member_radius`` d, fully within ``member_fade`` d less) is drawn only toward agents
    beyond 0.7 c, and only at ``embedded_approach_speed`` (1.5 m/s: merging sub-flocks,
    not rushing). The member
-   radius reaches past the shell so that an agent sitting in a hole of the lattice (all
-   its neighbours at 1.3 to 1.6 d) is not chased round it at the full approach speed
-   by pulls that cancel. In a
+   radius (1.4 d, fading over 0.3 d) reaches past the shell so that an agent sitting in
+   a hole of the lattice (its neighbours just past 1.3 d) is not chased round it at the
+   full approach speed by pulls that cancel, and keeps full membership within 1.1 d so
+   that a stretched lattice's agents are not drawn against its springs. In a
    connected flock every other agent is covered, so the approach term is exactly zero
    at the equilibrium and nothing compresses the flock; an isolated agent, or the front
    of a sub-flock facing another, is drawn in at a bounded speed and lands on the
@@ -129,9 +130,9 @@ class SpacedConfig(Section):
     pull_tolerance: Tolerance = 0.05
     # d: an agent with a neighbour nearer than this (fully below it minus member_fade) is
     # part of the flock and approaches only distant gaps, at embedded_approach_speed
-    member_radius: Positive = 1.6
+    member_radius: Positive = 1.4
     # d: the membership weight fades from 1 to 0 over this width below member_radius
-    member_fade: Positive = 0.5
+    member_fade: Positive = 0.3
     # d: navigation stops pulling once an agent's own centroid estimate is this near the
     # destination (not with agreed estimates: consensus_rate)
     goal_tolerance: Tolerance = 1.0
@@ -141,10 +142,11 @@ class SpacedConfig(Section):
     consensus_rate: Tolerance = 10.0
     # 1/s: > 0, the approach toward an agent j is relative to j's velocity, at
     # min(approach speed, arrival_gain x (|p_j - p_i| - d)), a braking curve that lands on
-    # the spacing in exponential time (0.7 settles navigation faster at N = 20 and 50, not
-    # aggregation: docs/flock-benchmark.md); 0 = the absolute approach, ramped from the
-    # shell's edge over approach_ramp
-    arrival_gain: Tolerance = 0.0
+    # the spacing in exponential time (0.7 with the 1.1-1.4 d membership meets the
+    # convergence goal in 5 of 8 cells against 3 for the absolute approach:
+    # docs/flock-benchmark.md); 0 = the absolute approach, ramped from the shell's edge
+    # over approach_ramp
+    arrival_gain: Tolerance = 0.7
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
