@@ -19,7 +19,7 @@ from swarm_bridge.numsim import simulate
 
 D = 12.0
 ARRIVAL = {"spaced.arrival_gain": 0.7}
-"""The braking, relative approach (off by default), at the gain measured for navigation."""
+"""The braking, relative approach at the measured gain (the default, set here explicitly)."""
 
 
 def law_for(strategy: str, **overrides: object) -> FlockLaw:
@@ -127,22 +127,23 @@ def test_spaced_approach_follows_the_drawing_agents_velocity() -> None:
     assert still.approach_weight[-1].sum() >= 1.0
     np.testing.assert_allclose(follow.approach[-1], still.approach[-1] + [0.0, 2.0], atol=1e-12)
     np.testing.assert_allclose(follow.reference[-1, 2:], follow.approach[-1], atol=1e-12)
-    # the absolute approach (arrival_gain 0, the default) ignores the patch's velocity
-    old = law_for("spaced")
+    # the absolute approach (arrival_gain 0) ignores the patch's velocity
+    old = law_for("spaced", **{"spaced.arrival_gain": 0.0})
     absolute = spaced_terms(old, moving, np.broadcast_to(moving[None], (n, n, 4)), valid)
     assert absolute.approach[-1, 1] == pytest.approx(0.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("gap", [1.35, 1.45])
-def test_spaced_approach_brakes_linearly_onto_the_spacing(gap: float) -> None:
+@pytest.mark.parametrize(("gap", "faded"), [(1.35, True), (1.45, False)])
+def test_spaced_approach_brakes_linearly_onto_the_spacing(gap: float, faded: bool) -> None:
     # within the braking curve, the approach speed is arrival_gain x (distance - d), times
-    # the approach weight (the faded shell and membership): no quadratic creep at the edge
+    # the approach weight (the faded shell and membership; in full beyond the member
+    # radius, 1.4 d): no quadratic creep at the edge
     law = law_for("spaced", **ARRIVAL)
     states = at_rest(np.array([[0.0, 0.0], [gap * D, 0.0]]))
     terms = spaced_terms(law, states, np.broadcast_to(states[None], (2, 2, 4)),
                          ~np.eye(2, dtype=bool))
     weight = terms.approach_weight[0, 1]
-    assert 0.0 < weight < 1.0
+    assert 0.0 < weight < 1.0 if faded else weight == pytest.approx(1.0)
     expected = weight * law.spaced.arrival_gain * (gap - 1.0) * D
     np.testing.assert_allclose(terms.approach[0], [expected, 0.0], rtol=1e-9)
 
