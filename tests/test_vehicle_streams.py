@@ -86,3 +86,23 @@ def test_fleet_sets_the_boot_rates_on_every_vehicle():
     assert all(v.streams.interval(M.MAVLINK_MSG_ID_VFR_HUD) == 0.0 for v in fleet.vehicles)
     with pytest.raises(ValueError, match="stream BOGUS"):
         Fleet(FleetConfig(count=1, streams={"BOGUS": 1.0}))
+
+
+@pytest.mark.parametrize(("flavour", "mode", "pushed"), [
+    ("ardupilot", 2, True),  # ALT_HOLD: Copter::set_mode sends MSG_HEARTBEAT at once
+    ("px4", 2 << 16, False),  # ALTCTL: the HEARTBEAT keeps its 1 Hz schedule
+])
+def test_only_ardupilot_sends_a_heartbeat_right_after_a_mode_change(flavour, mode, pushed):
+    rig = Rig(flavour)
+    rig.gcs_heartbeat()
+    rig.run(1.5)  # past the first scheduled HEARTBEAT
+    rig.received()
+    main, sub = (mode, 0) if flavour == "ardupilot" else (mode >> 16, 0)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main,
+                       sub) == M.MAV_RESULT_ACCEPTED
+    rig.run(rig.v.dt)
+    beats = [m for m in rig.received() if m.get_type() == "HEARTBEAT"]
+    assert [b.custom_mode for b in beats] == ([mode] if pushed else [])
+    rig.run(1.0)  # the schedule goes on as before: one HEARTBEAT a second
+    beats = [m for m in rig.received() if m.get_type() == "HEARTBEAT"]
+    assert [b.custom_mode for b in beats] == [mode]

@@ -346,6 +346,9 @@ class Vehicle:
         self.flight_mode = mode
         self.control.reset_mode_settings()
         mode.enter()
+        if self.flavour.heartbeat_on_mode_change:
+            self.streams.push(M.MAVLINK_MSG_ID_HEARTBEAT)
+            self._quiet_until = -math.inf
         return True, ""
 
     def set_fixed_yaw(self, yaw: float, rate: float) -> None:

@@ -95,6 +95,7 @@ class Flavour:
     set_mode_ack_command: int | None  # COMMAND_ACK.command answering SET_MODE (None: no ack)
     unknown_set_mode_result: int  # SET_MODE with a custom_mode not in the table
     free_mode_change_disarmed: bool  # while disarmed every known mode is entered at once
+    heartbeat_on_mode_change: bool  # a HEARTBEAT goes out at once after a mode change
     unknown_interval_result: int  # SET_MESSAGE_INTERVAL of a message it cannot stream
     fixed_interval_messages: frozenset[int]  # SET_MESSAGE_INTERVAL refused (FAILED) for these
     unknown_request_result: int  # MAV_CMD_REQUEST_MESSAGE of a message it cannot send
@@ -278,6 +279,9 @@ class ArduPilot(Flavour):
     set_mode_ack_command = None
     unknown_set_mode_result = M.MAV_RESULT_FAILED
     free_mode_change_disarmed = False
+    # Copter::set_mode ends with gcs().send_message(MSG_HEARTBEAT): in its SITL the
+    # HEARTBEAT with the new mode follows the COMMAND_ACK within 1-3 ms
+    heartbeat_on_mode_change = True
     unknown_interval_result = M.MAV_RESULT_DENIED
     fixed_interval_messages = frozenset()
     unknown_request_result = M.MAV_RESULT_FAILED
@@ -490,6 +494,7 @@ class Px4(Flavour):
     # commander's DO_SET_MODE: a main mode it does not know changes nothing and is ACCEPTED
     unknown_set_mode_result = M.MAV_RESULT_ACCEPTED
     free_mode_change_disarmed = True  # UserModeIntention: always allowed while disarmed
+    heartbeat_on_mode_change = False  # the HEARTBEAT stream keeps its 1 Hz
     unknown_interval_result = M.MAV_RESULT_FAILED
     # MavlinkReceiver::set_message_interval: the HEARTBEAT's interval is not configurable
     fixed_interval_messages = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT})

@@ -11,6 +11,7 @@ returns to the boot-time rate).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -112,6 +113,8 @@ class StreamScheduler:
         self.boot: dict[int, float] = {}
         self.overrides: dict[int, float] = {}
         self.next_due: dict[int, float] = {}
+        self.pushed: list[int] = []
+        """Messages to send once at the next :meth:`service`, outside their schedule."""
         self._old_intervals: dict[int, float] = {}
         self._next_any = now
         self.reset(now)
@@ -165,10 +168,21 @@ class StreamScheduler:
         """Current interval of ``msg_id`` (s, 0 = not streamed)."""
         return self.intervals.get(msg_id, 0.0)
 
+    def push(self, msg_id: int) -> None:
+        """Send ``msg_id`` once at the next :meth:`service` without moving its schedule
+        (ArduPilot's ``gcs().send_message``, as after a mode change)."""
+        if msg_id not in self.pushed:
+            self.pushed.append(msg_id)
+        self._next_any = -math.inf
+
     def service(self, now: float) -> None:
-        """Send every message that is due at ``now``."""
+        """Send every pushed message, then every message that is due at ``now``."""
         if now < self._next_any:
             return
+        if self.pushed:
+            pushed, self.pushed = self.pushed, []
+            for mid in pushed:
+                self.senders[mid]()
         nxt = now + 1.0
         next_due = self.next_due
         intervals = self.intervals
