@@ -87,6 +87,20 @@ def test_average_compresses_a_lattice_but_spaced_does_not() -> None:
     np.testing.assert_allclose(swarm_command(law_for("spaced"), states), 0.0, atol=1e-9)
 
 
+def test_spaced_local_anchor_damps_common_motion_not_relative_motion() -> None:
+    # local_anchor brakes the mean velocity of an agent and its shell neighbours: a pair
+    # coasting together brakes harder, a pair moving apart symmetrically (mean 0) not at all
+    plain, local = law_for("spaced"), law_for("spaced", **{"spaced.local_anchor": 2.5})
+    positions = np.array([[0.0, 0.0], [D, 0.0]])
+    coasting = at_rest(positions, (1.5, -0.5))
+    braked, more = swarm_command(plain, coasting), swarm_command(local, coasting)
+    np.testing.assert_allclose(more[0], more[1], atol=1e-12)
+    assert more[0] @ np.array([1.5, -0.5]) < braked[0] @ np.array([1.5, -0.5]) < 0.0
+    apart = np.concatenate([positions, [[-1.0, 0.0], [1.0, 0.0]]], axis=1)
+    np.testing.assert_allclose(swarm_command(local, apart), swarm_command(plain, apart),
+                               atol=1e-12)
+
+
 def test_spaced_pushes_apart_when_close_and_pulls_when_stretched() -> None:
     law = law_for("spaced", **{"spaced.pull_tolerance": 0.0})
     close = swarm_command(law, at_rest(np.array([[0.0, 0.0], [0.7 * D, 0.0]])))
@@ -267,6 +281,7 @@ def test_olfati_saber_algorithm_2_only_with_a_destination() -> None:
     ("spaced.coordination", 0.0), ("spaced.shift_limit", -0.1), ("spaced.pull", 1.0),
     ("spaced.arrival_gain", -0.5), ("spaced.arrival_gain", "nan"),
     ("spaced.member_fade", 0.0), ("spaced.member_fade", "inf"),
+    ("spaced.local_anchor", -1.0), ("spaced.local_anchor", "nan"),
     ("olfati_saber.a", 6.0), ("olfati_saber.h", 1.0), ("olfati_saber.r_ratio", 1.0),
     ("olfati_saber.epsilon", 0.0), ("olfati_saber.gamma_agent", "always"),
     ("olfati_saber.c1", -1.0),

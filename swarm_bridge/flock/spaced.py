@@ -28,7 +28,12 @@ at spacing d moving together, not a compressed blob:
    shell, with the same symmetric weights, so it only dissipates) and an anchor velocity
    v_a: the destination velocity plus the navigation velocity (item 4) when a
    destination is set, else rest, so that an aggregated flock comes to rest (an agent
-   with nothing in sight brakes, as in the paper).
+   with nothing in sight brakes, as in the paper). ``local_anchor`` (default 0) adds
+   ``local_anchor (v_a - vbar_i) / coordination`` with vbar_i the w-weighted mean
+   velocity of i and its shell neighbours: a damping of the local common motion (a
+   coasting pair, the lattice breathing out of a dense start: a velocity field linear in
+   the position, which the consensus does not see) that barely brakes an agent moving
+   against its neighbours (0 for a pair moving apart symmetrically).
 3. Approach only where the flock does not already reach (cohesion that vanishes in a
    connected flock). An agent j in sight (< b) but outside the shell draws agent i at
    up to ``approach_speed`` unless j is *covered* (below). The approach can be a
@@ -147,6 +152,12 @@ class SpacedConfig(Section):
     # docs/flock-benchmark.md); 0 = the absolute approach, ramped from the shell's edge
     # over approach_ramp
     arrival_gain: Tolerance = 0.7
+    # weight of the anchor velocity (rest, or navigation) against the mean velocity of the
+    # agent and its shell neighbours (shell weights), beside ``anchor`` on its own velocity:
+    # damps a coasting pair and the lattice's breathing, which the consensus cannot, and
+    # hardly an agent moving against its neighbours (0 = off, the default: measured in
+    # docs/flock-benchmark.md, not adopted)
+    local_anchor: Tolerance = 0.0
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
@@ -393,6 +404,10 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     closing[:, close] = (others[rows, slots, f:] - own[rows, f:]).T
     consensus = np.einsum("mq,fmq->mf", w, closing.reshape(f, m_count, q_count)) / scale
     velocity = v_own + consensus + cfg.anchor / scale * (anchor - v_own)
+    if cfg.local_anchor > 0.0:
+        # (v_i + sum_j w_j v_j) / (1 + sum_j w_j), from the consensus sum
+        local_mean = v_own + consensus * (scale / (1.0 + w.sum(axis=1)))[:, None]
+        velocity += cfg.local_anchor / scale * (anchor - local_mean)
     velocity = (1.0 - drawn)[:, None] * velocity + approach
     if law.obstacles.count:
         push, velocity = steer(own[:, :f], velocity, law.obstacles, OBSTACLE_REACH * d,
