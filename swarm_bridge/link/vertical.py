@@ -39,11 +39,12 @@ import numpy as np
 
 from swarm_bridge.frames import GlobalFix
 
-TIME_CONSTANT = 2.0
-"""s: 1 / w, below which frequency the altitude rate is the output (bias settles in ~4 x)."""
-MAX_GAP = 1.0
-"""s: a longer gap between fixes restarts the altitude estimate (w * gap stays < 0.83,
-where the discrete filter is stable)."""
+TIME_CONSTANT = 1.0
+"""s: 1 / w, the crossover: the bias settles in about 5 of it. The PX4 v1.16 SIH's bias
+swings by +-0.2 m/s over about 30 s, which a 1 s constant follows to within 5 %."""
+MAX_GAP = 0.5
+"""s: a longer gap between fixes restarts the altitude estimate (w * gap stays below 0.83,
+where the discrete filter is stable; fixes come at ``agent.stream_rate``, 20 Hz)."""
 MAX_INNOVATION = 1.0
 """m: an altitude farther than this from the prediction restarts the altitude estimate."""
 MAX_BIAS = 1.0
