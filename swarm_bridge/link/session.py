@@ -54,7 +54,7 @@ from swarm_bridge.link.errors import (
 )
 from swarm_bridge.link.health import HEALTH_MESSAGES, VehicleHealth
 from swarm_bridge.link.light import decode_datagram
-from swarm_bridge.link.vertical import VerticalVelocity
+from swarm_bridge.link.velocity import FixVelocity
 
 log = logging.getLogger("swarm_bridge.link")
 
@@ -241,9 +241,9 @@ class MavlinkLink:
         self._last_boot = -1.0
         self.boot_clock = BootClock()
         """The autopilot's boot clock: stale (duplicated, reordered) messages and reboots."""
-        self.vertical = VerticalVelocity()
-        """The fixes' down velocity from their altitude (:mod:`.vertical`): ``fix`` carries
-        its estimate in ``velocity_ned[2]``."""
+        self.fix_velocity = FixVelocity()
+        """The fixes' velocity from their position's rate (:mod:`.velocity`): ``fix`` carries
+        its estimate in ``velocity_ned``."""
         self.statustext: deque[str] = deque(maxlen=20)
         self.health = VehicleHealth()
         self._commands: list[PendingCommand] = []
@@ -535,7 +535,7 @@ class MavlinkLink:
         if fix is None:
             self.stats.bad_fixes += 1
             return
-        self.fix = self.vertical.fix(fix)
+        self.fix = self.fix_velocity.fix(fix)
         self.fix_received = now
         self.fix_time = self._measurement_time(fix.time_boot)
 
