@@ -58,8 +58,15 @@ def fly(filt: FixVelocity, start: float, seconds: float, bias_ned: tuple[float, 
 
 
 def worst(errors: list[tuple[float, np.ndarray]], after: float) -> float:
-    """m/s: the largest error on any axis after ``after`` s."""
+    """m/s: the largest error on any axis after ``after`` s (the estimate's rate carries
+    2 w times the innovation, which the 1e-7 deg and mm steps of the fixes put at up to
+    about 1 cm/s)."""
     return max(float(np.abs(e).max()) for t, e in errors if t > after)
+
+
+def mean_error(errors: list[tuple[float, np.ndarray]], after: float) -> float:
+    """m/s: the largest mean error of an axis after ``after`` s."""
+    return float(np.abs(np.mean([e for t, e in errors if t > after], axis=0)).max())
 
 
 def test_the_displacement_is_the_local_ned_step() -> None:
@@ -75,27 +82,32 @@ def test_a_biased_quantised_velocity_converges_to_the_position_rate() -> None:
     filt = FixVelocity()
     errors = fly(filt, 0.0, 40.0, bias_ned=(0.3, -0.2, 0.25))
     assert float(np.abs(errors[0][1]).max()) > 0.2  # the first fix: the reported velocity
-    assert worst(errors, SETTLED) < 0.01  # the 1 cm/s steps of the report are gone too
+    assert mean_error(errors, SETTLED) < 0.002  # the 1 cm/s steps of the report are gone
+    assert worst(errors, SETTLED) < 0.03
     assert filt.bias == pytest.approx([0.3, -0.2, 0.25], abs=0.01)
     assert filt.resets == 0
 
 
 def test_a_creep_below_the_reported_resolution_is_seen() -> None:
     filt = FixVelocity()
-    velocity = None
+    estimates = []
     for k in range(round(40.0 * RATE)):
         t = k / RATE
         lat, lon, alt = FRAME.to_geodetic(np.array([0.004 * t, 0.0, 20.0 + 0.0035 * t]))
         velocity = filt.update((round(lat * 1e7) * 1e-7, round(lon * 1e7) * 1e-7,
                                 round(alt * 1000.0) / 1000.0), (0.0, 0.0, 0.0), t)
-    assert velocity == pytest.approx([0.0, 0.004, -0.0035], abs=0.001)  # NED: up < 0
+        if t > 20.0:
+            estimates.append(velocity)
+    # NED: the creep east and up; one 1e-7 deg east step (8 mm here) takes 2 s
+    assert np.mean(estimates, axis=0) == pytest.approx([0.0, 0.004, -0.0035], abs=0.0005)
 
 
 def test_a_change_of_the_bias_is_followed() -> None:
     filt = FixVelocity()
     fly(filt, 0.0, 30.0, bias_ned=(0.1, 0.1, 0.1))
     errors = fly(filt, 30.0, 30.0, bias_ned=(-0.3, 0.2, -0.2))
-    assert worst(errors, 30.0 + SETTLED) < 0.01
+    assert worst(errors, 30.0 + SETTLED) < 0.03
+    assert mean_error(errors, 30.0 + SETTLED) < 0.002
 
 
 def test_a_duplicate_or_reordered_fix_is_skipped() -> None:
@@ -109,7 +121,7 @@ def test_a_duplicate_or_reordered_fix_is_skipped() -> None:
     assert (filt.offset, filt.bias, filt.time, filt.velocity) == state
     assert filt.skipped == 2 and filt.resets == 0
     errors = fly(filt, 20.05, 1.0, bias_ned=(0.2, 0.2, 0.2))  # and it goes on as before
-    assert worst(errors, 0.0) < 0.01 and filt.resets == 0
+    assert worst(errors, 0.0) < 0.03 and filt.resets == 0
 
 
 def test_a_gap_restarts_the_position_and_keeps_the_bias() -> None:
@@ -119,7 +131,21 @@ def test_a_gap_restarts_the_position_and_keeps_the_bias() -> None:
     errors = fly(filt, 35.0, 5.0, bias_ned=(0.2, -0.2, 0.2))  # 5 s of telemetry lost
     assert filt.resets == 1
     assert filt.bias == pytest.approx(bias, abs=0.01)
-    assert worst(errors, 0.0) < 0.02
+    assert worst(errors, 0.0) < 0.03
+
+
+def test_a_swinging_bias_does_not_become_a_position_drift() -> None:
+    # the PX4 SIH's: +-0.2 m/s over about 30 s; the estimate integrates to the position
+    filt = FixVelocity()
+    travelled = np.zeros(3)
+    for k in range(round(90.0 * RATE)):
+        t = k / RATE
+        swing = 0.2 * math.sin(2.0 * math.pi * t / 30.0)
+        out = filt.fix(fix_at(t, np.array((swing, -swing, swing))))
+        if t >= 10.0:
+            travelled += out.velocity_ned / RATE
+    moved = ENU_TO_NED @ (position_at(90.0 - 1.0 / RATE) - position_at(10.0 - 1.0 / RATE))
+    assert travelled == pytest.approx(moved.tolist(), abs=0.05)
 
 
 def test_a_position_jump_restarts_the_position_without_a_velocity_spike() -> None:

@@ -18,10 +18,14 @@ The agent's position is the fix's, so the velocity it damps must be that positio
 estimates the bias of the reported velocity from the position: it integrates the reported
 velocity minus the bias into a position estimate, and corrects estimate and bias by the
 position's innovation with gains ``2 w`` and ``w^2`` (``w`` = 1 / ``time_constant``;
-critically damped error dynamics ``s^2 + 2 w s + w^2``). Its output, the reported velocity
-minus the bias, is the position rate below ``w`` (a constant bias and the cm/s
-quantisation are gone in steady state) and the reported velocity above it (no lag added
-to a manoeuvre). The filter needs only each fix's displacement from the one before (north
+critically damped error dynamics ``s^2 + 2 w s + w^2``). Its output is the rate of that
+estimate: the reported velocity minus the bias plus ``2 w`` times the innovation. That is
+the position rate below ``w`` (a constant bias and the cm/s quantisation are gone in
+steady state) and the reported velocity above it (no lag added to a manoeuvre), and it
+integrates to the measured position's change within the estimate's offset from it. (The
+reported velocity minus the bias alone would not: its error is the bias estimate's lag,
+which integrates to 2 / w times the bias's change, +-0.4 m for the PX4 SIH's +-0.2 m/s
+swings.) The filter needs only each fix's displacement from the one before (north
 and east on the WGS-84 ellipsoid's meridian and prime-vertical radii, down the fall of
 ``alt``), so it keeps no reference point: its state is the estimate's offset from the last
 measured position and the bias.
@@ -53,8 +57,9 @@ swings by +-0.2 m/s over about 30 s, which a 1 s constant follows to within 5 %.
 MAX_GAP = 0.5
 """s: a longer gap between fixes restarts the position estimate (w * gap stays below 0.83,
 where the discrete filter is stable; fixes come at ``agent.stream_rate``, 20 Hz)."""
-MAX_INNOVATION = 1.0
-"""m: a position farther than this from the prediction restarts the position estimate."""
+MAX_INNOVATION = 0.5
+"""m: a position farther than this from the prediction restarts the position estimate (the
+estimate's rate moves by 2 w times the innovation: a jump is not flown as a velocity)."""
 MAX_BIAS = 1.0
 """m/s: the bias estimate is kept within this on each axis (a wild position cannot take
 the velocity further from the reported one)."""
@@ -127,6 +132,7 @@ class FixVelocity:
             self.rejected += 1
             return None
         last = self.time
+        velocity = None
         if last is not None and time <= last:
             if time >= last - REBOOT_BACK:
                 self.skipped += 1
@@ -138,27 +144,33 @@ class FixVelocity:
         elif time - last > self.max_gap:
             self._restart()
         else:
-            self._correct(displacement_ned(self._point, point), reported, time - last)
+            velocity = self._correct(displacement_ned(self._point, point), reported,
+                                     time - last)
         self.time = time
         self._point = point
-        self.velocity = [v - b for v, b in zip(reported, self.bias, strict=True)]
+        self.velocity = velocity or [v - b for v, b in zip(reported, self.bias, strict=True)]
         return list(self.velocity)
 
     def _correct(self, displacement: tuple[float, float, float],
-                 reported: tuple[float, float, float], dt: float) -> None:
-        """Predict the position ``dt`` s on and correct estimate and bias by the innovation;
-        restart if an axis is off by more than ``max_innovation``."""
+                 reported: tuple[float, float, float], dt: float) -> list[float] | None:
+        """Predict the position ``dt`` s on, correct estimate and bias by the innovation and
+        return the estimate's rate over the step (NED m/s); restart (and None) if an axis
+        is off by more than ``max_innovation``."""
         # the prediction's offset from the new measurement: old offset + estimated motion
         # - measured motion (= minus the innovation)
         ahead = [e + (v - b) * dt - d for e, v, b, d
                  in zip(self.offset, reported, self.bias, displacement, strict=True)]
         if any(abs(a) > self.max_innovation for a in ahead):
             self._restart()
-            return
-        keep, learn, limit = 1.0 - 2.0 * self.rate * dt, self.rate * self.rate * dt, self.max_bias
+            return None
+        gain = 2.0 * self.rate
+        # the estimate's rate (see the module docstring): innovation = -ahead
+        velocity = [v - b - gain * a for v, b, a in zip(reported, self.bias, ahead, strict=True)]
+        keep, learn, limit = 1.0 - gain * dt, self.rate * self.rate * dt, self.max_bias
         self.offset = [keep * a for a in ahead]
         self.bias = [min(limit, max(-limit, b + learn * a))
                      for b, a in zip(self.bias, ahead, strict=True)]
+        return velocity
 
     def _restart(self) -> None:
         """Start the position estimate at the measurement (counted as a reset)."""
