@@ -83,12 +83,12 @@ def test_the_link_drops_stale_fixes_and_counts_a_reboot() -> None:
                                                mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3, 3))
         send(fix(200_000, 100), fix(200_040, 140))
         send(fix(200_040, 140), fix(200_020, 120))  # a duplicate, then one overtaken
-        assert link.fix is not None and link.fix.velocity_ned[0] == pytest.approx(1.4)
+        assert link.fix is not None and link.fix.time_boot == pytest.approx(200.04)
         assert link.stats.stale_fixes == 2 and link.reboots == 0
         send(mavlink.MAVLink_system_time_message(0, 1_500))  # the boot clock restarted
         assert link.reboots == 1
         send(fix(1_520, 10))
-        assert link.fix.velocity_ned[0] == pytest.approx(0.1)
+        assert link.fix.time_boot == pytest.approx(1.52)
         assert link.stats.stale_fixes == 2
     finally:
         link.close()
