@@ -26,7 +26,8 @@ The flock law assumes a double integrator: the vehicle's acceleration is the com
   the law only damps the velocity) had kept 0.48 cm/s from the end of its climb, its
   command exactly zero, and crept up 0.29 m a minute. (Further behind, the vehicle is
   catching up, faster than the reference: relaxing there would speed the reference up
-  and overshoot the climb.)
+  and overshoot the climb.) The measured velocity is the link's: the rate of the fix's
+  position (:mod:`swarm_bridge.link.velocity`), not the rounded, biased report.
 
 The form is chosen once per flavour (:func:`setpoint_form_for`): :class:`AccelerationForm`
 for ArduPilot (and an unknown autopilot), :class:`FeedForwardForm` for PX4.
