@@ -10,8 +10,8 @@ velocity (``vx``, ``vy``, ``vz`` cm/s, NED), and the two do not agree:
   ``vehicle_local_position`` (``streams/GLOBAL_POSITION_INT.hpp``); on the PX4 v1.16 SIH the
   velocity differed from the rate of the position by a slowly varying 0.1-0.3 m/s
   vertically and up to 0.45 m/s horizontally, and a 3-D flock that held ``vz`` at 0 rose
-  1-4 m a minute. The real ArduCopter SITL's lone hover drifted 6 cm/s horizontally with
-  2-3 cm/s reported.
+  1-4 m a minute. The real ArduCopter SITL's lone hover moved 4.4 cm/s north and west
+  with 2-3 cm/s reported.
 
 The agent's position is the fix's, so the velocity it damps must be that position's rate.
 :class:`FixVelocity` runs, on each NED axis, a second-order complementary filter that
