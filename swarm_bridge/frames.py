@@ -116,8 +116,9 @@ class GlobalFix:
     """GLOBAL_POSITION_INT in SI units.
 
     ``lat``/``lon`` in degrees, ``alt`` AMSL in metres, ``relative_alt`` above home in
-    metres, ``velocity_ned`` (3,) in m/s (NED), ``time_boot`` in seconds since the
-    autopilot booted.
+    metres, ``velocity_ned`` (3,) in m/s (NED; a link's fix carries the estimate of
+    :mod:`swarm_bridge.link.velocity`, the rate of the position, rather than the message's
+    vx, vy, vz), ``time_boot`` in seconds since the autopilot booted.
     """
 
     lat: float

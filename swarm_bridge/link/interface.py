@@ -34,7 +34,8 @@ class AutopilotLink(Protocol):
     landed_state: int
     """EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE)."""
     fix: GlobalFix | None
-    """The last valid GLOBAL_POSITION_INT."""
+    """The last valid GLOBAL_POSITION_INT, its velocity the rate of its position
+    (:mod:`swarm_bridge.link.velocity`)."""
     fix_time: float | None
     """UNIX time (s) at which ``fix`` was measured."""
     statustext: deque[str]
