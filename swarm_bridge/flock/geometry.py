@@ -51,8 +51,13 @@ def neighbour_geometry(own: np.ndarray, others: np.ndarray, dim: int) -> Geometr
     offset = relative(own, others, 0, dim)
     components = offset.transpose(2, 0, 1)  # the (f, M, Q) storage
     distance = np.sqrt(np.einsum("fmq,fmq->mq", components, components))
-    unit = np.zeros_like(components)
-    np.divide(components, distance, out=unit, where=distance > 0.0)
+    if math.isfinite(np.add.reduce(distance, axis=None)):
+        # a plain division by the distance, made infinite where it is 0 (x / inf is 0,
+        # to the sign of a zero), costs half the masked one below
+        unit = components / np.where(distance > 0.0, distance, np.inf)
+    else:  # a non-finite state somewhere: masked, so that a NaN distance gives 0, not NaN
+        unit = np.zeros_like(components)
+        np.divide(components, distance, out=unit, where=distance > 0.0)
     return Geometry(offset, distance, unit.transpose(1, 2, 0))
 
 

@@ -371,7 +371,11 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                              / speed[beyond_rows], 1.0)
         toward = np.einsum("mq,mqf->mf", _scattered(weight_b * share_b, beyond, valid.shape),
                            geo.unit)
-        follow = np.einsum("mq,mqf->mf", approach_weight, others[..., f:])
+        # one velocity component at a time: the (M, Q) slices of a broadcast swarm's
+        # others (stride 0 on M) sum far faster than the (M, Q, f) view, to the same bits
+        follow = np.empty((m_count, f))
+        for axis in range(f):
+            follow[:, axis] = np.einsum("mq,mq->m", approach_weight, others[..., f + axis])
         approach = (speed[:, None] * toward + follow) / np.maximum(total, 1.0)[:, None]
         drawn = np.minimum(total, 1.0)
     else:
