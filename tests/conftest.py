@@ -1,17 +1,15 @@
 """Shared fixtures of the test suite, and its order and grouping for pytest-xdist.
 
-``make test`` runs the suite on several xdist workers (``--dist loadgroup``). Tests that
-must not run at the same time as each other, or that share an expensive module-scoped
-fixture, are put in one ``xdist_group`` each, so that one worker runs them in turn:
+``make test`` runs the suite on several xdist workers (``--dist loadgroup``). The tests
+of a module sharing a module-scoped fixture (a vehicle_sim fleet, a firmware boot) are
+put in one ``xdist_group``, one per parameter of that fixture, so that one worker runs
+them in turn and each fleet starts once. The real-firmware tests (marker ``firmware``)
+are otherwise spread freely: :func:`swarm_bridge.sitl.firmware.claim_instances` gives two
+workers booting the same firmware at once different instance numbers.
 
-- the real-firmware tests (marker ``firmware``), one group per firmware: the instance
-  numbers of :func:`swarm_bridge.sitl.firmware.free_instances` are chosen by looking for
-  free ports, which two workers booting the same firmware at once could both pick;
-- the tests of a module sharing a module-scoped fixture (a vehicle_sim fleet), so that
-  the fleet starts once.
-
-Protocol tests are collected first and the fast unit tests last, so that the long tests
-start early and the short ones fill the workers at the end.
+The real-firmware tests are collected first, then the other protocol tests, then the fast
+unit tests, so that the long tests start early and the short ones fill the workers at the
+end (``make test`` keeps that order: ``--no-loadscope-reorder``).
 """
 
 from __future__ import annotations
@@ -19,8 +17,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from swarm_bridge.sitl.firmware import ARDUCOPTER, PX4
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
@@ -33,30 +29,33 @@ def configs_dir() -> Path:
     return CONFIGS
 
 
-def _firmware_kind(item: pytest.Item) -> str:
-    """The firmware an item boots: its ``kind`` parameter, else the one in its name."""
-    callspec = getattr(item, "callspec", None)
-    params = callspec.params.values() if callspec is not None else ()
-    for kind in (ARDUCOPTER, PX4):
-        if kind in params or kind in item.name:
-            return kind
-    return ARDUCOPTER
-
-
 def _xdist_group(item: pytest.Item) -> str | None:
-    if item.get_closest_marker("firmware") is not None:
-        return f"firmware-{_firmware_kind(item)}"
+    """The item's module and the parameters of its module-wide fixtures, for an item using
+    a module-wide fixture of its own module; None for the others."""
     info = getattr(item, "_fixtureinfo", None)
-    if info is not None and any(d.scope in WIDE_SCOPES and d.baseid
-                                for defs in info.name2fixturedefs.values() for d in defs):
-        return item.nodeid.split("::", 1)[0]
-    return None
+    if info is None:
+        return None
+    wide = [name for name, defs in info.name2fixturedefs.items()
+            if any(d.scope in WIDE_SCOPES and d.baseid for d in defs)]
+    if not wide:
+        return None
+    callspec = getattr(item, "callspec", None)
+    params = callspec.params if callspec is not None else {}
+    group = item.nodeid.split("::", 1)[0]
+    return group + "".join(f"[{params[name]}]" for name in sorted(wide) if name in params)
+
+
+def _order(item: pytest.Item) -> int:
+    """0 for the real-firmware tests, 1 for the other protocol tests, 2 for the rest."""
+    if item.get_closest_marker("firmware") is not None:
+        return 0
+    return 1 if item.get_closest_marker("protocol") is not None else 2
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Group the items for xdist (see the module docstring); protocol tests first."""
+    """Group the items for xdist (see the module docstring); the long tests first."""
     for item in items:
         group = _xdist_group(item)
         if group is not None and item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(group))
-    items.sort(key=lambda item: item.get_closest_marker("protocol") is None)
+    items.sort(key=_order)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,6 +14,7 @@ from swarm_bridge.sitl.firmware import (
     ARDUCOPTER,
     PX4,
     FirmwareMissingError,
+    claim_instances,
     firmware_binary,
     instance_free,
     px4_command_links,
@@ -71,6 +74,73 @@ def test_a_busy_port_makes_the_instance_busy() -> None:
         sock.bind(("127.0.0.1", 5760 + 10 * free))
         assert not instance_free(ARDUCOPTER, free)
     assert instance_free(ARDUCOPTER, free)
+
+
+@pytest.fixture
+def all_free(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every instance's ports free, whatever firmware runs on the machine: the claims
+    then depend on the locks alone."""
+    monkeypatch.setattr(firmware, "instance_free", lambda kind, instance: True)
+
+
+def test_claims_get_different_instances_until_released(tmp_path: Path, all_free: None) -> None:
+    first = claim_instances(PX4, 3, tmp_path)
+    second = claim_instances(PX4, 3, tmp_path)
+    assert first.instances == [0, 1, 2] and second.instances == [3, 4, 5]
+    first.release()
+    first.release()  # idempotent
+    third = claim_instances(PX4, 3, tmp_path)
+    assert third.instances == [0, 1, 2]
+    second.release()
+    third.release()
+
+
+def test_px4_has_ten_instances_and_a_failed_claim_holds_none(tmp_path: Path,
+                                                             all_free: None) -> None:
+    held = claim_instances(PX4, 8, tmp_path)
+    with pytest.raises(OSError, match="only 2 free px4 instance numbers of 10"):
+        claim_instances(PX4, 3, tmp_path)
+    assert claim_instances(PX4, 2, tmp_path).instances == [8, 9]
+    held.release()
+
+
+def test_a_claim_passes_over_a_busy_instance(tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(firmware, "instance_free", lambda kind, instance: instance != 1)
+    claim = claim_instances(ARDUCOPTER, 2, tmp_path)
+    assert claim.instances == [0, 2]
+    claim.release()
+
+
+CLAIMANT = """
+import sys
+from pathlib import Path
+from swarm_bridge.sitl import firmware
+firmware.instance_free = lambda kind, instance: True
+claim = firmware.claim_instances(sys.argv[1], 3, Path(sys.argv[2]))
+print(*claim.instances, flush=True)
+sys.stdin.read()
+"""
+
+
+@pytest.mark.protocol
+@pytest.mark.parametrize("kind", [ARDUCOPTER, PX4])
+def test_processes_claiming_at_once_get_disjoint_instances(kind: str, tmp_path: Path,
+                                                           all_free: None) -> None:
+    claimants = [subprocess.Popen([sys.executable, "-c", CLAIMANT, kind, str(tmp_path)],
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                 for _ in range(3)]
+    try:
+        claimed = [claimant.stdout.readline().split() for claimant in claimants]
+        assert all(len(c) == 3 for c in claimed), claimed
+        assert len({i for c in claimed for i in c}) == 9, claimed
+        if kind == PX4:  # three processes hold nine of PX4's ten
+            with pytest.raises(OSError, match="only 1 free"):
+                claim_instances(PX4, 2, tmp_path)
+    finally:
+        for claimant in claimants:
+            claimant.communicate("", timeout=30)
+    claim_instances(kind, 9, tmp_path).release()  # processes that ended hold none
 
 
 def test_px4_command_links_point_at_the_binary(tmp_path: Path) -> None:

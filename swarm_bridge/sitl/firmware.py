@@ -3,10 +3,18 @@
 Wiring, like :mod:`swarm_bridge.sitl.processes`: :func:`start_firmware` starts one
 firmware process per home, each in its own working directory under a given folder (the
 firmware writes its parameters, logs and terrain there; the firmware's own folder is
-never written), with an instance number whose ports (and, for PX4, whose
-``/tmp/px4_lock-N``) are free, and returns a :class:`FirmwareFleet` giving the pymavlink
-connection string of every vehicle. :meth:`FirmwareFleet.stop` sends SIGTERM to each
-process group, then SIGKILL after a grace period.
+never written), with an instance number claimed by :func:`claim_instances`, and returns a
+:class:`FirmwareFleet` giving the pymavlink connection string of every vehicle.
+:meth:`FirmwareFleet.stop` sends SIGTERM to each process group, then SIGKILL after a grace
+period, and gives the instance numbers back.
+
+Instance numbers are claimed race-free across processes (pytest-xdist workers, other
+runs on the machine): instance ``i`` of a kind is held by an exclusive ``flock`` on
+``<INSTANCE_LOCKS>/<kind>-<i>.lock``, taken without blocking and kept by the starting
+process until its firmware is stopped (the kernel drops it when that process dies, and
+the firmware children die with their parent), so no two claims get the same number. A
+claimed number is also probed (its ports free; for PX4 no running PX4 holding
+``/tmp/px4_lock-N``), which passes over firmware started without the lock.
 
 Binaries: ``SWARM_BRIDGE_ARDUCOPTER`` (the ``arducopter`` SITL executable; the
 ``copter.parm`` beside it is loaded as defaults) and ``SWARM_BRIDGE_PX4`` (the ``bin/px4``
@@ -49,7 +57,10 @@ PX4_ENV = {"PX4_SYS_AUTOSTART": "10040", "PX4_SIMULATOR": "sihsim",
            "PX4_SIM_MODEL": "sihsim_quadx"}
 """PX4's SIH quadrotor airframe (10040 sihsim_quadx), as its ``run_px4.sh`` sets it."""
 PX4_MAX_INSTANCES = 10
+"""PX4 instances 0-9: from 10 on every instance's offboard link sends to UDP 14549."""
 ARDUCOPTER_MAX_INSTANCES = 100
+INSTANCE_LOCKS = Path("/tmp/swarm-bridge-firmware")
+"""Where the instance lock files are: one machine-wide folder, as PX4's ``/tmp/px4_lock-N``."""
 STOP_GRACE = 5.0  # s between SIGTERM and SIGKILL
 
 
@@ -82,12 +93,33 @@ class FirmwareVehicle:
     child: Child
 
 
+class InstanceClaim:
+    """Instance numbers of one kind held by this process (see :func:`claim_instances`)
+    until :meth:`release`."""
+
+    def __init__(self, kind: str, locks: dict[int, int]) -> None:
+        self.kind = kind
+        self._locks = locks  # instance -> the descriptor holding its flock
+
+    @property
+    def instances(self) -> list[int]:
+        """The claimed instance numbers, lowest first."""
+        return sorted(self._locks)
+
+    def release(self) -> None:
+        """Give every number back (closing a descriptor drops its lock); idempotent."""
+        while self._locks:
+            os.close(self._locks.popitem()[1])
+
+
 @dataclass
 class FirmwareFleet:
     """Firmware vehicles started by :func:`start_firmware`; stop them with :meth:`stop`."""
 
     kind: str
     vehicles: list[FirmwareVehicle] = field(default_factory=list)
+    claim: InstanceClaim | None = None
+    """The instance numbers the vehicles run on, held until the fleet is stopped."""
 
     @property
     def connections(self) -> list[str]:
@@ -99,8 +131,15 @@ class FirmwareFleet:
         return all(v.child.running() for v in self.vehicles)
 
     def stop(self, grace: float = STOP_GRACE) -> None:
-        """SIGTERM every process group, SIGKILL those alive ``grace`` s later; reap all."""
+        """SIGTERM every process group, SIGKILL those alive ``grace`` s later; reap all;
+        then give the instance numbers back."""
         stop_all([v.child for v in self.vehicles], grace)
+        self.release()
+
+    def release(self) -> None:
+        """Give the instance numbers back, for a caller that stopped the processes itself."""
+        if self.claim is not None:
+            self.claim.release()
 
 
 class FirmwareMissingError(RuntimeError):
@@ -204,17 +243,45 @@ def instance_free(kind: str, instance: int) -> bool:
     return _px4_lock_free(instance) and all(_port_free(p, socket.SOCK_DGRAM) for p in udp)
 
 
-def free_instances(kind: str, count: int) -> list[int]:
-    """``count`` instance numbers of ``kind`` that are free now, lowest first.
+def _lock(path: Path) -> int | None:
+    """A descriptor holding an exclusive flock on ``path``, or None when another holds it."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
 
-    Raises ``OSError`` when there are not enough (PX4 has ten: 0-9).
+
+def claim_instances(kind: str, count: int, locks: Path = INSTANCE_LOCKS) -> InstanceClaim:
+    """Claim ``count`` instance numbers of ``kind``, lowest free first: each one locked in
+    ``locks`` (no other claim holds it) and free now (:func:`instance_free`).
+
+    Raises ``OSError`` when there are not enough (PX4 has ten: 0-9); nothing stays claimed.
     """
+    if kind not in KINDS:
+        raise ValueError(f"unknown firmware {kind!r}; known: {', '.join(KINDS)}")
     limit = PX4_MAX_INSTANCES if kind == PX4 else ARDUCOPTER_MAX_INSTANCES
-    found = [i for i in range(limit) if instance_free(kind, i)][:count]
-    if len(found) < count:
-        raise OSError(f"only {len(found)} free {kind} instance numbers of {limit} "
+    locks.mkdir(parents=True, exist_ok=True)
+    held: dict[int, int] = {}
+    for instance in range(limit):
+        if len(held) == count:
+            break
+        fd = _lock(locks / f"{kind}-{instance}.lock")
+        if fd is None:
+            continue
+        if instance_free(kind, instance):
+            held[instance] = fd
+        else:
+            os.close(fd)
+    claim = InstanceClaim(kind, held)
+    if len(held) < count:
+        found = len(held)
+        claim.release()
+        raise OSError(f"only {found} free {kind} instance numbers of {limit} "
                       f"(wanted {count}): other firmware runs on this machine")
-    return found
+    return claim
 
 
 def _arducopter_argv(binary: Path, instance: int, sysid: int, home: Home, speedup: float,
@@ -298,17 +365,17 @@ def start_firmware(kind: str, homes: Sequence[Home], folder: str | os.PathLike[s
     ------
     FirmwareMissingError, OSError
         Without the binary, or without enough free instance numbers. Processes already
-        started are stopped before the error propagates.
+        started are stopped, and the numbers given back, before the error propagates.
     """
     path = firmware_binary(kind, binary)
     if sysids is not None and len(sysids) != len(homes):
         raise ValueError(f"{len(sysids)} sysids for {len(homes)} homes")
-    instances = free_instances(kind, len(homes))
-    fleet = FirmwareFleet(kind)
-    root = Path(folder).resolve()
-    links = px4_command_links(path, root) if kind == PX4 else None
+    claim = claim_instances(kind, len(homes))
+    fleet = FirmwareFleet(kind, claim=claim)
     try:
-        for n, (instance, home) in enumerate(zip(instances, homes, strict=True)):
+        root = Path(folder).resolve()
+        links = px4_command_links(path, root) if kind == PX4 else None
+        for n, (instance, home) in enumerate(zip(claim.instances, homes, strict=True)):
             fleet.vehicles.append(_start_one(
                 kind, path, instance, None if sysids is None else sysids[n], home,
                 root / f"{kind}-{instance}", speedup, dict(params or {}), links))

@@ -539,6 +539,8 @@ class SitlRun:
         if self.taps is not None:
             self.taps.close()
         stop_all(others, grace=5.0)
+        if self.firmware is not None:
+            self.firmware.release()
 
     # ----------------------------------------------------------------------- outputs
     def _results(self, recording: Recording, cpu: dict[str, float]) -> SitlResult:
