@@ -5,7 +5,8 @@ of a module sharing a module-scoped fixture (a vehicle_sim fleet, a firmware boo
 put in one ``xdist_group``, one per parameter of that fixture, so that one worker runs
 them in turn and each fleet starts once. The real-firmware tests (marker ``firmware``)
 are otherwise spread freely: :func:`swarm_bridge.sitl.firmware.claim_instances` gives two
-workers booting the same firmware at once different instance numbers.
+workers booting the same firmware at once different instance numbers, and waits (up to
+``INSTANCE_WAIT``) while other workers hold them all.
 
 The real-firmware tests are collected first, then the other protocol tests, then the fast
 unit tests, so that the long tests start early and the short ones fill the workers at the
@@ -14,13 +15,17 @@ end (``make test`` keeps that order: ``--no-loadscope-reorder``).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
+from swarm_bridge.sitl.firmware import INSTANCE_WAIT_ENV
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 WIDE_SCOPES = ("module", "package", "session")
+INSTANCE_WAIT = 120.0  # s a firmware boot may wait for free instance numbers
 
 
 @pytest.fixture
@@ -42,7 +47,15 @@ def _xdist_group(item: pytest.Item) -> str | None:
     callspec = getattr(item, "callspec", None)
     params = callspec.params if callspec is not None else {}
     group = item.nodeid.split("::", 1)[0]
-    return group + "".join(f"[{params[name]}]" for name in sorted(wide) if name in params)
+    # no "]" in a group name: xdist reads "...]@group]" as a parametrized id without a group
+    return group + "".join(f":{params[name]}".replace("]", ")")
+                           for name in sorted(wide) if name in params)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Let a firmware boot wait for instance numbers that other workers hold (PX4 has ten);
+    the variable reaches the ``swarm-bridge`` processes the tests start."""
+    os.environ.setdefault(INSTANCE_WAIT_ENV, str(INSTANCE_WAIT))
 
 
 def _order(item: pytest.Item) -> int:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -98,10 +99,24 @@ def test_claims_get_different_instances_until_released(tmp_path: Path, all_free:
 def test_px4_has_ten_instances_and_a_failed_claim_holds_none(tmp_path: Path,
                                                              all_free: None) -> None:
     held = claim_instances(PX4, 8, tmp_path)
-    with pytest.raises(OSError, match="only 2 free px4 instance numbers of 10"):
+    with pytest.raises(OSError, match="no 3 free px4 instance numbers of 10"):
         claim_instances(PX4, 3, tmp_path)
     assert claim_instances(PX4, 2, tmp_path).instances == [8, 9]
+    with pytest.raises(OSError, match="no 11 free px4"):
+        claim_instances(PX4, 11, tmp_path, wait=60.0)  # more than there are: no wait
     held.release()
+
+
+def test_a_claim_waits_for_numbers_given_back(tmp_path: Path, all_free: None) -> None:
+    held = claim_instances(PX4, 9, tmp_path)
+    timer = threading.Timer(1.0, held.release)
+    timer.start()
+    try:
+        claim = claim_instances(PX4, 3, tmp_path, wait=60.0)
+    finally:
+        timer.join()
+    assert claim.instances == [0, 1, 2]
+    claim.release()
 
 
 def test_a_claim_passes_over_a_busy_instance(tmp_path: Path,
@@ -135,7 +150,7 @@ def test_processes_claiming_at_once_get_disjoint_instances(kind: str, tmp_path: 
         assert all(len(c) == 3 for c in claimed), claimed
         assert len({i for c in claimed for i in c}) == 9, claimed
         if kind == PX4:  # three processes hold nine of PX4's ten
-            with pytest.raises(OSError, match="only 1 free"):
+            with pytest.raises(OSError, match="no 2 free"):
                 claim_instances(PX4, 2, tmp_path)
     finally:
         for claimant in claimants:

@@ -39,6 +39,7 @@ import contextlib
 import fcntl
 import os
 import socket
+import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,6 +60,9 @@ PX4_ENV = {"PX4_SYS_AUTOSTART": "10040", "PX4_SIMULATOR": "sihsim",
 PX4_MAX_INSTANCES = 10
 """PX4 instances 0-9: from 10 on every instance's offboard link sends to UDP 14549."""
 ARDUCOPTER_MAX_INSTANCES = 100
+INSTANCE_WAIT_ENV = "SWARM_BRIDGE_INSTANCE_WAIT"
+"""s :func:`start_firmware` waits for enough free instance numbers (default 0: none)."""
+INSTANCE_RETRY = 1.0  # s between claims while waiting
 INSTANCE_LOCKS = Path("/tmp/swarm-bridge-firmware")
 """Where the instance lock files are: one machine-wide folder, as PX4's ``/tmp/px4_lock-N``."""
 STOP_GRACE = 5.0  # s between SIGTERM and SIGKILL
@@ -254,16 +258,9 @@ def _lock(path: Path) -> int | None:
     return fd
 
 
-def claim_instances(kind: str, count: int, locks: Path = INSTANCE_LOCKS) -> InstanceClaim:
-    """Claim ``count`` instance numbers of ``kind``, lowest free first: each one locked in
-    ``locks`` (no other claim holds it) and free now (:func:`instance_free`).
-
-    Raises ``OSError`` when there are not enough (PX4 has ten: 0-9); nothing stays claimed.
-    """
-    if kind not in KINDS:
-        raise ValueError(f"unknown firmware {kind!r}; known: {', '.join(KINDS)}")
+def _try_claim(kind: str, count: int, locks: Path) -> InstanceClaim | None:
+    """``count`` instances locked and free now, or None (then none stays locked)."""
     limit = PX4_MAX_INSTANCES if kind == PX4 else ARDUCOPTER_MAX_INSTANCES
-    locks.mkdir(parents=True, exist_ok=True)
     held: dict[int, int] = {}
     for instance in range(limit):
         if len(held) == count:
@@ -277,11 +274,33 @@ def claim_instances(kind: str, count: int, locks: Path = INSTANCE_LOCKS) -> Inst
             os.close(fd)
     claim = InstanceClaim(kind, held)
     if len(held) < count:
-        found = len(held)
         claim.release()
-        raise OSError(f"only {found} free {kind} instance numbers of {limit} "
-                      f"(wanted {count}): other firmware runs on this machine")
+        return None
     return claim
+
+
+def claim_instances(kind: str, count: int, locks: Path = INSTANCE_LOCKS,
+                    wait: float = 0.0) -> InstanceClaim:
+    """Claim ``count`` instance numbers of ``kind``, lowest free first: each one locked in
+    ``locks`` (no other claim holds it) and free now (:func:`instance_free`). All or
+    none: while there are not enough, nothing is held, and the claim is tried again
+    every ``INSTANCE_RETRY`` s for ``wait`` s.
+
+    Raises ``OSError`` when there are still not enough (PX4 has ten: 0-9).
+    """
+    if kind not in KINDS:
+        raise ValueError(f"unknown firmware {kind!r}; known: {', '.join(KINDS)}")
+    limit = PX4_MAX_INSTANCES if kind == PX4 else ARDUCOPTER_MAX_INSTANCES
+    locks.mkdir(parents=True, exist_ok=True)
+    deadline = time.monotonic() + wait
+    while True:
+        claim = _try_claim(kind, count, locks)
+        if claim is not None:
+            return claim
+        if count > limit or time.monotonic() >= deadline:
+            raise OSError(f"no {count} free {kind} instance numbers of {limit} "
+                          f"(waited {wait:g} s): other firmware runs on this machine")
+        time.sleep(INSTANCE_RETRY)
 
 
 def _arducopter_argv(binary: Path, instance: int, sysid: int, home: Home, speedup: float,
@@ -364,13 +383,14 @@ def start_firmware(kind: str, homes: Sequence[Home], folder: str | os.PathLike[s
     Raises
     ------
     FirmwareMissingError, OSError
-        Without the binary, or without enough free instance numbers. Processes already
+        Without the binary, or without enough free instance numbers (after waiting
+        ``SWARM_BRIDGE_INSTANCE_WAIT`` s for them, 0 unless set). Processes already
         started are stopped, and the numbers given back, before the error propagates.
     """
     path = firmware_binary(kind, binary)
     if sysids is not None and len(sysids) != len(homes):
         raise ValueError(f"{len(sysids)} sysids for {len(homes)} homes")
-    claim = claim_instances(kind, len(homes))
+    claim = claim_instances(kind, len(homes), wait=float(os.environ.get(INSTANCE_WAIT_ENV, 0)))
     fleet = FirmwareFleet(kind, claim=claim)
     try:
         root = Path(folder).resolve()
