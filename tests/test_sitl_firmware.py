@@ -127,6 +127,16 @@ def test_a_claim_passes_over_a_busy_instance(tmp_path: Path,
     claim.release()
 
 
+@pytest.mark.parametrize("text", ["soon", "-1", "nan", "inf"])
+def test_a_bad_instance_wait_is_refused_naming_the_variable(
+        text: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(firmware.INSTANCE_WAIT_ENV, text)
+    with pytest.raises(ValueError, match="SWARM_BRIDGE_INSTANCE_WAIT"):
+        firmware.instance_wait()
+    monkeypatch.setenv(firmware.INSTANCE_WAIT_ENV, "2.5")
+    assert firmware.instance_wait() == 2.5
+
+
 CLAIMANT = """
 import sys
 from pathlib import Path

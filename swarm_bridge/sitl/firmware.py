@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import math
 import os
 import socket
 import time
@@ -355,6 +356,21 @@ def _start_one(kind: str, binary: Path, instance: int, sysid: int | None, home: 
                            f"udpout:127.0.0.1:{18570 + instance}", child)
 
 
+def instance_wait() -> float:
+    """The ``SWARM_BRIDGE_INSTANCE_WAIT`` variable (s, finite, >= 0; 0 when unset).
+
+    Raises ``ValueError`` naming the variable for any other value.
+    """
+    text = os.environ.get(INSTANCE_WAIT_ENV, "0")
+    try:
+        wait = float(text)
+    except ValueError:
+        wait = math.nan
+    if not 0.0 <= wait < math.inf:
+        raise ValueError(f"{INSTANCE_WAIT_ENV}={text!r}: expected a number of seconds >= 0")
+    return wait
+
+
 def start_firmware(kind: str, homes: Sequence[Home], folder: str | os.PathLike[str], *,
                    binary: str | os.PathLike[str] | None = None,
                    sysids: Sequence[int] | None = None, speedup: float = 1.0,
@@ -390,7 +406,7 @@ def start_firmware(kind: str, homes: Sequence[Home], folder: str | os.PathLike[s
     path = firmware_binary(kind, binary)
     if sysids is not None and len(sysids) != len(homes):
         raise ValueError(f"{len(sysids)} sysids for {len(homes)} homes")
-    claim = claim_instances(kind, len(homes), wait=float(os.environ.get(INSTANCE_WAIT_ENV, 0)))
+    claim = claim_instances(kind, len(homes), wait=instance_wait())
     fleet = FirmwareFleet(kind, claim=claim)
     try:
         root = Path(folder).resolve()
