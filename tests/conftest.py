@@ -25,7 +25,9 @@ from swarm_bridge.sitl.firmware import INSTANCE_WAIT_ENV
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 WIDE_SCOPES = ("module", "package", "session")
-INSTANCE_WAIT = 120.0  # s a firmware boot may wait for free instance numbers
+INSTANCE_WAIT = 60.0
+"""s a firmware boot may wait for free instance numbers: within the 300-s timeout of a test
+whose boot and take-off may take 180 s."""
 
 
 @pytest.fixture
