@@ -8,9 +8,11 @@ are otherwise spread freely: :func:`swarm_bridge.sitl.firmware.claim_instances` 
 workers booting the same firmware at once different instance numbers, and waits (up to
 ``INSTANCE_WAIT``) while other workers hold them all.
 
-The real-firmware tests are collected first, then the other protocol tests, then the fast
-unit tests, so that the long tests start early and the short ones fill the workers at the
-end (``make test`` keeps that order: ``--no-loadscope-reorder``).
+The protocol tests are collected first, the real-firmware ones among them taking every
+other place (so that about half the workers boot firmware at a time, which leaves the
+real-time firmware processes their share of a loaded 2-core machine), then the fast unit
+tests, so that the long tests start early and the short ones fill the workers at the end
+(``make test`` keeps that order: ``--no-loadscope-reorder``).
 """
 
 from __future__ import annotations
@@ -60,17 +62,40 @@ def pytest_configure(config: pytest.Config) -> None:
     os.environ.setdefault(INSTANCE_WAIT_ENV, str(INSTANCE_WAIT))
 
 
-def _order(item: pytest.Item) -> int:
-    """0 for the real-firmware tests, 1 for the other protocol tests, 2 for the rest."""
-    if item.get_closest_marker("firmware") is not None:
-        return 0
-    return 1 if item.get_closest_marker("protocol") is not None else 2
+def _unit(item: pytest.Item) -> str:
+    """The item's xdist work unit: its group, else the item alone."""
+    mark = item.get_closest_marker("xdist_group")
+    if mark is None:
+        return item.nodeid
+    return str(mark.args[0] if mark.args else mark.kwargs.get("name", "default"))
+
+
+def _places(items: list[pytest.Item]) -> dict[str, tuple[int, int]]:
+    """Each work unit's place: firmware units 0, 2, 4 ... and the other protocol units
+    1, 3, 5 ... in collection order, then the unit tests."""
+    places: dict[str, tuple[int, int]] = {}
+    counts = {"firmware": 0, "protocol": 0, "unit": 0}
+    for item in items:
+        unit = _unit(item)
+        if unit in places:
+            continue
+        if item.get_closest_marker("firmware") is not None:
+            places[unit] = (0, 2 * counts["firmware"])
+            counts["firmware"] += 1
+        elif item.get_closest_marker("protocol") is not None:
+            places[unit] = (0, 2 * counts["protocol"] + 1)
+            counts["protocol"] += 1
+        else:
+            places[unit] = (1, counts["unit"])
+            counts["unit"] += 1
+    return places
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Group the items for xdist (see the module docstring); the long tests first."""
+    """Group and order the items for xdist (see the module docstring)."""
     for item in items:
         group = _xdist_group(item)
         if group is not None and item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(group))
-    items.sort(key=_order)
+    places = _places(items)
+    items.sort(key=lambda item: places[_unit(item)])
