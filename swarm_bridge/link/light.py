@@ -15,8 +15,8 @@ pymavlink's own decoding in ``tests/test_link_light.py``). Everything else (anot
 two frames in one datagram, a bad CRC, unknown incompatibility flags, an unsigned or
 unauthentic frame on a signing link) returns None, and the link hands the bytes to
 pymavlink, which decodes or rejects them as before. The CRC is computed in C
-(:func:`binascii.crc_hqx` on bit-reversed bytes, see :func:`x25_crc`); the message layouts
-(wire order, CRC extra byte, sizes) are read from pymavlink's own message classes.
+(``fastcrc``, see :func:`x25_crc`); the message layouts (wire order, CRC extra byte,
+sizes) are read from pymavlink's own message classes.
 
 Signing: on a link with a key, only a signed frame whose signature the link's own
 check accepts (``mav.check_signature``, the jam-safe :func:`mavsign.check_signature` the
@@ -28,11 +28,12 @@ state).
 
 from __future__ import annotations
 
-import binascii
 import struct
 from dataclasses import dataclass
 from typing import Any
 
+import msgspec
+from fastcrc import crc16
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import mavsign
@@ -56,57 +57,35 @@ V2_MARKER = mavlink.PROTOCOL_MARKER_V2
 SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 
-_REVERSED = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
-"""Each byte with its bits in reverse order."""
+_X25_INIT = 0xFFFF
+_mcrf4xx = crc16.mcrf4xx
 
 
 def x25_crc(data: bytes) -> int:
     """MAVLink's checksum of ``data``: CRC-16/MCRF4XX (X.25: polynomial 0x1021 reflected,
-    initial 0xFFFF, no final XOR), as pymavlink's ``x25crc``.
-
-    A reflected CRC is the bit reversal of the plain CRC (``crc_hqx``, CCITT) of the
-    bit-reversed bytes, so the loop runs in C.
-    """
-    plain = binascii.crc_hqx(data.translate(_REVERSED), 0xFFFF)
-    return (_REVERSED[plain & 0xFF] << 8) | _REVERSED[plain >> 8]
+    initial 0xFFFF, no final XOR), as pymavlink's ``x25crc``, computed in C (``fastcrc``)."""
+    return _mcrf4xx(data, _X25_INIT)
 
 
-@dataclass(frozen=True)
-class _Layout:
-    """One message type on the wire, from pymavlink's class."""
-
-    cls: Any
-    name: str
-    fields: tuple[str, ...]
-    """Field names in wire order (pymavlink's ``ordered_fieldnames``)."""
-    unpacker: struct.Struct
-    crc_extra: bytes
-
-
-def _layout(cls: Any) -> _Layout:
-    if sum(cls.lengths) != len(cls.lengths) or "s" in cls.unpacker.format:
-        raise ValueError(f"{cls.msgname}: arrays and strings are left to pymavlink")
-    return _Layout(cls, cls.msgname, tuple(cls.ordered_fieldnames), cls.unpacker,
-                   bytes((cls.crc_extra,)))
-
-
-_LAYOUTS: dict[int, _Layout] = {cls.id: _layout(cls) for cls in LIGHT_MESSAGES}
-
-
-class LightMessage:
+class LightMessage(msgspec.Struct, gc=False):
     """A decoded message: the fields as attributes (pymavlink's names and values) and the
-    accessors of a pymavlink message that the link reads."""
+    accessors of a pymavlink message that the link reads.
 
-    def __init__(self, layout: _Layout, values: tuple[Any, ...], seq: int, src: int,
-                 comp: int, buf: bytes, signed: bool) -> None:
-        self._name = layout.name
-        self._msgid = layout.cls.id
-        self._seq = seq
-        self._src = src
-        self._comp = comp
-        self._buf = buf
-        self._signed = signed
-        self.__dict__.update(zip(layout.fields, values, strict=True))
+    Each light type is a subclass (:func:`_message_class`) whose fields are the message's,
+    after these five; a struct is built in C, several times faster than a plain object
+    given its fields one by one (it holds numbers and bytes only: no cycles for the
+    garbage collector to track).
+    """
+
+    _seq: int
+    _src: int
+    _comp: int
+    _buf: bytes
+    """The whole frame as received (header, payload, CRC, signature)."""
+    _signed: bool
+
+    _name = ""
+    _msgid = -1
 
     def get_type(self) -> str:
         return self._name
@@ -135,8 +114,36 @@ class LightMessage:
         return self._buf[-SIGNATURE_LEN] if self._signed else None
 
     def __repr__(self) -> str:
-        fields = {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
+        fields = {k: v for k, v in msgspec.structs.asdict(self).items()
+                  if not k.startswith("_")}
         return f"{self._name} {fields}"
+
+
+def _message_class(cls: Any) -> type[LightMessage]:
+    """The :class:`LightMessage` subclass of pymavlink's message class ``cls``: its fields
+    in wire order (the order the payload's struct unpacks them in)."""
+    return msgspec.defstruct(cls.msgname, [(name, Any) for name in cls.ordered_fieldnames],
+                             bases=(LightMessage,), gc=False,
+                             namespace={"_name": cls.msgname, "_msgid": cls.id})
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """One message type on the wire, from pymavlink's class."""
+
+    unpacker: struct.Struct
+    """The payload's fields in wire order (pymavlink's ``ordered_fieldnames``)."""
+    crc_extra: bytes
+    message: type[LightMessage]
+
+
+def _layout(cls: Any) -> _Layout:
+    if sum(cls.lengths) != len(cls.lengths) or "s" in cls.unpacker.format:
+        raise ValueError(f"{cls.msgname}: arrays and strings are left to pymavlink")
+    return _Layout(cls.unpacker, bytes((cls.crc_extra,)), _message_class(cls))
+
+
+_LAYOUTS: dict[int, _Layout] = {cls.id: _layout(cls) for cls in LIGHT_MESSAGES}
 
 
 def decode_datagram(data: bytes, mav: Any) -> LightMessage | None:
@@ -173,7 +180,7 @@ def decode_datagram(data: bytes, mav: Any) -> LightMessage | None:
         return None
     if layout is None:
         return None
-    if x25_crc(data[1:end] + layout.crc_extra) != data[end] | (data[end + 1] << 8):
+    if _mcrf4xx(data[1:end] + layout.crc_extra, _X25_INIT) != data[end] | (data[end + 1] << 8):
         return None
     signing = mav.signing
     if signing.secret_key is not None:
@@ -184,9 +191,12 @@ def decode_datagram(data: bytes, mav: Any) -> LightMessage | None:
         signing.goodsig_count += 1
     elif signed:
         signing.sig_count += 1
-    payload = data[start:end]
-    need = layout.unpacker.size
-    if len(payload) < need:
-        payload += bytes(need - len(payload))
-    return LightMessage(layout, layout.unpacker.unpack(payload[:need]), seq, src, comp,
-                        bytes(data), signed)
+    unpacker = layout.unpacker
+    need = unpacker.size
+    if length == need:
+        values = unpacker.unpack_from(data, start)
+    else:
+        payload = data[start:end]
+        values = unpacker.unpack(payload[:need] if length > need
+                                 else payload + bytes(need - length))
+    return layout.message(seq, src, comp, bytes(data), signed, *values)

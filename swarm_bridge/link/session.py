@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import socket
 import struct
 import time
 from collections import deque
@@ -172,12 +173,13 @@ class LinkStats:
     counts: dict[str, int] = field(default_factory=dict)
 
 
-def _finite3(vector: np.ndarray, what: str) -> np.ndarray:
-    """``vector`` as a (3,) float array; ``ValueError`` naming ``what`` if not finite."""
-    out = np.asarray(vector, dtype=float).reshape(3)
-    if not np.isfinite(out).all():
-        raise ValueError(f"non-finite {what} setpoint {out.tolist()}")
-    return out
+def _finite3(vector: np.ndarray, what: str) -> tuple[float, float, float]:
+    """``vector`` (3,) as three floats; ``ValueError`` naming ``what`` if not finite
+    (scalar checks: numpy's per-call overhead was most of a setpoint's cost)."""
+    x, y, z = np.asarray(vector, dtype=float).reshape(3).tolist()
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"non-finite {what} setpoint {[x, y, z]}")
+    return x, y, z
 
 
 class MavlinkLink:
@@ -370,9 +372,10 @@ class MavlinkLink:
             return 0
         now = self._clock()
         handled = 0
+        next_message, handle, tlog = self._next_message, self._handle, self._tlog
         while handled < _MAX_MESSAGES_PER_POLL:
             try:
-                msg = self._next_message()
+                msg = next_message()
             except (OSError, struct.error, ValueError, IndexError, TypeError,
                     mavutil.mavlink.MAVError) as exc:
                 self.stats.recv_errors += 1
@@ -382,11 +385,11 @@ class MavlinkLink:
                 self._drop_partial()
                 break
             handled += 1
-            if self._tlog is not None and msg.get_type() != "BAD_DATA":
+            if tlog is not None and msg.get_type() != "BAD_DATA":
                 usec = int(self._wall() * 1.0e6) & ~3  # MAVProxy's tlog timestamp (µs)
-                self._tlog.write(struct.pack(">Q", usec) + msg.get_msgbuf())
+                tlog.write(struct.pack(">Q", usec) + msg.get_msgbuf())
             try:
-                self._handle(msg, now)
+                handle(msg, now)
             except (AttributeError, TypeError, ValueError, struct.error) as exc:
                 self.stats.recv_errors += 1
                 self._log_error("could not handle %s: %s", msg.get_type(), exc)
@@ -403,8 +406,9 @@ class MavlinkLink:
         nothing, a datagram of one message :mod:`.light` decodes is decoded there (and the
         signature link id adopted as pymavlink does); anything else goes to pymavlink."""
         master = self.master
-        if not self._datagrams or master.first_byte or master.mav.buf_len() > 0:
-            return master.recv_match(blocking=False)
+        mav = master.mav
+        if not self._datagrams or master.first_byte or len(mav.buf) > mav.buf_index:
+            return master.recv_match(blocking=False)  # (a parser holding bytes: buf_len() > 0)
         if self._udp_out:
             try:
                 data = master.port.recv(mavutil.UDP_MAX_PACKET_LEN)
@@ -414,14 +418,16 @@ class MavlinkLink:
             data = master.recv()
         if not data:
             return None
-        msg = decode_datagram(data, master.mav)
+        msg = decode_datagram(data, mav)
         if msg is None:
-            msg = master.mav.parse_char(data)
+            msg = mav.parse_char(data)
             if msg is not None:
                 master.post_message(msg)
             return msg
-        signing = master.mav.signing
-        if (msg.get_signed() and signing.link_id == 0 and msg.get_link_id() != 0
+        if not msg.get_signed():
+            return msg
+        signing = mav.signing
+        if (signing.link_id == 0 and msg.get_link_id() != 0
                 and master.target_system == msg.get_srcSystem()
                 and master.target_component == msg.get_srcComponent()):
             signing.link_id = msg.get_link_id()
@@ -458,19 +464,21 @@ class MavlinkLink:
             else:
                 self.stats.bad_data += 1
             return
-        self.stats.received += 1
+        stats = self.stats
+        stats.received += 1
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if kind == "HEARTBEAT":
             self._on_heartbeat(msg, src, comp, now)
             return
-        if self.target_system is None or src != self.target_system:
-            self.stats.foreign += 1
+        if src != self.target_system or self.target_system is None:
+            stats.foreign += 1
             return
-        self.stats.counts[kind] = self.stats.counts.get(kind, 0) + 1
+        counts = stats.counts
+        counts[kind] = counts.get(kind, 0) + 1
         if kind in _BOOT_STAMPED and comp == AUTOPILOT_COMPONENT \
                 and self._stamp(kind, msg, now) is Stamp.STALE:
             if kind == "GLOBAL_POSITION_INT":
-                self.stats.stale_fixes += 1
+                stats.stale_fixes += 1
             return
         if kind == "GLOBAL_POSITION_INT":
             self._on_global_position(msg, now)
@@ -742,9 +750,8 @@ class MavlinkLink:
         ``accel_ned`` (3,) in m/s^2, NED. Raises ``ValueError`` if it is not finite (a
         setpoint is never sent from bad data).
         """
-        acc = _finite3(accel_ned, "acceleration")
-        self._send_local_ned(ACCEL_TYPE_MASK, 0.0, 0.0, 0.0,
-                             float(acc[0]), float(acc[1]), float(acc[2]))
+        an, ae, ad = _finite3(accel_ned, "acceleration")
+        self._send_local_ned(ACCEL_TYPE_MASK, 0.0, 0.0, 0.0, an, ae, ad)
 
     def send_velocity_ned(self, velocity_ned: np.ndarray) -> None:
         """SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type_mask 3527 (velocity only):
@@ -754,9 +761,8 @@ class MavlinkLink:
 
         Raises ``ValueError`` if it is not finite.
         """
-        vel = _finite3(velocity_ned, "velocity")
-        self._send_local_ned(VELOCITY_TYPE_MASK, float(vel[0]), float(vel[1]), float(vel[2]),
-                             0.0, 0.0, 0.0)
+        vn, ve, vd = _finite3(velocity_ned, "velocity")
+        self._send_local_ned(VELOCITY_TYPE_MASK, vn, ve, vd, 0.0, 0.0, 0.0)
 
     def _send_local_ned(self, type_mask: int, vn: float, ve: float, vd: float,
                         an: float, ae: float, ad: float) -> None:
@@ -778,8 +784,31 @@ class MavlinkLink:
         writer = self._frames
         if writer is None or writer.mav is not mav \
                 or writer.source != (mav.srcSystem, mav.srcComponent):
-            writer = self._frames = FrameWriter(mav, self.master.write)
+            writer = self._frames = FrameWriter(mav, self._datagram_writer())
         return writer
+
+    def _datagram_writer(self) -> Callable[[bytes], None]:
+        """Where the frame writer's frames go: on a udpout link, its socket's ``sendto``
+        to the destination resolved once, errors ignored (what pymavlink's ``write`` does
+        there, after checks for server and broadcast links that a udpout link skips); on
+        any other link (or a name that does not resolve) pymavlink's ``write``."""
+        master = self.master
+        if not self._udp_out:
+            return master.write
+        host, port = master.destination_addr
+        try:
+            destination = (socket.gethostbyname(host), port)
+        except OSError:
+            return master.write
+        sendto = master.port.sendto
+
+        def write(frame: bytes) -> None:
+            try:  # noqa: SIM105 (a with-suppress costs a context manager per frame)
+                sendto(frame, destination)
+            except OSError:
+                pass
+
+        return write
 
     def send_setup_signing(self, key: bytes, initial_timestamp: int) -> None:
         """SETUP_SIGNING to the autopilot: store ``key`` (32 bytes) and start its signing
