@@ -116,4 +116,6 @@ def full_accel(dim: int, command: np.ndarray, z: float, vz: float, z_target: flo
     """ENU acceleration (3,): the core's command, plus altitude hold when ``dim == 2``."""
     if dim == 3:
         return np.asarray(command, dtype=float).reshape(3)
-    return np.array([command[0], command[1], altitude_hold(z, vz, z_target, kp, kd, limit)])
+    horizontal = np.asarray(command, dtype=float).ravel().tolist()  # floats, not numpy's
+    return np.array((horizontal[0], horizontal[1],
+                     altitude_hold(z, vz, z_target, kp, kd, limit)))

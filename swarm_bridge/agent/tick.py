@@ -58,7 +58,7 @@ from swarm_bridge.flock.centroid import agent_consensus_step, consensus_enabled
 from swarm_bridge.flock.law import FlockLaw
 from swarm_bridge.flock.safety import SafetyFilter
 from swarm_bridge.flock.stale import SlotMargin, age_margin
-from swarm_bridge.frames import NED_TO_ENU, GlobalFix, SwarmFrame
+from swarm_bridge.frames import GlobalFix, SwarmFrame
 from swarm_bridge.link import LinkError
 from swarm_bridge.link.interface import AutopilotLink
 from swarm_bridge.link.setpoint_form import SetpointForm, setpoint_form_for
@@ -72,19 +72,25 @@ MAX_POSITION = 1.0e6
 """m; a larger own position is implausible telemetry."""
 MAX_SPEED = 200.0
 """m/s; a faster own velocity is implausible telemetry."""
+_sum, _min = np.add.reduce, np.minimum.reduce
 
 
 def enu_state(fix: GlobalFix, frame: SwarmFrame) -> tuple[np.ndarray, np.ndarray]:
-    """(position (3,) ENU m, velocity (3,) ENU m/s) of a fix in the swarm frame."""
-    return frame.to_enu(fix.lat, fix.lon, fix.alt), NED_TO_ENU @ fix.velocity_ned
+    """(position (3,) ENU m, velocity (3,) ENU m/s) of a fix in the swarm frame (the
+    velocity's axes swapped and down negated as :data:`~swarm_bridge.frames.NED_TO_ENU`
+    turns them, without a matrix product: the same values for a finite velocity, and no
+    negative zero)."""
+    north, east, down = fix.velocity_ned.tolist()
+    return frame.to_enu(fix.lat, fix.lon, fix.alt), np.array((east, north, 0.0 - down))
 
 
 def plausible(position: np.ndarray, velocity: np.ndarray) -> bool:
     """Finite, and within :data:`MAX_POSITION` of the origin and :data:`MAX_SPEED`
-    (scalar checks: two three-vectors a tick)."""
-    p, v = position.tolist(), velocity.tolist()
-    return (all(math.isfinite(x) and abs(x) < MAX_POSITION for x in p)
-            and all(math.isfinite(x) for x in v) and math.hypot(*v) < MAX_SPEED)
+    (scalar checks: two three-vectors a tick; a NaN or infinite value fails the bounds,
+    as its norm does)."""
+    x, y, z = position.tolist()
+    return (abs(x) < MAX_POSITION and abs(y) < MAX_POSITION and abs(z) < MAX_POSITION
+            and math.hypot(*velocity.tolist()) < MAX_SPEED)
 
 
 class Neighbourhood:
@@ -140,14 +146,15 @@ class Neighbourhood:
         if not len(neighbours):
             return states
         # one sum is not finite if any term is not (the fast path); the full check tells
-        # an overflowing sum of huge finite values from a NaN or an infinity
-        if not math.isfinite(states.sum()) and not np.isfinite(states).all():
+        # an overflowing sum of huge finite values from a NaN or an infinity (ufuncs'
+        # reduce, not the methods: their Python wrappers cost more than the sums)
+        if not math.isfinite(_sum(states.ravel())) and not np.isfinite(states).all():
             good = np.isfinite(states).all(axis=1)
             self.stats.neighbours_dropped += int(np.count_nonzero(~good))
             states, ages = states[good], ages[good]
             self.ages = ages
             self.offsets, self.degrees = self.offsets[good], self.degrees[good]
-        newest = now - float(neighbours.ages.min())
+        newest = now - float(_min(neighbours.ages))
         self.heard = newest if self.heard is None else max(self.heard, newest)
         self.stats.neighbour_ages.extend(ages)
         return states
@@ -422,8 +429,12 @@ class ControlTick:
         neighbours are selected (:attr:`Decision.selecting`): the batch selects those of
         all its agents in one call, and :meth:`among` completes each."""
         advance = min(max(now - fix_time, 0.0), self.config.max_extrapolation)
-        position = position + velocity * advance
-        own = np.concatenate([position[: self.dim], velocity[: self.dim]])
+        # in floats (the same operations as on the arrays): three vectors built, not six
+        px, py, pz = position.tolist()
+        vx, vy, vz = velocity.tolist()
+        px, py, pz = px + vx * advance, py + vy * advance, pz + vz * advance
+        position = np.array((px, py, pz))
+        own = np.array((px, py, vx, vy) if self.dim == 2 else (px, py, pz, vx, vy, vz))
         if self.brake_cause in (BrakeCause.OWN_FIX, BrakeCause.LATE_TICK,
                                 BrakeCause.OLD_NEIGHBOUR):
             self._end_brake()
@@ -550,7 +561,8 @@ class ControlTick:
         cfg = self.config
         accel = full_accel(self.dim, command, float(position[2]), float(velocity[2]),
                            self.altitude, cfg.alt_kp, cfg.alt_kd, cfg.alt_max_accel)
-        if not np.isfinite(accel).all():
+        x, y, z = accel.tolist()
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             self.stats.setpoints_skipped += 1
             self.log.every("nan", 5.0, "non-finite command %s: setpoint skipped", accel)
             return

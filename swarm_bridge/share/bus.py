@@ -191,6 +191,7 @@ class SwarmBus:
         self._key_sysid: dict[str, int] = {}
         self._commands: list[SwarmCommand] = []
         self._commands_offset = 0
+        self._commands_end = 0  # commands ever received: _commands_offset + len(_commands)
         self._seen_commands: deque[bytes] = deque(maxlen=COMMAND_HISTORY)
         self._seen_set: set[bytes] = set()
         self._members: dict[int, Member] = {}
@@ -346,6 +347,7 @@ class SwarmBus:
                 drop = len(self._commands) - COMMAND_HISTORY
                 del self._commands[:drop]
                 self._commands_offset += drop
+            self._commands_end += 1
 
     # ------------------------------------------------------------------------- readers
     def latest(self) -> dict[int, Received]:
@@ -389,17 +391,22 @@ class SwarmBus:
 
         Each hosted agent keeps its own cursor; start at 0 for every command this bus has
         received (or :meth:`command_cursor` for only the ones to come). A cursor older than
-        the last :data:`COMMAND_HISTORY` commands gets the oldest still held.
+        the last :data:`COMMAND_HISTORY` commands gets the oldest still held. A cursor
+        after every command returns at once, without the lock (every hosted agent asks at
+        every step; one int is read atomically, and a command stored meanwhile is the
+        next call's).
         """
+        if cursor == self._commands_end:
+            return [], cursor
         with self._lock:
-            end = self._commands_offset + len(self._commands)
+            end = self._commands_end
             start = max(cursor, self._commands_offset) - self._commands_offset
             return list(self._commands[start:]), end
 
     def command_cursor(self) -> int:
         """A cursor after every command received so far."""
         with self._lock:
-            return self._commands_offset + len(self._commands)
+            return self._commands_end
 
     @property
     def stats(self) -> ShareStats:
