@@ -50,6 +50,15 @@ def test_the_batched_selection_is_each_agents_own(members, dropped, agents, dim)
             mine, theirs = getattr(got, name), getattr(alone, name)
             assert mine.shape == theirs.shape, name
             np.testing.assert_array_equal(mine, theirs, err_msg=name)  # bit for bit, NaN too
+        if len(got):
+            np.testing.assert_array_equal(got.youngest, alone.ages.min())
+        else:
+            assert got.youngest is None
+        if got.finite:
+            assert np.isfinite(alone.states).all()
+    finite_states = [np.isfinite(s.states).all() for s in batched]
+    if all(finite_states) and all(abs(s.states).max(initial=0.0) < 1.0e6 for s in batched):
+        assert all(s.finite for s in batched)  # (no sum that overflows)
 
 
 def test_no_agents_and_a_wrong_dimension() -> None:

@@ -145,16 +145,19 @@ class Neighbourhood:
         self.offsets, self.degrees = neighbours.offsets, neighbours.degrees
         if not len(neighbours):
             return states
-        # one sum is not finite if any term is not (the fast path); the full check tells
-        # an overflowing sum of huge finite values from a NaN or an infinity (ufuncs'
-        # reduce, not the methods: their Python wrappers cost more than the sums)
-        if not math.isfinite(_sum(states.ravel())) and not np.isfinite(states).all():
+        # one sum is not finite if any term is not (the fast path, or a batch's selection
+        # checked all its agents' at once); the full check tells an overflowing sum of
+        # huge finite values from a NaN or an infinity (ufuncs' reduce, not the methods:
+        # their Python wrappers cost more than the sums)
+        if not neighbours.finite and not math.isfinite(_sum(states.ravel())) \
+                and not np.isfinite(states).all():
             good = np.isfinite(states).all(axis=1)
             self.stats.neighbours_dropped += int(np.count_nonzero(~good))
             states, ages = states[good], ages[good]
             self.ages = ages
             self.offsets, self.degrees = self.offsets[good], self.degrees[good]
-        newest = now - float(_min(neighbours.ages))
+        youngest = neighbours.youngest
+        newest = now - (float(_min(neighbours.ages)) if youngest is None else youngest)
         self.heard = newest if self.heard is None else max(self.heard, newest)
         self.stats.neighbour_ages.extend(ages)
         return states

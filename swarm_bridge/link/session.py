@@ -606,6 +606,8 @@ class MavlinkLink:
     # -- requests ------------------------------------------------------------------
 
     def _service_requests(self, now: float) -> None:
+        if not self._commands and not self._params:  # (every poll of a flying agent)
+            return
         for pending in self._commands:
             if pending.done:
                 continue

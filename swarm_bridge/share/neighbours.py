@@ -29,6 +29,7 @@ _SYSID_BITS = 8
 _SPATIAL = np.array([0, 1, 4, 2, 3, 5])
 """The rows of :attr:`StateTable.state` in a 3-D flock's order: x, y, z, vx, vy, vz."""
 _NO_CENTROID = (0.0, 0.0, 0.0, -1.0)
+_sum, _min_at = np.add.reduce, np.minimum.reduceat
 """A :attr:`StateTable.centroid` column without a record: no offset, degree -1."""
 
 
@@ -158,6 +159,11 @@ class Neighbours(msgspec.Struct, frozen=True):
     offsets: (q, dim) float array, m ENU: the centroid offsets z_j of their records (0
         where none came).
     degrees: (q,) float array: their degrees D_j, -1 where no record came with the state.
+    finite: every value of ``states`` is known to be finite (False: not checked, or not).
+    youngest: s, the least of ``ages`` (None: not computed, or no neighbour).
+
+    :func:`select_many` checks and computes the last two for all its agents at once
+    (their reader would otherwise pay two array reductions per agent).
     """
 
     sysids: np.ndarray
@@ -165,6 +171,8 @@ class Neighbours(msgspec.Struct, frozen=True):
     ages: np.ndarray
     offsets: np.ndarray
     degrees: np.ndarray
+    finite: bool = False
+    youngest: float | None = None
 
     def __len__(self) -> int:
         return int(self.sysids.shape[0])
@@ -258,10 +266,16 @@ def select_many(table: StateTable, selectors: Sequence[NeighbourTable], nows: Se
     offsets, degrees = centroid[:, :dim], centroid[:, 3]
     ends = np.searchsorted(flat, np.arange(1, m + 1) * SYSIDS).tolist()  # each agent's end
     sysids = rows.astype(np.int64, copy=False)
+    with np.errstate(over="ignore", invalid="ignore"):  # inf - inf, or huge values: False
+        finite = math.isfinite(_sum(states.ravel()))  # one sum: not finite if any term is not
+    starts = [0, *ends[:-1]]
+    seen = [start for start, end in zip(starts, ends, strict=True) if end > start]
+    # each agent's youngest state: the runs between the agents with neighbours hold only
+    # the previous one's (the empty ones are none), the last run ends with the array
+    youngest = iter(_min_at(ages, seen).tolist() if seen else ())
     out = []
-    start = 0
-    for end in ends:
+    for start, end in zip(starts, ends, strict=True):
         out.append(Neighbours(sysids[start:end], states[start:end], ages[start:end],
-                              offsets[start:end], degrees[start:end]))
-        start = end
+                              offsets[start:end], degrees[start:end], finite,
+                              next(youngest) if end > start else None))
     return out
