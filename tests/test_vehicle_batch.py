@@ -5,7 +5,9 @@ datagrams; one is stepped by :meth:`Vehicle.step`, the other by :class:`SteadyFl
 Their states must agree (to rounding: numpy's hypot may differ from math.hypot in the
 last bit) after every event of a drawn flight: setpoints of each kind the arrays fly and
 of kinds they do not, silences that run into GUID_TIMEOUT or PX4's offboard loss, mode
-changes.
+changes. So must their telemetry, frame by frame: the arrays pack the high-rate messages'
+payloads of the vehicles they hold (vehicle_sim.batch_telemetry), the vehicles their own
+(the fields to float32's last bit and an integer's last unit, for that rounding).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from vehicle_sim import FleetConfig, Vehicle
 from vehicle_sim.batch import SteadyFlight
 from vehicle_sim.physics import Wind
+from vehicle_sim.vehicle.telemetry import ARRAY_ENCODED
 
 M = mavlink
 DT = 0.01  # s
@@ -29,6 +32,9 @@ COUNT = 3
 ALT = 10.0  # m
 WIND = 3.0  # m/s, steady (gusts are the vehicle's own step)
 TOLERANCE = 1e-9  # m, m/s, m/s^2, rad, s
+FLOAT32_REL = 2.0 ** -22  # two units in the last place of a float32 field
+AP_STREAM_HZ = 10  # ArduPilot's streams asked for with REQUEST_DATA_STREAM
+AP_QUATERNION_US = 50_000  # and ATTITUDE_QUATERNION with SET_MESSAGE_INTERVAL
 # SET_POSITION_TARGET type masks (bits: 0-2 position, 3-5 velocity, 6-8 acceleration
 # ignored, 10 yaw, 11 yaw rate ignored)
 MASKS = {"accel": 3135, "vel": 3527, "pos": 3576, "posvel": 3520, "posvelacc": 3072}
@@ -39,9 +45,19 @@ OFFBOARD = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
 HOLD = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)  # PX4 AUTO_LOITER
 
 
+class _Sent:
+    """A transport that keeps every datagram a vehicle sends."""
+
+    def __init__(self) -> None:
+        self.frames: list[bytes] = []
+
+    def sendto(self, data: bytes, _addr: tuple[str, int]) -> None:
+        self.frames.append(data)
+
+
 class _Group:
     """``COUNT`` vehicles of ``flavour`` on the clock ``t``, stepped one by one or by a
-    :class:`SteadyFlight`."""
+    :class:`SteadyFlight`, each sending to a :class:`_Sent`."""
 
     def __init__(self, flavour: str, t: list[float], batched: bool) -> None:
         def now() -> float:
@@ -55,6 +71,9 @@ class _Group:
             v.set_param("SIM_BOOT_TIME", 0.0)
             if not v.px4:
                 v.set_param("GUID_OPTIONS", 48)  # the agent's acceleration form
+        self.sent = [_Sent() for _ in self.vehicles]
+        for v, sent in zip(self.vehicles, self.sent, strict=True):
+            v.attach(sent, [])
         self.flight = SteadyFlight(self.vehicles, DT, min_vehicles=1) if batched else None
         self.most_in_arrays = 0
 
@@ -92,6 +111,8 @@ class _Pair:
         self.batch = _Group(flavour, self.t, batched=True)
         self.enc = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         self.px4 = flavour == "px4"
+        self.compared = 0  # frames of each group compared so far
+        self.array_frames = 0  # of them, frames of ARRAY_ENCODED
 
     def send(self, k: int, msg: Any) -> None:
         frame = bytes(msg.pack(self.enc))
@@ -133,6 +154,11 @@ class _Pair:
     def take_off(self) -> None:
         self.heartbeat()
         if not self.px4:
+            for k in range(COUNT):
+                self.send(k, M.MAVLink_request_data_stream_message(
+                    1 + k, 1, M.MAV_DATA_STREAM_ALL, AP_STREAM_HZ, 1))
+            self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                         AP_QUATERNION_US)
             self.command(M.MAV_CMD_DO_SET_MODE, *GUIDED)
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, ALT)
@@ -151,6 +177,31 @@ class _Pair:
             assert len(f1) == len(f2), f"vehicle {k + 1} {when}"
             worst = max(abs(a - b) for a, b in zip(f1, f2, strict=True))
             assert worst <= TOLERANCE, f"vehicle {k + 1} {when}: {worst} apart\n{f1}\n{f2}"
+        self.assert_same_telemetry(when)
+
+    def assert_same_telemetry(self, when: str) -> None:
+        """Both groups sent the same frames since the last call: types, sequence numbers
+        and time_boot_ms exactly, the other fields to rounding (but the wall clock's
+        SYSTEM_TIME.time_unix_usec)."""
+        for k in range(COUNT):
+            own = self.own.sent[k].frames[self.compared:]
+            batch = self.batch.sent[k].frames[self.compared:]
+            assert len(own) == len(batch), f"vehicle {k + 1} {when}: frame counts differ"
+            for a, b in zip(own, batch, strict=True):
+                ma, mb = (mavlink.MAVLink(None).decode(bytearray(f)) for f in (a, b))
+                what = f"vehicle {k + 1} {when}: {ma} != {mb}"
+                assert (ma.get_type(), ma.get_seq()) == (mb.get_type(), mb.get_seq()), what
+                if ma.get_msgId() in ARRAY_ENCODED:
+                    self.array_frames += 1
+                for name in set(ma.get_fieldnames()) - {"time_unix_usec"}:
+                    x, y = getattr(ma, name), getattr(mb, name)
+                    if isinstance(x, float):
+                        assert math.isclose(x, y, rel_tol=FLOAT32_REL, abs_tol=1e-9), what
+                    elif isinstance(x, int) and name != "time_boot_ms":
+                        assert abs(x - y) <= 1, what
+                    else:
+                        assert x == y, what
+        self.compared = len(self.own.sent[0].frames)
 
 
 _small = st.floats(-3.0, 3.0, allow_nan=False)
@@ -195,6 +246,8 @@ def test_steady_flight_flies_as_each_vehicle_s_own_step(flavour: str,
             pair.heartbeat()
         pair.assert_same(f"after event {i} {event[0]}")
     assert pair.batch.most_in_arrays > 0  # (the hover after the climb is steady at least)
+    assert pair.batch.flight is not None and pair.batch.flight.telemetry.packs > 0
+    assert pair.array_frames > 0
 
 
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
@@ -213,4 +266,8 @@ def test_the_agent_s_setpoint_form_is_flown_in_the_arrays(flavour: str) -> None:
     assert pair.batch.flight is not None
     assert pair.batch.most_in_arrays == COUNT
     pair.assert_same("after 3 s of the agent's setpoints")
+    packed = {M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+              M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT}
+    assert packed == ARRAY_ENCODED
+    assert pair.batch.flight.telemetry.packs >= len(packed)
     assert all(v.mode_name in ("GUIDED", "OFFBOARD") for v in pair.batch.vehicles)

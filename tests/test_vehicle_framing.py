@@ -1,5 +1,6 @@
-"""The fast frame writer (``mavsign.framing``: vehicle telemetry, agent setpoints) packs
-exactly what pymavlink packs, signed or not."""
+"""The fast frame writer (``mavsign.framing``: vehicle telemetry, agent setpoints) and the
+frames around payloads packed elsewhere (``vehicle_sim.vehicle.payload_frames``: the
+fleet's arrays) pack exactly what pymavlink packs, signed or not."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mavsign.framing import FrameWriter
 from vehicle_sim.fleet import DEFAULT_HOME
 from vehicle_sim.vehicle import Vehicle
+from vehicle_sim.vehicle.payload_frames import PayloadFrames
 from vehicle_sim.vehicle.telemetry import Telemetry
 
 KEY = bytes(range(32))
@@ -100,6 +102,25 @@ def test_same_bytes_as_pymavlink(cls, data, signed, seq, timestamp):
     assert msg is not None and msg.get_type() == cls.msgname
     assert msg.to_dict() == mavlink.MAVLink(None).decode(bytearray(ref_out.frames[0])).to_dict()
     assert msg.get_signed() == signed
+
+
+@pytest.mark.parametrize("cls", MESSAGES, ids=lambda c: c.msgname)
+@settings(deadline=None, max_examples=10)
+@given(data=st.data(), signed=st.booleans(), seq=st.integers(0, 255),
+       timestamp=st.integers(0, 2**47))
+def test_payload_frames_as_pymavlink(cls, data, signed, seq, timestamp):
+    fields = data.draw(_fields(cls))
+    ref_mav, ref_out, mav, out = _pair(signed, seq, timestamp)
+    msg = cls(*fields)
+    ref_mav.send(msg)
+    frame = ref_out.frames[0]
+    payload = frame[10:10 + frame[1]]  # (after the 10-byte MAVLink 2 header)
+    full = payload + bytes(cls.unpacker.size - len(payload))  # as packed, untruncated
+    PayloadFrames(mav, out.write).sender(cls)(full)
+    assert out.frames == ref_out.frames
+    assert (mav.seq, mav.total_packets_sent, mav.total_bytes_sent, mav.signing.timestamp) == (
+        ref_mav.seq, ref_mav.total_packets_sent, ref_mav.total_bytes_sent,
+        ref_mav.signing.timestamp)
 
 
 def test_defaults_as_pymavlink():

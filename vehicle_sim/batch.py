@@ -16,8 +16,10 @@ step where its own path would branch (the link timeouts and GUID_TIMEOUT are che
 all rows at once before each step) and is taken back once its own step leaves it steady.
 
 While a vehicle is in the arrays its objects (``pm``, ``battery``, ``target``, ...) are
-written from them only when something reads them: :meth:`refresh` before the vehicle sends
-telemetry, every :data:`REFRESH_STEPS` steps for readers in other threads, before a
+written from them only when something reads them: its high-rate telemetry is packed from
+the arrays for all rows at once (:attr:`SteadyFlight.telemetry`,
+:mod:`vehicle_sim.batch_telemetry`); :meth:`refresh` before the vehicle's other encoders
+run, every :data:`REFRESH_STEPS` steps for readers in other threads, before a
 heartbeat or setpoint is handled (:meth:`before_datagram`: the vehicle stays, its inputs
 are gathered again before the next step), and :meth:`release` (written back, out of the
 arrays) before any other datagram, a reboot or a direct step;
@@ -34,6 +36,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from vehicle_sim.batch_telemetry import ArrayTelemetry, TelemetryRows
 from vehicle_sim.physics import GRAVITY
 from vehicle_sim.vehicle.control import INTEGRAL_MAX_XY, YAW_GAIN, YAW_RATE_CMD_MAX, Gains
 from vehicle_sim.vehicle.core import CURRENT_HOVER, CURRENT_PER_ACCEL
@@ -136,6 +139,13 @@ class SteadyFlight:
         self._kinds = [0, 0, 0, 0]  # rows in the arrays by kind
         self._stale: set[int] = set()  # rows whose inputs a message may have changed
         self._written = [-1] * n  # the step after which each row was last written back
+        x, u = self.x, self.u
+        self.telemetry = ArrayTelemetry(
+            [v.home for v in self.vehicles],
+            TelemetryRows(pos=(x[PX], x[PY], x[PZ]), gps_offset=(u[OFX], u[OFY], u[OFZ]),
+                          vel=(x[VX], x[VY], x[VZ]), acc=(x[AX], x[AY], x[AZ]), yaw=x[YAW],
+                          yaw_rate=x[YAWR]))
+        """The high-rate telemetry payloads of every row, packed at once per step."""
         for k, v in enumerate(self.vehicles):
             v.batch = None
             v.batch_row = k
@@ -423,6 +433,7 @@ class SteadyFlight:
         self.own_steps += len(own)
         self._outside = own
         self.steps += 1
+        self.telemetry.new_state()
         if self.steps % REFRESH_STEPS == 0 and self.count:
             self.refresh_all()
 

@@ -224,8 +224,6 @@ class Vehicle:
         now = self.now = self.clock()
         if now < self._quiet_until:
             return
-        if self.batch is not None:
-            self.batch.refresh(self)
         if self.reboot_due is not None and now >= self.reboot_due:
             self.reboot()
         if self.signing.enabled:

@@ -93,9 +93,9 @@ class Endpoint:
         self.max_peers = max_peers
         self.peer_timeout = peer_timeout
         self.stats = VehicleStats()
-        self.mav = mavlink.MAVLink(_Sink(self._emit), srcSystem=sysid,
+        self.mav = mavlink.MAVLink(_Sink(self.emit), srcSystem=sysid,
                                    srcComponent=AUTOPILOT_COMPONENT)
-        self.frames = FrameWriter(self.mav, self._emit)
+        self.frames = FrameWriter(self.mav, self.emit)
         self.peers: dict[tuple[str, int], _Peer] = {}
         self.outs: list[tuple[str, int]] = []
         self.transport: Any = None
@@ -108,7 +108,8 @@ class Endpoint:
         self.outs = list(outs)
         self.tlog = tlog
 
-    def _emit(self, buf: bytes) -> None:
+    def emit(self, buf: bytes) -> None:
+        """Send one packed frame to every live peer and ``--out`` endpoint; tlog it."""
         stats = self.stats
         stats.tx_messages += 1
         stats.tx_bytes += len(buf)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import pymap3d
+from vehicle_sim.vehicle.geodesy import GeodeticToLocal
 
 # Target.kind values
 NO_TARGET = "none"
@@ -32,11 +32,16 @@ class Home:
     lat: float
     lon: float
     alt: float
+    _to_local: GeodeticToLocal | None = field(default=None, init=False, repr=False,
+                                              compare=False)
 
     def to_ned(self, lat: float, lon: float, alt_amsl: float) -> tuple[float, float, float]:
-        """WGS-84 position (deg, m AMSL) as NED metres from this home."""
-        n, e, d = pymap3d.geodetic2ned(lat, lon, alt_amsl, self.lat, self.lon, self.alt)
-        return float(n), float(e), float(d)
+        """WGS-84 position (deg, m AMSL) as NED metres from this home (the heights as
+        pymap3d.geodetic2ned takes them, AMSL for both)."""
+        conv = self._to_local
+        if conv is None or conv.origin != (self.lat, self.lon, self.alt):
+            conv = self._to_local = GeodeticToLocal(self.lat, self.lon, self.alt)
+        return conv(lat, lon, alt_amsl)
 
 
 @dataclass

@@ -11,8 +11,11 @@ returns to the boot-time rate).
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Callable
+from operator import itemgetter
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -95,6 +98,7 @@ NOT_STREAMED = frozenset({M.MAVLINK_MSG_ID_AUTOPILOT_VERSION})
 
 MIN_INTERVAL = 0.001  # s: the fastest a SET_MESSAGE_INTERVAL stream runs
 MAX_RATE = 1.0 / MIN_INTERVAL  # Hz
+_RANK = itemgetter(1)
 
 
 class StreamScheduler:
@@ -102,7 +106,9 @@ class StreamScheduler:
 
     ``senders`` maps message id -> encoder; ``defaults`` gives the flavour's intervals
     (it is asked again on every :meth:`reset`, after a stream-rate parameter changed);
-    ``boot`` are the intervals set by :meth:`set_boot_rate` on top of them.
+    ``boot`` are the intervals set by :meth:`set_boot_rate` on top of them. The streams
+    wait in a heap by due time; the messages due at one :meth:`service` go out in the
+    order of :attr:`intervals`.
     """
 
     def __init__(self, senders: dict[int, Callable[[], None]],
@@ -112,7 +118,7 @@ class StreamScheduler:
         self.intervals: dict[int, float] = {}
         self.boot: dict[int, float] = {}
         self.overrides: dict[int, float] = {}
-        self.next_due: dict[int, float] = {}
+        self._heap: list[list[Any]] = []  # [due s, rank, message id, interval s]
         self.pushed: list[int] = []
         """Messages to send once at the next :meth:`service`, outside their schedule."""
         self._old_intervals: dict[int, float] = {}
@@ -127,10 +133,16 @@ class StreamScheduler:
         self.intervals = intervals
         old = self.next_due
         old_iv = self._old_intervals
-        self.next_due = {mid: (old[mid] if mid in old and old_iv.get(mid) == iv else now)
-                         for mid, iv in intervals.items() if iv > 0}
+        self._heap = [[old[mid] if mid in old and old_iv.get(mid) == iv else now, rank, mid, iv]
+                      for rank, (mid, iv) in enumerate(intervals.items()) if iv > 0]
+        heapq.heapify(self._heap)
         self._old_intervals = dict(intervals)
         self._next_any = now
+
+    @property
+    def next_due(self) -> dict[int, float]:
+        """Clock time (s) each streamed message is next due at."""
+        return {item[2]: item[0] for item in self._heap}
 
     def streamable(self, msg_id: int) -> bool:
         """``msg_id`` can be streamed (it has an encoder and is not request-only)."""
@@ -183,18 +195,19 @@ class StreamScheduler:
             pushed, self.pushed = self.pushed, []
             for mid in pushed:
                 self.senders[mid]()
+        heap = self._heap
+        if heap and heap[0][0] <= now:
+            due = [heapq.heappop(heap)]
+            while heap and heap[0][0] <= now:
+                due.append(heapq.heappop(heap))
+            if len(due) > 1:
+                due.sort(key=_RANK)
+            senders = self.senders
+            for item in due:
+                iv = item[3]
+                t = item[0] + iv
+                item[0] = t if t >= now else now + iv
+                heapq.heappush(heap, item)
+                senders[item[2]]()
         nxt = now + 1.0
-        next_due = self.next_due
-        intervals = self.intervals
-        senders = self.senders
-        for mid, due in next_due.items():
-            if due <= now:
-                iv = intervals[mid]
-                senders[mid]()
-                due += iv
-                if due < now:
-                    due = now + iv
-                next_due[mid] = due
-            if due < nxt:
-                nxt = due
-        self._next_any = nxt
+        self._next_any = heap[0][0] if heap and heap[0][0] < nxt else nxt

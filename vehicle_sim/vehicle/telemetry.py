@@ -1,15 +1,23 @@
 """Telemetry encoders: one method per outgoing message, and STATUSTEXT.
 
 Each ``send_*`` packs one message from the vehicle's state through the endpoint's
-frame writer (:mod:`.framing`; STATUSTEXT and COMMAND_ACK through pymavlink's encoder).
-:attr:`Telemetry.senders` (message id -> encoder) is what the stream scheduler and
-MAV_CMD_REQUEST_MESSAGE use; adding a message is one method and one table entry.
+frame writer (:mod:`mavsign.framing`; STATUSTEXT and COMMAND_ACK through pymavlink's
+encoder). :attr:`Telemetry.senders` (message id -> encoder) is what the stream scheduler
+and MAV_CMD_REQUEST_MESSAGE use; adding a message is one method and one table entry.
 Units are those of the MAVLink definitions (given per method).
+
+While the fleet's arrays hold the vehicle's flight state (``vehicle.batch``, a
+:class:`~vehicle_sim.batch.SteadyFlight`), a sender of :data:`ARRAY_ENCODED` frames the
+vehicle's row of the payload the arrays packed for every vehicle at once
+(:mod:`vehicle_sim.batch_telemetry`), and any other sender first has the vehicle's objects
+written from the arrays (:meth:`SteadyFlight.refresh`): they are written only when an
+encoder reads them.
 """
 
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -20,6 +28,7 @@ from vehicle_sim.physics import clamp
 from vehicle_sim.vehicle.boot import GPS_FIX_3D
 from vehicle_sim.vehicle.flavour import LOW_BATTERY_SOC
 from vehicle_sim.vehicle.geodesy import LocalToGeodetic
+from vehicle_sim.vehicle.payload_frames import PayloadFrames
 from vehicle_sim.vehicle.rc import RSSI_UNKNOWN, UNUSED
 from vehicle_sim.vehicle.state import TAKEOFF
 
@@ -51,6 +60,12 @@ USB_VENDOR, USB_PRODUCT = 0x1209, 0x5741
 UID_BASE = 0x5357000000000000  # AUTOPILOT_VERSION.uid = UID_BASE + sysid
 STATUSTEXT_LEN = 50
 EKF_VARIANCE = 0.02  # of a healthy EKF (the real ones report 0..1, < 0.5 good)
+ARRAY_ENCODED = frozenset({M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                           M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                           M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT})
+"""The messages whose payloads the fleet's arrays pack for the vehicles they hold (their
+first field is time_boot_ms, each vehicle's own)."""
+_U32 = struct.Struct("<I").pack
 
 
 class Telemetry:
@@ -84,6 +99,38 @@ class Telemetry:
         }
         if vehicle.flavour.sends_ekf_status:
             self.senders[M.MAVLINK_MSG_ID_EKF_STATUS_REPORT] = self.send_ekf_status_report
+        payload_frames = PayloadFrames(self.mav, vehicle.endpoint.emit)
+        for mid, send in self.senders.items():
+            self.senders[mid] = (self._from_arrays(mid, send, payload_frames)
+                                 if mid in ARRAY_ENCODED else self._refreshed(send))
+
+    def _refreshed(self, send: Callable[[], None]) -> Callable[[], None]:
+        """``send`` reading the vehicle's objects written from the arrays first."""
+        v = self.v
+
+        def refreshed() -> None:
+            if v.batch is not None:
+                v.batch.refresh(v)
+            send()
+
+        return refreshed
+
+    def _from_arrays(self, msg_id: int, send: Callable[[], None],
+                     payload_frames: PayloadFrames) -> Callable[[], None]:
+        """``send``, or the vehicle's row of the arrays' payload of ``msg_id`` while they
+        hold the vehicle, framed with its time_boot_ms."""
+        v = self.v
+        send_payload = payload_frames.sender(M.mavlink_map[msg_id])
+
+        def from_arrays() -> None:
+            batch = v.batch
+            if batch is None:
+                send()
+            else:
+                send_payload(_U32(int((v.now - v.boot) * 1000.0) & 0xFFFFFFFF)
+                             + batch.telemetry.payload(msg_id, v.batch_row))
+
+        return from_arrays
 
     def statustext(self, text: str, severity: int = M.MAV_SEVERITY_WARNING,
                    key: str | None = None, min_interval: float = 0.0) -> None:
