@@ -13,6 +13,7 @@ payloads of the vehicles they hold (vehicle_sim.batch_telemetry), the vehicles t
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import pytest
@@ -32,6 +33,7 @@ COUNT = 3
 ALT = 10.0  # m
 WIND = 3.0  # m/s, steady (gusts are the vehicle's own step)
 TOLERANCE = 1e-9  # m, m/s, m/s^2, rad, s
+KEY = bytes(range(32))  # the signing key of a signed pair
 FLOAT32_REL = 2.0 ** -22  # two units in the last place of a float32 field
 AP_STREAM_HZ = 10  # ArduPilot's streams asked for with REQUEST_DATA_STREAM
 AP_QUATERNION_US = 50_000  # and ATTITUDE_QUATERNION with SET_MESSAGE_INTERVAL
@@ -59,13 +61,14 @@ class _Group:
     """``COUNT`` vehicles of ``flavour`` on the clock ``t``, stepped one by one or by a
     :class:`SteadyFlight`, each sending to a :class:`_Sent`."""
 
-    def __init__(self, flavour: str, t: list[float], batched: bool) -> None:
+    def __init__(self, flavour: str, t: list[float], batched: bool,
+                 key: bytes | None = None) -> None:
         def now() -> float:
             return t[0]
 
         cfg = FleetConfig(count=COUNT, flavour=flavour, spacing=20.0)
         self.vehicles = [Vehicle(1 + k, flavour, cfg.vehicle_home(k), dt=DT, clock=now,
-                                 wind=Wind(speed=WIND, direction=120.0 * k))
+                                 wind=Wind(speed=WIND, direction=120.0 * k), signing_key=key)
                          for k in range(COUNT)]
         for v in self.vehicles:
             v.set_param("SIM_BOOT_TIME", 0.0)
@@ -105,11 +108,17 @@ class _Group:
 class _Pair:
     """The same vehicles twice: one group stepped by itself, one by a SteadyFlight."""
 
-    def __init__(self, flavour: str) -> None:
+    def __init__(self, flavour: str, signed: bool = False) -> None:
         self.t = [1000.0]
-        self.own = _Group(flavour, self.t, batched=False)
-        self.batch = _Group(flavour, self.t, batched=True)
+        key = KEY if signed else None
+        self.own = _Group(flavour, self.t, batched=False, key=key)
+        self.batch = _Group(flavour, self.t, batched=True, key=key)
         self.enc = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        if signed:
+            self.enc.signing.secret_key = KEY
+            self.enc.signing.sign_outgoing = True
+            self.enc.signing.link_id = 1
+            self.enc.signing.timestamp = int((time.time() - 1420070400) * 1e5)
         self.px4 = flavour == "px4"
         self.compared = 0  # frames of each group compared so far
         self.array_frames = 0  # of them, frames of ARRAY_ENCODED
@@ -250,11 +259,16 @@ def test_steady_flight_flies_as_each_vehicle_s_own_step(flavour: str,
     assert pair.array_frames > 0
 
 
+@pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
-def test_the_agent_s_setpoint_form_is_flown_in_the_arrays(flavour: str) -> None:
-    pair = _Pair(flavour)
+def test_the_agent_s_setpoint_form_is_flown_in_the_arrays(flavour: str, signed: bool) -> None:
+    pair = _Pair(flavour, signed)
     pair.take_off()
+    assert pair.batch.flight is not None
+    drops = 0
     for i in range(60):
+        if i == 30:  # (by now every vehicle is in the arrays)
+            drops = pair.batch.flight.drops
         for k in range(COUNT):
             form = "posvelacc" if pair.px4 else "accel"
             sign = 1.0 if (i // 20) % 2 == 0 else -1.0
@@ -263,8 +277,8 @@ def test_the_agent_s_setpoint_form_is_flown_in_the_arrays(flavour: str) -> None:
         pair.run(5)
         if i % 20 == 0:
             pair.heartbeat()
-    assert pair.batch.flight is not None
     assert pair.batch.most_in_arrays == COUNT
+    assert pair.batch.flight.drops == drops  # setpoints, heartbeats leave the vehicles there
     pair.assert_same("after 3 s of the agent's setpoints")
     packed = {M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
               M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT}

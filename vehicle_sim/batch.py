@@ -76,6 +76,9 @@ INPUT_MESSAGES = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT,
 """What an agent sends at rate; their handlers change a vehicle's target and link clocks
 (GCS heartbeat, offboard signal), never its flight state."""
 _MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
+_FRAME_LENGTH = [-1] * 256  # bytes of a MAVLink 2 frame around its payload, by incompat flags
+_FRAME_LENGTH[0] = 12  # header and CRC
+_FRAME_LENGTH[mavlink.MAVLINK_IFLAG_SIGNED] = 12 + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _INF = math.inf
 _ZERO = (0.0, 0.0, 0.0)
 _TWO_PI = 2.0 * math.pi
@@ -135,6 +138,7 @@ class SteadyFlight:
         self.steps = 0
         self.array_steps = 0  # vehicle-steps flown in the arrays
         self.own_steps = 0  # vehicle-steps flown by Vehicle.step
+        self.drops = 0  # times a vehicle left the arrays
         self._outside: list[int] = list(range(n))
         self._kinds = [0, 0, 0, 0]  # rows in the arrays by kind
         self._stale: set[int] = set()  # rows whose inputs a message may have changed
@@ -347,13 +351,13 @@ class SteadyFlight:
             self._write_back(v, self.x[:, k].tolist())
 
     def before_datagram(self, v: Vehicle, data: bytes) -> None:
-        """A datagram for ``v`` is about to be handled: one unsigned frame of a message
-        whose handler changes only inputs (:data:`INPUT_MESSAGES`: the target, the link
+        """A datagram for ``v`` is about to be handled: one frame (signed or not) of a
+        message whose handler changes only inputs (:data:`INPUT_MESSAGES`: the target, the link
         clocks) leaves ``v`` in the arrays, its objects written and its inputs gathered
         again before the next step; anything else releases it."""
         k = v.batch_row
         n = len(data)
-        if n >= 12 and data[0] == _MAGIC_V2 and data[2] == 0 and n == 12 + data[1] \
+        if n >= 12 and data[0] == _MAGIC_V2 and n == _FRAME_LENGTH[data[2]] + data[1] \
                 and data[7] | (data[8] << 8) | (data[9] << 16) in INPUT_MESSAGES:
             if k not in self._stale:
                 if self._written[k] != self.steps:
@@ -363,6 +367,7 @@ class SteadyFlight:
             self.release(v)
 
     def _drop(self, v: Vehicle, k: int) -> None:
+        self.drops += 1
         self._stale.discard(k)
         self.active[k] = False
         self._kinds[int(self.u[KIND, k])] -= 1

@@ -214,6 +214,9 @@ class Vehicle:
             self.batch.before_datagram(self, data)
         self.now = self.clock()
         self._quiet_until = -math.inf  # a message may leave work for the next service
+        signing = self.signing
+        if signing.enabled:
+            signing.tick()  # (a reply is signed at the wall clock's time at least)
         self.endpoint.receive(data, addr, self.now)
 
     def service(self) -> None:
@@ -226,8 +229,9 @@ class Vehicle:
             return
         if self.reboot_due is not None and now >= self.reboot_due:
             self.reboot()
-        if self.signing.enabled:
-            self.signing.tick()
+        signing = self.signing
+        if signing.enabled:
+            signing.tick()
         if self.param_protocol.queue:
             self.param_protocol.drain()
         self.missions.update(now)
@@ -240,8 +244,9 @@ class Vehicle:
     def _next_work(self) -> float:
         """Clock time (s) of the next thing :meth:`service` does: a stream message, the
         housekeeping, a scheduled reboot; ``-inf`` (every call) while PARAM_VALUEs are
-        queued, a mission transfer is under way or the signing clock must be kept."""
-        if self.signing.enabled or self.param_protocol.queue or self.missions.busy:
+        queued or a mission transfer is under way. (The signing clock is kept before
+        anything is sent: here and when a datagram comes in.)"""
+        if self.param_protocol.queue or self.missions.busy:
             return -math.inf
         due = min(self.streams.next_send, self._last_housekeeping + HOUSEKEEPING_INTERVAL)
         return due if self.reboot_due is None else min(due, self.reboot_due)
