@@ -259,6 +259,27 @@ def test_steady_flight_flies_as_each_vehicle_s_own_step(flavour: str,
     assert pair.array_frames > 0
 
 
+def test_a_vehicle_whose_offboard_signal_runs_out_as_it_returns_is_not_taken_in():
+    """Found by the property test above: PX4 back in OFFBOARD with a setpoint about to
+    expire fails over at its own first step; taken into the arrays, it had its yaw target
+    and shaped acceleration set for a step it never flew there."""
+    pair = _Pair("px4")
+    pair.take_off()
+    accel = [0.0] * 6 + [0.5, 0.0, 0.0] + [2.5, 0.0]  # and a yaw of 2.5 rad
+    for k in range(COUNT):
+        pair.setpoint(k, "accel", accel, YAW_RATE_IGNORE)
+    pair.run(10)
+    pair.run(300)  # the offboard signal lost: POSCTL
+    for k in range(COUNT):
+        pair.setpoint(k, "accel", accel, YAW_RATE_IGNORE)
+    pair.run(80)
+    for mode, steps in ((HOLD, 20), (OFFBOARD, 5)):
+        pair.send(2, M.MAVLink_command_long_message(3, 1, M.MAV_CMD_DO_SET_MODE, 0, *mode,
+                                                    *([0.0] * (7 - len(mode)))))
+        pair.run(steps)
+    pair.assert_same("after the return to OFFBOARD")
+
+
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_the_agent_s_setpoint_form_is_flown_in_the_arrays(flavour: str, signed: bool) -> None:

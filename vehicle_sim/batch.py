@@ -58,13 +58,14 @@ _OUT, _AP_ACCEL, _OPEN_ACCEL, _CONTROL = 0.0, 1.0, 2.0, 3.0
 
 # state rows (written back): position, velocity, achieved acceleration (NED), yaw, yaw rate,
 # simulated time, shaped input acceleration and when it was shaped, velocity integral,
-# battery, the integrated acceleration target's position and velocity, the command
+# battery, the integrated acceleration target's position and velocity, the command, the yaw
+# target (rad)
 (PX, PY, PZ, VX, VY, VZ, AX, AY, AZ, YAW, YAWR, ST, SX, SY, SHAT, IX, IY, IZ, SOC, CUR, MAH,
- TPX, TPY, TPZ, TVX, TVY, TVZ, CX, CY, CZ) = range(30)
-_STATE_ROWS = 30
+ TPX, TPY, TPZ, TVX, TVY, TVZ, CX, CY, CZ, YT) = range(31)
+_STATE_ROWS = 31
 # input rows (gathered with the state): the controller's position, velocity and
 # feed-forward, the acceleration target, kind and whether the control has a position,
-# time-outs, limits, wind, GPS offset, yaw target
+# time-outs, limits, wind, GPS offset, the target's yaw (NaN: none, the yaw target stays)
 (CPX, CPY, CPZ, CVX, CVY, CVZ, CAX, CAY, CAZ, TAX, TAY, TAZ, KIND, HASPOS, STAMP, GTO, SPL,
  OFL, HBL, HBT, VXY, VUP, VDN, HACC, CLIMB, SPEED, TAUK, DRAG, SHK, JERK, WN, WE, WZ, OFX, OFY,
  OFZ, YTGT, SLEW, YRC, RATEMODE, FLOOR, CAP) = range(42)
@@ -80,6 +81,7 @@ _FRAME_LENGTH = [-1] * 256  # bytes of a MAVLink 2 frame around its payload, by 
 _FRAME_LENGTH[0] = 12  # header and CRC
 _FRAME_LENGTH[mavlink.MAVLINK_IFLAG_SIGNED] = 12 + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _INF = math.inf
+_NAN = math.nan
 _ZERO = (0.0, 0.0, 0.0)
 _TWO_PI = 2.0 * math.pi
 
@@ -198,9 +200,9 @@ class SteadyFlight:
                 return _CONTROL
         return _OUT
 
-    def _columns(self, v: Vehicle, kind: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """Vehicle ``v``'s state and input columns as a row of ``kind``; sets what its
-        next step in the air would set first (land detector, shaping restart, yaw target)."""
+    def _state(self, v: Vehicle, kind: float) -> tuple[float, ...]:
+        """Vehicle ``v``'s state column as a row of ``kind``; sets what its next step in
+        the air would set first (land detector, shaping restart)."""
         if self.gains is None:
             self.gains = v.control.gains
         pm = v.pm
@@ -220,11 +222,11 @@ class SteadyFlight:
         state = (p[0], p[1], p[2], vel[0], vel[1], vel[2], acc[0], acc[1], acc[2],
                  pm.yaw, pm.yaw_rate, v.sim_time, s[0], s[1], ctl._shaped_at,
                  i[0], i[1], i[2], b.soc, b.current, b.consumed_mah,
-                 tp[0], tp[1], tp[2], tv[0], tv[1], tv[2], *v.cmd_acc)
-        return state, self._inputs(v, kind)
+                 tp[0], tp[1], tp[2], tv[0], tv[1], tv[2], *v.cmd_acc, v.yaw_target)
+        return state
 
     def _inputs(self, v: Vehicle, kind: float) -> tuple[float, ...]:
-        """Vehicle ``v``'s input columns as a row of ``kind`` (sets its yaw target)."""
+        """Vehicle ``v``'s input columns as a row of ``kind``."""
         pm = v.pm
         ctl = v.control
         t = v.target
@@ -246,8 +248,6 @@ class SteadyFlight:
         if fs.gcs_last_hb < 0 or act == 0:
             hb_timeout = _INF
         rate_mode = t.yaw_rate is not None and t.yaw is None  # (both modes follow the target)
-        if t.yaw is not None:
-            v.yaw_target = t.yaw
         yrc = (-YAW_RATE_CMD_MAX if t.yaw_rate < -YAW_RATE_CMD_MAX else YAW_RATE_CMD_MAX
                if t.yaw_rate > YAW_RATE_CMD_MAX else t.yaw_rate) if rate_mode else 0.0
         tau = pm.tau
@@ -260,10 +260,18 @@ class SteadyFlight:
                   lim.horizontal_accel, lim.climb_accel, lim.speed,
                   dt / (dt if dt > tau else tau), pm.drag, dt / max(ctl.input_tc, dt),
                   ctl.input_jerk * dt if ctl.input_jerk > 0.0 else 0.0,
-                  wn, we, 0.0, off[0], off[1], off[2], v.yaw_target, ctl.yaw_slew, yrc,
+                  wn, we, 0.0, off[0], off[1], off[2], _NAN if t.yaw is None else t.yaw,
+                  ctl.yaw_slew, yrc,
                   1.0 if rate_mode else 0.0, -(2.0 * lim.speed * dt + GROUND_MARGIN),
                   b.capacity if b.capacity > 1.0 else 1.0)
         return inputs
+
+    def _expired(self, v: Vehicle, inputs: tuple[float, ...]) -> bool:
+        """A time-out of the row's ``inputs`` has run out (offboard signal, GCS heartbeat,
+        GUID_TIMEOUT): :meth:`step` would release the row before its first step."""
+        now = self.clock()  # type: ignore[misc]
+        return (now - inputs[SPL] > inputs[OFL] or now - inputs[HBL] > inputs[HBT]
+                or v.sim_time + self.dt - inputs[STAMP] > inputs[GTO])
 
     def _admit(self, pending: list[int]) -> list[int]:
         """Take in every vehicle of rows ``pending`` that is steady; the rows left out."""
@@ -281,7 +289,11 @@ class SteadyFlight:
             if kind == _OUT:
                 out.append(k)
                 continue
-            state, inp = self._columns(v, kind)
+            inp = self._inputs(v, kind)
+            if self._expired(v, inp):
+                out.append(k)  # its own step fails over or stops first
+                continue
+            state = self._state(v, kind)
             rows.append(k)
             states.append(state)
             inputs.append(inp)
@@ -331,6 +343,7 @@ class SteadyFlight:
         pm.yaw_rate = xs[YAWR]
         v.sim_time = xs[ST]
         v.cmd_acc = (xs[CX], xs[CY], xs[CZ])
+        v.yaw_target = xs[YT]
         ctl = v.control
         ctl.shaped[0], ctl.shaped[1] = xs[SX], xs[SY]
         ctl._shaped_at = xs[SHAT]
@@ -569,9 +582,12 @@ class SteadyFlight:
         x[PX:PZ + 1] += vel * dt
         yaw = x[YAW]
         yaw[:] = (yaw + x[YAWR] * dt + math.pi) % _TWO_PI - math.pi
-        # the yaw loop: a commanded rate, or toward the yaw target
+        # the yaw loop: a commanded rate, or toward the yaw target (the target's yaw if it
+        # has one: ControlLaw.yaw sets it every step)
+        target = u[YTGT]
+        x[YT] = np.where(np.isnan(target), x[YT], target)
         slew = u[SLEW]
-        rate = _clamp(YAW_GAIN * ((u[YTGT] - yaw + math.pi) % _TWO_PI - math.pi), -slew, slew)
+        rate = _clamp(YAW_GAIN * ((x[YT] - yaw + math.pi) % _TWO_PI - math.pi), -slew, slew)
         x[YAWR] = np.where(u[RATEMODE] > 0.0, u[YRC], rate)
         # the battery
         amps = CURRENT_HOVER + CURRENT_PER_ACCEL * np.hypot(acc[0], acc[1])
