@@ -98,18 +98,13 @@ class FrameWriter:
 
     def sender(self, msg_class: type[mavlink.MAVLink_message]) -> Callable[..., None]:
         """``send(*fields)`` for ``msg_class``, arguments as ``MAVLink.<name>_send``."""
-        mav = self.mav
-        write = self.write
         payload_of = msg_class.unpacker.pack
         order = _wire_order(msg_class)
         defaults = _defaults(msg_class)
         required = max((i + 1 for i, d in enumerate(defaults) if d is None), default=0)
         n_fields = len(defaults)
-        msg_id = msg_class.id
-        tail = bytes([mav.srcSystem, mav.srcComponent, msg_id & 0xFF, (msg_id >> 8) & 0xFF,
-                      msg_id >> 16])
-        extra = bytes([msg_class.crc_extra])
         name = msg_class.msgname
+        send_payload = self.payload_sender(msg_class)
 
         def send(*args: Any) -> None:
             n = len(args)
@@ -117,7 +112,24 @@ class FrameWriter:
                 if not required <= n <= n_fields:
                     raise TypeError(f"{name}: {n} fields given, {required}..{n_fields} taken")
                 args = args + defaults[n:]
-            payload = payload_of(*order(args)).rstrip(b"\x00") or b"\x00"
+            send_payload(payload_of(*order(args)))
+
+        return send
+
+    def payload_sender(self, msg_class: type[mavlink.MAVLink_message]
+                       ) -> Callable[[bytes], None]:
+        """``send(payload)`` for ``msg_class``: ``payload`` its fields packed elsewhere (the
+        struct in wire order, full length; the fleet's arrays pack many vehicles' payloads
+        at once: :mod:`vehicle_sim.batch_telemetry`), framed as :meth:`sender` frames."""
+        mav = self.mav
+        write = self.write
+        msg_id = msg_class.id
+        tail = bytes([mav.srcSystem, mav.srcComponent, msg_id & 0xFF, (msg_id >> 8) & 0xFF,
+                      msg_id >> 16])
+        extra = bytes([msg_class.crc_extra])
+
+        def send(payload: bytes) -> None:
+            payload = payload.rstrip(b"\x00") or b"\x00"
             signing = mav.signing
             signed = signing.sign_outgoing
             head = _HEAD.pack(len(payload), _SIGNED if signed else 0, 0, mav.seq) + tail

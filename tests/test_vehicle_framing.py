@@ -1,6 +1,6 @@
 """The fast frame writer (``mavsign.framing``: vehicle telemetry, agent setpoints) and the
-frames around payloads packed elsewhere (``vehicle_sim.vehicle.payload_frames``: the
-fleet's arrays) pack exactly what pymavlink packs, signed or not."""
+frames around payloads packed elsewhere (``FrameWriter.payload_sender``: the fleet's
+arrays) pack exactly what pymavlink packs, signed or not."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mavsign.framing import FrameWriter
 from vehicle_sim.fleet import DEFAULT_HOME
 from vehicle_sim.vehicle import Vehicle
-from vehicle_sim.vehicle.payload_frames import PayloadFrames
 from vehicle_sim.vehicle.telemetry import Telemetry
 
 KEY = bytes(range(32))
@@ -116,7 +115,7 @@ def test_payload_frames_as_pymavlink(cls, data, signed, seq, timestamp):
     frame = ref_out.frames[0]
     payload = frame[10:10 + frame[1]]  # (after the 10-byte MAVLink 2 header)
     full = payload + bytes(cls.unpacker.size - len(payload))  # as packed, untruncated
-    PayloadFrames(mav, out.write).sender(cls)(full)
+    FrameWriter(mav, out.write).payload_sender(cls)(full)
     assert out.frames == ref_out.frames
     assert (mav.seq, mav.total_packets_sent, mav.total_bytes_sent, mav.signing.timestamp) == (
         ref_mav.seq, ref_mav.total_packets_sent, ref_mav.total_bytes_sent,

@@ -8,10 +8,10 @@ arrays, its encoders of these messages (:data:`~vehicle_sim.vehicle.telemetry.AR
 take its payload from :meth:`ArrayTelemetry.payload`: the first request of a message after
 a physics step (:meth:`ArrayTelemetry.new_state`) packs that message for every row from
 the arrays' state (:class:`TelemetryRows`; numpy, one set of operations for all
-vehicles), later requests slice their row. Each vehicle
-still frames its own row (its time_boot_ms, sequence and signing:
-:mod:`vehicle_sim.vehicle.payload_frames`) when its stream is due, so every schedule and
-every byte around the payload stay the vehicle's own.
+vehicles), later requests slice their row. Each vehicle still frames its own row (its
+time_boot_ms, sequence and signing: :meth:`mavsign.framing.FrameWriter.payload_sender`)
+when its stream is due, so every schedule and every byte around the payload stay the
+vehicle's own.
 
 The values are those of :class:`~vehicle_sim.vehicle.telemetry.Telemetry`'s encoders from
 the same state (NED m, m/s, rad; degE7 and mm for GLOBAL_POSITION_INT), computed by the

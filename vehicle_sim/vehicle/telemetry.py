@@ -24,11 +24,11 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavsign.framing import FrameWriter
 from vehicle_sim.physics import clamp
 from vehicle_sim.vehicle.boot import GPS_FIX_3D
 from vehicle_sim.vehicle.flavour import LOW_BATTERY_SOC
 from vehicle_sim.vehicle.geodesy import LocalToGeodetic
-from vehicle_sim.vehicle.payload_frames import PayloadFrames
 from vehicle_sim.vehicle.rc import RSSI_UNKNOWN, UNUSED
 from vehicle_sim.vehicle.state import TAKEOFF
 
@@ -99,7 +99,7 @@ class Telemetry:
         }
         if vehicle.flavour.sends_ekf_status:
             self.senders[M.MAVLINK_MSG_ID_EKF_STATUS_REPORT] = self.send_ekf_status_report
-        payload_frames = PayloadFrames(self.mav, vehicle.endpoint.emit)
+        payload_frames = FrameWriter(self.mav, vehicle.endpoint.emit)
         for mid, send in self.senders.items():
             self.senders[mid] = (self._from_arrays(mid, send, payload_frames)
                                  if mid in ARRAY_ENCODED else self._refreshed(send))
@@ -116,11 +116,11 @@ class Telemetry:
         return refreshed
 
     def _from_arrays(self, msg_id: int, send: Callable[[], None],
-                     payload_frames: PayloadFrames) -> Callable[[], None]:
+                     payload_frames: FrameWriter) -> Callable[[], None]:
         """``send``, or the vehicle's row of the arrays' payload of ``msg_id`` while they
         hold the vehicle, framed with its time_boot_ms."""
         v = self.v
-        send_payload = payload_frames.sender(M.mavlink_map[msg_id])
+        send_payload = payload_frames.payload_sender(M.mavlink_map[msg_id])
 
         def from_arrays() -> None:
             batch = v.batch
