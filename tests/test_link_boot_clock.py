@@ -4,13 +4,12 @@ drops stale fixes and counts reboots."""
 
 from __future__ import annotations
 
-import socket
 import time
 
 import pytest
+from link_support import link_to_udp_autopilot
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_bridge.link import MavlinkLink
 from swarm_bridge.link.boot_clock import REORDER_WINDOW, BootClock, Stamp
 
 
@@ -58,17 +57,11 @@ def test_stragglers_from_before_a_reboot_are_stale_not_a_second_reboot() -> None
 
 @pytest.mark.protocol
 def test_the_link_drops_stale_fixes_and_counts_a_reboot() -> None:
-    autopilot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    autopilot.bind(("127.0.0.1", 0))
-    autopilot.settimeout(5.0)
-    link = MavlinkLink(f"udpout:127.0.0.1:{autopilot.getsockname()[1]}")
-    try:
-        _, companion = autopilot.recvfrom(2048)  # the link's first heartbeat
-        enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    with link_to_udp_autopilot() as (link, send_one):
 
         def send(*messages: object) -> None:
             for msg in messages:
-                autopilot.sendto(bytes(msg.pack(enc)), companion)  # type: ignore[attr-defined]
+                send_one(msg)
             deadline = time.monotonic() + 5.0
             expected = link.stats.received + len(messages)
             while link.stats.received < expected and time.monotonic() < deadline:
@@ -90,6 +83,3 @@ def test_the_link_drops_stale_fixes_and_counts_a_reboot() -> None:
         send(fix(1_520, 10))
         assert link.fix.time_boot == pytest.approx(1.52)
         assert link.stats.stale_fixes == 2
-    finally:
-        link.close()
-        autopilot.close()

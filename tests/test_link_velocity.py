@@ -6,15 +6,14 @@ carry the estimate."""
 from __future__ import annotations
 
 import math
-import socket
 import time
 
 import numpy as np
 import pytest
+from link_support import link_to_udp_autopilot
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_bridge.frames import ENU_TO_NED, GlobalFix, SwarmFrame
-from swarm_bridge.link import MavlinkLink
 from swarm_bridge.link.velocity import TIME_CONSTANT, FixVelocity, displacement_ned
 
 RATE = 20.0  # Hz of the synthetic fixes
@@ -213,23 +212,15 @@ def test_unstable_or_meaningless_settings_are_refused(kwargs: dict[str, float]) 
 
 @pytest.mark.protocol
 def test_the_link_fix_carries_the_position_rate() -> None:
-    autopilot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    autopilot.bind(("127.0.0.1", 0))
-    autopilot.settimeout(5.0)
-    link = MavlinkLink(f"udpout:127.0.0.1:{autopilot.getsockname()[1]}")
-    try:
-        _, companion = autopilot.recvfrom(2048)  # the link's first heartbeat
-        enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-        heartbeat = mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 4, 3)
-        autopilot.sendto(bytes(heartbeat.pack(enc)), companion)
+    with link_to_udp_autopilot() as (link, send):
+        send(mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 4, 3))
         # 30 s of boot time at 20 Hz: climbing 5 mm/s, reported vz 0 cm/s
         fixes = 600
         for k in range(fixes):
-            fix = mavlink.MAVLink_global_position_int_message(
+            send(mavlink.MAVLink_global_position_int_message(
                 1000 + 50 * k, -353632610, 1491652300, 584000 + k // 4, 5000 + k // 4,
-                0, 0, 0, 0)
-            autopilot.sendto(bytes(fix.pack(enc)), companion)
+                0, 0, 0, 0))
             if k % 50 == 49:
                 link.poll()
         deadline = time.monotonic() + 10.0
@@ -240,6 +231,3 @@ def test_the_link_fix_carries_the_position_rate() -> None:
         assert link.stats.counts.get("GLOBAL_POSITION_INT", 0) == fixes
         assert link.fix is not None
         assert link.fix.velocity_ned == pytest.approx([0.0, 0.0, -0.005], abs=0.001)
-    finally:
-        link.close()
-        autopilot.close()
