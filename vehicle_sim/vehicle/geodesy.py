@@ -13,6 +13,7 @@ origin, as numpy operations on the arrays of all of them.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pymap3d
@@ -36,6 +37,17 @@ def geodetic_to_ecef(lat: float, lon: float, alt: float) -> tuple[float, float, 
             (n * _B2_A2 + alt) * sp)
 
 
+def _ned_to_ecef(r: tuple[Any, Any, Any, Any], x0: Any, y0: Any, z0: Any,
+                 n: Any, e: Any, d: Any) -> tuple[Any, Any, Any]:
+    """ECEF (m) of the point ``n``, ``e``, ``d`` (NED m) from an origin at ECEF ``x0``,
+    ``y0``, ``z0`` whose latitude and longitude give ``r`` = (sin lat, cos lat, sin lon,
+    cos lon); floats or numpy arrays (one origin per element) alike."""
+    sp, cp, sl, cl = r
+    up = -d
+    t = cp * up - sp * n
+    return x0 + cl * t - sl * e, y0 + sl * t + cl * e, z0 + sp * up + cp * n
+
+
 class LocalToGeodetic:
     """NED metres from the origin (``lat0``, ``lon0`` deg, ``alt0`` m above the ellipsoid)
     to WGS-84 (lat deg, lon deg, alt m above the ellipsoid)."""
@@ -51,13 +63,7 @@ class LocalToGeodetic:
 
     def __call__(self, n: float, e: float, d: float) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt m) of the point ``n``, ``e``, ``d`` (NED m)."""
-        sp, cp, sl, cl = self._r
-        up = -d
-        t = cp * up - sp * n
-        x = self._x0 + cl * t - sl * e
-        y = self._y0 + sl * t + cl * e
-        z = self._z0 + sp * up + cp * n
-        return ecef_to_geodetic(x, y, z)
+        return ecef_to_geodetic(*_ned_to_ecef(self._r, self._x0, self._y0, self._z0, n, e, d))
 
 
 class GeodeticToLocal:
@@ -119,18 +125,13 @@ class LocalToGeodeticArrays:
         self._y0 = np.array([o._y0 for o in origins])
         self._z0 = np.array([o._z0 for o in origins])
         r = np.array([o._r for o in origins]).reshape(-1, 4).T
-        self._sp, self._cp, self._sl, self._cl = r
+        self._r = (r[0], r[1], r[2], r[3])
 
     def __call__(self, n: np.ndarray, e: np.ndarray, d: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(lat deg, lon deg, alt m) arrays of the points ``n``, ``e``, ``d`` (NED m)."""
-        sp, cp, sl, cl = self._sp, self._cp, self._sl, self._cl
-        up = -d
-        t = cp * up - sp * n
-        x = self._x0 + cl * t - sl * e
-        y = self._y0 + sl * t + cl * e
-        z = self._z0 + sp * up + cp * n
-        return ecef_to_geodetic_arrays(x, y, z)
+        return ecef_to_geodetic_arrays(*_ned_to_ecef(self._r, self._x0, self._y0, self._z0,
+                                                     n, e, d))
 
 
 def ecef_to_geodetic_arrays(x: np.ndarray, y: np.ndarray, z: np.ndarray
