@@ -1,5 +1,9 @@
 """``swarm-bridge bench share``: the cost and latency of the state path over Zenoh.
 
+With ``--puts``, the CPU of a SITL worker's puts and receptions instead
+(:mod:`.share_puts`): ``--workers`` processes of ``--members`` agents on the sitl's
+loopback wiring, bursts of ``--burst`` puts.
+
 With ``--groups G``, the comparison of spatial cell keys instead
 (:mod:`.share_groups`): G worker processes of ``--group-size`` agents, groups
 ``--group-spacing`` m apart, deliveries per second per worker with ``share.cells`` off
@@ -10,11 +14,13 @@ does) and publishes each one's state at ``--rate`` Hz over loopback TCP to this 
 whose :class:`~swarm_bridge.share.bus.SwarmBus` receives them. Reported:
 
 - callback: wall time of the bus's per-sample work (key lookup, decode, checks, locked
-  store), done when a read of the bus drains Zenoh's queue, p50/p99 in microseconds;
+  store), done when a read of the bus drains Zenoh's queue: each read's time over the
+  samples it drained, p50/p99 in microseconds;
 - cpu per sample: this process's CPU time (all threads, Zenoh's included) during the
   run, less the idle rate measured before it, divided by the samples received;
-- latency: the time the sample was taken from the queue minus the record's time, stamped
-  just before ``put`` in the publisher, p50/p99/max in milliseconds (same host clock);
+- latency: the time a read took a member's newest sample from the queue minus its
+  record's time, stamped just before ``put`` in the publisher, p50/p99/max in
+  milliseconds (same host clock);
   this process reads the bus every :data:`READ_PERIOD` s, as a busy control loop would.
 """
 
@@ -24,7 +30,6 @@ import argparse
 import json
 import os
 import resource
-import struct
 import subprocess
 import sys
 import threading
@@ -35,6 +40,7 @@ import numpy as np
 import zenoh
 
 from swarm_bridge.bench.share_groups import compare
+from swarm_bridge.bench.share_puts import run_puts
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
 from swarm_bridge.share.params import ZenohConfig
@@ -47,20 +53,27 @@ READ_PERIOD = 0.001
 
 
 class _TimedBus(SwarmBus):
-    """A SwarmBus whose state callback records its own cost and each sample's latency."""
+    """A SwarmBus whose reads record their cost per sample and each new state's latency."""
 
     def __init__(self, session: zenoh.Session) -> None:
-        self.costs_ns: list[int] = []
+        self.costs_ns: list[float] = []
         self.latencies: list[float] = []
+        self.drained = 0
         super().__init__(session, SWARM)
 
-    def _on_state(self, sample: zenoh.Sample) -> None:
+    def _drain(self) -> None:
+        before = self._counters.received
+        held = self._table.time.copy()
         t0 = time.perf_counter_ns()
-        super()._on_state(sample)
+        super()._drain()
         t1 = time.perf_counter_ns()
-        self.costs_ns.append(t1 - t0)
         arrived = time.time()  # within a few microseconds of the bus's own stamp
-        self.latencies.append(arrived - struct.unpack_from("<d", sample.payload.to_bytes(), 9)[0])
+        count = self._counters.received - before
+        if count:
+            self.drained += count
+            self.costs_ns.extend([(t1 - t0) / count] * count)
+            changed = self._table.time != held
+            self.latencies.extend((arrived - self._table.time[changed]).tolist())
 
 
 def register(kinds: argparse._SubParsersAction) -> None:
@@ -78,6 +91,11 @@ def register(kinds: argparse._SubParsersAction) -> None:
     parser.add_argument("--group-size", type=int, default=50, help="agents per group")
     parser.add_argument("--group-spacing", type=float, default=1000.0,
                         help="m between the groups (east)")
+    parser.add_argument("--puts", action="store_true",
+                        help="instead: the CPU of a SITL worker's puts and receptions")
+    parser.add_argument("--workers", type=int, default=2, help="--puts: worker processes")
+    parser.add_argument("--burst", type=int, default=16,
+                        help="--puts: puts a worker makes back to back")
     parser.set_defaults(func=run)
 
 
@@ -116,7 +134,7 @@ def bench_once(members: int, rate: float, duration: float) -> dict[str, float]:
                 bus.latest()
             bus.latest()
             c2, t2 = _cpu(), time.monotonic()
-            samples = len(bus.costs_ns)
+            samples = bus.drained
             proc.wait(timeout=30)
         finally:
             if proc.poll() is None:
@@ -145,7 +163,14 @@ def bench_once(members: int, rate: float, duration: float) -> dict[str, float]:
 
 def run(args: argparse.Namespace) -> int:
     results = []
-    if args.groups:
+    if args.puts:
+        if min(args.workers, args.burst, args.members[0]) < 1 or \
+                args.workers * args.members[0] > 255:
+            sys.exit("bench share --puts: --workers x --members must be 1..255 agents")
+        results = [run_puts(args.workers, args.members[0], args.burst, args.rate,
+                            args.duration)]
+        print(json.dumps(results[0]), flush=True)
+    elif args.groups:
         if min(args.groups, args.group_size) < 1 or args.groups * args.group_size > 255:
             sys.exit("bench share: --groups x --group-size must be 1..255 agents (sysids)")
         if not (args.rate > 0.0 and args.duration > 0.0 and args.group_spacing >= 0.0):
@@ -154,7 +179,7 @@ def run(args: argparse.Namespace) -> int:
                           args.duration)
         for result in results:
             print(json.dumps(result), flush=True)
-    for members in [] if args.groups else args.members:
+    for members in [] if args.groups or args.puts else args.members:
         result = bench_once(members, args.rate, args.duration)
         results.append(result)
         print(json.dumps(result), flush=True)
