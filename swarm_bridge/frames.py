@@ -7,7 +7,7 @@
 - MAVLink local frames are NED (x north, y east, z down). A vector goes from one to the
   other by the rotation :data:`ENU_TO_NED` (no origin needed); it is its own inverse.
 - MAVLink's scaled integers (degE7, mm, cm/s) become SI only here, in
-  :func:`global_position_from_msg`.
+  :func:`global_position_values` (and :func:`global_position_from_msg`).
 
 The altitude datum is the one the autopilot reports in GLOBAL_POSITION_INT.alt (AMSL on
 ArduPilot and PX4); ``swarm.origin``'s altitude must be given in the same datum, so the
@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import msgspec
 import numpy as np
 import pymap3d
 
@@ -111,14 +112,14 @@ class SwarmFrame:
         return float(lat), float(lon), float(alt)
 
 
-@dataclass(frozen=True)
-class GlobalFix:
+class GlobalFix(msgspec.Struct, frozen=True):
     """GLOBAL_POSITION_INT in SI units.
 
     ``lat``/``lon`` in degrees, ``alt`` AMSL in metres, ``relative_alt`` above home in
     metres, ``velocity_ned`` (3,) in m/s (NED; a link's fix carries the estimate of
     :mod:`swarm_bridge.link.velocity`, the rate of the position, rather than the message's
-    vx, vy, vz), ``time_boot`` in seconds since the autopilot booted.
+    vx, vy, vz), ``time_boot`` in seconds since the autopilot booted. (A frozen struct: a
+    link builds one per fix, in a tenth of a frozen dataclass's time.)
     """
 
     lat: float
@@ -129,8 +130,14 @@ class GlobalFix:
     time_boot: float
 
 
-def global_position_from_msg(msg: Any) -> GlobalFix | None:
-    """Convert a GLOBAL_POSITION_INT message to SI, or ``None`` when it holds no fix.
+GlobalValues = tuple[float, float, float, float, float, float, float, float]
+"""GLOBAL_POSITION_INT in SI: lat deg, lon deg, alt m AMSL, relative_alt m, vx, vy, vz m/s
+NED, time_boot s."""
+
+
+def global_position_values(msg: Any) -> GlobalValues | None:
+    """GLOBAL_POSITION_INT ``msg`` in SI (:data:`GlobalValues`), or ``None`` when it holds
+    no fix.
 
     degE7 -> degrees, mm -> m, cm/s -> m/s. A message at exactly (0, 0) (what autopilots
     send before a GPS fix) or outside the valid latitude/longitude range gives ``None``.
@@ -151,5 +158,14 @@ def global_position_from_msg(msg: Any) -> GlobalFix | None:
     if not (math.isfinite(alt) and math.isfinite(rel) and math.isfinite(vx)
             and math.isfinite(vy) and math.isfinite(vz)):
         return None
-    return GlobalFix(lat=lat, lon=lon, alt=alt, relative_alt=rel,
-                     velocity_ned=np.array((vx, vy, vz)), time_boot=boot)
+    return lat, lon, alt, rel, vx, vy, vz, boot
+
+
+def global_position_from_msg(msg: Any) -> GlobalFix | None:
+    """Convert a GLOBAL_POSITION_INT message to SI (:func:`global_position_values`), or
+    ``None`` when it holds no fix."""
+    values = global_position_values(msg)
+    if values is None:
+        return None
+    lat, lon, alt, rel, vx, vy, vz, boot = values
+    return GlobalFix(lat, lon, alt, rel, np.array((vx, vy, vz)), boot)

@@ -112,10 +112,12 @@ def filtered_hold(safety: SafetyFilter, own: np.ndarray, neighbours: np.ndarray,
 
 
 def full_accel(dim: int, command: np.ndarray, z: float, vz: float, z_target: float,
-               kp: float, kd: float, limit: float) -> np.ndarray:
-    """ENU acceleration (3,): the core's command, plus altitude hold when ``dim == 2``."""
+               kp: float, kd: float, limit: float) -> tuple[float, float, float]:
+    """ENU acceleration (three floats, m/s^2): the core's command, plus altitude hold when
+    ``dim == 2``."""
+    values = np.asarray(command, dtype=float).ravel().tolist()  # floats, not numpy's
     if dim == 3:
-        return np.asarray(command, dtype=float).reshape(3)
-    horizontal = np.asarray(command, dtype=float).ravel().tolist()  # floats, not numpy's
-    return np.array((horizontal[0], horizontal[1],
-                     altitude_hold(z, vz, z_target, kp, kd, limit)))
+        x, y, z_accel = values
+        return x, y, z_accel
+    x, y = values
+    return x, y, altitude_hold(z, vz, z_target, kp, kd, limit)

@@ -564,7 +564,7 @@ class ControlTick:
         cfg = self.config
         accel = full_accel(self.dim, command, float(position[2]), float(velocity[2]),
                            self.altitude, cfg.alt_kp, cfg.alt_kd, cfg.alt_max_accel)
-        x, y, z = accel.tolist()
+        x, y, z = accel
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             self.stats.setpoints_skipped += 1
             self.log.every("nan", 5.0, "non-finite command %s: setpoint skipped", accel)

@@ -17,7 +17,7 @@ import numpy as np
 
 from swarm_bridge.frames import GlobalFix
 from swarm_bridge.link.health import VehicleHealth
-from swarm_bridge.link.session import PendingCommand, PendingParam
+from swarm_bridge.link.session import PendingCommand, PendingParam, Vector3
 
 
 @runtime_checkable
@@ -94,8 +94,9 @@ class AutopilotLink(Protocol):
     def param_set(self, name: str, value: float, param_type: int = ...) -> PendingParam:
         """PARAM_SET; done when the vehicle echoes the value."""
 
-    def send_accel_ned(self, accel_ned: np.ndarray) -> None:
-        """One acceleration setpoint (3,) m/s^2 NED; ``ValueError`` if not finite."""
+    def send_accel_ned(self, accel_ned: Vector3) -> None:
+        """One acceleration setpoint (3,) m/s^2 NED (an array or three floats);
+        ``ValueError`` if not finite."""
 
     def send_velocity_ned(self, velocity_ned: np.ndarray) -> None:
         """One velocity-only setpoint (3,) m/s NED, held by the autopilot's own velocity

@@ -42,7 +42,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import mavsign
 from mavsign.framing import FrameWriter
-from swarm_bridge.frames import GlobalFix, global_position_from_msg
+from swarm_bridge.frames import GlobalFix, global_position_values
 from swarm_bridge.link import modes
 from swarm_bridge.link.boot_clock import BootClock, Stamp
 from swarm_bridge.link.errors import (
@@ -78,6 +78,15 @@ _NOT_VEHICLE_TYPES = frozenset({
 _FINAL_WAIT_IN_PROGRESS = 30.0  # s an IN_PROGRESS command may take before its final ack
 _MAX_MESSAGES_PER_POLL = 2000
 _CLOCK_DRIFT = 2e-4  # s/s by which the autopilot clock offset estimate may relax
+_LOCAL_NED_MESSAGE = mavlink.MAVLink_set_position_target_local_ned_message
+_LOCAL_NED = struct.Struct(_LOCAL_NED_MESSAGE.unpacker.format)
+"""SET_POSITION_TARGET_LOCAL_NED's payload in wire order: time_boot_ms, x, y, z, vx, vy, vz,
+afx, afy, afz, yaw, yaw_rate, type_mask, target_system, target_component,
+coordinate_frame (``ordered_fieldnames``: the largest types first)."""
+if _LOCAL_NED_MESSAGE.ordered_fieldnames != [
+        "time_boot_ms", "x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw",
+        "yaw_rate", "type_mask", "target_system", "target_component", "coordinate_frame"]:
+    raise ImportError("pymavlink's SET_POSITION_TARGET_LOCAL_NED wire order changed")
 _BOOT_STAMPED = frozenset({"GLOBAL_POSITION_INT", "SYSTEM_TIME", "ATTITUDE",
                            "LOCAL_POSITION_NED"})
 """Streamed messages whose ``time_boot_ms`` the link watches (:mod:`.boot_clock`)."""
@@ -173,10 +182,18 @@ class LinkStats:
     counts: dict[str, int] = field(default_factory=dict)
 
 
-def _finite3(vector: np.ndarray, what: str) -> tuple[float, float, float]:
-    """``vector`` (3,) as three floats; ``ValueError`` naming ``what`` if not finite
-    (scalar checks: numpy's per-call overhead was most of a setpoint's cost)."""
-    x, y, z = np.asarray(vector, dtype=float).reshape(3).tolist()
+Vector3 = np.ndarray | tuple[float, float, float]
+"""A 3-vector: an array (3,) or a tuple of three floats (the agent's own setpoints, built
+from floats, skip the array)."""
+
+
+def _finite3(vector: Vector3, what: str) -> tuple[float, float, float]:
+    """``vector`` as three floats; ``ValueError`` naming ``what`` if not finite (scalar
+    checks: numpy's per-call overhead was most of a setpoint's cost)."""
+    if type(vector) is tuple:
+        x, y, z = vector
+    else:
+        x, y, z = np.asarray(vector, dtype=float).reshape(3).tolist()
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"non-finite {what} setpoint {[x, y, z]}")
     return x, y, z
@@ -268,6 +285,7 @@ class MavlinkLink:
         self._udp_out = (self._datagrams and not self.master.udp_server
                          and not self.master.broadcast)
         self._frames: FrameWriter | None = None
+        self._local_ned: Callable[[bytes], None] | None = None  # (made with _frames)
         self._timestamps = signing_timestamps
         self._next_timestamp_save = 0.0
         if signing_key is not None:
@@ -539,13 +557,13 @@ class MavlinkLink:
         self.custom_mode = custom
 
     def _on_global_position(self, msg: Any, now: float) -> None:
-        fix = global_position_from_msg(msg)
-        if fix is None:
+        values = global_position_values(msg)
+        if values is None:
             self.stats.bad_fixes += 1
             return
-        self.fix = self.fix_velocity.fix(fix)
+        self.fix = self.fix_velocity.fix_of(values)
         self.fix_received = now
-        self.fix_time = self._measurement_time(fix.time_boot)
+        self.fix_time = self._measurement_time(values[7])
 
     def _measurement_time(self, boot: float) -> float:
         """UNIX time of a measurement stamped ``boot`` s after the autopilot booted.
@@ -746,11 +764,11 @@ class MavlinkLink:
 
     # -- send ----------------------------------------------------------------------
 
-    def send_accel_ned(self, accel_ned: np.ndarray) -> None:
+    def send_accel_ned(self, accel_ned: Vector3) -> None:
         """SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type_mask 3135 (acceleration only).
 
-        ``accel_ned`` (3,) in m/s^2, NED. Raises ``ValueError`` if it is not finite (a
-        setpoint is never sent from bad data).
+        ``accel_ned`` (3,) in m/s^2, NED (an array or three floats). Raises ``ValueError``
+        if it is not finite (a setpoint is never sent from bad data).
         """
         an, ae, ad = _finite3(accel_ned, "acceleration")
         self._send_local_ned(ACCEL_TYPE_MASK, 0.0, 0.0, 0.0, an, ae, ad)
@@ -769,24 +787,30 @@ class MavlinkLink:
     def _send_local_ned(self, type_mask: int, vn: float, ve: float, vd: float,
                         an: float, ae: float, ad: float) -> None:
         """One SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED, no position or yaw) with
-        velocity (m/s NED) and acceleration (m/s^2 NED) fields as ``type_mask`` uses them."""
-        if self.target_system is None:
+        velocity (m/s NED) and acceleration (m/s^2 NED) fields as ``type_mask`` uses them:
+        its payload packed here in wire order, framed by the frame writer."""
+        target = self.target_system
+        if target is None:
             raise LinkError("no autopilot heartbeat yet: no target for a setpoint")
         boot_ms = int((self._clock() - self._t0) * 1000.0) & 0xFFFFFFFF
-        self._writer().set_position_target_local_ned_send(
-            boot_ms, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED,
-            type_mask, 0.0, 0.0, 0.0, vn, ve, vd, an, ae, ad, 0.0, 0.0)
+        self._writer()
+        send = self._local_ned
+        assert send is not None, "made with the frame writer"
+        send(_LOCAL_NED.pack(boot_ms, 0.0, 0.0, 0.0, vn, ve, vd, an, ae, ad, 0.0, 0.0,
+                             type_mask, target, self.target_component, MAV_FRAME_LOCAL_NED))
         self.stats.sent_setpoints += 1
 
     def _writer(self) -> FrameWriter:
         """The setpoints' frame writer: the bytes pymavlink's ``*_send`` would write, with
         its sequence, signing state and counters (:mod:`mavsign.framing`), packed faster.
-        Made for the system id the link sends as, again if that changes."""
+        Made for the system id the link sends as, again if that changes (and with it the
+        SET_POSITION_TARGET_LOCAL_NED payload's framer, ``_local_ned``)."""
         mav = self.master.mav
         writer = self._frames
         if writer is None or writer.mav is not mav \
                 or writer.source != (mav.srcSystem, mav.srcComponent):
             writer = self._frames = FrameWriter(mav, self._datagram_writer())
+            self._local_ned = writer.payload_sender(_LOCAL_NED_MESSAGE)
         return writer
 
     def _datagram_writer(self) -> Callable[[bytes], None]:

@@ -53,7 +53,7 @@ import numpy as np
 
 from swarm_bridge.frames import ENU_TO_NED, SwarmFrame
 from swarm_bridge.link import modes
-from swarm_bridge.link.interface import AutopilotLink
+from swarm_bridge.link.interface import AutopilotLink, Vector3
 
 MAX_OFFSET = 3.0
 """m: the reference position is kept this close to the measured position (per axis)."""
@@ -83,10 +83,13 @@ class AccelerationForm:
         """Send a brake (:func:`send_stop`)."""
         send_stop(link)
 
-    def send(self, link: AutopilotLink, accel: np.ndarray, position: np.ndarray,
+    def send(self, link: AutopilotLink, accel: Vector3, position: np.ndarray,
              velocity: np.ndarray, now: float) -> None:
-        """Send ``accel`` (3,) m/s^2 ENU rotated to NED; the state is not used."""
-        link.send_accel_ned(ENU_TO_NED @ np.asarray(accel, dtype=float).reshape(3))
+        """Send ``accel`` (3,) m/s^2 ENU rotated to NED (its axes swapped and up negated,
+        as :data:`~swarm_bridge.frames.ENU_TO_NED` turns them, without a matrix product);
+        the state is not used."""
+        east, north, up = accel
+        link.send_accel_ned((north, east, 0.0 - up))
 
 
 class FeedForwardForm:
@@ -115,7 +118,7 @@ class FeedForwardForm:
         self._position = self._velocity = self._last = None
         send_stop(link)
 
-    def send(self, link: AutopilotLink, accel: np.ndarray, position: np.ndarray,
+    def send(self, link: AutopilotLink, accel: Vector3, position: np.ndarray,
              velocity: np.ndarray, now: float) -> None:
         """Advance the reference by ``accel`` (3,) m/s^2 and send it with ``accel`` as
         feed-forward; ``position`` (3,) m and ``velocity`` (3,) m/s (ENU) are measured."""
@@ -162,8 +165,8 @@ class FeedForwardForm:
 
 
 SetpointForm = AccelerationForm | FeedForwardForm
-"""A form: ``send(link, accel, position, velocity, now)`` (ENU m/s^2, m, m/s; s), and
-``stop(link)``, a brake."""
+"""A form: ``send(link, accel, position, velocity, now)`` (ENU m/s^2, m, m/s; s; ``accel``
+an array (3,) or three floats), and ``stop(link)``, a brake."""
 
 
 def setpoint_form_for(flavour: str, frame: SwarmFrame) -> SetpointForm:

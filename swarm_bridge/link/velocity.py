@@ -49,7 +49,7 @@ import math
 
 import numpy as np
 
-from swarm_bridge.frames import WGS84_A, WGS84_B, GlobalFix
+from swarm_bridge.frames import WGS84_A, WGS84_B, GlobalFix, GlobalValues
 
 TIME_CONSTANT = 1.0
 """s: 1 / w, the crossover: the bias settles in about 5 of it. The PX4 v1.16 SIH's bias
@@ -67,6 +67,7 @@ REBOOT_BACK = 1.0
 """s: a boot time this far behind the last is a reboot (as :mod:`.boot_clock`), nearer a
 reordered fix."""
 _E2 = 1.0 - (WGS84_B / WGS84_A) ** 2  # WGS-84 first eccentricity squared
+_isfinite = math.isfinite
 
 
 def displacement_ned(before: tuple[float, float, float],
@@ -112,8 +113,7 @@ class FixVelocity:
         """NED m/s: the estimated bias of the reported velocity (reported - true)."""
         self.time: float | None = None
         """s, boot clock: the time of the last fix used (None before the first)."""
-        self.velocity = [0.0, 0.0, 0.0]
-        """NED m/s: the last estimate."""
+        self._velocity = (0.0, 0.0, 0.0)  # NED m/s: the last estimate
         self._point: tuple[float, float, float] | None = None  # the last fix's lat, lon, alt
         self.resets = 0
         """Restarts of the position estimate (gaps, jumps, reboots; not the first fix)."""
@@ -122,21 +122,40 @@ class FixVelocity:
         self.rejected = 0
         """Fixes with a non-finite displacement, velocity or time."""
 
+    @property
+    def velocity(self) -> list[float]:
+        """NED m/s: the last estimate."""
+        return list(self._velocity)
+
     def update(self, point: tuple[float, float, float], reported: tuple[float, float, float],
                time: float) -> list[float] | None:
         """Take one fix: its geodetic ``point`` (lat deg, lon deg, alt m), its ``reported``
         velocity (NED m/s) and boot ``time`` s; return the estimated velocity (NED m/s), or
         None if the input is not finite (rejected, counted, the state kept)."""
-        if not (math.isfinite(time) and all(math.isfinite(x) for x in point)
-                and all(math.isfinite(v) for v in reported)):
+        lat, lon, alt = point
+        vn, ve, vd = reported
+        velocity = self.estimate(lat, lon, alt, vn, ve, vd, time)
+        return None if velocity is None else list(velocity)
+
+    def estimate(self, lat: float, lon: float, alt: float, vn: float, ve: float, vd: float,
+                 time: float) -> tuple[float, float, float] | None:
+        """:meth:`update` in scalars (the link's path, once per fix): the point (deg, deg,
+        m), the reported velocity (NED m/s), the boot time (s); the estimate (NED m/s) or
+        None (rejected). Each axis is written out: the same operations as on three-lists,
+        in a fifth of their time."""
+        # one sum is not finite if any term is not; the full check tells an overflowing
+        # sum of huge finite values from a NaN or an infinity
+        if not _isfinite(lat + lon + alt + vn + ve + vd + time) and not (
+                _isfinite(lat) and _isfinite(lon) and _isfinite(alt) and _isfinite(vn)
+                and _isfinite(ve) and _isfinite(vd) and _isfinite(time)):
             self.rejected += 1
             return None
         last = self.time
-        velocity = None
+        point = (lat, lon, alt)
         if last is not None and time <= last:
             if time >= last - REBOOT_BACK:
                 self.skipped += 1
-                return list(self.velocity)
+                return self._velocity
             self.bias = [0.0, 0.0, 0.0]
             self._restart()
         elif last is None or self._point is None:
@@ -144,33 +163,43 @@ class FixVelocity:
         elif time - last > self.max_gap:
             self._restart()
         else:
-            velocity = self._correct(displacement_ned(self._point, point), reported,
+            velocity = self._correct(displacement_ned(self._point, point), vn, ve, vd,
                                      time - last)
-        self.time = time
-        self._point = point
-        self.velocity = velocity or [v - b for v, b in zip(reported, self.bias, strict=True)]
-        return list(self.velocity)
+            if velocity is not None:
+                self.time, self._point, self._velocity = time, point, velocity
+                return velocity
+        self.time, self._point = time, point
+        bn, be, bd = self.bias
+        velocity = self._velocity = (vn - bn, ve - be, vd - bd)
+        return velocity
 
-    def _correct(self, displacement: tuple[float, float, float],
-                 reported: tuple[float, float, float], dt: float) -> list[float] | None:
+    def _correct(self, displacement: tuple[float, float, float], vn: float, ve: float,
+                 vd: float, dt: float) -> tuple[float, float, float] | None:
         """Predict the position ``dt`` s on, correct estimate and bias by the innovation and
-        return the estimate's rate over the step (NED m/s); restart (and None) if an axis
-        is off by more than ``max_innovation``."""
+        return the estimate's rate over the step (NED m/s; ``vn``, ``ve``, ``vd`` the
+        reported velocity); restart (and None) if an axis is off by more than
+        ``max_innovation``."""
+        dn, de, dd = displacement
+        en, ee, ed = self.offset
+        bn, be, bd = self.bias
         # the prediction's offset from the new measurement: old offset + estimated motion
         # - measured motion (= minus the innovation)
-        ahead = [e + (v - b) * dt - d for e, v, b, d
-                 in zip(self.offset, reported, self.bias, displacement, strict=True)]
-        if any(abs(a) > self.max_innovation for a in ahead):
+        an = en + (vn - bn) * dt - dn
+        ae = ee + (ve - be) * dt - de
+        ad = ed + (vd - bd) * dt - dd
+        limit = self.max_innovation
+        if abs(an) > limit or abs(ae) > limit or abs(ad) > limit:
             self._restart()
             return None
-        gain = 2.0 * self.rate
+        rate = self.rate
+        gain = 2.0 * rate
+        keep, learn, most = 1.0 - gain * dt, rate * rate * dt, self.max_bias
+        self.offset = [keep * an, keep * ae, keep * ad]
+        self.bias = [min(most, max(-most, bn + learn * an)),
+                     min(most, max(-most, be + learn * ae)),
+                     min(most, max(-most, bd + learn * ad))]
         # the estimate's rate (see the module docstring): innovation = -ahead
-        velocity = [v - b - gain * a for v, b, a in zip(reported, self.bias, ahead, strict=True)]
-        keep, learn, limit = 1.0 - gain * dt, self.rate * self.rate * dt, self.max_bias
-        self.offset = [keep * a for a in ahead]
-        self.bias = [min(limit, max(-limit, b + learn * a))
-                     for b, a in zip(self.bias, ahead, strict=True)]
-        return velocity
+        return (vn - bn - gain * an, ve - be - gain * ae, vd - bd - gain * ad)
 
     def _restart(self) -> None:
         """Start the position estimate at the measurement (counted as a reset)."""
@@ -180,11 +209,18 @@ class FixVelocity:
     def fix(self, fix: GlobalFix) -> GlobalFix:
         """``fix`` with its velocity (``velocity_ned``, m/s NED) from the filters; ``fix``
         itself if they reject it."""
-        reported = fix.velocity_ned
-        velocity = self.update((fix.lat, fix.lon, fix.alt),
-                               (float(reported[0]), float(reported[1]), float(reported[2])),
-                               fix.time_boot)
+        vn, ve, vd = fix.velocity_ned.tolist()
+        velocity = self.estimate(fix.lat, fix.lon, fix.alt, vn, ve, vd, fix.time_boot)
         if velocity is None:
             return fix
-        return GlobalFix(lat=fix.lat, lon=fix.lon, alt=fix.alt, relative_alt=fix.relative_alt,
-                         velocity_ned=np.array(velocity), time_boot=fix.time_boot)
+        return GlobalFix(fix.lat, fix.lon, fix.alt, fix.relative_alt, np.array(velocity),
+                         fix.time_boot)
+
+    def fix_of(self, values: GlobalValues) -> GlobalFix:
+        """The fix of GLOBAL_POSITION_INT ``values`` (SI,
+        :func:`~swarm_bridge.frames.global_position_values`) with its velocity from the
+        filters (the reported one if they reject it): one fix built per message."""
+        lat, lon, alt, relative, vn, ve, vd, boot = values
+        velocity = self.estimate(lat, lon, alt, vn, ve, vd, boot)
+        return GlobalFix(lat, lon, alt, relative,
+                         np.array((vn, ve, vd) if velocity is None else velocity), boot)
