@@ -53,19 +53,25 @@ class BootClock:
     def stamp(self, kind: str, boot: float, at: float) -> Stamp:
         """Judge a message of type ``kind`` stamped ``boot`` s after the autopilot booted,
         received at monotonic time ``at`` (s)."""
-        last = self.reboots[-1] if self.reboots else None
-        if (last is not None and at - last.at <= REORDER_WINDOW
-                and abs(boot - last.before) <= REORDER_WINDOW):
-            return Stamp.STALE
+        reboots = self.reboots
+        if reboots:
+            last = reboots[-1]
+            if at - last.at <= REORDER_WINDOW and abs(boot - last.before) <= REORDER_WINDOW:
+                return _STALE
         newest = self.newest
         if newest is not None and boot < newest - REORDER_WINDOW:
-            self.reboots.append(Reboot(newest, boot, at))
+            reboots.append(Reboot(newest, boot, at))
             self._by_type = {kind: boot}
             self.newest = boot
-            return Stamp.REBOOT
-        held = self._by_type.get(kind)
+            return _REBOOT
+        by_type = self._by_type
+        held = by_type.get(kind)
         if held is not None and boot <= held:
-            return Stamp.STALE
-        self._by_type[kind] = boot
-        self.newest = boot if newest is None else max(newest, boot)
-        return Stamp.NEW
+            return _STALE
+        by_type[kind] = boot
+        if newest is None or boot > newest:
+            self.newest = boot
+        return _NEW
+
+
+_NEW, _STALE, _REBOOT = Stamp.NEW, Stamp.STALE, Stamp.REBOOT

@@ -77,6 +77,7 @@ _NOT_VEHICLE_TYPES = frozenset({
 })
 _FINAL_WAIT_IN_PROGRESS = 30.0  # s an IN_PROGRESS command may take before its final ack
 _MAX_MESSAGES_PER_POLL = 2000
+_UDP_MAX_PACKET_LEN = mavutil.UDP_MAX_PACKET_LEN
 _CLOCK_DRIFT = 2e-4  # s/s by which the autopilot clock offset estimate may relax
 _LOCAL_NED_MESSAGE = mavlink.MAVLink_set_position_target_local_ned_message
 _LOCAL_NED = struct.Struct(_LOCAL_NED_MESSAGE.unpacker.format)
@@ -429,7 +430,7 @@ class MavlinkLink:
             return master.recv_match(blocking=False)  # (a parser holding bytes: buf_len() > 0)
         if self._udp_out:
             try:
-                data = master.port.recv(mavutil.UDP_MAX_PACKET_LEN)
+                data = master.port.recv(_UDP_MAX_PACKET_LEN)
             except (BlockingIOError, ConnectionRefusedError):  # as pymavlink's recv: nothing
                 return None
         else:
@@ -458,10 +459,10 @@ class MavlinkLink:
         (e.g. a stray 0xFD announcing 255 bytes), which would otherwise swallow the next
         real packets until the parser resyncs.
         """
-        if not isinstance(self.master, mavutil.mavudp):
+        if not self._datagrams:
             return
         mav = self.master.mav
-        if mav.buf_len() > 0:
+        if len(mav.buf) > mav.buf_index:  # (buf_len() > 0)
             self.stats.bad_data += 1
             mav.buf = bytearray()
             mav.buf_index = 0

@@ -67,7 +67,8 @@ REBOOT_BACK = 1.0
 """s: a boot time this far behind the last is a reboot (as :mod:`.boot_clock`), nearer a
 reordered fix."""
 _E2 = 1.0 - (WGS84_B / WGS84_A) ** 2  # WGS-84 first eccentricity squared
-_isfinite = math.isfinite
+_isfinite, _sin, _cos, _sqrt = math.isfinite, math.sin, math.cos, math.sqrt
+_RADIANS = math.pi / 180.0  # (math.radians multiplies by the same double)
 
 
 def displacement_ned(before: tuple[float, float, float],
@@ -75,15 +76,17 @@ def displacement_ned(before: tuple[float, float, float],
     """NED m from the geodetic point ``before`` (lat deg, lon deg, alt m) to ``after`` (a
     small step: the ellipsoid's meridian and prime-vertical radii at their mean latitude,
     plus their mean altitude)."""
-    phi = math.radians(0.5 * (before[0] + after[0]))
-    height = 0.5 * (before[2] + after[2])
-    s = math.sin(phi)
+    lat0, lon0, alt0 = before
+    lat1, lon1, alt1 = after
+    phi = (0.5 * (lat0 + lat1)) * _RADIANS
+    height = 0.5 * (alt0 + alt1)
+    s = _sin(phi)
     w2 = 1.0 - _E2 * s * s
-    prime = WGS84_A / math.sqrt(w2)
+    prime = WGS84_A / _sqrt(w2)
     meridian = prime * (1.0 - _E2) / w2
-    dlon = (after[1] - before[1] + 180.0) % 360.0 - 180.0
-    return ((meridian + height) * math.radians(after[0] - before[0]),
-            (prime + height) * math.cos(phi) * math.radians(dlon), before[2] - after[2])
+    dlon = (lon1 - lon0 + 180.0) % 360.0 - 180.0
+    return ((meridian + height) * ((lat1 - lat0) * _RADIANS),
+            (prime + height) * _cos(phi) * (dlon * _RADIANS), alt0 - alt1)
 
 
 class FixVelocity:
@@ -193,13 +196,16 @@ class FixVelocity:
             return None
         rate = self.rate
         gain = 2.0 * rate
+        # the estimate's rate (see the module docstring): innovation = -ahead
+        velocity = (vn - bn - gain * an, ve - be - gain * ae, vd - bd - gain * ad)
         keep, learn, most = 1.0 - gain * dt, rate * rate * dt, self.max_bias
         self.offset = [keep * an, keep * ae, keep * ad]
-        self.bias = [min(most, max(-most, bn + learn * an)),
-                     min(most, max(-most, be + learn * ae)),
-                     min(most, max(-most, bd + learn * ad))]
-        # the estimate's rate (see the module docstring): innovation = -ahead
-        return (vn - bn - gain * an, ve - be - gain * ae, vd - bd - gain * ad)
+        bn, be, bd = bn + learn * an, be + learn * ae, bd + learn * ad
+        # each kept within +-most (as min(most, max(-most, b)), without the calls)
+        self.bias = [most if bn > most else -most if bn < -most else bn,
+                     most if be > most else -most if be < -most else be,
+                     most if bd > most else -most if bd < -most else bd]
+        return velocity
 
     def _restart(self) -> None:
         """Start the position estimate at the measurement (counted as a reset)."""
