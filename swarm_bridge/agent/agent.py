@@ -382,7 +382,7 @@ class Agent:
             self._ready(now)
         elif phase is AgentPhase.LANDING and self.landing is not None and self.landing.landed():
             self._set_phase(AgentPhase.DONE, "landed and disarmed")
-        if self.commanding and not self.link.connected:
+        if not self.link.connected and self.commanding:  # (the cheaper test first)
             self.log.every("link", 5.0, "no autopilot heartbeat for %.1f s on %s",
                            self.acfg.heartbeat_timeout, self.link.connection)
 

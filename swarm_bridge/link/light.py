@@ -59,6 +59,10 @@ SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 
 _X25_INIT = 0xFFFF
 _mcrf4xx = crc16.mcrf4xx
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+"""magic, payload length, incompatibility and compatibility flags, seq, system, component,
+message id (low 16 bits, high 8)."""
+_ZEROS = bytes(255)  # a truncated payload's trailing zeros
 
 
 def x25_crc(data: bytes) -> int:
@@ -159,15 +163,15 @@ def decode_datagram(data: bytes, mav: Any) -> LightMessage | None:
     if marker == V2_MARKER:
         if size < 12:
             return None
-        length, flags = data[1], data[2]
+        _, length, flags, _, seq, src, comp, low, high = _V2_HEADER.unpack_from(data)
         if flags & ~SIGNED:
             return None
         signed = bool(flags & SIGNED)
         end = 10 + length
         if size != end + 2 + (SIGNATURE_LEN if signed else 0):
             return None
-        layout = _LAYOUTS.get(data[7] | (data[8] << 8) | (data[9] << 16))
-        seq, src, comp, start = data[4], data[5], data[6], 10
+        layout = _LAYOUTS.get(low | (high << 16))
+        start = 10
     elif marker == V1_MARKER:
         length = data[1]
         end = 6 + length
@@ -195,8 +199,8 @@ def decode_datagram(data: bytes, mav: Any) -> LightMessage | None:
     need = unpacker.size
     if length == need:
         values = unpacker.unpack_from(data, start)
+    elif length < need:  # MAVLink 2 truncated the payload's trailing zeros
+        values = unpacker.unpack(data[start:end] + _ZEROS[:need - length])
     else:
-        payload = data[start:end]
-        values = unpacker.unpack(payload[:need] if length > need
-                                 else payload + bytes(need - length))
+        values = unpacker.unpack_from(data, start)  # a longer payload: extensions unknown here
     return layout.message(seq, src, comp, bytes(data), signed, *values)
