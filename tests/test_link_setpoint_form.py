@@ -42,6 +42,15 @@ def test_ardupilot_gets_the_acceleration_in_ned() -> None:
     np.testing.assert_allclose(accel, ENU_TO_NED @ np.array([1.0, 2.0, 3.0]))
 
 
+def test_ardupilot_gets_three_floats_as_an_array() -> None:
+    from_array, from_floats = FakeLink(modes.ARDUPILOT), FakeLink(modes.ARDUPILOT)
+    for accel in ([1.0, -2.0, 3.0], [0.0, 0.25, -0.5]):
+        AccelerationForm().send(from_array, np.array(accel), np.zeros(3), np.zeros(3), 0.0)
+        AccelerationForm().send(from_floats, tuple(accel), np.zeros(3), np.zeros(3), 0.0)
+        np.testing.assert_array_equal(from_floats.sent[-1][1], ENU_TO_NED @ np.array(accel))
+    assert [a.tolist() for _, a in from_array.sent] == [a.tolist() for _, a in from_floats.sent]
+
+
 def test_px4_reference_integrates_the_command_from_the_measured_state() -> None:
     link = FakeLink(modes.PX4)
     form = FeedForwardForm(FRAME)

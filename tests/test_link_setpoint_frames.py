@@ -99,8 +99,8 @@ def test_setpoints_are_pymavlinks_frames(vehicle: socket.socket, signed: bool, s
         if velocity:
             link.send_velocity_ned(np.array(vector))
             want = _expected(link, seq, timestamp, VELOCITY_TYPE_MASK, vector, zero)
-        else:
-            link.send_accel_ned(np.array(vector))
+        else:  # as an array or, as the agent's setpoint form sends it, three floats
+            link.send_accel_ned(np.array(vector) if seq % 2 else vector)
             want = _expected(link, seq, timestamp, ACCEL_TYPE_MASK, zero, vector)
         assert _received(vehicle) == [want]
         assert mav.seq == (seq + 1) % 256
@@ -121,6 +121,8 @@ def test_a_non_finite_setpoint_is_refused_and_nothing_sent(vehicle: socket.socke
         for send in (link.send_accel_ned, link.send_velocity_ned):
             with pytest.raises(ValueError, match="non-finite"):
                 send(np.array([0.5, bad, 0.0]))
+        with pytest.raises(ValueError, match="non-finite"):
+            link.send_accel_ned((0.5, 0.0, bad))  # three floats, as the agent's form sends
         assert _received(vehicle) == []
         assert link.master.mav.seq == seq
         assert link.stats.sent_setpoints == 0

@@ -203,6 +203,22 @@ def test_a_fix_gets_the_estimate_and_keeps_the_rest() -> None:
         (fix.lat, fix.lon, fix.alt, fix.relative_alt, fix.time_boot)
 
 
+def test_the_links_fix_of_its_values_is_the_fix_of_its_fix() -> None:
+    # the link builds one fix per message from its SI values (fix_of); fix() takes a fix
+    by_fix, by_values = FixVelocity(), FixVelocity()
+    for k in range(round(12.0 * RATE)):
+        t = k / RATE + (3.0 if k > 100 else 0.0) - (0.2 if k == 150 else 0.0)  # gap, reorder
+        fix = fix_at(t, np.array((0.2, -0.1, 0.1)))
+        north, east, down = fix.velocity_ned.tolist()
+        one = by_fix.fix(fix)
+        other = by_values.fix_of((fix.lat, fix.lon, fix.alt, fix.relative_alt, north, east,
+                                  down, fix.time_boot))
+        assert (one.lat, one.lon, one.alt, one.relative_alt, one.time_boot) == \
+            (other.lat, other.lon, other.alt, other.relative_alt, other.time_boot)
+        assert one.velocity_ned.tolist() == other.velocity_ned.tolist()
+    assert (by_fix.resets, by_fix.skipped) == (by_values.resets, by_values.skipped) == (1, 1)
+
+
 @pytest.mark.parametrize("kwargs", [{"time_constant": 0.0}, {"max_gap": -1.0},
                                     {"time_constant": 1.0, "max_gap": 1.0}])
 def test_unstable_or_meaningless_settings_are_refused(kwargs: dict[str, float]) -> None:

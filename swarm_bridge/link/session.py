@@ -83,11 +83,8 @@ _LOCAL_NED_MESSAGE = mavlink.MAVLink_set_position_target_local_ned_message
 _LOCAL_NED = struct.Struct(_LOCAL_NED_MESSAGE.unpacker.format)
 """SET_POSITION_TARGET_LOCAL_NED's payload in wire order: time_boot_ms, x, y, z, vx, vy, vz,
 afx, afy, afz, yaw, yaw_rate, type_mask, target_system, target_component,
-coordinate_frame (``ordered_fieldnames``: the largest types first)."""
-if _LOCAL_NED_MESSAGE.ordered_fieldnames != [
-        "time_boot_ms", "x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw",
-        "yaw_rate", "type_mask", "target_system", "target_component", "coordinate_frame"]:
-    raise ImportError("pymavlink's SET_POSITION_TARGET_LOCAL_NED wire order changed")
+coordinate_frame (``ordered_fieldnames``: the largest types first; the frames are checked
+against pymavlink's own packing in ``tests/test_link_setpoint_frames.py``)."""
 _BOOT_STAMPED = frozenset({"GLOBAL_POSITION_INT", "SYSTEM_TIME", "ATTITUDE",
                            "LOCAL_POSITION_NED"})
 """Streamed messages whose ``time_boot_ms`` the link watches (:mod:`.boot_clock`)."""
