@@ -35,6 +35,10 @@ class AgentPhase(enum.Enum):
     FAILED = "failed"
     REBOOTED = "rebooted"
 
+    # members are singletons compared by identity: the identity hash, not Enum's hash of
+    # the name (a Python call, 0.8 % of a SITL worker's agent steps at N = 200)
+    __hash__ = object.__hash__
+
 
 P = AgentPhase
 _REBOOT = frozenset({P.REBOOTED, P.CONFIGURING})
