@@ -282,6 +282,7 @@ def test_olfati_saber_algorithm_2_only_with_a_destination() -> None:
     ("spaced.arrival_gain", -0.5), ("spaced.arrival_gain", "nan"),
     ("spaced.member_fade", 0.0), ("spaced.member_fade", "inf"),
     ("spaced.local_anchor", -1.0), ("spaced.local_anchor", "nan"),
+    ("spaced.link_radius", -1.0), ("spaced.link_radius", "inf"),
     ("olfati_saber.a", 6.0), ("olfati_saber.h", 1.0), ("olfati_saber.r_ratio", 1.0),
     ("olfati_saber.epsilon", 0.0), ("olfati_saber.gamma_agent", "always"),
     ("olfati_saber.c1", -1.0),
@@ -313,3 +314,69 @@ def test_spaced_alone_goes_to_its_destination_inside_the_goal_tolerance() -> Non
     pair = agent_command(law, np.array([0.0, 0.0, 0.0, 0.0]),
                          np.array([[0.0, D, 0.0, 0.0]]))
     assert abs(pair[0]) < 1e-9
+
+
+def bay(gap: float) -> np.ndarray:
+    """Agent 0 with one neighbour at ``gap`` d south, and agent 6 about 2.2 d east of it
+    across a bay: no near neighbour of agent 0 covers agent 6, but a chain of links of
+    1.0-1.02 d round the bay joins them."""
+    return np.array([[0.0, 0.0], [0.0, -gap], [0.0, -gap - 1.0], [1.0, -gap - 1.0],
+                     [2.0, -gap - 1.0], [2.2, -gap], [2.2, 1.0 - gap]]) * D
+
+
+def bay_terms(positions: np.ndarray, copied: bool = False, **overrides: object):
+    states = at_rest(positions)
+    n = states.shape[0]
+    others = np.broadcast_to(states[None], (n, n, 4))
+    return spaced_terms(law_for("spaced", **overrides), states,
+                        np.array(others) if copied else others, ~np.eye(n, dtype=bool))
+
+
+@pytest.mark.parametrize("gap", [1.0, 1.45])
+def test_spaced_link_radius_stops_an_agent_being_drawn_across_its_own_bay(gap: float) -> None:
+    # link_radius 0 (the default): agent 0, a member (its neighbour at d) or not (at
+    # 1.45 d, in a hole), is drawn east toward the far side of the bay; 1.5 d: agent 6 is
+    # joined to it through the chain, so it is not, and the neighbour, one link away,
+    # draws it as before
+    plain, linked = bay_terms(bay(gap)), bay_terms(bay(gap), **{"spaced.link_radius": 1.5})
+    assert plain.approach_weight[0, 6] > 0.3
+    assert plain.approach[0, 0] > 0.1
+    assert linked.approach_weight[0, 6] == 0.0
+    np.testing.assert_array_equal(np.delete(linked.approach_weight[0], 6),
+                                  np.delete(plain.approach_weight[0], 6))
+    if gap < 1.1:  # a member with nothing else to approach
+        np.testing.assert_allclose(linked.approach[0], 0.0, atol=1e-12)
+    else:  # a non-member drawn only south, by its neighbour
+        assert linked.approach[0, 1] < -0.1
+        assert linked.approach[0, 0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_spaced_link_radius_still_draws_a_member_toward_another_flock() -> None:
+    # without the link at (2.2, -1) d, agent 6 is 2.0 d from the chain's end: a separate
+    # flock at link_radius 1.5 d, drawn exactly as without the key
+    broken = np.delete(bay(1.0), 5, axis=0)
+    plain, linked = bay_terms(broken), bay_terms(broken, **{"spaced.link_radius": 1.5})
+    assert plain.approach_weight[0, 5] > 0.3
+    np.testing.assert_array_equal(linked.approach_weight, plain.approach_weight)
+    np.testing.assert_array_equal(linked.reference, plain.reference)
+
+
+def test_spaced_link_radius_is_the_same_for_shared_and_per_agent_slots() -> None:
+    # a broadcast swarm's slots (one link matrix) and a batch's own copies (one per agent)
+    shared = bay_terms(bay(1.45), **{"spaced.link_radius": 1.5})
+    copied = bay_terms(bay(1.45), copied=True, **{"spaced.link_radius": 1.5})
+    np.testing.assert_array_equal(shared.reference, copied.reference)
+
+
+def test_spaced_link_radius_acts_only_through_chains() -> None:
+    # a radius below every distance joins nothing: the terms of a random start are those of
+    # the default (link_radius 0), bit for bit
+    config = load_config(None, {"swarm.n": 30, "flock.strategy": "spaced"})
+    rng = np.random.default_rng(3)
+    states = at_rest(rng.uniform(-60.0, 60.0, (30, 2)))
+    others = np.broadcast_to(states[None], (30, 30, 4))
+    valid = ~np.eye(30, dtype=bool)
+    default = spaced_terms(config_law(config), states, others, valid)
+    tiny = spaced_terms(law_for("spaced", **{"spaced.link_radius": 0.01}), states, others,
+                        valid)
+    np.testing.assert_array_equal(tiny.reference, default.reference)

@@ -158,6 +158,10 @@ class SpacedConfig(Section):
     # hardly an agent moving against its neighbours (0 = off, the default: measured in
     # docs/flock-benchmark.md, not adopted)
     local_anchor: Tolerance = 0.0
+    # d: > 0, no agent is drawn toward an agent farther than this that a chain of agents in
+    # its sight, each link shorter than this, already joins it to (across a bay or a hole
+    # of its own flock, not toward another flock); 0 = off, the default
+    link_radius: Tolerance = 0.0
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
@@ -314,6 +318,34 @@ def _coverage(geo: Geometry, sight: np.ndarray, points: np.ndarray, rows: np.nda
     return best
 
 
+def _linked(own: np.ndarray, others: np.ndarray, sight: np.ndarray, distance: np.ndarray,
+            rows: np.ndarray, radius: float) -> np.ndarray:
+    """(R, Q) bool: which slots of the agents ``rows`` (R,) are joined to the agent by a
+    chain of agents in its ``sight`` (M, Q), every link shorter than ``radius`` m.
+
+    ``own`` (M, 2f) and ``others`` (M, Q, 2f) are the states, ``distance`` (M, Q) m from
+    each agent to its slots. Reachability one hop at a time (a product with the links
+    among the slots), until it stops growing; a broadcast swarm's slots (stride 0 on M)
+    are the same for every agent and have one link matrix.
+    """
+    f = own.shape[1] // 2
+    seen = sight[rows]
+    reached = seen & (distance[rows] < radius)
+    shared = others.strides[0] == 0
+    positions = others[0, :, :f] if shared else others[rows, :, :f]
+    gaps = positions[..., :, None, :] - positions[..., None, :, :]
+    links = (np.einsum("...pqf,...pqf->...pq", gaps, gaps) < radius * radius).astype(float)
+    count = int(reached.sum())
+    while True:
+        now = reached.astype(float)
+        hop = now @ links if shared else np.matmul(now[:, None, :], links)[:, 0]
+        reached |= seen & (hop > 0.0)
+        grown = int(reached.sum())
+        if grown == count:
+            return reached
+        count = grown
+
+
 def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                  valid: np.ndarray, centroid: np.ndarray | None = None) -> SpacedTerms:
     """The shift, the approach velocity and the reference (M, 2f) of each agent
@@ -355,8 +387,17 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                         close, valid.shape)
     embedded = np.minimum(member.sum(axis=1), 1.0)
     embedded_b = embedded[beyond_rows]
-    reach = (1.0 - embedded_b) + embedded_b * smoothstep_inplace(
-        (distance_b - FAR * law.c) / ((1.0 - FAR) * law.c))
+    far_b = smoothstep_inplace((distance_b - FAR * law.c) / ((1.0 - FAR) * law.c))
+    reach = (1.0 - embedded_b) + embedded_b * far_b
+    if cfg.link_radius > 0.0:
+        # no agent is drawn across a bay or a hole of its own flock: not toward an agent
+        # beyond one link that a chain of such links in its sight already joins it to
+        link = cfg.link_radius * d
+        asked = np.flatnonzero((reach > 0.0) & (distance_b >= link))
+        if asked.size:
+            rows_a, at = np.unique(beyond_rows[asked], return_inverse=True)
+            joined = _linked(own, others, sight, geo.distance, rows_a, link)
+            reach[asked] *= ~joined[at, beyond[asked] - q_count * beyond_rows[asked]]
     coverage = _coverage(geo, sight, beyond, beyond_rows, reach > 0.0, d)
     weight_b = (1.0 - w.reshape(-1)[beyond]) * reach * smoothstep_inplace(1.0 - 2.0 * coverage)
     approach_weight = np.zeros(valid.shape)
