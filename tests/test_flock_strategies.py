@@ -332,13 +332,15 @@ def bay_terms(positions: np.ndarray, copied: bool = False, **overrides: object):
                         np.array(others) if copied else others, ~np.eye(n, dtype=bool))
 
 
-@pytest.mark.parametrize("gap", [1.0, 1.45])
-def test_spaced_link_radius_stops_an_agent_being_drawn_across_its_own_bay(gap: float) -> None:
+@pytest.mark.parametrize(("gap", "radius"), [(1.0, 1.5), (1.45, 1.7)])
+def test_spaced_link_radius_stops_an_agent_being_drawn_across_its_own_bay(
+        gap: float, radius: float) -> None:
     # link_radius 0 (the default): agent 0, a member (its neighbour at d) or not (at
-    # 1.45 d, in a hole), is drawn east toward the far side of the bay; 1.5 d: agent 6 is
-    # joined to it through the chain, so it is not, and the neighbour, one link away,
-    # draws it as before
-    plain, linked = bay_terms(bay(gap)), bay_terms(bay(gap), **{"spaced.link_radius": 1.5})
+    # 1.45 d, in a hole), is drawn east toward the far side of the bay; with the radius,
+    # agent 6 is joined to it through the chain, so it is not, and the neighbour, one link
+    # away, draws it as before
+    plain = bay_terms(bay(gap))
+    linked = bay_terms(bay(gap), **{"spaced.link_radius": radius})
     assert plain.approach_weight[0, 6] > 0.3
     assert plain.approach[0, 0] > 0.1
     assert linked.approach_weight[0, 6] == 0.0
@@ -349,6 +351,17 @@ def test_spaced_link_radius_stops_an_agent_being_drawn_across_its_own_bay(gap: f
     else:  # a non-member drawn only south, by its neighbour
         assert linked.approach[0, 1] < -0.1
         assert linked.approach[0, 0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_spaced_link_radius_fades_with_the_agents_own_first_link() -> None:
+    # the first link at 1.45 d, between link_radius - 0.2 d (full) and link_radius 1.5 d
+    # (none): the far side of the bay draws with a weight between none and the default's,
+    # the cosine of the first link's weight
+    plain = bay_terms(bay(1.45)).approach_weight[0, 6]
+    linked = bay_terms(bay(1.45), **{"spaced.link_radius": 1.5}).approach_weight[0, 6]
+    joined = 0.5 + 0.5 * math.cos(math.pi * 0.15 / 0.2)
+    assert linked == pytest.approx(plain * (1.0 - joined), rel=1e-9)
+    assert 0.0 < linked < plain
 
 
 def test_spaced_link_radius_still_draws_a_member_toward_another_flock() -> None:

@@ -187,6 +187,11 @@ COVER_MARGIN = 0.15
 """Width of the smooth edge of the coverage test, in cosine units."""
 
 
+LINK_FADE = 0.2
+"""d: an agent's own first link of a chain (``link_radius``) weighs 1 up to this much
+below the radius, fading to 0 at it."""
+
+
 CLOSE_MARGIN = 0.1
 """d: the springs' and the membership's weights are computed only at slots nearer than
 the member radius plus this (they are exactly 0 beyond the radius; the margin keeps the
@@ -318,32 +323,55 @@ def _coverage(geo: Geometry, sight: np.ndarray, points: np.ndarray, rows: np.nda
     return best
 
 
-def _linked(own: np.ndarray, others: np.ndarray, sight: np.ndarray, distance: np.ndarray,
-            rows: np.ndarray, radius: float) -> np.ndarray:
-    """(R, Q) bool: which slots of the agents ``rows`` (R,) are joined to the agent by a
-    chain of agents in its ``sight`` (M, Q), every link shorter than ``radius`` m.
+def _joined(own: np.ndarray, others: np.ndarray, sight: np.ndarray, distance: np.ndarray,
+            rows: np.ndarray, targets: np.ndarray, radius: float, fade: float) -> np.ndarray:
+    """(R, Q) in [0, 1]: how firmly the slots ``targets`` (R, Q) of the agents ``rows``
+    (R,) are joined to the agent by a chain of agents in its ``sight`` (M, Q): every link
+    shorter than ``radius`` m, and the agent's own first link weighing 1 below ``radius -
+    fade`` m, a cosine to 0 at ``radius`` (the largest such weight over the chains), so
+    that the agent's own motion across the radius changes it continuously. Exact at the
+    targets only.
 
     ``own`` (M, 2f) and ``others`` (M, Q, 2f) are the states, ``distance`` (M, Q) m from
     each agent to its slots. Reachability one hop at a time (a product with the links
-    among the slots), until it stops growing; a broadcast swarm's slots (stride 0 on M)
-    are the same for every agent and have one link matrix.
+    among the slots), from the full first links together and from each faded one alone,
+    for as long as an agent's reach grows and a target is not yet reached in full; a
+    broadcast swarm's slots (stride 0 on M) are the same for every agent and have one
+    link matrix.
     """
     f = own.shape[1] // 2
     seen = sight[rows]
-    reached = seen & (distance[rows] < radius)
+    first = np.where(seen, cosine_fade((distance[rows] - (radius - fade)) / fade), 0.0)
+    faded = (first > 0.0) & (first < 1.0)
+    groups = 1 + int(faded.sum(axis=1).max(initial=0))
+    # group 0: the full first links, together; group g: the g-th faded one of each row
+    strength = np.zeros((rows.size, groups))
+    reached = np.zeros((rows.size, groups, seen.shape[1]), dtype=bool)
+    reached[:, 0] = first >= 1.0
+    strength[:, 0] = 1.0
+    row_f, slot_f = np.nonzero(faded)
+    rank = np.cumsum(faded, axis=1)[row_f, slot_f]
+    reached[row_f, rank, slot_f] = True
+    strength[row_f, rank] = first[row_f, slot_f]
     shared = others.strides[0] == 0
     positions = others[0, :, :f] if shared else others[rows, :, :f]
     gaps = positions[..., :, None, :] - positions[..., None, :, :]
     links = (np.einsum("...pqf,...pqf->...pq", gaps, gaps) < radius * radius).astype(float)
-    count = int(reached.sum())
-    while True:
-        now = reached.astype(float)
-        hop = now @ links if shared else np.matmul(now[:, None, :], links)[:, 0]
-        reached |= seen & (hop > 0.0)
-        grown = int(reached.sum())
-        if grown == count:
-            return reached
-        count = grown
+    count = reached.sum(axis=(1, 2))
+    active = np.flatnonzero((targets & ~reached[:, 0]).any(axis=1))
+    while active.size:
+        now = reached[active]
+        if shared:  # one product for every row and group
+            hop = (now.reshape(-1, links.shape[0]).astype(float) @ links).reshape(now.shape)
+        else:
+            hop = now.astype(float) @ links[active]
+        grown = now | (seen[active, None] & (hop > 0.0))
+        reached[active] = grown
+        total = grown.sum(axis=(1, 2))
+        keep = (total > count[active]) & (targets[active] & ~grown[:, 0]).any(axis=1)
+        count[active] = total
+        active = active[keep]
+    return (strength[:, :, None] * reached).max(axis=1)
 
 
 def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
@@ -389,17 +417,21 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     embedded_b = embedded[beyond_rows]
     far_b = smoothstep_inplace((distance_b - FAR * law.c) / ((1.0 - FAR) * law.c))
     reach = (1.0 - embedded_b) + embedded_b * far_b
+    coverage = _coverage(geo, sight, beyond, beyond_rows, reach > 0.0, d)
+    weight_b = (1.0 - w.reshape(-1)[beyond]) * reach * smoothstep_inplace(1.0 - 2.0 * coverage)
     if cfg.link_radius > 0.0:
         # no agent is drawn across a bay or a hole of its own flock: not toward an agent
         # beyond one link that a chain of such links in its sight already joins it to
         link = cfg.link_radius * d
-        asked = np.flatnonzero((reach > 0.0) & (distance_b >= link))
+        asked = np.flatnonzero((weight_b > 0.0) & (distance_b >= link))
         if asked.size:
             rows_a, at = np.unique(beyond_rows[asked], return_inverse=True)
-            joined = _linked(own, others, sight, geo.distance, rows_a, link)
-            reach[asked] *= ~joined[at, beyond[asked] - q_count * beyond_rows[asked]]
-    coverage = _coverage(geo, sight, beyond, beyond_rows, reach > 0.0, d)
-    weight_b = (1.0 - w.reshape(-1)[beyond]) * reach * smoothstep_inplace(1.0 - 2.0 * coverage)
+            slots_a = beyond[asked] - q_count * beyond_rows[asked]
+            targets = np.zeros((rows_a.size, q_count), dtype=bool)
+            targets[at, slots_a] = True
+            joined = _joined(own, others, sight, geo.distance, rows_a, targets, link,
+                             LINK_FADE * d)
+            weight_b[asked] *= 1.0 - joined[at, slots_a]
     approach_weight = np.zeros(valid.shape)
     approach_weight.reshape(-1)[beyond] = weight_b
     speed = cfg.approach_speed * (1.0 - embedded) + cfg.embedded_approach_speed * embedded
