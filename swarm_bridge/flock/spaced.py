@@ -57,7 +57,12 @@ at spacing d moving together, not a compressed blob:
    radius (1.4 d, fading over 0.3 d) reaches past the shell so that an agent sitting in
    a hole of the lattice (its neighbours just past 1.3 d) is not chased round it at the
    full approach speed by pulls that cancel, and keeps full membership within 1.1 d so
-   that a stretched lattice's agents are not drawn against its springs. In a
+   that a stretched lattice's agents are not drawn against its springs. With
+   ``link_radius`` > 0 (default 0, off) no agent is drawn toward an agent farther than
+   that radius which a chain of agents in its sight, every link shorter than it, already
+   joins it to: that gap is a bay or a hole of its own flock, not another flock, and
+   drawing across it only kicked single agents late (the agent's own first link fades
+   over ``LINK_FADE`` below the radius, so its own motion changes this smoothly). In a
    connected flock every other agent is covered, so the approach term is exactly zero
    at the equilibrium and nothing compresses the flock; an isolated agent, or the front
    of a sub-flock facing another, is drawn in at a bounded speed and lands on the
