@@ -99,6 +99,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Annotated, NamedTuple
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from swarm_bridge.flock.geometry import (
     Geometry,
@@ -359,17 +360,24 @@ def _joined(own: np.ndarray, others: np.ndarray, sight: np.ndarray, distance: np
     reached[row_f, rank, slot_f] = True
     strength[row_f, rank] = first[row_f, slot_f]
     shared = others.strides[0] == 0
-    positions = others[0, :, :f] if shared else others[rows, :, :f]
-    gaps = positions[..., :, None, :] - positions[..., None, :, :]
-    links = (np.einsum("...pqf,...pqf->...pq", gaps, gaps) < radius * radius).astype(float)
+    if shared:  # one (Q, Q) matrix: scipy's pairwise squares, the same sums as below
+        positions = others[0, :, :f]
+        squares = cdist(positions, positions, "sqeuclidean")
+    else:
+        positions = others[rows, :, :f]
+        gaps = positions[..., :, None, :] - positions[..., None, :, :]
+        squares = np.einsum("...pqf,...pqf->...pq", gaps, gaps)
+    # float32 counts are exact here (at most Q per entry); only their sign is read
+    links = (squares < radius * radius).astype(np.float32)
     count = reached.sum(axis=(1, 2))
     active = np.flatnonzero((targets & ~reached[:, 0]).any(axis=1))
     while active.size:
         now = reached[active]
         if shared:  # one product for every row and group
-            hop = (now.reshape(-1, links.shape[0]).astype(float) @ links).reshape(now.shape)
+            hop = (now.reshape(-1, links.shape[0]).astype(np.float32) @ links
+                   ).reshape(now.shape)
         else:
-            hop = now.astype(float) @ links[active]
+            hop = now.astype(np.float32) @ links[active]
         grown = now | (seen[active, None] & (hop > 0.0))
         reached[active] = grown
         total = grown.sum(axis=(1, 2))
