@@ -83,7 +83,10 @@ def flocks(draw):
 @given(flocks())
 def test_spaced_approach_weights_are_the_dense_formula(flock) -> None:
     dim, own, others, valid = flock
-    law = config_law(load_config(None, {"swarm.dim": dim, "flock.strategy": "spaced"}))
+    # the oracle is the coverage formula alone: link_radius's chains (which only take
+    # weights away) are pinned in test_flock_strategies.py
+    law = config_law(load_config(None, {"swarm.dim": dim, "flock.strategy": "spaced",
+                                        "spaced.link_radius": 0.0}))
     terms = spaced_terms(law, own, others, valid)
     np.testing.assert_array_equal(terms.approach_weight,
                                   oracle_approach_weight(law, own, others, valid))

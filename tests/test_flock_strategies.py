@@ -324,6 +324,9 @@ def bay(gap: float) -> np.ndarray:
                      [2.0, -gap - 1.0], [2.2, -gap], [2.2, 1.0 - gap]]) * D
 
 
+OFF = {"spaced.link_radius": 0.0}
+
+
 def bay_terms(positions: np.ndarray, copied: bool = False, **overrides: object):
     states = at_rest(positions)
     n = states.shape[0]
@@ -335,11 +338,11 @@ def bay_terms(positions: np.ndarray, copied: bool = False, **overrides: object):
 @pytest.mark.parametrize(("gap", "radius"), [(1.0, 1.5), (1.45, 1.7)])
 def test_spaced_link_radius_stops_an_agent_being_drawn_across_its_own_bay(
         gap: float, radius: float) -> None:
-    # link_radius 0 (the default): agent 0, a member (its neighbour at d) or not (at
+    # link_radius 0 (off): agent 0, a member (its neighbour at d) or not (at
     # 1.45 d, in a hole), is drawn east toward the far side of the bay; with the radius,
     # agent 6 is joined to it through the chain, so it is not, and the neighbour, one link
     # away, draws it as before
-    plain = bay_terms(bay(gap))
+    plain = bay_terms(bay(gap), **OFF)
     linked = bay_terms(bay(gap), **{"spaced.link_radius": radius})
     assert plain.approach_weight[0, 6] > 0.3
     assert plain.approach[0, 0] > 0.1
@@ -357,7 +360,7 @@ def test_spaced_link_radius_fades_with_the_agents_own_first_link() -> None:
     # the first link at 1.45 d, between link_radius - 0.2 d (full) and link_radius 1.5 d
     # (none): the far side of the bay draws with a weight between none and the default's,
     # the cosine of the first link's weight
-    plain = bay_terms(bay(1.45)).approach_weight[0, 6]
+    plain = bay_terms(bay(1.45), **OFF).approach_weight[0, 6]
     linked = bay_terms(bay(1.45), **{"spaced.link_radius": 1.5}).approach_weight[0, 6]
     joined = 0.5 + 0.5 * math.cos(math.pi * 0.15 / 0.2)
     assert linked == pytest.approx(plain * (1.0 - joined), rel=1e-9)
@@ -368,7 +371,7 @@ def test_spaced_link_radius_still_draws_a_member_toward_another_flock() -> None:
     # without the link at (2.2, -1) d, agent 6 is 2.0 d from the chain's end: a separate
     # flock at link_radius 1.5 d, drawn exactly as without the key
     broken = np.delete(bay(1.0), 5, axis=0)
-    plain, linked = bay_terms(broken), bay_terms(broken, **{"spaced.link_radius": 1.5})
+    plain, linked = bay_terms(broken, **OFF), bay_terms(broken, **{"spaced.link_radius": 1.5})
     assert plain.approach_weight[0, 5] > 0.3
     np.testing.assert_array_equal(linked.approach_weight, plain.approach_weight)
     np.testing.assert_array_equal(linked.reference, plain.reference)
@@ -383,13 +386,12 @@ def test_spaced_link_radius_is_the_same_for_shared_and_per_agent_slots() -> None
 
 def test_spaced_link_radius_acts_only_through_chains() -> None:
     # a radius below every distance joins nothing: the terms of a random start are those of
-    # the default (link_radius 0), bit for bit
-    config = load_config(None, {"swarm.n": 30, "flock.strategy": "spaced"})
+    # link_radius 0 (off), bit for bit
     rng = np.random.default_rng(3)
     states = at_rest(rng.uniform(-60.0, 60.0, (30, 2)))
     others = np.broadcast_to(states[None], (30, 30, 4))
     valid = ~np.eye(30, dtype=bool)
-    default = spaced_terms(config_law(config), states, others, valid)
+    off = spaced_terms(law_for("spaced", **OFF), states, others, valid)
     tiny = spaced_terms(law_for("spaced", **{"spaced.link_radius": 0.01}), states, others,
                         valid)
-    np.testing.assert_array_equal(tiny.reference, default.reference)
+    np.testing.assert_array_equal(tiny.reference, off.reference)

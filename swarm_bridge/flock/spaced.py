@@ -166,8 +166,9 @@ class SpacedConfig(Section):
     local_anchor: Tolerance = 0.0
     # d: > 0, no agent is drawn toward an agent farther than this that a chain of agents in
     # its sight, each link shorter than this, already joins it to (across a bay or a hole
-    # of its own flock, not toward another flock); 0 = off, the default
-    link_radius: Tolerance = 0.0
+    # of its own flock, not toward another flock); 0 = off (adopted at 1.5: measured in
+    # docs/flock-benchmark.md)
+    link_radius: Tolerance = 1.5
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
