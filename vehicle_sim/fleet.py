@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import math
 import random
+import select
 import socket
 import struct
 import threading
@@ -157,18 +158,18 @@ class TlogWriter:
 
 
 MAX_DATAGRAM = 65535  # bytes: the largest UDP payload read
-READS_PER_WAKE = 64  # datagrams read from one socket per readiness event (fairness)
+READ_ROUNDS = 64  # rounds of one datagram from each ready socket per wake (fairness)
 RCVBUF = 1 << 18  # bytes of receive buffer per vehicle socket
 
 
 class _VehicleSocket:
-    """Vehicle ``v``'s bound non-blocking UDP socket, read by the event loop.
+    """Vehicle ``v``'s bound non-blocking UDP socket, read by the fleet's poller.
 
     The vehicle sends with ``sock.sendto`` directly (no asyncio transport: a full send
-    buffer is a dropped datagram, counted in ``tx_errors``); :meth:`read` drains up to
-    :data:`READS_PER_WAKE` datagrams per readiness event into ``v.on_datagram``. An ICMP
-    error from an earlier send (``ConnectionRefusedError`` on Linux) is counted as a tx
-    error, as the transport's ``error_received`` did.
+    buffer is a dropped datagram, counted in ``tx_errors``); :meth:`read` hands one
+    datagram to ``v.on_datagram``. An ICMP error from an earlier send
+    (``ConnectionRefusedError`` on Linux) is counted as a tx error, as the transport's
+    ``error_received`` did.
     """
 
     def __init__(self, v: Vehicle, bind: str, port: int) -> None:
@@ -183,19 +184,53 @@ class _VehicleSocket:
         except OSError:
             self.sock.close()
             raise
+        self._recvfrom = self.sock.recvfrom
 
     def read(self) -> None:
-        recvfrom = self.sock.recvfrom
-        v = self.vehicle
-        for _ in range(READS_PER_WAKE):
-            try:
-                data, addr = recvfrom(MAX_DATAGRAM)
-            except BlockingIOError:
+        """Read one datagram (the socket is ready) and hand it to the vehicle."""
+        try:
+            data, addr = self._recvfrom(MAX_DATAGRAM)
+        except BlockingIOError:
+            return
+        except OSError:
+            self.vehicle.stats.tx_errors += 1
+            return
+        self.vehicle.on_datagram(data, addr)
+
+
+class _SocketPoller:
+    """Every vehicle socket in one level-triggered epoll set, whose descriptor is the
+    event loop's only reader: a wake reads one datagram from each ready socket per round
+    (one ``recvfrom`` per datagram, none that finds the socket empty), for up to
+    :data:`READ_ROUNDS` rounds, a round's ``epoll_wait`` for all sockets at once."""
+
+    def __init__(self) -> None:
+        self._epoll = select.epoll()
+        self._by_fd: dict[int, _VehicleSocket] = {}
+
+    def fileno(self) -> int:
+        """The epoll descriptor (readable while a socket is)."""
+        return self._epoll.fileno()
+
+    def add(self, vs: _VehicleSocket) -> None:
+        fd = vs.sock.fileno()
+        self._by_fd[fd] = vs
+        self._epoll.register(fd, select.EPOLLIN)
+
+    def read(self) -> None:
+        """Read what the ready sockets hold (the loop's reader callback)."""
+        poll = self._epoll.poll
+        by_fd = self._by_fd
+        for _ in range(READ_ROUNDS):
+            events = poll(0)
+            if not events:
                 return
-            except OSError:
-                v.stats.tx_errors += 1
-                continue
-            v.on_datagram(data, addr)
+            for fd, _ in events:
+                by_fd[fd].read()
+
+    def close(self) -> None:
+        self._epoll.close()
+        self._by_fd.clear()
 
 
 @dataclass
@@ -236,6 +271,7 @@ class Fleet:
         self.flight = SteadyFlight(self.vehicles, dt)
         """Steps every vehicle; the steady ones' flight state as arrays."""
         self._sockets: list[_VehicleSocket] = []
+        self._poller: _SocketPoller | None = None
         self._tlogs: list[TlogWriter] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop_event: asyncio.Event | None = None
@@ -291,10 +327,12 @@ class Fleet:
         c = self.config
         if c.tlog_dir is not None:
             c.tlog_dir.mkdir(parents=True, exist_ok=True)
+        poller = self._poller = _SocketPoller()
+        loop.add_reader(poller.fileno(), poller.read)
         for k, v in enumerate(self.vehicles):
             vs = _VehicleSocket(v, c.bind, c.base_port + k)
             self._sockets.append(vs)
-            loop.add_reader(vs.sock.fileno(), vs.read)
+            poller.add(vs)
             tlog = None
             if c.tlog_dir is not None:
                 tlog = TlogWriter(c.tlog_dir / f"vehicle_{v.sysid}.tlog")
@@ -304,9 +342,13 @@ class Fleet:
     def _close(self) -> None:
         self.flight.release_all()
         loop = self._loop
-        for vs in self._sockets:
+        poller = self._poller
+        if poller is not None:
             if loop is not None and not loop.is_closed():
-                loop.remove_reader(vs.sock.fileno())
+                loop.remove_reader(poller.fileno())
+            poller.close()
+            self._poller = None
+        for vs in self._sockets:
             vs.sock.close()
         self._sockets.clear()
         for v in self.vehicles:
@@ -353,8 +395,10 @@ class Fleet:
                 skipped = int((now - next_step) / dt) + 1
                 self.stats.skipped_steps += skipped
                 next_step += skipped * dt
+            now = time.monotonic()  # (the vehicles' clock)
             for v in vehicles:
-                v.service()
+                if now >= v.quiet_until:
+                    v.service()
             self.stats.ticks += 1
             await asyncio.sleep(max(0.0, next_step - time.monotonic()))
 

@@ -139,7 +139,9 @@ class Vehicle:
                                        lambda: self.flavour.default_intervals(self.params),
                                        self.now)
         self._last_housekeeping = self.now
-        self._quiet_until = -math.inf  # clock s before which service() has nothing to do
+        self.quiet_until = -math.inf
+        """Clock time (s) before which :meth:`service` has nothing to do (a fleet need not
+        call it then)."""
         # the fleet's SteadyFlight while it holds this vehicle's flight state (its objects
         # are then written from its arrays when read: see vehicle_sim.batch), and the row
         self.batch: Any = None
@@ -213,7 +215,7 @@ class Vehicle:
         if self.batch is not None:
             self.batch.before_datagram(self, data)
         self.now = self.clock()
-        self._quiet_until = -math.inf  # a message may leave work for the next service
+        self.quiet_until = -math.inf  # a message may leave work for the next service
         signing = self.signing
         if signing.enabled:
             signing.tick()  # (a reply is signed at the wall clock's time at least)
@@ -225,7 +227,7 @@ class Vehicle:
         Until the earliest of these is due (:meth:`_next_work`) and while no message came
         in and no entry point changed the state, a call only reads the clock."""
         now = self.now = self.clock()
-        if now < self._quiet_until:
+        if now < self.quiet_until:
             return
         if self.reboot_due is not None and now >= self.reboot_due:
             self.reboot()
@@ -239,7 +241,7 @@ class Vehicle:
             self._last_housekeeping = now
             self.endpoint.expire_peers(now)
         self.streams.service(now)
-        self._quiet_until = self._next_work()
+        self.quiet_until = self._next_work()
 
     def _next_work(self) -> float:
         """Clock time (s) of the next thing :meth:`service` does: a stream message, the
@@ -273,7 +275,7 @@ class Vehicle:
         the stored value. Raises ``KeyError`` for names this flavour does not have and
         ``ValueError`` for non-finite values."""
         stored = self.params.set(name, value)
-        self._quiet_until = -math.inf
+        self.quiet_until = -math.inf
         if name.startswith("SR0_") or name == "MAV_0_MODE":
             self.streams.reset(self.now)
         self._apply_limits()
@@ -287,7 +289,7 @@ class Vehicle:
         msg_id = getattr(M, f"MAVLINK_MSG_ID_{name}", None)
         if not (math.isfinite(rate) and 0.0 <= rate <= MAX_RATE):
             raise ValueError(f"stream {name}: rate must be 0..{MAX_RATE:g} Hz, got {rate!r}")
-        self._quiet_until = -math.inf
+        self.quiet_until = -math.inf
         if msg_id is None or not self.streams.set_boot_rate(msg_id, rate, self.now):
             raise ValueError(f"stream {name}: not a message the {self.flavour.name} vehicle "
                              "streams")
@@ -351,7 +353,7 @@ class Vehicle:
         mode.enter()
         if self.flavour.heartbeat_on_mode_change:
             self.streams.push(M.MAVLINK_MSG_ID_HEARTBEAT)
-            self._quiet_until = -math.inf
+            self.quiet_until = -math.inf
         return True, ""
 
     def set_fixed_yaw(self, yaw: float, rate: float) -> None:
@@ -381,7 +383,7 @@ class Vehicle:
         """Restart the autopilot ``delay`` s from now (after an accepted reboot command's
         ACK has gone out)."""
         self.reboot_due = self.now + delay
-        self._quiet_until = -math.inf
+        self.quiet_until = -math.inf
 
     def reboot(self) -> None:
         """Restart the autopilot now, as a power cycle or watchdog reset would.
@@ -420,7 +422,7 @@ class Vehicle:
         self.streams.overrides.clear()
         self.streams.reset(self.now)
         self._last_housekeeping = self.now
-        self._quiet_until = -math.inf
+        self.quiet_until = -math.inf
 
     # ------------------------------------------------------------------ physics tick
     def step(self) -> None:

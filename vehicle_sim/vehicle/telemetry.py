@@ -9,9 +9,9 @@ Units are those of the MAVLink definitions (given per method).
 While the fleet's arrays hold the vehicle's flight state (``vehicle.batch``, a
 :class:`~vehicle_sim.batch.SteadyFlight`), a sender of :data:`ARRAY_ENCODED` frames the
 vehicle's row of the payload the arrays packed for every vehicle at once
-(:mod:`vehicle_sim.batch_telemetry`), and any other sender first has the vehicle's objects
-written from the arrays (:meth:`SteadyFlight.refresh`): they are written only when an
-encoder reads them.
+(:mod:`vehicle_sim.batch_telemetry`), and any other sender that reads the flight state
+(all but :data:`STATE_FREE`) first has the vehicle's objects written from the arrays
+(:meth:`SteadyFlight.refresh`): they are written only when an encoder reads them.
 """
 
 from __future__ import annotations
@@ -65,6 +65,14 @@ ARRAY_ENCODED = frozenset({M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_
                            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT})
 """The messages whose payloads the fleet's arrays pack for the vehicles they hold (their
 first field is time_boot_ms, each vehicle's own)."""
+STATE_FREE = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYSTEM_TIME,
+                        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                        M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                        M.MAVLINK_MSG_ID_EKF_STATUS_REPORT, M.MAVLINK_MSG_ID_RC_CHANNELS,
+                        M.MAVLINK_MSG_ID_MISSION_CURRENT})
+"""The messages whose encoders read none of the state the fleet's arrays hold (mode, arming,
+boot stage, landed state, home, RC, mission, clock): sent without writing the vehicle's
+objects from the arrays first."""
 _U32 = struct.Struct("<I").pack
 
 
@@ -101,8 +109,10 @@ class Telemetry:
             self.senders[M.MAVLINK_MSG_ID_EKF_STATUS_REPORT] = self.send_ekf_status_report
         payload_frames = FrameWriter(self.mav, vehicle.endpoint.emit)
         for mid, send in self.senders.items():
-            self.senders[mid] = (self._from_arrays(mid, send, payload_frames)
-                                 if mid in ARRAY_ENCODED else self._refreshed(send))
+            if mid in ARRAY_ENCODED:
+                self.senders[mid] = self._from_arrays(mid, send, payload_frames)
+            elif mid not in STATE_FREE:
+                self.senders[mid] = self._refreshed(send)
 
     def _refreshed(self, send: Callable[[], None]) -> Callable[[], None]:
         """``send`` reading the vehicle's objects written from the arrays first."""
