@@ -34,7 +34,6 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim.batch_telemetry import ArrayTelemetry, TelemetryRows
 from vehicle_sim.physics import GRAVITY
@@ -71,15 +70,6 @@ _STATE_ROWS = 31
  OFZ, YTGT, SLEW, YRC, RATEMODE, FLOOR, CAP) = range(42)
 _INPUT_ROWS = 42
 
-INPUT_MESSAGES = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT,
-                            mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
-                            mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT})
-"""What an agent sends at rate; their handlers change a vehicle's target and link clocks
-(GCS heartbeat, offboard signal), never its flight state."""
-_MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
-_FRAME_LENGTH = [-1] * 256  # bytes of a MAVLink 2 frame around its payload, by incompat flags
-_FRAME_LENGTH[0] = 12  # header and CRC
-_FRAME_LENGTH[mavlink.MAVLINK_IFLAG_SIGNED] = 12 + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _INF = math.inf
 _NAN = math.nan
 _ZERO = (0.0, 0.0, 0.0)
@@ -363,15 +353,14 @@ class SteadyFlight:
         if k not in self._stale and self._written[k] != self.steps:
             self._write_back(v, self.x[:, k].tolist())
 
-    def before_datagram(self, v: Vehicle, data: bytes) -> None:
+    def before_datagram(self, v: Vehicle, input_frame: bool) -> None:
         """A datagram for ``v`` is about to be handled: one frame (signed or not) of a
-        message whose handler changes only inputs (:data:`INPUT_MESSAGES`: the target, the link
+        message whose handler changes only inputs (``input_frame``:
+        :func:`~vehicle_sim.vehicle.fast_decode.is_input_frame`; the target, the link
         clocks) leaves ``v`` in the arrays, its objects written and its inputs gathered
         again before the next step; anything else releases it."""
         k = v.batch_row
-        n = len(data)
-        if n >= 12 and data[0] == _MAGIC_V2 and n == _FRAME_LENGTH[data[2]] + data[1] \
-                and data[7] | (data[8] << 8) | (data[9] << 16) in INPUT_MESSAGES:
+        if input_frame:
             if k not in self._stale:
                 if self._written[k] != self.steps:
                     self._write_back(v, self.x[:, k].tolist())

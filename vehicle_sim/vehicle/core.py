@@ -25,6 +25,7 @@ from vehicle_sim.vehicle.commands import CommandTable
 from vehicle_sim.vehicle.control import IDLE, PositionControl
 from vehicle_sim.vehicle.endpoint import Endpoint, VehicleStats
 from vehicle_sim.vehicle.failsafe import Failsafes
+from vehicle_sim.vehicle.fast_decode import is_input_frame
 from vehicle_sim.vehicle.flavour import LOW_BATTERY_SOC, flavour_named
 from vehicle_sim.vehicle.flight_modes import FlightMode, build_modes
 from vehicle_sim.vehicle.land_detector import LandDetector
@@ -212,10 +213,12 @@ class Vehicle:
 
     def on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         """Handle one UDP datagram from ``addr``; never raises."""
+        input_frame = is_input_frame(data)
         if self.batch is not None:
-            self.batch.before_datagram(self, data)
+            self.batch.before_datagram(self, input_frame)
         self.now = self.clock()
-        self.quiet_until = -math.inf  # a message may leave work for the next service
+        if not input_frame:
+            self.quiet_until = -math.inf  # a message may leave work for the next service
         signing = self.signing
         if signing.enabled:
             signing.tick()  # (a reply is signed at the wall clock's time at least)

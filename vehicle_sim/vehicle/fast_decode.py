@@ -29,6 +29,22 @@ FAST_MESSAGES = (mavlink.MAVLINK_MSG_ID_HEARTBEAT,
                  mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
                  mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT)
 """What an agent sends at rate: heartbeats and setpoints."""
+INPUT_MESSAGES = frozenset(FAST_MESSAGES)
+"""The same as a set: their handlers change a vehicle's target and link clocks (GCS
+heartbeat, offboard signal), never its flight state, and leave no work for a later
+``service`` (what they answer, a refusal's STATUSTEXT, goes out at once)."""
+_FRAME_LENGTH = [-1] * 256  # bytes of a MAVLink 2 frame around its payload, by incompat flags
+_FRAME_LENGTH[0] = HEADER_LEN + 2  # header and CRC
+_FRAME_LENGTH[mavlink.MAVLINK_IFLAG_SIGNED] = HEADER_LEN + 2 + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
+
+
+def is_input_frame(data: bytes) -> bool:
+    """``data`` is one MAVLink 2 frame (signed or not; by its length, CRC and signature
+    unchecked) of a message of :data:`INPUT_MESSAGES`."""
+    n = len(data)
+    return (n >= HEADER_LEN + 2 and data[0] == _MAGIC_V2 and n == _FRAME_LENGTH[data[2]] + data[1]
+            and data[7] | (data[8] << 8) | (data[9] << 16) in INPUT_MESSAGES)
 
 
 class _Type:
