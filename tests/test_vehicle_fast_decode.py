@@ -6,8 +6,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from vehicle_rig import SYSID, Rig
 
 from vehicle_sim.vehicle.fast_decode import FAST_MESSAGES, FrameDecoder
+from vehicle_sim.vehicle.setpoints import GLOBAL_FIELDS, LOCAL_FIELDS
 
 INT_RANGES = {"int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1),
               "int16_t": (-2**15, 2**15 - 1), "uint16_t": (0, 2**16 - 1),
@@ -95,3 +97,65 @@ def test_other_messages_signed_frames_and_mavlink1_are_left_to_pymavlink():
 def test_a_message_with_arrays_is_refused_at_construction():
     with pytest.raises(ValueError, match="HOME_POSITION"):
         FrameDecoder([mavlink.MAVLINK_MSG_ID_HOME_POSITION])
+
+
+def test_the_setpoint_field_orders_are_pymavlink_s():
+    assert tuple(mavlink.MAVLink_set_position_target_local_ned_message.fieldnames) == LOCAL_FIELDS
+    assert tuple(
+        mavlink.MAVLink_set_position_target_global_int_message.fieldnames) == GLOBAL_FIELDS
+
+
+def _airborne(flavour: str) -> Rig:
+    """A vehicle 3 m up in GUIDED (ArduPilot) or OFFBOARD on velocity setpoints (PX4)."""
+    rig = Rig(flavour)
+    rig.take_off()
+    if flavour == "px4":
+        for _ in range(5):
+            rig.setpoint(0xDC7)
+            rig.run(0.1)
+        assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) == mavlink.MAV_RESULT_ACCEPTED
+    return rig
+
+
+_SETPOINT_FIELDS = {
+    "target_system": st.sampled_from([SYSID, SYSID, SYSID, 0, 3]),
+    "target_component": st.sampled_from([1, 1, 0, 190]),
+    "type_mask": st.one_of(st.sampled_from([3135, 3576, 3527, 3520, 3072, 0xDF8, 0xDC7, 0x9C0,
+                                            0x5C0, 0x1C7]),
+                           st.integers(0, 2**16 - 1)),
+    "coordinate_frame": st.sampled_from([1, 1, 0, 3, 5, 6, 7, 8, 9, 11, 200]),
+    "lat_int": st.integers(-353_700_000, -353_500_000),
+    "lon_int": st.integers(1_491_600_000, 1_491_700_000),
+}
+_VALUE = st.one_of(st.floats(-20.0, 20.0, width=32), st.floats(-20.0, 20.0, width=32),
+                   st.floats(width=32))
+
+
+def _setpoint(cls: type[mavlink.MAVLink_message]) -> st.SearchStrategy:
+    return st.tuples(*(_SETPOINT_FIELDS[n] if n in _SETPOINT_FIELDS
+                       else _VALUE if t == "float"
+                       else st.integers(*INT_RANGES[t])
+                       for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)))
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+@pytest.mark.parametrize("cls", [mavlink.MAVLink_set_position_target_local_ned_message,
+                                 mavlink.MAVLink_set_position_target_global_int_message],
+                         ids=lambda c: c.msgname)
+@settings(deadline=None, max_examples=25)
+@given(data=st.data())
+def test_a_setpoint_s_fields_act_as_its_message(flavour, cls, data):
+    """A setpoint frame handled from its field values (the fast path's field handlers) and
+    the same frame handled as a pymavlink message leave the same target, clocks and
+    counters, whatever its fields (NaN, not for this vehicle, a frame it ignores)."""
+    fields = data.draw(_setpoint(cls))
+    rigs = [_airborne(flavour), _airborne(flavour)]
+    rigs[1].v.endpoint.field_handlers = {}  # the message path
+    for rig in rigs:
+        rig.send(cls(*fields))
+        rig.run(0.02)
+    a, b = (r.v for r in rigs)
+    assert vars(a.target) == vars(b.target)
+    assert a.sp_last == b.sp_last and a.stats == b.stats
+    assert a.stats.setpoints_accepted + a.stats.setpoints_rejected + a.stats.setpoints_ignored \
+        + a.stats.rx_not_for_us > 0

@@ -17,7 +17,7 @@ import socket
 import struct
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -233,6 +233,14 @@ class _SocketPoller:
         self._by_fd.clear()
 
 
+def service_due(vehicles: Sequence[Vehicle], now: float) -> None:
+    """:meth:`Vehicle.service` every vehicle of ``vehicles`` that has work due at ``now``
+    (s, their clock's time): the others' calls would only read the clock."""
+    for v in vehicles:
+        if now >= v.quiet_until:
+            v.service()
+
+
 @dataclass
 class FleetStats:
     """Scheduler counters: physics steps run, ticks, steps skipped when the loop fell behind."""
@@ -395,10 +403,7 @@ class Fleet:
                 skipped = int((now - next_step) / dt) + 1
                 self.stats.skipped_steps += skipped
                 next_step += skipped * dt
-            now = time.monotonic()  # (the vehicles' clock)
-            for v in vehicles:
-                if now >= v.quiet_until:
-                    v.service()
+            service_due(vehicles, time.monotonic())  # (the vehicles' clock)
             self.stats.ticks += 1
             await asyncio.sleep(max(0.0, next_step - time.monotonic()))
 

@@ -13,9 +13,10 @@ commanded acceleration (0.5 m/s^2) changes sign every second, so the vehicles st
 their hover point. Every frame is really sent (``sendto`` on a UDP socket to a sink) and
 written to a tlog per vehicle, as ``sitl`` does by default. Only the vehicles' work is
 timed (process CPU time, so other processes' load does not count), stepped as the fleet
-steps them (:class:`vehicle_sim.batch.SteadyFlight`): the inbound frames are
-packed before the window. The figure is CPU seconds per vehicle per simulated second, i.e.
-the fraction of a core one vehicle needs in real time.
+steps and services them (:class:`vehicle_sim.batch.SteadyFlight`,
+:func:`vehicle_sim.fleet.service_due`): the inbound frames are packed before the window.
+The figure is CPU seconds per vehicle per simulated second, i.e. the fraction of a core
+one vehicle needs in real time.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from swarm_bridge.agent.take_control import GUID_OPTIONS_RAW_ACCEL, STREAMS
 from swarm_bridge.link.session import ACCEL_TYPE_MASK, POSITION_TARGET_TYPE_MASK
 from vehicle_sim import FleetConfig, Vehicle
 from vehicle_sim.batch import SteadyFlight
-from vehicle_sim.fleet import TlogWriter
+from vehicle_sim.fleet import TlogWriter, service_due
 
 M = mavlink
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -131,8 +132,7 @@ def bench_cost(count: int, flavour: str, seconds: float, signed: bool = False
             flight.step()
             for v, frame in inbound.get(i, ()):
                 v.on_datagram(frame, PEER)
-            for v in vehicles:
-                v.service()
+            service_due(vehicles, clock[0])
 
     def flying(steps: int, setpoints: bool) -> dict[int, list[tuple[Vehicle, bytes]]]:
         inbound: dict[int, list[tuple[Vehicle, bytes]]] = {}

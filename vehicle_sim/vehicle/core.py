@@ -130,6 +130,10 @@ class Vehicle:
             M.MAVLINK_MSG_ID_MANUAL_CONTROL: self.rc.on_manual_control,
         }
         self.endpoint = Endpoint(sysid, self._handlers, max_peers, peer_timeout)
+        self.endpoint.field_handlers = {
+            M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: self.setpoints.on_local_fields,
+            M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: self.setpoints.on_global_fields,
+        }
         self.stats: VehicleStats = self.endpoint.stats
         self.signing = VehicleSigning(self, signing_key)
         self._handlers[M.MAVLINK_MSG_ID_SETUP_SIGNING] = self.signing.on_setup_signing

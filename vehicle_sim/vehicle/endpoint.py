@@ -3,7 +3,8 @@
 Every datagram is parsed by the parser of the peer it came from (a datagram is a whole
 number of frames; a leftover is a truncated frame and is dropped), except that one
 unsigned frame of a type an agent sends at rate (heartbeat, setpoints) is decoded by
-:class:`~.fast_decode.FrameDecoder` while the vehicle does not sign. A message addressed to
+:class:`~.fast_decode.FrameDecoder` while the vehicle does not sign: a setpoint to its
+field values alone, for a handler of ``field_handlers``. A message addressed to
 another system or component is dropped; the rest go to the message table
 (``handlers``: message id -> callable). Whatever arrives, the endpoint never raises:
 each drop moves a counter in :class:`VehicleStats`.
@@ -11,6 +12,7 @@ each drop moves a counter in :class:`VehicleStats`.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -59,6 +61,17 @@ class VehicleStats:
                 + self.rx_unsigned_rejected + self.rx_bad_signature)
 
 
+@functools.cache
+def _targets(msg_id: int) -> tuple[str, int | None, int | None]:
+    """Message ``msg_id``'s name and the indices of its target_system and target_component
+    among its ``fieldnames`` (``None``: it has none)."""
+    cls = mavlink.mavlink_map[msg_id]
+    names = list(cls.fieldnames)
+    ts = names.index("target_system") if "target_system" in names else None
+    tc = names.index("target_component") if "target_component" in names else None
+    return cls.msgname, ts, tc
+
+
 @dataclass
 class _Peer:
     parser: mavlink.MAVLink
@@ -101,6 +114,9 @@ class Endpoint:
         self.transport: Any = None
         self.tlog: Any = None
         self.signing: Any = None
+        self.field_handlers: dict[int, Callable[[tuple[Any, ...]], None]] = {}
+        """Message id -> handler of the field values (``fieldnames`` order) of a frame the
+        fast path decodes: it takes the place of that id's ``handlers`` entry there."""
 
     def attach(self, transport: Any, outs: list[tuple[str, int]], tlog: Any = None) -> None:
         """Give the endpoint its bound UDP transport, --out endpoints and optional tlog."""
@@ -145,11 +161,15 @@ class Endpoint:
         peer.last_seen = now
         parser = peer.parser
         if self.signing is None or not self.signing.enabled:
-            msg = _FAST.decode(data)
-            if msg is not None:
+            frame = _FAST.frame(data)
+            if frame is not None:
                 parser.total_bytes_received += len(data)
                 parser.total_packets_received += 1
-                self.dispatch(msg)
+                handler = self.field_handlers.get(frame[0])
+                if handler is None:
+                    self.dispatch(_FAST.message(data, frame))
+                else:
+                    self._dispatch_fields(frame[0], frame[3], data, handler)
                 return
         try:
             msgs = parser.parse_buffer(data) or []
@@ -219,6 +239,27 @@ class Endpoint:
             return
         try:
             handler(msg)
+        except Exception:
+            stats.rx_handler_errors += 1
+
+    def _dispatch_fields(self, msg_id: int, values: tuple[Any, ...], data: bytes,
+                         handler: Callable[[tuple[Any, ...]], None]) -> None:
+        """:meth:`dispatch` of the frame ``data`` decoded to its field ``values``."""
+        stats = self.stats
+        name, ts_at, tc_at = _targets(msg_id)
+        if ts_at is not None:
+            if values[ts_at] not in (0, self.sysid):
+                stats.rx_not_for_us += 1
+                return
+            if tc_at is not None and values[tc_at] not in (0, AUTOPILOT_COMPONENT):
+                stats.rx_not_for_us += 1
+                return
+        stats.rx_messages += 1
+        stats.by_type[name] = stats.by_type.get(name, 0) + 1
+        if self.tlog is not None:
+            self.tlog.write(data)
+        try:
+            handler(values)
         except Exception:
             stats.rx_handler_errors += 1
 

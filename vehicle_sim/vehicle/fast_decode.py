@@ -4,10 +4,11 @@ An agent sends each vehicle a setpoint per control tick and a heartbeat a second
 pymavlink's byte-by-byte parser each costs several times the handling of it.
 :class:`FrameDecoder` takes a datagram that is exactly one unsigned MAVLink 2 frame of one
 of a few message types, checks its length and CRC-16/MCRF4XX (with CRC_EXTRA), and builds
-the same pymavlink message object ``MAVLink.decode`` would (fields, header, buffer, CRC).
-Anything else - another type, a signed or malformed frame, several frames, a bad CRC -
-gives ``None``, and the caller parses the datagram with pymavlink as before, so every
-error path and its counter stay pymavlink's.
+the same pymavlink message object ``MAVLink.decode`` would (fields, header, buffer, CRC),
+or gives its field values alone (:meth:`FrameDecoder.frame`: the setpoints' handlers take
+them without a message object). Anything else - another type, a signed or malformed
+frame, several frames, a bad CRC - gives ``None``, and the caller parses the datagram
+with pymavlink as before, so every error path and its counter stay pymavlink's.
 """
 
 from __future__ import annotations
@@ -64,32 +65,42 @@ class _Type:
             operator.itemgetter(*orders) if len(orders) > 1 else (lambda t: (t[orders[0]],)))
 
 
+Frame = tuple[int, tuple[int, ...], int, tuple[Any, ...]]
+"""A checked frame: message id, header fields, CRC, field values (:meth:`FrameDecoder.frame`)."""
+
+
 class FrameDecoder:
     """Decodes single unsigned MAVLink 2 frames of the message ids ``ids``."""
 
     def __init__(self, ids: Iterable[int] = FAST_MESSAGES) -> None:
         self._types = {mid: _Type(mavlink.mavlink_map[mid]) for mid in ids}
 
-    def decode(self, data: bytes) -> mavlink.MAVLink_message | None:
-        """The message ``data`` holds, or ``None`` when it is not one unsigned frame of
-        these types with a good length and CRC (pymavlink's parser decides then)."""
+    def frame(self, data: bytes) -> Frame | None:
+        """``data`` split and checked: (message id, header fields as ``_HEADER`` unpacks
+        them, CRC, field values in the message class's ``fieldnames`` order), or ``None``
+        when it is not one unsigned frame of these types with a good length and CRC."""
         n = len(data)
         if n < HEADER_LEN + 3 or data[0] != mavlink.PROTOCOL_MARKER_V2:
             return None
-        _, mlen, incompat, compat, seq, src_system, src_component, id_low, id_high = (
-            _HEADER.unpack_from(data))
-        msg_id = id_low | (id_high << 16)
+        header = _HEADER.unpack_from(data)
+        mlen = header[1]
+        msg_id = header[7] | (header[8] << 16)
         kind = self._types.get(msg_id)
-        if kind is None or incompat != 0 or n != HEADER_LEN + mlen + 2:
+        if kind is None or header[2] != 0 or n != HEADER_LEN + mlen + 2:
             return None
-        body = data[1:HEADER_LEN + mlen]
         crc = _CRC.unpack_from(data, HEADER_LEN + mlen)[0]
-        if _mcrf4xx(body + kind.extra, _X25_INIT) != crc:
+        if _mcrf4xx(data[1:HEADER_LEN + mlen] + kind.extra, _X25_INIT) != crc:
             return None
         payload = data[HEADER_LEN:HEADER_LEN + mlen]
         if mlen < kind.size:
             payload += bytes(kind.size - mlen)
-        m = kind.cls(*kind.order(kind.unpack(payload[:kind.size])))
+        return msg_id, header, crc, kind.order(kind.unpack(payload[:kind.size]))
+
+    def message(self, data: bytes, frame: Frame) -> mavlink.MAVLink_message:
+        """The pymavlink message of ``data``, whose :meth:`frame` is ``frame``."""
+        msg_id, header, crc, values = frame
+        _, mlen, incompat, compat, seq, src_system, src_component, _, _ = header
+        m = self._types[msg_id].cls(*values)
         m._signed = False
         msgbuf = bytearray(data)
         m._msgbuf = msgbuf
@@ -98,3 +109,9 @@ class FrameDecoder:
         m._header = mavlink.MAVLink_header(msg_id, incompat, compat, mlen, seq, src_system,
                                            src_component)
         return m
+
+    def decode(self, data: bytes) -> mavlink.MAVLink_message | None:
+        """The message ``data`` holds, or ``None`` when it is not one unsigned frame of
+        these types with a good length and CRC (pymavlink's parser decides then)."""
+        frame = self.frame(data)
+        return None if frame is None else self.message(data, frame)

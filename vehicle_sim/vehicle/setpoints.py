@@ -55,6 +55,14 @@ RELATIVE_ALT_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                                  M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
 
 Vec3 = tuple[float, float, float]
+LOCAL_FIELDS = ("time_boot_ms", "target_system", "target_component", "coordinate_frame",
+                "type_mask", "x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw",
+                "yaw_rate")
+"""SET_POSITION_TARGET_LOCAL_NED's fields in pymavlink's ``fieldnames`` order."""
+GLOBAL_FIELDS = ("time_boot_ms", "target_system", "target_component", "coordinate_frame",
+                 "type_mask", "lat_int", "lon_int", "alt", "vx", "vy", "vz", "afx", "afy",
+                 "afz", "yaw", "yaw_rate")
+"""SET_POSITION_TARGET_GLOBAL_INT's fields in pymavlink's ``fieldnames`` order."""
 
 
 def _sane(u: Vec3, limit: float) -> bool:
@@ -88,43 +96,58 @@ class SetpointDecoder:
 
     def on_local(self, msg: Any) -> None:
         """SET_POSITION_TARGET_LOCAL_NED (NED m, m/s, m/s^2; yaw rad, yaw rate rad/s)."""
+        self._local(msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z),
+                    (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
+
+    def on_local_fields(self, f: tuple[Any, ...]) -> None:
+        """:meth:`on_local` of the message's field values in ``fieldnames`` order
+        (:data:`LOCAL_FIELDS`)."""
+        self._local(f[3], f[4], f[5:8], f[8:11], f[11:14], f[14], f[15])
+
+    def _local(self, frame: int, tm: int, pos: Vec3, vel: Vec3, acc: Vec3, yaw: float,
+               yaw_rate: float) -> None:
         v = self.v
         if not self._in_setpoint_mode():
             v.stats.setpoints_ignored += 1
             return
-        frame = msg.coordinate_frame
         if frame not in v.flavour.local_frames:
             v.stats.setpoints_ignored += 1
             if v.flavour.invalid_setpoint_stops and not v.landed:
                 self._stop()
             return
-        self.take(msg.type_mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
-                  (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate, frame in BODY_FRAMES,
-                  frame in OFFSET_FRAMES, frame)
+        self.take(tm, pos, vel, acc, yaw, yaw_rate, frame in BODY_FRAMES, frame in OFFSET_FRAMES,
+                  frame)
 
     def on_global(self, msg: Any) -> None:
         """SET_POSITION_TARGET_GLOBAL_INT (degE7, m in the frame's altitude reference)."""
+        self._global(msg.coordinate_frame, msg.type_mask, msg.lat_int, msg.lon_int, msg.alt,
+                     (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw,
+                     msg.yaw_rate)
+
+    def on_global_fields(self, f: tuple[Any, ...]) -> None:
+        """:meth:`on_global` of the message's field values in ``fieldnames`` order
+        (:data:`GLOBAL_FIELDS`)."""
+        self._global(f[3], f[4], f[5], f[6], f[7], f[8:11], f[11:14], f[14], f[15])
+
+    def _global(self, frame: int, tm: int, lat_int: int, lon_int: int, alt: float, vel: Vec3,
+                acc: Vec3, yaw: float, yaw_rate: float) -> None:
         v = self.v
         if not self._in_setpoint_mode():
             v.stats.setpoints_ignored += 1
             return
-        tm = msg.type_mask
         pos = (0.0, 0.0, 0.0)
         if not tm & POS_IGNORE:
-            lat, lon = msg.lat_int / 1e7, msg.lon_int / 1e7
-            if abs(lat) > 90 or abs(lon) > 180 or not math.isfinite(msg.alt):
+            lat, lon = lat_int / 1e7, lon_int / 1e7
+            if abs(lat) > 90 or abs(lon) > 180 or not math.isfinite(alt):
                 self.refuse("Setpoint refused: bad location")
                 return
-            if msg.coordinate_frame in AMSL_FRAMES:
-                alt = msg.alt
-            elif msg.coordinate_frame in RELATIVE_ALT_FRAMES:
-                alt = v.home.alt + msg.alt
-            else:
+            if frame in RELATIVE_ALT_FRAMES:
+                alt = v.home.alt + alt
+            elif frame not in AMSL_FRAMES:
                 v.stats.setpoints_ignored += 1
                 return
             pos = v.home.to_ned(lat, lon, alt)
-        self.take(tm, pos, (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz),
-                  msg.yaw, msg.yaw_rate, False, False, M.MAV_FRAME_LOCAL_NED)
+        self.take(tm, pos, vel, acc, yaw, yaw_rate, False, False, M.MAV_FRAME_LOCAL_NED)
 
     def take(self, tm: int, pos: Vec3, vel: Vec3, acc: Vec3, yaw: float, yaw_rate: float,
              body: bool, offset: bool, frame: int) -> None:
