@@ -70,6 +70,21 @@ def _sane(u: Vec3, limit: float) -> bool:
     return abs(u[0]) <= limit and abs(u[1]) <= limit and abs(u[2]) <= limit
 
 
+def _as_list(u: Vec3) -> list[float]:
+    """``u`` as a new list (a vector in a frame that needs no rotation)."""
+    return [u[0], u[1], u[2]]
+
+
+def _body_to_ned(yaw: float) -> Callable[[Vec3], list[float]]:
+    """The rotation of a body-frame vector of a vehicle heading ``yaw`` rad into NED."""
+    c, s = math.cos(yaw), math.sin(yaw)
+
+    def rot(u: Vec3) -> list[float]:
+        return [c * u[0] - s * u[1], s * u[0] + c * u[1], u[2]]
+
+    return rot
+
+
 class SetpointDecoder:
     """Turns setpoint messages into the vehicle's :attr:`Vehicle.target`."""
 
@@ -182,14 +197,7 @@ class SetpointDecoder:
         elif f.setpoints_ignored_on_ground and (v.landed or not v.armed):
             v.stats.setpoints_ignored += 1
             return
-        yawc = v.pm.yaw
-        c, s = math.cos(yawc), math.sin(yawc)
-
-        def rot(u: Vec3) -> list[float]:
-            if not body:
-                return [u[0], u[1], u[2]]
-            return [c * u[0] - s * u[1], s * u[0] + c * u[1], u[2]]
-
+        rot = _body_to_ned(v.pm.yaw) if body else _as_list
         p = rot(pos) if use_pos else None
         if p is not None and offset:
             cur = v.estimated_position()
