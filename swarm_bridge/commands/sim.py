@@ -14,10 +14,10 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from swarm_bridge.commands.run_options import add_run_options, initial_states, run_overrides
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.errors import ConfigError
+from swarm_bridge.figure_process import FigureProcess
 from swarm_bridge.heap import keep_freed_memory
 from swarm_bridge.metrics import flock_metrics, run_series
 from swarm_bridge.numsim import simulate
-from swarm_bridge.plots import plot_series, plot_snapshots
 from swarm_bridge.report import (
     print_summary,
     spatial_states,
@@ -65,34 +65,39 @@ def run(args: argparse.Namespace) -> int:
     dim, flock = config.swarm.dim, config.flock
     write_initial_csv(out / "initial.csv", sysids, initial, dim)
 
-    console = Console(stderr=True)
-    started = time.perf_counter()
-    with Progress(TextColumn("[bold]sim[/bold] {task.description}"), BarColumn(),
-                  TextColumn("{task.completed:.1f}/{task.total:.0f} s"), TimeElapsedColumn(),
-                  console=console, transient=True) as progress:
-        task = progress.add_task(f"N = {sysids.size}, {flock.strategy}",
-                                 total=config.sim.duration)
-        result = simulate(config, sysids, initial,
-                          progress=lambda t: progress.update(task, completed=t))
-    wall = time.perf_counter() - started
+    # the figures' child imports matplotlib while the swarm is simulated and draws them
+    # while the other outputs are written (swarm_bridge.figure_process)
+    with FigureProcess() as figures:
+        console = Console(stderr=True)
+        started = time.perf_counter()
+        with Progress(TextColumn("[bold]sim[/bold] {task.description}"), BarColumn(),
+                      TextColumn("{task.completed:.1f}/{task.total:.0f} s"),
+                      TimeElapsedColumn(), console=console, transient=True) as progress:
+            task = progress.add_task(f"N = {sysids.size}, {flock.strategy}",
+                                     total=config.sim.duration)
+            result = simulate(config, sysids, initial,
+                              progress=lambda t: progress.update(task, completed=t))
+        wall = time.perf_counter() - started
 
-    destination = None if flock.destination is None else list(flock.destination)
-    series = run_series(result.states, dim, flock.c)  # for the metrics and the plot
-    metrics = flock_metrics(flock, dim, result.times, result.states,
-                            None if args.initial else config.swarm.seed, config.obstacles,
-                            series=series)
-    states6 = spatial_states(result.states, dim, config.swarm.altitude)
-    write_trajectory_csv(out / "trajectory.csv", result.times, result.sysids, states6)
-    if args.rerun is not None:
-        write_recording(args.rerun, result.times, result.sysids, states6[..., :3],
-                        states6[..., 3:], c=flock.c, obstacles=config.obstacles,
-                        destination=None if flock.destination is None
-                        else np.asarray(flock.destination, dtype=float))
-    write_metrics_json(out / "metrics.json", metrics)
-    plot_snapshots(out / "snapshots.png", result.times, result.states, c=flock.c,
-                   destination=destination, obstacles=config.obstacles,
-                   title=f"{flock.strategy}: N = {metrics.n}, d = {flock.d:g} m, c = {flock.c:g} m")
-    plot_series(out / "series.png", result.times, result.states, dim=dim, d=flock.d, c=flock.c,
-                series=series)
+        destination = None if flock.destination is None else list(flock.destination)
+        n = result.states.shape[1]
+        figures.draw("plot_snapshots", out / "snapshots.png", result.times, result.states,
+                     c=flock.c, destination=destination, obstacles=config.obstacles,
+                     title=f"{flock.strategy}: N = {n}, d = {flock.d:g} m, c = {flock.c:g} m")
+        series = run_series(result.states, dim, flock.c)  # for the metrics and the plot
+        figures.draw("plot_series", out / "series.png", result.times, result.states, dim=dim,
+                     d=flock.d, c=flock.c, series=series)
+        metrics = flock_metrics(flock, dim, result.times, result.states,
+                                None if args.initial else config.swarm.seed, config.obstacles,
+                                series=series)
+        states6 = spatial_states(result.states, dim, config.swarm.altitude)
+        write_trajectory_csv(out / "trajectory.csv", result.times, result.sysids, states6)
+        if args.rerun is not None:
+            write_recording(args.rerun, result.times, result.sysids, states6[..., :3],
+                            states6[..., 3:], c=flock.c, obstacles=config.obstacles,
+                            destination=None if flock.destination is None
+                            else np.asarray(flock.destination, dtype=float))
+        write_metrics_json(out / "metrics.json", metrics)
+        figures.wait()
     print_summary(metrics, flock.d, f"sim ({wall:.1f} s wall)", out, Console())
     return 0
