@@ -173,9 +173,9 @@ class SpacedConfig(Section):
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
 DENSE_COVERERS = 2
-"""The first two coverers are tested at every slot, the others only where an agent is not
-yet covered to one half (nine in ten of a lattice's slots are by then): a speed-up, the
-same approach weights."""
+"""The first two coverers are tested at every point (slot in sight beyond the full shell
+weight), the others only where an agent is not yet covered to one half (nine in ten of a
+lattice's points are by then): a speed-up, the same approach weights."""
 ONE_PASS = 2048
 """The coverers are all tested at every slot at once where M Q K is at most this (the
 same maximum as the two passes of :func:`_coverage`)."""
@@ -286,12 +286,12 @@ def _coverage(geo: Geometry, sight: np.ndarray, points: np.ndarray, rows: np.nda
     ``smoothstep(1 - 2 covered)`` is 0 from there on).
 
     The maximum over the candidate coverers (the K nearest slots in ``sight`` (M, Q)) in
-    two passes: the first ``DENSE_COVERERS`` together at every slot, (2, M, Q), then the
+    two passes: the first ``DENSE_COVERERS`` together at every point, (2, P), then the
     other K - 2 at once, (K - 2, F), at the F open points still below one half (one in
     ten of a lattice's), so that every temporary stays small and the numpy calls few; a
-    small batch (M Q K <= ``ONE_PASS``) tests all K at every slot in the first pass.
-    The coverers' unit vectors, distances and weights are held in one (f + 2, K, M)
-    table, taken by flat index.
+    small batch (M Q K <= ``ONE_PASS``) tests all K at every slot in one pass. The
+    coverers' unit vectors, distances and weights are held in one (f + 2, K, M) table,
+    taken by agent for each point.
     """
     m_count, q_count = sight.shape
     f = geo.unit.shape[2]
@@ -310,22 +310,29 @@ def _coverage(geo: Geometry, sight: np.ndarray, points: np.ndarray, rows: np.nda
     coverers[f] = r_near.T
     coverers[f + 1] = np.where(sight.reshape(-1)[flat], shell_weight(r_near, d, COVER_FULL,
                                                                      COVER_OUTER), 0.0).T
-    twice = 2.0 * np.maximum(geo.distance, 1e-9)
     # a small batch (the live agent's) tests every coverer at every slot in one pass:
     # fewer numpy calls where their cost per call outweighs the arithmetic
-    first = k if m_count * q_count * k <= ONE_PASS else min(DENSE_COVERERS, k)
-    dense = coverers[:, :first, :, None]  # (f + 2, first, M, 1)
-    best = _cone(dense[:f], units[:, None], dense[f], twice, geo.distance, dense[f + 1],
-                 d).max(axis=0).reshape(-1)[points]
+    if m_count * q_count * k <= ONE_PASS:
+        dense = coverers[:, :, :, None]  # (f + 2, K, M, 1)
+        twice = 2.0 * np.maximum(geo.distance, 1e-9)
+        return _cone(dense[:f], units[:, None], dense[f], twice, geo.distance, dense[f + 1],
+                     d).max(axis=0).reshape(-1)[points]
+    # the first pass at the points alone (each with its agent's first coverers), not at
+    # every slot: a swarm's slots out of sight are a third of them
+    at_units = np.take(units.reshape(f, -1), points, axis=1)  # (f, P)
+    at_distance = geo.distance.reshape(-1)[points]
+    at_twice = 2.0 * np.maximum(at_distance, 1e-9)
+    first = min(DENSE_COVERERS, k)
+    dense = np.take(coverers[:, :first], rows, axis=2)  # (f + 2, first, P)
+    best = _cone(dense[:f], at_units[:, None], dense[f], at_twice, at_distance, dense[f + 1],
+                 d).max(axis=0)
     if first == k:
         return best
     # the open points still below one half, as indices into the points
     still = np.flatnonzero(open_ & (best < 0.5))
-    at = points[still]
-    rest = np.take(coverers[:, DENSE_COVERERS:].reshape(-1, m_count), rows[still], axis=1)
-    rest = rest.reshape(f + 2, k - DENSE_COVERERS, still.size)
-    cone = _cone(rest[:f], np.take(units.reshape(f, -1), at, axis=1)[:, None],
-                 rest[f], twice.reshape(-1)[at], geo.distance.reshape(-1)[at], rest[f + 1], d)
+    rest = np.take(coverers[:, first:], rows[still], axis=2)  # (f + 2, K - first, F)
+    cone = _cone(rest[:f], np.take(at_units, still, axis=1)[:, None], rest[f],
+                 at_twice[still], at_distance[still], rest[f + 1], d)
     best[still] = np.maximum(best[still], cone.max(axis=0))
     return best
 
