@@ -83,3 +83,11 @@ def test_the_final_statistics_keep_an_even_share_of_a_long_runs_samples() -> Non
     short = [deque([0.1, 0.2]), deque([0.3])]
     assert worker.thinned(short, worker.STATS_SAMPLES) == [0.1, 0.2, 0.3]
     assert worker.thinned([], worker.STATS_SAMPLES) == []
+
+
+@pytest.mark.parametrize("count", [1, 5, worker.BATCH, worker.BATCH + 1, 100, 125, 255])
+def test_a_workers_agents_tick_in_groups_as_even_as_can_be(count: int) -> None:
+    sizes = np.bincount([worker.group_of(k, count) for k in range(count)])
+    assert sizes.size == -(-count // worker.BATCH)  # as few groups as BATCH allows
+    assert sizes.max() <= worker.BATCH and sizes.max() - sizes.min() <= sizes.size
+    assert list(sizes) == sorted(sizes, reverse=True)  # consecutive agents, in order

@@ -4,10 +4,11 @@
 orchestrator) names the config file and overrides, the router endpoint, the vehicles
 (sysid and pymavlink connection string) and where to write the agents' statistics.
 The agents are exactly the standalone agent's class; only the session is shared
-(DESIGN section 3), and the flock law: the agents tick in groups of :data:`BATCH`, whose
-flock commands the host computes in one batched call. SIGTERM or SIGINT ends the run: the
-statistics are written, then every agent leaves its vehicle in a safe mode, all at once,
-within the :data:`WORKER_GRACE` the orchestrator gives a worker before SIGKILL.
+(DESIGN section 3), and the flock law: the agents tick in groups of at most
+:data:`BATCH`, whose flock commands the host computes in one batched call. SIGTERM or
+SIGINT ends the run: the statistics are written, then every agent leaves its vehicle in a
+safe mode, all at once, within the :data:`WORKER_GRACE` the orchestrator gives a worker
+before SIGKILL.
 """
 
 from __future__ import annotations
@@ -48,13 +49,23 @@ Each agent keeps the last 200,000 of each; 25 agents' full sets took 13.6 CPU-s 
 as JSON, longer than :data:`WORKER_GRACE` on a loaded machine, so after an hour the
 worker was killed before it left its vehicles safe. 20,000 evenly spaced samples give
 the p50 and p99 as well and encode in milliseconds."""
-BATCH = 16
-"""Hosted agents whose ticks fall due together (one batched flock command); the groups'
-ticks are spread over the period. 16 rather than 8: at N = 200 (about 140 neighbours in
-sight) the lock step (``bench tick --n 200 --batch 8 16 32``, alternated, load 14.5) took
-0.550 / 0.654 ms per agent-tick in groups of 8, 0.414 / 0.473 in groups of 16 and
-0.412 / 0.502 in groups of 32: the law's cost per call is shared by more agents, while a
-group of 16 still steps within a few milliseconds of its deadline."""
+BATCH = 34
+"""Most hosted agents whose ticks fall due together (one batched flock command); a
+worker's agents are split into groups as even as can be (:func:`group_of`), whose ticks
+are spread over the period. 34: ``sitl --config configs/spaced.toml --n 200 --duration
+40 --no-live`` (two workers of 100 agents, quiet machine, one or two runs each, in turn)
+kept 91.3 / 84.9 % of ticks on time in groups of 16 (neighbour age p99 348 / 606 ms),
+95.6 % in 25, 96.6 / 96.3 % in 34 (133 / 246 ms), 95.2 / 93.5 / 96.8 % in 50 and
+89.3 % in 100: larger groups share the law's calls and send their state puts in longer
+bursts (Zenoh's transmission costs less per put: ``bench share --puts --burst``), until
+the last agents of a group step too long after their deadline."""
+
+
+def group_of(index: int, count: int) -> int:
+    """The tick group of a worker's ``index``-th agent of ``count``: ceil(count / BATCH)
+    groups of as even a size as can be (100 agents: 34, 34, 32)."""
+    groups = -(-count // BATCH)
+    return index // -(-count // groups)
 
 
 def worker_key(prefix: str, swarm: str, index: int) -> str:
@@ -178,7 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     law = Agent.build_law(config)
     agents = [Agent.connect(agent_config(config, spec, v), v["connection"], bus,
                             sysid=int(v["sysid"]), law=law,
-                            tick_offset=spread_offset(k // BATCH, period))
+                            tick_offset=spread_offset(group_of(k, len(spec["vehicles"])),
+                                                      period))
               for k, v in enumerate(spec["vehicles"])]
     publisher = session.declare_publisher(worker_key(config.zenoh.prefix, config.swarm.id,
                                                      index))
