@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_bridge.bench.children import kill_left, results_of
 from swarm_bridge.flock.params import FlockConfig
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.cells import CellGrid
@@ -100,14 +101,9 @@ def run_groups(groups: int, size: int, spacing: float, rate: float, duration: fl
                 time.sleep(0.05)
                 monitor.latest()
             monitor_rate = (monitor.stats.received - before) / (time.monotonic() - t0)
-            results = [json.loads(proc.stdout.readline()) for proc in procs]  # type: ignore[union-attr]
-            for proc in procs:
-                proc.wait(timeout=30)
+            results = results_of(procs)
         finally:
-            for proc in procs:
-                if proc.poll() is None:
-                    proc.kill()
-                    proc.wait()
+            kill_left(procs)
     deliveries = [r["deliveries_per_s"] for r in results]
     cpu = [r["cpu_fraction_of_core"] for r in results]
     return {

@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from swarm_bridge.bench.children import kill_left, results_of
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.codec import Flavour, StateRecord, StatusFlags
 from swarm_bridge.share.params import ZenohConfig
@@ -86,15 +87,9 @@ def run_puts(workers: int, members: int, burst: int, rate: float,
                 bus.table()
                 time.sleep(1.0 / rate)
             c1, t1 = _cpu(), time.monotonic()
-            results = [json.loads(proc.stdout.readline())  # type: ignore[union-attr]
-                       for proc in procs]
-            for proc in procs:
-                proc.wait(timeout=30)
+            results = results_of(procs)
         finally:
-            for proc in procs:
-                if proc.poll() is None:
-                    proc.kill()
-                    proc.wait()
+            kill_left(procs)
     return {"workers": workers, "members": members, "burst": burst, "rate_hz": rate,
             "load_1min": round(os.getloadavg()[0], 2),
             "worker_cpu_us_per_put": [r["cpu_us_per_put"] for r in results],
