@@ -46,8 +46,8 @@ print("loaded:" + ",".join(sorted(m for m in sys.modules
 @pytest.mark.protocol
 @pytest.mark.parametrize(("argv", "expected"), [
     (["--help"], set()),
-    (["sim", "--help"], {"swarm_bridge.commands.sim", "swarm_bridge.commands.run_options",
-                         "matplotlib"}),
+    # matplotlib is imported by sim's figure process, not by the command's module
+    (["sim", "--help"], {"swarm_bridge.commands.sim", "swarm_bridge.commands.run_options"}),
     (["router", "--help"], {"swarm_bridge.commands.router", "swarm_bridge.commands.common",
                             "zenoh"}),
 ])

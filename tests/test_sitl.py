@@ -56,6 +56,13 @@ def last_modes(tlog: Path) -> tuple[int, int]:
     return last.autopilot, last.custom_mode
 
 
+def workers_said(out: Path) -> str:
+    """The end of every worker's log of a sitl run in ``out`` (for a failure's message:
+    how its agents stopped, or the tracebacks of a worker killed after its grace)."""
+    return "\n".join(f"--- {log.name}:\n{log.read_text()[-3000:]}"
+                     for log in sorted((out / "workers").glob("*.log")))
+
+
 @pytest.fixture
 def initial_csv(tmp_path: Path) -> Path:
     path = tmp_path / "initial.csv"
@@ -93,9 +100,9 @@ def test_mixed_swarm_aggregates_and_writes_every_output(tmp_path: Path,
     for tlog in tlogs:
         autopilot, mode = last_modes(tlog)
         if autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4:
-            assert mode in (PX4_HOLD, PX4_LAND), hex(mode)
+            assert mode in (PX4_HOLD, PX4_LAND), (hex(mode), workers_said(out))
         else:
-            assert mode in ARDUPILOT_SAFE, mode
+            assert mode in ARDUPILOT_SAFE, (mode, workers_said(out))
 
 
 def wait_for_start(proc: subprocess.Popen) -> None:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from sitl_join_support import processes_mentioning, run_to_end
-from test_sitl import ARDUPILOT_SAFE, ROOT, last_modes
+from test_sitl import ARDUPILOT_SAFE, ROOT, last_modes, workers_said
 
 from swarm_bridge.report import read_trajectory_csv
 from swarm_bridge.sitl.firmware import ARDUCOPTER, missing_reason
@@ -81,4 +81,4 @@ def test_three_arducopter_vehicles_fly_the_one_command_swarm(tmp_path: Path) -> 
     assert [t.name for t in tlogs] == ["vehicle_1.tlog", "vehicle_2.tlog", "vehicle_3.tlog"]
     for tlog in tlogs:
         _, mode = last_modes(tlog)
-        assert mode in ARDUPILOT_SAFE, mode
+        assert mode in ARDUPILOT_SAFE, (mode, workers_said(out))

@@ -52,3 +52,26 @@ def test_children_die_when_the_parent_is_killed(sig: signal.Signals) -> None:
             parent.wait(10.0)
         if child_pid is not None and _alive(child_pid):
             os.kill(child_pid, signal.SIGKILL)
+
+
+STUCK = """
+import faulthandler, signal, sys, time
+signal.signal(signal.SIGTERM, lambda *_: None)  # asked to stop, and does not
+faulthandler.register(signal.SIGUSR1, file=sys.stdout, all_threads=True)
+print("stuck", flush=True)
+def waiting_forever():
+    while True:
+        time.sleep(0.05)
+waiting_forever()
+"""
+
+
+def test_a_child_killed_after_its_grace_first_writes_its_tracebacks(tmp_path: Path) -> None:
+    from swarm_bridge.sitl.processes import Child
+
+    log = tmp_path / "stuck.log"
+    child = Child("stuck", [sys.executable, "-c", STUCK], log)
+    child.wait_for_line("stuck", timeout=60.0)
+    code = child.stop(grace=0.5, dump=signal.SIGUSR1)
+    assert code == -signal.SIGKILL
+    assert "in waiting_forever" in log.read_text()

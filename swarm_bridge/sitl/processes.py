@@ -26,6 +26,9 @@ from pathlib import Path
 
 TAIL_LINES = 40
 """Lines of a child's output kept for error messages."""
+DUMP_WAIT = 0.5
+"""s a child that did not stop in its grace period gets to write its tracebacks (on the
+dump signal of :meth:`Child.stop`) before SIGKILL."""
 
 
 PR_SET_PDEATHSIG = 1
@@ -125,13 +128,20 @@ class Child:
         tail = "\n".join(f"    {line}" for line in self.tail)
         return f"{self.name} {what}; last output:\n{tail}" if tail else f"{self.name} {what}"
 
-    def stop(self, grace: float = 10.0) -> int | None:
-        """SIGTERM the child's process group, SIGKILL it after ``grace`` seconds; reap it."""
+    def stop(self, grace: float = 10.0, dump: signal.Signals | None = None) -> int | None:
+        """SIGTERM the child's process group, SIGKILL it after ``grace`` seconds; reap it.
+        A child still running at the deadline first gets ``dump`` (if given: a signal on
+        which it writes its threads' tracebacks to its log) and :data:`DUMP_WAIT` s."""
         if self.running():
             _signal_group(self.proc.pid, signal.SIGTERM)
             try:
                 self.proc.wait(timeout=grace)
             except subprocess.TimeoutExpired:
+                if dump is not None:
+                    with contextlib.suppress(ProcessLookupError, PermissionError):
+                        os.kill(self.proc.pid, dump)
+                    with contextlib.suppress(subprocess.TimeoutExpired):
+                        self.proc.wait(timeout=DUMP_WAIT)
                 _signal_group(self.proc.pid, signal.SIGKILL)
                 self.proc.wait(timeout=5.0)
         else:
@@ -144,8 +154,10 @@ class Child:
         return self.proc.returncode
 
 
-def stop_all(children: Sequence[Child], grace: float) -> None:
-    """SIGTERM every child at once, SIGKILL those still running ``grace`` s later; reap all.
+def stop_all(children: Sequence[Child], grace: float,
+             dump: signal.Signals | None = None) -> None:
+    """SIGTERM every child at once, SIGKILL those still running ``grace`` s later (after
+    ``dump``, as :meth:`Child.stop`); reap all.
 
     Children that take their time to stop (agents leaving their vehicles in a safe mode)
     then stop in parallel instead of one after the other.
@@ -155,7 +167,7 @@ def stop_all(children: Sequence[Child], grace: float) -> None:
             _signal_group(child.proc.pid, signal.SIGTERM)
     deadline = time.monotonic() + grace
     for child in children:
-        child.stop(grace=max(deadline - time.monotonic(), 0.0))
+        child.stop(grace=max(deadline - time.monotonic(), 0.0), dump=dump)
 
 
 def _signal_group(pid: int, sig: signal.Signals) -> None:

@@ -72,7 +72,7 @@ from swarm_bridge.sitl.processes import Child, ChildFailedError, cpu_seconds, st
 from swarm_bridge.sitl.recorder import Recorder, Recording, all_flagged
 from swarm_bridge.sitl.tlog_tap import TlogTaps
 from swarm_bridge.sitl.vehicle_params import check_vehicle_params
-from swarm_bridge.sitl.worker import WORKER_GRACE
+from swarm_bridge.sitl.worker import TRACEBACK_SIGNAL, WORKER_GRACE
 from swarm_bridge.sitl.zenoh_sessions import (
     check_run_zenoh,
     client_session_config,
@@ -533,7 +533,7 @@ class SitlRun:
         workers = [c for c in self.children if c.name.startswith("worker")]
         others = [c for c in self.children if c not in workers]
         # agents first: they leave their vehicles in a safe mode
-        stop_all(workers, grace=WORKER_GRACE)
+        stop_all(workers, grace=WORKER_GRACE, dump=TRACEBACK_SIGNAL)
         if workers and any(c.running() for c in others):
             time.sleep(SETTLE)  # let the vehicles report (and log) the mode they were left in
         if self.taps is not None:

@@ -13,6 +13,7 @@ before SIGKILL.
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import logging
 import math
@@ -41,6 +42,8 @@ TELEMETRY_PERIOD = 1.0
 """s between two worker-statistics publications for the live view."""
 WORKER_GRACE = 15.0
 """s the orchestrator waits after SIGTERM before it SIGKILLs a worker."""
+TRACEBACK_SIGNAL = signal.SIGUSR1
+"""The signal on which a worker writes every thread's traceback to its log (stdout)."""
 CLOSING = 3.0
 """s of the grace period kept for closing the telemetry thread and Zenoh."""
 STATS_SAMPLES = 20_000
@@ -181,6 +184,9 @@ def main(argv: list[str] | None = None) -> int:
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
+    # the orchestrator's last word before SIGKILL when the grace period ran out: every
+    # thread's traceback into the log, written in C even while the main thread is stuck
+    faulthandler.register(TRACEBACK_SIGNAL, file=sys.stdout, all_threads=True)
     index = int(spec["index"])
     session = open_session(config.zenoh)
     bus = SwarmBus(session, config.swarm.id, config.zenoh.prefix,
