@@ -66,8 +66,10 @@ state for take-off and landing, the readiness messages for arming, the boot cloc
 more: each message costs the vehicle its encoding and the agent its decoding."""
 ARM_INTERVAL = 2.0
 """s between two arming attempts: a refused arm is tried again no sooner."""
-TAKEOFF_GRACE = 2.0
-"""s a refused or unanswered take-off waits for the vehicle to show it is climbing anyway."""
+TAKEOFF_GRACE = 5.0
+"""s a refused or unanswered take-off waits for the vehicle to show it is climbing anyway
+(2 s was too short in CI: through 30 % loss, at load, a vehicle that had climbed to its
+altitude was given up for its retry's "already flying" refusal)."""
 _RETRYABLE = (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_FAILED)
 """Arming refusals that clear as the autopilot gets ready (ArduPilot FAILED, PX4
 TEMPORARILY_REJECTED); any other refusal ends the sequence."""
