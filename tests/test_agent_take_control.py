@@ -168,7 +168,7 @@ def test_a_mode_accepted_but_never_shown_raises() -> None:
     control, link = setup(modes.ARDUPILOT)
     link.mode_sticks = True  # DO_SET_MODE accepted, yet the heartbeat keeps the old mode
     with pytest.raises(TakeControlError,
-                       match="GUIDED accepted but the heartbeat still shows STABILIZE"):
+                       match=r"GUIDED accepted but the heartbeat still shows STABILIZE \(1 "):
         run(control, link)
 
 
@@ -300,6 +300,24 @@ def test_an_arm_whose_ack_was_lost_is_tried_again() -> None:
     link.answer = None
     run(control, link, until=Step.TAKEOFF, t=t)
     assert len(link.sent(ARM)) == 2 and link.armed
+
+
+@pytest.mark.parametrize("flavour", [modes.ARDUPILOT, modes.PX4])
+def test_a_mode_accepted_but_not_shown_is_asked_again(flavour: str, caplog: Any) -> None:
+    # the heartbeats that showed it were lost, or the autopilot left the mode again
+    control, link = setup(flavour, **{"agent.command_retries": 2})
+    _, t = run(control, link, until=Step.MODE)
+    link.mode_sticks = True
+    with caplog.at_level(logging.WARNING):
+        for _ in range(100):  # 5 s: the heartbeat timeout (3 s) after the first ack
+            link.poll()
+            t += 0.05
+            control.advance(t, GROUND)
+        assert len(link.sent(MODE)) == 2 and control.step is Step.MODE
+        link.mode_sticks = False
+        run(control, link, until=Step.ARM, t=t)
+    assert control.mode_attempts == 3 and link.in_control_mode
+    assert caplog.text.count("accepted but the heartbeat still shows") == 2
 
 
 def test_a_takeoff_refused_while_the_vehicle_climbs_goes_on() -> None:

@@ -127,6 +127,7 @@ class TakeControl:
         self.airborne_start = False
         """The vehicle was already flying when the fix arrived."""
         self.arm_attempts = 0
+        self.mode_attempts = 0
         self._since = 0.0
         self._started = False
         self._last_arm = -math.inf
@@ -236,13 +237,19 @@ class TakeControl:
         return False
 
     def _mode(self, now: float, position: np.ndarray | None) -> bool:
+        """Ask for GUIDED / OFFBOARD until a heartbeat shows it. An accepted mode that no
+        heartbeat shows within ``agent.heartbeat_timeout`` is asked for again, up to
+        ``agent.command_retries`` times: through a lossy link the heartbeats that showed it
+        may all have been lost, or a reordered older one heard last, and an autopilot
+        that accepted may have left the mode again (PX4 on an offboard-signal loss)."""
         link = self.link
         name = link_modes.control_mode_name(link.flavour)
         if self._pending is None:
             if link.in_control_mode:
                 self.in_control = True
                 return True
-            self.log.info("switching to %s", name)
+            self.mode_attempts += 1
+            self.log.info("switching to %s (attempt %d)", name, self.mode_attempts)
             self._pending = link.set_mode(name)
             return False
         if self._answer() is None:
@@ -254,11 +261,15 @@ class TakeControl:
         if self._accepted is None:
             self._accepted = now
         cfg = self.config
-        # the mode shows in a later heartbeat (1 Hz): on a loaded machine the ack may come
-        # at the end of the retries, so the heartbeat gets its own timeout after the ack
-        if (now - self._since > cfg.command_timeout * (cfg.command_retries + 1)
-                and now - self._accepted > cfg.heartbeat_timeout):
-            raise TakeControlError(f"{name} accepted but the heartbeat still shows {link.mode}")
+        if now - self._accepted <= cfg.heartbeat_timeout:
+            return False
+        if self.mode_attempts > cfg.command_retries:
+            raise TakeControlError(f"{name} accepted but the heartbeat still shows {link.mode} "
+                                   f"({self.mode_attempts} attempt(s))")
+        self.log.warning("%s accepted but the heartbeat still shows %s after %g s: asking "
+                         "again", name, link.mode, cfg.heartbeat_timeout)
+        self._pending = None
+        self._accepted = None
         return False
 
     def _arm(self, now: float, position: np.ndarray | None) -> bool:
