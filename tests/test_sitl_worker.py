@@ -3,6 +3,7 @@ orchestrator gives a worker before SIGKILL, the exit requests of all agents toge
 
 from __future__ import annotations
 
+import gc
 import time
 from collections import deque
 from typing import Any
@@ -91,3 +92,14 @@ def test_a_workers_agents_tick_in_groups_as_even_as_can_be(count: int) -> None:
     assert sizes.size == -(-count // worker.BATCH)  # as few groups as BATCH allows
     assert sizes.max() <= worker.BATCH and sizes.max() - sizes.min() <= sizes.size
     assert list(sizes) == sorted(sizes, reverse=True)  # consecutive agents, in order
+
+
+def test_the_start_up_objects_are_left_out_of_later_collections() -> None:
+    agents, links = hosted_agents()
+    try:
+        worker.freeze_start_up()
+        assert gc.get_freeze_count() > 0
+        collected = {id(o) for o in gc.get_objects()}  # what later collections traverse
+        assert not collected & {id(agents[0]), id(agents[0].stats), id(links[0])}
+    finally:
+        gc.unfreeze()

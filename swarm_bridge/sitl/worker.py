@@ -14,6 +14,7 @@ before SIGKILL.
 from __future__ import annotations
 
 import faulthandler
+import gc
 import json
 import logging
 import math
@@ -62,6 +63,16 @@ kept 91.3 / 84.9 % of ticks on time in groups of 16 (neighbour age p99 348 / 606
 89.3 % in 100: larger groups share the law's calls and send their state puts in longer
 bursts (Zenoh's transmission costs less per put: ``bench share --puts --burst``), until
 the last agents of a group step too long after their deadline."""
+
+
+def freeze_start_up() -> None:
+    """Leave the objects made so far (the imported modules, the agents, their links and
+    sessions: about 70,000 at N = 200) out of every later garbage collection
+    (:func:`gc.freeze`): a worker's full collections traversed them all, one a minute or
+    so, each holding the GIL for up to a tenth of a second at N = 200 (a tick group late),
+    for garbage that is almost all young."""
+    gc.collect()
+    gc.freeze()
 
 
 def group_of(index: int, count: int) -> int:
@@ -208,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     telemetry = threading.Thread(target=publish_telemetry, name="telemetry", daemon=True)
     telemetry.start()
     print(f"worker {index} hosting sysids {[v['sysid'] for v in spec['vehicles']]}", flush=True)
+    freeze_start_up()
     try:
         run_agents(agents, stop)
     finally:
