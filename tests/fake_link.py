@@ -119,9 +119,9 @@ class FakeLink:
     def land(self) -> PendingCommand:
         return self.command(mavlink.MAV_CMD_NAV_LAND)
 
-    def request_interval(self, message_id: int, rate: float) -> PendingCommand:
+    def request_interval(self, message_id: int, rate: float | None) -> PendingCommand:
         return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id,
-                            1e6 / rate if rate > 0 else -1.0)
+                            0.0 if rate is None else 1e6 / rate if rate > 0 else -1.0)
 
     def param_read(self, name: str) -> PendingParam:
         pending = PendingParam(name=name, set_value=None, param_type=0, timeout=1.0,

@@ -83,6 +83,48 @@ def test_px4_turns_off_the_onboard_streams_the_agent_does_not_read() -> None:
     assert intervals[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] > 0.0
 
 
+def _intervals(link: FakeLink, after: int = 0) -> dict[int, float]:
+    """Message id -> the last SET_MESSAGE_INTERVAL interval (us) asked for it, among the
+    interval requests after the first ``after``."""
+    return {int(p.params[0]): p.params[1]
+            for p in link.sent(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)[after:]}
+
+
+SYS_STATUS = mavlink.MAVLINK_MSG_ID_SYS_STATUS
+GPS_RAW_INT = mavlink.MAVLINK_MSG_ID_GPS_RAW_INT
+EKF_STATUS = mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT
+EXTENDED_SYS_STATE = mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
+
+
+@pytest.mark.parametrize("flavour,readiness", [
+    # ArduPilot: back to the link's SRx_ group rates (interval 0); PX4: off (interval -1),
+    # its onboard defaults being faster than the take-off's 1 Hz
+    (modes.ARDUPILOT, {SYS_STATUS: 0.0, GPS_RAW_INT: 0.0, EKF_STATUS: 0.0}),
+    (modes.PX4, {SYS_STATUS: -1.0, GPS_RAW_INT: -1.0}),
+])
+def test_in_the_air_the_streams_drop_to_what_the_agent_reads(flavour: str,
+                                                             readiness: dict[int, float]) -> None:
+    control, link = setup(flavour)
+    taking_off = _intervals(link)
+    assert taking_off[EXTENDED_SYS_STATE] == pytest.approx(2e5)  # 5 Hz: take-off, landed
+    assert all(taking_off[m] == pytest.approx(1e6) for m in readiness)  # 1 Hz, for arming
+    before = len(link.sent(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL))
+    _, t = run(control, link, until=Step.CLIMB)
+    assert _intervals(link, before) == {}  # nothing changes before the climb ends
+    run(control, link, AT_ALTITUDE, t=t)
+    assert control.done
+    assert _intervals(link, before) == {EXTENDED_SYS_STATE: pytest.approx(1e6), **readiness}
+
+
+def test_a_vehicle_taken_over_in_the_air_gets_the_in_flight_streams() -> None:
+    control, link = setup(modes.ARDUPILOT)
+    before = len(link.sent(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL))
+    link.fly(SwarmFrame.from_origin((0.0, 0.0, 0.0)), (0.0, 0.0, ALT), "LOITER")
+    run(control, link, AT_ALTITUDE)
+    assert control.airborne_start
+    assert _intervals(link, before)[EXTENDED_SYS_STATE] == pytest.approx(1e6)
+
+
 def test_ardupilot_guid_options_guided_arm_takeoff_climb() -> None:
     control, link = setup(modes.ARDUPILOT)
     seen, t = run(control, link, until=Step.CLIMB)

@@ -3,10 +3,10 @@
 
 One boot of three vehicles per firmware is shared by the checks of that firmware (a
 module-scoped flight): agents started while the firmware boots take off; the three
-flock to d; a mode change gives the pilot control (vehicle 1); a killed agent's vehicle
-stops after GUID_TIMEOUT / leaves OFFBOARD after COM_OF_LOSS_T, and then an acceleration
-step flies (vehicle 2); SIGINT to ``swarm-bridge agent`` leaves BRAKE / HOLD (vehicle 3).
-The agents run with the default
+flock to d; in the air the readiness streams stop; a mode change gives the pilot
+control (vehicle 1); a killed agent's vehicle stops after GUID_TIMEOUT / leaves OFFBOARD
+after COM_OF_LOSS_T, and then an acceleration step flies (vehicle 2); SIGINT to
+``swarm-bridge agent`` leaves BRAKE / HOLD (vehicle 3). The agents run with the default
 ``connect_timeout`` and ``arm_timeout``: they wait for the autopilot to be ready and try
 to arm at most every ``ARM_INTERVAL``.
 Vehicles 1 and 2 are flown by agents in this process, vehicle 3 by a ``swarm-bridge
@@ -201,6 +201,25 @@ def test_three_agents_flock_to_d(flight: Flight) -> None:
     for agent in flight.agents:
         assert abs(agent.position[2] - ALT) < 1.5
         assert agent.stats.setpoints_skipped == 0
+
+
+def test_in_the_air_the_readiness_streams_stop(flight: Flight) -> None:
+    """Once in control in the air the agents asked for EXTENDED_SYS_STATE at 1 Hz (5 Hz
+    for the take-off) and for no readiness messages: ArduCopter's default (interval 0) is
+    its SR0_ group rates, 0; PX4's are off (interval -1)."""
+    _airborne(flight)
+    readiness = ["SYS_STATUS", "GPS_RAW_INT"] + (["EKF_STATUS_REPORT"]
+                                                 if flight.kind == ARDUCOPTER else [])
+    before = [dict(a.link.stats.counts) for a in flight.agents]
+    seconds = 8.0
+    flight.step(seconds)
+    for agent, held in zip(flight.agents, before, strict=True):
+        got = {kind: agent.link.stats.counts.get(kind, 0) - held.get(kind, 0)
+               for kind in ["GLOBAL_POSITION_INT", "EXTENDED_SYS_STATE", *readiness]}
+        print(f"{flight.kind}: agent {agent.sysid} received in {seconds:g} s: {got}")
+        assert got["GLOBAL_POSITION_INT"] > 10 * seconds  # the fixes still come
+        assert 0 < got["EXTENDED_SYS_STATE"] <= 2 * seconds
+        assert all(got[kind] <= 1 for kind in readiness)
 
 
 def test_mode_change_gives_the_pilot_control(flight: Flight) -> None:

@@ -64,6 +64,17 @@ STREAMS: tuple[tuple[int, float | None], ...] = (
 what the agent reads (the fix at ``agent.stream_rate`` for its control tick, the landed
 state for take-off and landing, the readiness messages for arming, the boot clock), no
 more: each message costs the vehicle its encoding and the agent its decoding."""
+AUTOPILOT_DEFAULT = None
+"""The rate of a stream set back to the autopilot's default for the link (interval 0)."""
+IN_FLIGHT_STREAMS: tuple[tuple[int, float | None], ...] = (
+    (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1.0),
+)
+"""(message id, rate in Hz, 0 off, or :data:`AUTOPILOT_DEFAULT`) requested once the
+sequence is done: in the air the agent reads the landed state only for its published status and to
+see a landing end (a second later at most), and the readiness messages not at all (they
+are asked for again by the next sequence, after a reboot). Each flavour adds its own
+(:attr:`TakeControl.IN_FLIGHT`): 7 of the 30 messages a second an ArduPilot vehicle
+sent its agent."""
 ARM_INTERVAL = 2.0
 """s between two arming attempts: a refused arm is tried again no sooner."""
 TAKEOFF_GRACE = 5.0
@@ -113,6 +124,8 @@ class TakeControl:
     """Steps during which the agent streams its setpoints."""
     EXTRA_STREAMS: tuple[tuple[int, float], ...] = ()
     """Streams this autopilot is asked for beyond :data:`STREAMS`."""
+    IN_FLIGHT: tuple[tuple[int, float | None], ...] = ()
+    """Streams this autopilot is asked for beyond :data:`IN_FLIGHT_STREAMS` once done."""
 
     def __init__(self, link: AutopilotLink, config: AgentConfig, altitude: float,
                  log: AgentLog) -> None:
@@ -206,6 +219,15 @@ class TakeControl:
         self._since = now
         self._pending = None
         self._accepted = None
+        if step is Step.DONE:
+            self._in_flight()
+
+    def _in_flight(self) -> None:
+        """Ask for the in-flight streams (:data:`IN_FLIGHT_STREAMS`, :attr:`IN_FLIGHT`).
+        Nothing waits for the answers: a stream the autopilot does not change stays at its
+        take-off rate, which costs only the messages."""
+        for message_id, rate in IN_FLIGHT_STREAMS + self.IN_FLIGHT:
+            self.link.request_interval(message_id, rate)
 
     def _drain_streams(self) -> None:
         for stream in [s for s in self._streams if s.done]:
@@ -340,6 +362,12 @@ class ArduPilotTakeControl(TakeControl):
              Step.DONE)
     STREAMING = frozenset({Step.DONE})
     EXTRA_STREAMS = ((mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 1.0),)
+    IN_FLIGHT = tuple((message_id, AUTOPILOT_DEFAULT) for message_id in (
+        mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+        mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT))
+    """The readiness messages back to Copter's defaults (interval 0): the rates of their
+    groups on the link (SRx_EXT_STAT, SRx_EXTRA3), 0 unless a user set them, as Copter
+    streams nothing but HEARTBEAT until asked."""
 
     def __init__(self, link: AutopilotLink, config: AgentConfig, altitude: float,
                  log: AgentLog) -> None:
@@ -422,6 +450,10 @@ class Px4TakeControl(TakeControl):
     default (ATTITUDE 100 Hz, ATTITUDE_QUATERNION 50, LOCAL_POSITION_NED 30, VFR_HUD 10,
     POSITION_TARGET_LOCAL_NED 10: about 200 of its 270 messages/s), and the agent reads
     none of them. PX4 sets intervals per MAVLink instance: other links keep theirs."""
+    IN_FLIGHT = ((mavlink.MAVLINK_MSG_ID_SYS_STATUS, 0.0),
+                 (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 0.0))
+    """The readiness messages off, not back to their defaults: the onboard mode's are
+    higher than the take-off's 1 Hz (SYS_STATUS 5 Hz, GPS_RAW_INT with every GPS fix)."""
 
     def __init__(self, link: AutopilotLink, config: AgentConfig, altitude: float,
                  log: AgentLog) -> None:

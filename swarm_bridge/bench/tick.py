@@ -9,9 +9,11 @@ other people's load; the work of one control tick does not. This benchmark:
    loop until every agent flocks (``agent.start = immediately``);
 2. stops ``vehicle-sim`` (SIGSTOP) and plays each vehicle's telemetry itself, in lock
    step: per control period, every agent receives the messages its vehicle would send in
-   one period at the rates the agent requests (:data:`~swarm_bridge.agent.take_control.STREAMS`
-   and ArduPilot's extras, ``agent.stream_rate``), with the vehicle's last fix and mode and
-   a boot clock continuous with the agent's estimate; then every agent is stepped once,
+   one period at the rates a flying agent has requested
+   (:data:`~swarm_bridge.agent.take_control.STREAMS` and ArduPilot's extras,
+   ``agent.stream_rate``, then :data:`~swarm_bridge.agent.take_control.IN_FLIGHT_STREAMS`
+   and ArduPilot's), with the vehicle's last fix and mode and a boot clock continuous
+   with the agent's estimate; then every agent is stepped once,
    in groups of :data:`~swarm_bridge.sitl.worker.BATCH` sharing a
    :class:`~swarm_bridge.agent.batch.LawBatch`, as a worker steps them. The first
    :data:`WARMUP` periods are not counted (the agents brake while the neighbour states
@@ -49,7 +51,7 @@ from swarm_bridge.agent.agent import Agent
 from swarm_bridge.agent.batch import LawBatch
 from swarm_bridge.agent.host import run_agents
 from swarm_bridge.agent.phases import AgentPhase
-from swarm_bridge.agent.take_control import STREAMS, ArduPilotTakeControl
+from swarm_bridge.agent.take_control import IN_FLIGHT_STREAMS, STREAMS, ArduPilotTakeControl
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.share.bus import SwarmBus
 from swarm_bridge.share.session import open_session
@@ -151,9 +153,14 @@ class VehiclePlayer:
 
 
 def requested_rates(config: Config) -> dict[int, float]:
-    """Message id -> Hz that an ArduPilot agent of ``config`` asks its vehicle for."""
-    return {mid: config.agent.stream_rate if rate is None else rate
-            for mid, rate in STREAMS + ArduPilotTakeControl.EXTRA_STREAMS}
+    """Message id -> Hz that a flying ArduPilot agent of ``config`` has asked its vehicle
+    for: the take-off's streams, then the in-flight ones (a default rate is none: Copter's
+    SR0_ rates are 0, as vehicle-sim's)."""
+    rates = {mid: config.agent.stream_rate if rate is None else rate
+             for mid, rate in STREAMS + ArduPilotTakeControl.EXTRA_STREAMS}
+    for mid, rate in IN_FLIGHT_STREAMS + ArduPilotTakeControl.IN_FLIGHT:
+        rates[mid] = 0.0 if rate is None else rate
+    return {mid: rate for mid, rate in rates.items() if rate > 0.0}
 
 
 def fly_up(agents: list[Agent], timeout: float) -> list[Agent]:

@@ -85,8 +85,9 @@ class AutopilotLink(Protocol):
     def land(self) -> PendingCommand:
         """MAV_CMD_NAV_LAND where the vehicle is."""
 
-    def request_interval(self, message_id: int, rate: float) -> PendingCommand:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: stream ``message_id`` at ``rate`` Hz."""
+    def request_interval(self, message_id: int, rate: float | None) -> PendingCommand:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: stream ``message_id`` at ``rate`` Hz (0: off;
+        None: the autopilot's default)."""
 
     def param_read(self, name: str) -> PendingParam:
         """PARAM_REQUEST_READ by name."""

@@ -738,9 +738,12 @@ class MavlinkLink:
         """MAV_CMD_NAV_LAND at the current position."""
         return self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, 0, 0, 0)
 
-    def request_interval(self, message_id: int, rate: float) -> PendingCommand:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: stream ``message_id`` at ``rate`` Hz."""
-        interval = 1e6 / rate if rate > 0 else -1.0
+    def request_interval(self, message_id: int, rate: float | None) -> PendingCommand:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: stream ``message_id`` at ``rate`` Hz (0 or less:
+        not at all, interval -1; None: at the autopilot's default for this link, interval
+        0: ArduPilot's SRx_ stream rate of the message's group, PX4's rate of the link's
+        mode)."""
+        interval = 0.0 if rate is None else 1e6 / rate if rate > 0 else -1.0
         return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(message_id), interval)
 
     def param_read(self, name: str) -> PendingParam:
