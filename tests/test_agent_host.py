@@ -10,7 +10,7 @@ import time
 import pytest
 
 from swarm_bridge.agent.host import run_agents
-from swarm_bridge.agent.schedule import TickClock, spread_offset
+from swarm_bridge.agent.schedule import TickClock, group_phase
 from swarm_bridge.agent.stats import AgentStats
 
 PERIOD = 0.05
@@ -23,7 +23,7 @@ class _Hosted:
         self.period = PERIOD
         self.log = logging.LoggerAdapter(logging.getLogger("test"), {})
         self.stats = AgentStats()
-        self.clock = TickClock(PERIOD, self.stats, spread_offset(index, PERIOD))
+        self.clock = TickClock(PERIOD, self.stats, group_phase(index, 5, 0, 1, PERIOD))
         self.ticks_to_finish = ticks_to_finish
         self.steps = 0
         self.batched = 0
@@ -99,3 +99,28 @@ def test_after_a_stall_each_agent_ticks_once_not_once_per_missed_deadline(
         # counted, not caught up with a burst of ticks
         assert len(agent.late) == 1 and agent.late[0] > 2.0
         assert agent.stats.missed_ticks >= 50
+
+
+def test_clocks_of_one_phase_fall_due_together_whenever_they_started() -> None:
+    start = 1.8e9 + 0.0123  # s, UNIX
+    phase = 0.02
+    clocks = [TickClock(PERIOD, AgentStats(), phase) for _ in range(5)]
+    for k, clock in enumerate(clocks):  # first looks spread over more than a period
+        clock.due(start + 0.013 * k)
+    deadlines = {clock.next_deadline(0.0) for clock in clocks}
+    assert len(deadlines) <= 2  # one instant, or that and the next one
+    first = min(deadlines)
+    assert first >= start and (first - phase) / PERIOD == pytest.approx(
+        round((first - phase) / PERIOD), abs=1e-6)  # on the phase's grid
+    t = max(deadlines)
+    for _ in range(200):  # and they stay together, to the bit, late ticks and all
+        t += PERIOD * (1.7 if _ % 7 == 0 else 1.0)
+        for clock in clocks:
+            clock.due(t)
+        assert len({clock.next_deadline(0.0) for clock in clocks}) == 1
+
+
+def test_a_clock_without_a_phase_ticks_at_its_first_look() -> None:
+    clock = TickClock(PERIOD, AgentStats())
+    assert clock.due(1.8e9 + 0.0123)
+    assert clock.next_deadline(0.0) == pytest.approx(1.8e9 + 0.0123 + PERIOD)

@@ -4,6 +4,7 @@ orchestrator gives a worker before SIGKILL, the exit requests of all agents toge
 from __future__ import annotations
 
 import gc
+import os
 import time
 from collections import deque
 from typing import Any
@@ -92,6 +93,30 @@ def test_a_workers_agents_tick_in_groups_as_even_as_can_be(count: int) -> None:
     assert sizes.size == -(-count // worker.BATCH)  # as few groups as BATCH allows
     assert sizes.max() <= worker.BATCH and sizes.max() - sizes.min() <= sizes.size
     assert list(sizes) == sorted(sizes, reverse=True)  # consecutive agents, in order
+
+
+@pytest.mark.parametrize("count", [5, 100, 125])
+@pytest.mark.parametrize("workers", [2, 3])
+def test_a_workers_groups_are_evenly_spaced_and_the_workers_take_turns(
+        count: int, workers: int) -> None:
+    period = 0.05
+    groups = worker.group_count(count)
+    every = []
+    for index in range(workers):
+        phases = {worker.tick_phase(k, count, index, workers, period) for k in range(count)}
+        assert len(phases) == groups  # one phase per group
+        assert all(0.0 <= p < period for p in phases)
+        every += phases
+    # all the workers' groups together: evenly spaced over the period
+    gaps = np.diff([*sorted(every), min(every) + period])
+    assert gaps == pytest.approx(np.full(groups * workers, period / groups / workers))
+
+
+def test_the_worker_count_is_the_orchestrators() -> None:
+    config = load_config(None, {"swarm.n": 200, "sitl.workers": 3})
+    assert worker.worker_count(config) == 3
+    assert worker.worker_count(load_config(None, {"swarm.n": 2, "sitl.workers": 3})) == 2
+    assert worker.worker_count(load_config(None, {"swarm.n": 200})) == (os.cpu_count() or 1)
 
 
 def test_the_start_up_objects_are_left_out_of_later_collections() -> None:

@@ -100,9 +100,10 @@ class Agent:
         when it shuts down.
     bus:
         The process's :class:`SwarmBus` (shared by every hosted agent).
-    tick_offset:
-        Seconds from the first step to the first control tick (hosts spread their
-        agents' ticks, :func:`~swarm_bridge.agent.schedule.spread_offset`).
+    tick_phase:
+        The ticks' phase in the period (s): deadlines at the UNIX times ``k period +
+        tick_phase`` (a host's tick groups, :func:`~swarm_bridge.agent.schedule.group_phase`);
+        None: the first tick at the first step.
     law:
         The flock law, default :meth:`build_law` of ``config``; agents hosted together
         share one so that their commands are computed in one batch
@@ -110,7 +111,7 @@ class Agent:
     """
 
     def __init__(self, config: Config, link: AutopilotLink, bus: SwarmBus, *,
-                 tick_offset: float = 0.0, law: FlockLaw | None = None) -> None:
+                 tick_phase: float | None = None, law: FlockLaw | None = None) -> None:
         self.config = config
         self.acfg = config.agent
         self.link = link
@@ -128,7 +129,7 @@ class Agent:
         """The take-off altitude (m, ENU up): ``agent.altitude`` in a 3-D flock, else
         ``swarm.altitude``."""
         self.period = 1.0 / self.acfg.rate
-        self.clock = TickClock(self.period, self.stats, tick_offset)
+        self.clock = TickClock(self.period, self.stats, tick_phase)
         self.controller = ControlTick(link, law or self.build_law(config), self.acfg,
                                       self.dim, config.swarm.altitude, self.stats, self.log,
                                       neighbours_expected=config.swarm.n > 1,
@@ -163,7 +164,7 @@ class Agent:
 
     @classmethod
     def connect(cls, config: Config, connection: str, bus: SwarmBus, *,
-                sysid: int | None = None, tick_offset: float = 0.0,
+                sysid: int | None = None, tick_phase: float | None = None,
                 law: FlockLaw | None = None) -> Agent:
         """An agent on a new :class:`MavlinkLink` to ``connection`` (a pymavlink string).
 
@@ -184,7 +185,7 @@ class Agent:
         link = MavlinkLink(connection, sysid=want, command_timeout=acfg.command_timeout,
                            command_retries=acfg.command_retries,
                            heartbeat_timeout=acfg.heartbeat_timeout, **signing)
-        return cls(config, link, bus, tick_offset=tick_offset, law=law)
+        return cls(config, link, bus, tick_phase=tick_phase, law=law)
 
     # ---------------------------------------------------------------- properties
     @property

@@ -32,7 +32,7 @@ import numpy as np
 
 from swarm_bridge.agent.agent import Agent
 from swarm_bridge.agent.host import run_agents, shutdown_agents
-from swarm_bridge.agent.schedule import spread_offset
+from swarm_bridge.agent.schedule import group_phase
 from swarm_bridge.agent.stats import Samples
 from swarm_bridge.config import Config, load_config
 from swarm_bridge.share.bus import SwarmBus
@@ -75,11 +75,34 @@ def freeze_start_up() -> None:
     gc.freeze()
 
 
+def group_count(count: int) -> int:
+    """The tick groups of a worker of ``count`` agents: ceil(count / BATCH)."""
+    return -(-count // BATCH)
+
+
 def group_of(index: int, count: int) -> int:
-    """The tick group of a worker's ``index``-th agent of ``count``: ceil(count / BATCH)
+    """The tick group of a worker's ``index``-th agent of ``count``: :func:`group_count`
     groups of as even a size as can be (100 agents: 34, 34, 32)."""
-    groups = -(-count // BATCH)
-    return index // -(-count // groups)
+    return index // -(-count // group_count(count))
+
+
+def worker_count(config: Config) -> int:
+    """How many workers the orchestrator starts for ``config`` (:mod:`.run`):
+    ``sitl.workers``, else one per CPU, at most one per vehicle."""
+    return max(1, min(config.sitl.workers or os.cpu_count() or 1, config.swarm.n))
+
+
+def tick_phase(index: int, count: int, worker: int, workers: int, period: float) -> float:
+    """The tick phase (s in the ``period``) of the ``index``-th agent of ``count`` of
+    worker ``worker`` of ``workers``: its group's (:func:`group_of`,
+    :func:`~swarm_bridge.agent.schedule.group_phase`), on the UNIX clock that every
+    worker shares. The groups of one worker were spread by the golden ratio from each
+    agent's first step (100 agents: 11.8, 19.1 and 19.1 ms apart), so a group's agents
+    fell due as far apart as their first steps were: in ``sitl --n 200`` most batches
+    held 10-20 agents, not 34. Now a worker's groups are evenly spaced (16.7 ms), a
+    group's agents fall due at the same instant (one batch of 34 or 32), and two
+    workers' groups alternate (8.3 ms apart)."""
+    return group_phase(group_of(index, count), group_count(count), worker, workers, period)
 
 
 def worker_key(prefix: str, swarm: str, index: int) -> str:
@@ -204,10 +227,10 @@ def main(argv: list[str] | None = None) -> int:
                    cells=cell_grid(config.share, config.flock.b))
     period = 1.0 / config.agent.rate
     law = Agent.build_law(config)
+    count, workers = len(spec["vehicles"]), worker_count(config)
     agents = [Agent.connect(agent_config(config, spec, v), v["connection"], bus,
                             sysid=int(v["sysid"]), law=law,
-                            tick_offset=spread_offset(group_of(k, len(spec["vehicles"])),
-                                                      period))
+                            tick_phase=tick_phase(k, count, index, workers, period))
               for k, v in enumerate(spec["vehicles"])]
     publisher = session.declare_publisher(worker_key(config.zenoh.prefix, config.swarm.id,
                                                      index))
