@@ -46,7 +46,7 @@ class FakeBus:
     def table(self) -> StateTable:
         return StateTable.of(self.records)
 
-    def state(self, sysid: int) -> Received | None:
+    def state(self, sysid: int, *, fresh: bool = True) -> Received | None:
         return self.records.get(sysid)
 
     def member(self, sysid: int) -> FakeMember:

@@ -62,6 +62,20 @@ def test_two_buses_exchange_states(pair):
             bus_a.member(1)
 
 
+def test_a_state_read_without_draining_sees_what_the_last_read_stored(pair):
+    a, b, _ = pair
+    with SwarmBus(a, SWARM) as bus_a, SwarmBus(b, SWARM) as bus_b:
+        m1 = bus_a.member(1)
+        wait_until(lambda: 1 in bus_b.members(), 5.0)
+        m1.publish(record(sysid=1, seq=0))
+        wait_until(lambda: bus_b.state(1) is not None, 5.0)
+        m1.publish(record(sysid=1, seq=1))
+        time.sleep(0.5)  # delivered into Zenoh's queue, not read
+        assert bus_b.state(1, fresh=False).record.seq == 0
+        wait_until(lambda: bus_b.state(1).record.seq == 1, 5.0)  # a read drains it
+        assert bus_b.state(1, fresh=False).record.seq == 1
+
+
 def test_history_reports_earlier_members(pair):
     a, b, _ = pair
     with SwarmBus(a, SWARM) as bus_a:

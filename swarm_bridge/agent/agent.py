@@ -587,7 +587,7 @@ class Agent:
                              self.in_control)
         record = publisher.record(link.fix_time or time.time(), self.position, self.velocity,
                                   flags, link.flavour, link.mode)
-        got = self.bus.state(self.sysid)
+        got = self.bus.state(self.sysid, fresh=False)  # drained by the last tick's read
         if self.impostors.foreign(got):
             self.stats.impostor_states += 1
             self.log.every("impostor", 5.0, "another agent publishes as sysid %d (at %s): give "

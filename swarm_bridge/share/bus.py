@@ -369,9 +369,17 @@ class SwarmBus:
                 self._snapshot = self._table.copy()
             return self._snapshot
 
-    def state(self, sysid: int) -> Received | None:
-        """The latest valid state of one live member, or None (no copy of the table)."""
-        self._drain()
+    def state(self, sysid: int, *, fresh: bool = True) -> Received | None:
+        """The latest valid state of one live member, or None (no copy of the table).
+
+        ``fresh=False``: as of the last read of the bus, without draining Zenoh's queue
+        first; a check that every hosted agent makes at every tick (its own key's state:
+        :class:`~swarm_bridge.agent.impostor.ImpostorWatch`) would otherwise drain and
+        store the few samples queued since the previous agent's, once per agent, where
+        the batch's table read (:meth:`table`) stores them all once.
+        """
+        if fresh:
+            self._drain()
         with self._lock:
             return self._states.get(sysid) if sysid in self._alive else None
 
