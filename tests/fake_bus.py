@@ -17,6 +17,8 @@ class FakeMember:
     def publish(self, record: StateRecord, centroid: CentroidRecord | None = None) -> None:
         self.bus.published.append(record)
         self.bus.centroids.append(centroid)
+        if self.bus.echo:  # as a Zenoh session delivers its own puts to its subscription
+            self.bus.records[self.sysid] = Received(record, time.time(), centroid)
 
     def close(self) -> None:
         self.closed = True
@@ -24,11 +26,13 @@ class FakeMember:
 
 class FakeBus:
     """``records`` are the states others publish; ``published`` what the agents put, and
-    ``centroids`` the centroid records attached (None: none)."""
+    ``centroids`` the centroid records attached (None: none); with ``echo``, what the
+    agents put is also their record at once."""
 
     swarm = "unit"
 
-    def __init__(self) -> None:
+    def __init__(self, echo: bool = False) -> None:
+        self.echo = echo
         self.records: dict[int, Received] = {}
         self.published: list[StateRecord] = []
         self.centroids: list[CentroidRecord | None] = []

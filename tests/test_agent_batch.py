@@ -3,14 +3,19 @@ agent by agent."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import msgspec
 import numpy as np
 import pytest
+from fake_bus import FakeBus
+from fake_link import FakeLink
 
+from swarm_bridge.agent.agent import Agent
 from swarm_bridge.agent.batch import LawBatch
 from swarm_bridge.agent.control import hold_command, hold_nominal, horizontal_command, law_with_goal
+from swarm_bridge.agent.phases import AgentPhase
 from swarm_bridge.agent.tick import Decision
 from swarm_bridge.config import load_config
 from swarm_bridge.flock.law import FlockLaw
@@ -140,3 +145,28 @@ def test_publications_go_out_when_the_batch_runs_before_the_commands() -> None:
     assert order == ["put 0", "put 1", "put 2", "send 0", "send 1", "send 2"]
     batch.run()
     assert len(order) == 6  # each once
+
+
+def test_a_tick_groups_agents_decide_on_each_others_states_of_this_tick() -> None:
+    config = load_config(CONFIGS / "spaced.toml", {"swarm.n": 3, "agent.start": "immediately"})
+    bus = FakeBus(echo=True)  # a session's own puts reach its own subscription at once
+    links = [FakeLink(sysid=k + 1) for k in range(3)]
+    agents = [Agent(config, link, bus) for link in links]  # type: ignore[arg-type]
+    t = time.time()
+    for k, (agent, link) in enumerate(zip(agents, links, strict=True)):
+        link.params["GUID_OPTIONS"] = 48.0
+        link.fly(agent.frame, (12.0 * k, 0.0, config.swarm.altitude), "GUIDED")
+    for _ in range(60):  # the agents of one group, stepped together as a host steps them
+        t += 0.05
+        batch = LawBatch()
+        for agent, link in zip(agents, links, strict=True):
+            link.fix_time = t - 0.01  # a new fix each period
+            link.fix_received = time.monotonic()
+            agent.step(t, batch)
+        batch.run()
+    assert all(a.phase is AgentPhase.FLOCKING for a in agents)
+    for agent in agents:
+        neighbours = agent.neighbours
+        assert neighbours is not None and len(neighbours) == 2
+        # this tick's states of the other two (fixes 10 ms old), not the last tick's
+        np.testing.assert_allclose(neighbours.ages, [0.01, 0.01], atol=1e-6)

@@ -510,9 +510,8 @@ class Agent:
         if batch is None or not decision.pending:
             self.controller.send(decision, self.controller.command_of(decision))
         elif decision.selecting:
-            batch.add_selecting(self._send, decision, neighbourhood.table,
-                                neighbourhood.snapshot(now, batch), self.dim,
-                                functools.partial(self._among, now - fix_time))
+            batch.add_selecting(self._send, decision, neighbourhood.table, self.bus,
+                                self.dim, functools.partial(self._among, now - fix_time))
         else:
             batch.add(self._send, decision)
 

@@ -16,13 +16,17 @@ computed (:attr:`~swarm_bridge.agent.tick.Decision.safety`).
 
 The neighbours of those flock-law decisions are selected in the batch too, all in one call
 (:func:`~swarm_bridge.share.neighbours.select_many`, each agent's own selection, element for
-element), from one snapshot of the neighbour table: the one the first of the batch's agents
-read (:meth:`LawBatch.table`); each agent's decision is completed among its own
-(:meth:`~swarm_bridge.agent.tick.ControlTick.among`) before the law's call. One select per
-agent was about a sixth of a tick at N = 200. So are the consensus steps of agents that
-navigate by agreed centroid estimates (:class:`~swarm_bridge.agent.tick.ConsensusStep`):
-one :func:`~swarm_bridge.flock.centroid.agents_consensus_step` call per law, where each
-agent's own step was about a fifth of a navigating tick.
+element), from one snapshot of the neighbour table read once the batch's own states are
+out: a session's own puts reach its own subscription at once, so the agents of one tick
+group see each other's states of this tick, not the last one's (a period, 50 ms, younger:
+a sixth of a worker's neighbour states at N = 200 came from its own tick group), and any
+other state that arrived while the group stepped; each agent's decision is completed
+among its own (:meth:`~swarm_bridge.agent.tick.ControlTick.among`) before the law's call.
+One select per agent was about a sixth of a tick at N = 200. So are the consensus steps of
+agents that navigate by agreed centroid estimates
+(:class:`~swarm_bridge.agent.tick.ConsensusStep`): one
+:func:`~swarm_bridge.flock.centroid.agents_consensus_step` call per law, where each agent's
+own step was about a fifth of a navigating tick.
 
 The agents' state publications wait in the batch too (:meth:`LawBatch.publish`) and go out
 first in :meth:`LawBatch.run`, back to back: Zenoh's transmission pipeline wakes its
@@ -67,7 +71,7 @@ class _Selecting(msgspec.Struct, frozen=True):
     send: Sender
     decision: Decision
     selector: NeighbourTable
-    table: StateTable
+    bus: SwarmBus
     dim: int
     complete: Completer
 
@@ -139,13 +143,14 @@ class LawBatch:
         self._pending.append((send, decision))
 
     def add_selecting(self, send: Sender, decision: Decision, selector: NeighbourTable,
-                      table: StateTable, dim: int, complete: Completer) -> None:
+                      bus: SwarmBus, dim: int, complete: Completer) -> None:
         """Leave a flock-law ``decision`` whose neighbours are still to select (by
-        ``selector`` from ``table``, for a ``dim``-D flock): :meth:`run` selects those of
-        every such decision in one call per table, ``complete`` makes each the decision
-        among them, and its command is computed with the others'."""
+        ``selector`` from the table of ``bus``, for a ``dim``-D flock): :meth:`run` reads
+        each bus's table once the publications are out and selects those of every such
+        decision in one call per bus, ``complete`` makes each the decision among them,
+        and its command is computed with the others'."""
         assert decision.selecting
-        self._selecting.append(_Selecting(send, decision, selector, table, dim, complete))
+        self._selecting.append(_Selecting(send, decision, selector, bus, dim, complete))
 
     def run(self) -> None:
         """Make the pending publications, then compute every pending command, one call
@@ -179,17 +184,21 @@ class LawBatch:
 
 def _selected(selecting: list[_Selecting]) -> list[tuple[Sender, Decision]]:
     """The decisions of ``selecting`` among their neighbours, selected in one call per
-    table and flock dimension (:func:`~swarm_bridge.share.neighbours.select_many`); the
-    ones their agents could not complete are left out."""
+    bus and flock dimension (:func:`~swarm_bridge.share.neighbours.select_many`) from the
+    bus's table as it is now; the ones their agents could not complete are left out."""
     groups: dict[tuple[int, int], list[_Selecting]] = {}
     for item in selecting:
-        groups.setdefault((id(item.table), item.dim), []).append(item)
+        groups.setdefault((id(item.bus), item.dim), []).append(item)
+    tables: dict[int, StateTable] = {}
     out = []
     for items in groups.values():
         first = items[0]
         try:
+            table = tables.get(id(first.bus))
+            if table is None:
+                table = tables[id(first.bus)] = first.bus.table()
             selected: list[Neighbours | None] = list(select_many(
-                first.table, [i.selector for i in items], [i.decision.now for i in items],
+                table, [i.selector for i in items], [i.decision.now for i in items],
                 first.dim))
         except Exception:
             log.exception("batched neighbour selection of %d agents failed: one by one",
