@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gc
 import os
+import threading
 import time
 from collections import deque
 from typing import Any
@@ -128,3 +129,18 @@ def test_the_start_up_objects_are_left_out_of_later_collections() -> None:
         assert not collected & {id(agents[0]), id(agents[0].stats), id(links[0])}
     finally:
         gc.unfreeze()
+
+
+def test_a_signal_that_interrupts_the_stop_being_set_does_not_hang_the_worker() -> None:
+    stop = threading.Event()
+    handler = worker.StopSignal(stop)
+    # as a signal arriving while the main thread is inside stop.set(), holding its lock
+    with stop._cond:  # type: ignore[attr-defined]
+        handler()  # returns at once instead of waiting for the lock held here
+        handler()
+        assert not stop.is_set()
+    assert stop.wait(5.0)  # set as soon as the lock is free
+    first = handler.at
+    assert first is not None
+    handler()
+    assert handler.at == first  # the first signal's time

@@ -105,6 +105,26 @@ def tick_phase(index: int, count: int, worker: int, workers: int, period: float)
     return group_phase(group_of(index, count), group_count(count), worker, workers, period)
 
 
+class StopSignal:
+    """The worker's SIGTERM and SIGINT handler: sets ``stop``, and notes when the first
+    signal came (:attr:`at`, ``time.monotonic()`` s).
+
+    The event is set from a thread of its own: a handler runs in the main thread between
+    two bytecodes, and one that interrupted the main thread's own ``stop.set()`` (a
+    second signal, or the first one as the loop ended) waited for the lock that call
+    held, for ever: the worker hung until SIGKILL, its statistics unwritten.
+    """
+
+    def __init__(self, stop: threading.Event) -> None:
+        self.stop = stop
+        self.at: float | None = None
+
+    def __call__(self, *_: Any) -> None:
+        if self.at is None:
+            self.at = time.monotonic()
+        threading.Thread(target=self.stop.set, name="stop", daemon=True).start()
+
+
 def worker_key(prefix: str, swarm: str, index: int) -> str:
     """Zenoh key on which worker ``index`` publishes its statistics (JSON)."""
     return f"{prefix}/{swarm}/sitl/worker/{index}"
@@ -210,12 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, stream=sys.stdout,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     stop = threading.Event()
-    stopped: list[float] = []  # time.monotonic() of the first SIGTERM or SIGINT
-
-    def on_signal(*_: Any) -> None:
-        stopped.append(time.monotonic())
-        stop.set()
-
+    on_signal = StopSignal(stop)
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
     # the orchestrator's last word before SIGKILL when the grace period ran out: every
@@ -249,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         stop.set()
         # the flight's statistics first, then the vehicles, all within the grace period
         # that the orchestrator counts from its SIGTERM
-        begun = stopped[0] if stopped else time.monotonic()
+        begun = time.monotonic() if on_signal.at is None else on_signal.at
         write_statistics(Path(spec["stats"]), final_statistics(index, agents))
         print(f"worker {index}: statistics of {len(agents)} agents written "
               f"{time.monotonic() - begun:.1f} s after the stop", flush=True)
