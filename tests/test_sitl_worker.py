@@ -4,7 +4,6 @@ orchestrator gives a worker before SIGKILL, the exit requests of all agents toge
 from __future__ import annotations
 
 import gc
-import os
 import threading
 import time
 from collections import deque
@@ -111,13 +110,6 @@ def test_a_workers_groups_are_evenly_spaced_and_the_workers_take_turns(
     # all the workers' groups together: evenly spaced over the period
     gaps = np.diff([*sorted(every), min(every) + period])
     assert gaps == pytest.approx(np.full(groups * workers, period / groups / workers))
-
-
-def test_the_worker_count_is_the_orchestrators() -> None:
-    config = load_config(None, {"swarm.n": 200, "sitl.workers": 3})
-    assert worker.worker_count(config) == 3
-    assert worker.worker_count(load_config(None, {"swarm.n": 2, "sitl.workers": 3})) == 2
-    assert worker.worker_count(load_config(None, {"swarm.n": 200})) == (os.cpu_count() or 1)
 
 
 def test_the_start_up_objects_are_left_out_of_later_collections() -> None:

@@ -315,9 +315,11 @@ class SitlRun:
         workers_dir.mkdir(exist_ok=True)
         # the agents wait for the recorder's ``start``, so that runs are repeatable
         overrides = {**self.overrides, "agent.start": "command"}
-        for k, part in enumerate(worker_slices(len(vehicles), count)):
+        slices = worker_slices(len(vehicles), count)
+        for k, part in enumerate(slices):
             stats = workers_dir / f"worker-{k}.json"
-            spec = {"index": k, "config": str(self.config_path), "overrides": overrides,
+            spec = {"index": k, "workers": len(slices), "config": str(self.config_path),
+                    "overrides": overrides,
                     "router": router, "vehicles": [vehicles[i] for i in part],
                     "stats": str(stats)}
             if self.keys is not None:

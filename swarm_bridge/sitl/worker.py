@@ -86,12 +86,6 @@ def group_of(index: int, count: int) -> int:
     return index // -(-count // group_count(count))
 
 
-def worker_count(config: Config) -> int:
-    """How many workers the orchestrator starts for ``config`` (:mod:`.run`):
-    ``sitl.workers``, else one per CPU, at most one per vehicle."""
-    return max(1, min(config.sitl.workers or os.cpu_count() or 1, config.swarm.n))
-
-
 def tick_phase(index: int, count: int, worker: int, workers: int, period: float) -> float:
     """The tick phase (s in the ``period``) of the ``index``-th agent of ``count`` of
     worker ``worker`` of ``workers``: its group's (:func:`group_of`,
@@ -242,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
                    cells=cell_grid(config.share, config.flock.b))
     period = 1.0 / config.agent.rate
     law = Agent.build_law(config)
-    count, workers = len(spec["vehicles"]), worker_count(config)
+    count, workers = len(spec["vehicles"]), int(spec["workers"])
     agents = [Agent.connect(agent_config(config, spec, v), v["connection"], bus,
                             sysid=int(v["sysid"]), law=law,
                             tick_phase=tick_phase(k, count, index, workers, period))
