@@ -101,6 +101,80 @@ def test_spaced_local_anchor_damps_common_motion_not_relative_motion() -> None:
                                atol=1e-12)
 
 
+def _reference_velocity(law: FlockLaw, states: np.ndarray) -> np.ndarray:
+    n = states.shape[0]
+    return spaced_terms(law, states, np.broadcast_to(states[None], (n, n, 4)),
+                        ~np.eye(n, dtype=bool)).reference[:, 2:]
+
+
+BRAKE = {"spaced.strain_brake": 2.0}
+
+
+def test_spaced_strain_brake_brakes_a_lattice_expanding_on_at_its_spacing() -> None:
+    # a lattice at d expanding uniformly (v = 0.05 x): its neighbourhoods' spacing no longer
+    # calls for the expansion, so an interior agent's reference velocity is braked toward
+    # rest; the centre (its neighbours' mean velocity 0) is not
+    positions = lattice(2)
+    states = np.concatenate([positions, 0.05 * positions], axis=1)
+    plain = _reference_velocity(law_for("spaced"), states)
+    braked = _reference_velocity(law_for("spaced", **BRAKE), states)
+    centre = int(np.argmin(np.linalg.norm(positions, axis=1)))
+    interior = [i for i in range(len(positions)) if 0.5 * D < np.linalg.norm(positions[i])
+                < 1.5 * D]
+    assert len(interior) == 6
+    for i in interior:
+        outward = positions[i] / np.linalg.norm(positions[i])
+        assert braked[i] @ outward < plain[i] @ outward - 0.01
+    np.testing.assert_allclose(braked[centre], plain[centre], atol=1e-12)
+
+
+def test_spaced_strain_brake_leaves_a_compressed_expansion_undamped() -> None:
+    # the same expansion at 0.9 d: every agent is pushed by two or more neighbours, so none
+    # is braked and none is damped toward rest by the anchor (its reference is its own
+    # velocity plus the consensus: exactly the anchor's term more than without the key)
+    positions = lattice(2, 0.9 * D)
+    states = np.concatenate([positions, 0.05 * positions], axis=1)
+    plain_law = law_for("spaced")
+    plain = _reference_velocity(plain_law, states)
+    free = _reference_velocity(law_for("spaced", **BRAKE), states)
+    cfg = plain_law.spaced
+    np.testing.assert_allclose(free - plain, cfg.anchor / cfg.coordination * states[:, 2:],
+                               atol=1e-12)
+
+
+def test_spaced_strain_brake_keeps_the_damping_of_a_single_close_pair() -> None:
+    # one pushing neighbour is a close pair of a small flock, not a dense start: the pair
+    # coasting together keeps the anchor's damping toward rest, as without the key
+    states = at_rest(np.array([[0.0, 0.0], [0.9 * D, 0.0]]), (1.0, 0.5))
+    plain = _reference_velocity(law_for("spaced"), states)
+    np.testing.assert_array_equal(_reference_velocity(law_for("spaced", **BRAKE), states),
+                                  plain)
+
+
+def test_spaced_strain_brake_does_nothing_with_a_destination() -> None:
+    # navigation: the anchor is the destination's drive, kept; the terms are those without
+    # the key, bit for bit, pushed or coasting
+    goal = {"flock.destination": [200.0, 0.0]}
+    for spacing in (0.9 * D, D):
+        positions = lattice(2, spacing)
+        states = np.concatenate([positions, 0.05 * positions], axis=1)
+        np.testing.assert_array_equal(
+            _reference_velocity(law_for("spaced", **goal, **BRAKE), states),
+            _reference_velocity(law_for("spaced", **goal), states))
+
+
+def test_spaced_strain_brake_spares_an_agent_moving_against_still_neighbours() -> None:
+    # relative motion is the springs' and the consensus's: an agent moving among neighbours
+    # at rest (its neighbourhood's strain rate 0 by symmetry, their mean velocity 0) gets
+    # the reference it gets without the key
+    states = at_rest(lattice(1))
+    centre = int(np.argmin(np.linalg.norm(states[:, :2], axis=1)))
+    states[centre, 2:] = [0.8, -0.3]
+    plain = _reference_velocity(law_for("spaced"), states)
+    braked = _reference_velocity(law_for("spaced", **BRAKE), states)
+    np.testing.assert_allclose(braked[centre], plain[centre], atol=1e-12)
+
+
 def test_spaced_pushes_apart_when_close_and_pulls_when_stretched() -> None:
     law = law_for("spaced", **{"spaced.pull_tolerance": 0.0})
     close = swarm_command(law, at_rest(np.array([[0.0, 0.0], [0.7 * D, 0.0]])))
@@ -283,6 +357,7 @@ def test_olfati_saber_algorithm_2_only_with_a_destination() -> None:
     ("spaced.member_fade", 0.0), ("spaced.member_fade", "inf"),
     ("spaced.local_anchor", -1.0), ("spaced.local_anchor", "nan"),
     ("spaced.link_radius", -1.0), ("spaced.link_radius", "inf"),
+    ("spaced.strain_brake", -1.0), ("spaced.strain_brake", "nan"),
     ("olfati_saber.a", 6.0), ("olfati_saber.h", 1.0), ("olfati_saber.r_ratio", 1.0),
     ("olfati_saber.epsilon", 0.0), ("olfati_saber.gamma_agent", "always"),
     ("olfati_saber.c1", -1.0),

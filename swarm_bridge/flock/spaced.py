@@ -33,7 +33,20 @@ at spacing d moving together, not a compressed blob:
    velocity of i and its shell neighbours: a damping of the local common motion (a
    coasting pair, the lattice breathing out of a dense start: a velocity field linear in
    the position, which the consensus does not see) that barely brakes an agent moving
-   against its neighbours (0 for a pair moving apart symmetrically).
+   against its neighbours (0 for a pair moving apart symmetrically). ``strain_brake``
+   (default 0, off) is for an aggregation from a start denser than the lattice: such a
+   lattice expands, every agent carried outward with its neighbours (a velocity field
+   linear in the position) and driven only where its springs push. With the key, an
+   agent that two or more neighbours push (nearer than 0.97 d) moves without the
+   anchor's damping toward rest, and an agent none of whose neighbours is that near gets
+   ``strain_brake (0 - vbar_n) / coordination``, vbar_n the shell-weighted mean velocity
+   of its neighbours, in the share by which their strain rate (the mean of (v_j - v_i)
+   . n_ij / |p_j - p_i|) exceeds the braking curve ``STRAIN_RATE`` x their strain (the
+   mean of (|p_j - p_i| - d) / d) in the direction it moves: the lattice that coasts on
+   past its spacing is braked, the expansion its compression calls for is not, and an
+   agent moving among still neighbours gets nothing (their mean velocity and, by
+   symmetry, their strain rate are 0). With a destination the key does nothing (the
+   anchor is the destination's drive there; measured slower).
 3. Approach only where the flock does not already reach (cohesion that vanishes in a
    connected flock). An agent j in sight (< b) but outside the shell draws agent i at
    up to ``approach_speed`` unless j is *covered* (below). The approach can be a
@@ -169,6 +182,14 @@ class SpacedConfig(Section):
     # of its own flock, not toward another flock); 0 = off (adopted at 1.5: measured in
     # docs/flock-benchmark.md)
     link_radius: Tolerance = 1.5
+    # > 0, aggregation only: the expansion of a start denser than the lattice, at this
+    # weight: an agent that two or more neighbours push (nearer than 0.97 d) moves without
+    # the anchor's damping toward rest, and the mean velocity of an agent's shell
+    # neighbours, none of them that near, is damped toward rest at this weight (like
+    # ``anchor``) in the share by which their strain rate exceeds a braking curve of their
+    # strain (the lattice coasting on past its spacing); 0 = off (measured in
+    # docs/flock-benchmark.md)
+    strain_brake: Tolerance = 0.0
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
@@ -197,6 +218,22 @@ COVER_MARGIN = 0.15
 LINK_FADE = 0.2
 """d: an agent's own first link of a chain (``link_radius``) weighs 1 up to this much
 below the radius, fading to 0 at it."""
+
+
+STRAIN_RATE = 8.0
+"""1/s: the strain brake's braking curve, the strain rate allowed per unit of strain (a
+compressed neighbourhood expands freely, one at its spacing or stretched is braked)."""
+RATE_FLOOR = 0.002
+"""1/s: the strain brake's share is the excess strain rate over the larger of the rate
+and this (continuous where the rate changes sign)."""
+PUSH_BAND = 0.01
+"""d: a neighbour nearer than (1 - 2 x this) d pushes an agent, one farther than (1 - this)
+d does not; a smoothstep between. An agent with no pushing neighbour can be strain-braked;
+one pushed by ``CROWD`` or more moves without the damping toward rest."""
+CROWD = 2.0
+"""Pushing neighbours (the smooth count) from which an aggregating agent is relieved of
+the anchor's damping toward rest in full (none at CROWD - 1): the dense start, where most
+agents have several, and not a single close pair of a small flock."""
 
 
 CLOSE_MARGIN = 0.1
@@ -395,6 +432,25 @@ def _joined(own: np.ndarray, others: np.ndarray, sight: np.ndarray, distance: np
     return (strength[:, :, None] * reached).max(axis=1)
 
 
+def _strain_share(rows: np.ndarray, w_c: np.ndarray, strain_c: np.ndarray,
+                  radial_c: np.ndarray, m_count: int) -> np.ndarray:
+    """(M,) in [0, 1]: how far each agent's neighbourhood expands (or contracts) beyond the
+    braking curve ``STRAIN_RATE`` x its strain, in the direction it moves, times the shell
+    weights' sum up to 1 (a neighbour entering the shell changes it continuously).
+
+    At the close slots of agents ``rows`` (C,): shell weights ``w_c``, strains ``strain_c``
+    = (|p_j - p_i| - d) / d and strain rates ``radial_c`` = (v_j - v_i) . n_ij / |p_j -
+    p_i|, 1/s (> 0 apart); the neighbourhood's are their shell-weighted means."""
+    total = np.bincount(rows, w_c, m_count)
+    safe = np.maximum(total, 1e-12)
+    rate = np.bincount(rows, w_c * radial_c, m_count) / safe
+    allowed = -STRAIN_RATE * np.bincount(rows, w_c * strain_c, m_count) / safe
+    along = np.maximum(np.where(rate >= 0.0, allowed, -allowed), 0.0)
+    speed = np.abs(rate)
+    share = np.clip((speed - along) / np.maximum(speed, RATE_FLOOR), 0.0, 1.0)
+    return share * np.minimum(total, 1.0)
+
+
 def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
                  valid: np.ndarray, centroid: np.ndarray | None = None) -> SpacedTerms:
     """The shift, the approach velocity and the reference (M, 2f) of each agent
@@ -501,7 +557,31 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
     closing = np.zeros((f, m_count * q_count))
     closing[:, close] = (others[rows, slots, f:] - own[rows, f:]).T
     consensus = np.einsum("mq,fmq->mf", w, closing.reshape(f, m_count, q_count)) / scale
-    velocity = v_own + consensus + cfg.anchor / scale * (anchor - v_own)
+    if cfg.strain_brake > 0.0 and law.goal is None:
+        # the expansion of a dense start (aggregation): an agent pushed by two or more
+        # neighbours moves without the damping toward rest, and a neighbourhood that
+        # expands on once its spacing no longer calls for it is braked by its mean
+        # velocity (an agent moving against still neighbours is not)
+        pushed_c = 1.0 - smoothstep_inplace((distance_c / d - (1.0 - 2.0 * PUSH_BAND))
+                                            / PUSH_BAND)
+        pushed = np.bincount(rows, pushed_c, m_count)
+        relieved = np.clip(pushed - (CROWD - 1.0), 0.0, 1.0)
+        near = np.full(m_count * q_count, np.inf)
+        near[close] = distance_c
+        free = smoothstep_inplace((near.reshape(m_count, q_count).min(axis=1) / d
+                                   - (1.0 - 2.0 * PUSH_BAND)) / PUSH_BAND)
+        closing_c = closing[:, close]
+        units_c = geo.unit.transpose(2, 0, 1).reshape(f, -1)[:, close]  # the (f, M, Q) storage
+        radial_c = np.einsum("fc,fc->c", units_c, closing_c) / distance_c
+        brake = cfg.strain_brake * free * _strain_share(rows, w_c, stretch_c / d, radial_c,
+                                                        m_count)
+        neighbours_mean = v_own + consensus * (scale / np.maximum(w.sum(axis=1), 1e-12)
+                                               )[:, None]
+        velocity = (v_own + consensus
+                    + (cfg.anchor / scale * (1.0 - relieved))[:, None] * (anchor - v_own)
+                    + (brake / scale)[:, None] * (anchor - neighbours_mean))
+    else:
+        velocity = v_own + consensus + cfg.anchor / scale * (anchor - v_own)
     if cfg.local_anchor > 0.0:
         # (v_i + sum_j w_j v_j) / (1 + sum_j w_j), from the consensus sum
         local_mean = v_own + consensus * (scale / (1.0 + w.sum(axis=1)))[:, None]
