@@ -108,6 +108,7 @@ def _reference_velocity(law: FlockLaw, states: np.ndarray) -> np.ndarray:
 
 
 BRAKE = {"spaced.strain_brake": 2.0}
+NO_BRAKE = {"spaced.strain_brake": 0.0}  # (the default is 2.0: "plain" means off)
 
 
 def test_spaced_strain_brake_brakes_a_lattice_expanding_on_at_its_spacing() -> None:
@@ -116,7 +117,7 @@ def test_spaced_strain_brake_brakes_a_lattice_expanding_on_at_its_spacing() -> N
     # rest; the centre (its neighbours' mean velocity 0) is not
     positions = lattice(2)
     states = np.concatenate([positions, 0.05 * positions], axis=1)
-    plain = _reference_velocity(law_for("spaced"), states)
+    plain = _reference_velocity(law_for("spaced", **NO_BRAKE), states)
     braked = _reference_velocity(law_for("spaced", **BRAKE), states)
     centre = int(np.argmin(np.linalg.norm(positions, axis=1)))
     interior = [i for i in range(len(positions)) if 0.5 * D < np.linalg.norm(positions[i])
@@ -134,7 +135,7 @@ def test_spaced_strain_brake_leaves_a_compressed_expansion_undamped() -> None:
     # velocity plus the consensus: exactly the anchor's term more than without the key)
     positions = lattice(2, 0.9 * D)
     states = np.concatenate([positions, 0.05 * positions], axis=1)
-    plain_law = law_for("spaced")
+    plain_law = law_for("spaced", **NO_BRAKE)
     plain = _reference_velocity(plain_law, states)
     free = _reference_velocity(law_for("spaced", **BRAKE), states)
     cfg = plain_law.spaced
@@ -146,7 +147,7 @@ def test_spaced_strain_brake_keeps_the_damping_of_a_single_close_pair() -> None:
     # one pushing neighbour is a close pair of a small flock, not a dense start: the pair
     # coasting together keeps the anchor's damping toward rest, as without the key
     states = at_rest(np.array([[0.0, 0.0], [0.9 * D, 0.0]]), (1.0, 0.5))
-    plain = _reference_velocity(law_for("spaced"), states)
+    plain = _reference_velocity(law_for("spaced", **NO_BRAKE), states)
     np.testing.assert_array_equal(_reference_velocity(law_for("spaced", **BRAKE), states),
                                   plain)
 
@@ -160,7 +161,7 @@ def test_spaced_strain_brake_does_nothing_with_a_destination() -> None:
         states = np.concatenate([positions, 0.05 * positions], axis=1)
         np.testing.assert_array_equal(
             _reference_velocity(law_for("spaced", **goal, **BRAKE), states),
-            _reference_velocity(law_for("spaced", **goal), states))
+            _reference_velocity(law_for("spaced", **goal, **NO_BRAKE), states))
 
 
 def test_spaced_strain_brake_spares_an_agent_moving_against_still_neighbours() -> None:
@@ -170,9 +171,20 @@ def test_spaced_strain_brake_spares_an_agent_moving_against_still_neighbours() -
     states = at_rest(lattice(1))
     centre = int(np.argmin(np.linalg.norm(states[:, :2], axis=1)))
     states[centre, 2:] = [0.8, -0.3]
-    plain = _reference_velocity(law_for("spaced"), states)
+    plain = _reference_velocity(law_for("spaced", **NO_BRAKE), states)
     braked = _reference_velocity(law_for("spaced", **BRAKE), states)
     np.testing.assert_allclose(braked[centre], plain[centre], atol=1e-12)
+
+
+def test_spaced_strain_brake_takes_an_agent_without_neighbour_slots() -> None:
+    # a lone agent's law call has no neighbour slots at all (Q = 0): no close slot, nothing
+    # to brake, the reference without the key (it raised on the empty minimum)
+    own = np.array([[3.0, -2.0, 0.4, 0.1]])
+    none = np.zeros((1, 0, 4))
+    braked = spaced_terms(law_for("spaced", **BRAKE), own, none, np.zeros((1, 0), bool))
+    plain = spaced_terms(law_for("spaced", **NO_BRAKE), own, none, np.zeros((1, 0), bool))
+    assert np.all(np.isfinite(braked.reference))
+    np.testing.assert_array_equal(braked.reference, plain.reference)
 
 
 def test_spaced_pushes_apart_when_close_and_pulls_when_stretched() -> None:

@@ -188,8 +188,9 @@ class SpacedConfig(Section):
     # neighbours, none of them that near, is damped toward rest at this weight (like
     # ``anchor``) in the share by which their strain rate exceeds a braking curve of their
     # strain (the lattice coasting on past its spacing); 0 = off (measured in
-    # docs/flock-benchmark.md)
-    strain_brake: Tolerance = 0.0
+    # docs/flock-benchmark.md; adopted at 2.0 for planar flocks, configs/spaced-3d.toml
+    # keeps 0)
+    strain_brake: Tolerance = 2.0
 
 COVERERS = 8
 """How many nearest neighbours are tested as covering a farther agent (a lattice has 6)."""
@@ -568,7 +569,7 @@ def spaced_terms(law: FlockLaw, own: np.ndarray, others: np.ndarray,
         relieved = np.clip(pushed - (CROWD - 1.0), 0.0, 1.0)
         near = np.full(m_count * q_count, np.inf)
         near[close] = distance_c
-        free = smoothstep_inplace((near.reshape(m_count, q_count).min(axis=1) / d
+        free = smoothstep_inplace((near.reshape(m_count, q_count).min(axis=1, initial=np.inf) / d
                                    - (1.0 - 2.0 * PUSH_BAND)) / PUSH_BAND)
         closing_c = closing[:, close]
         units_c = geo.unit.transpose(2, 0, 1).reshape(f, -1)[:, close]  # the (f, M, Q) storage
