@@ -1,4 +1,5 @@
-"""The receive fast path decodes exactly what pymavlink decodes, and leaves the rest to it."""
+"""The receive fast path decodes exactly what pymavlink decodes, unsigned and signed (the
+signature checked as pymavlink with the jam-safe guard checks it), and leaves the rest to it."""
 
 from __future__ import annotations
 
@@ -6,8 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from vehicle_rig import SYSID, Rig
+from vehicle_rig import PEER, SYSID, Rig
 
+import mavsign
+from vehicle_sim.vehicle import endpoint
 from vehicle_sim.vehicle.fast_decode import FAST_MESSAGES, FrameDecoder
 from vehicle_sim.vehicle.setpoints import GLOBAL_FIELDS, LOCAL_FIELDS
 
@@ -159,3 +162,151 @@ def test_a_setpoint_s_fields_act_as_its_message(flavour, cls, data):
     assert a.sp_last == b.sp_last and a.stats == b.stats
     assert a.stats.setpoints_accepted + a.stats.setpoints_rejected + a.stats.setpoints_ignored \
         + a.stats.rx_not_for_us > 0
+
+
+KEY = bytes(range(32))
+OTHER_KEY = bytes(range(1, 33))
+WALL = 1.7e9  # s, the fixed wall clock of the signing tests (the timestamps of replies)
+NOW_TS = mavsign.signing_timestamp(WALL)
+
+
+def _signing_parser(key: bytes = KEY) -> mavlink.MAVLink:
+    """A receiver that signs, with the jam-safe guard (as the vehicles' parsers are)."""
+    mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=1)
+    mav.robust_parsing = True
+    mav.signing.secret_key = key
+    mav.signing.sign_outgoing = True
+    mav.signing.timestamp = NOW_TS
+    mavsign.install_guard(mav)
+    return mav
+
+
+def _signed_frame(msg: mavlink.MAVLink_message, key: bytes | None, timestamp: int,
+                  link_id: int = 0, sysid: int = 255, compid: int = 190) -> bytes:
+    enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    if key is not None:
+        enc.signing.secret_key = key
+        enc.signing.sign_outgoing = True
+        enc.signing.link_id = link_id
+        enc.signing.timestamp = timestamp
+    return bytes(msg.pack(enc))
+
+
+def _signing_state(mav: mavlink.MAVLink) -> tuple:
+    s = mav.signing
+    return (dict(s.stream_timestamps), s.timestamp, s.sig_count, s.goodsig_count,
+            s.badsig_count, s.unsigned_count, s.reject_count)
+
+
+@pytest.mark.parametrize("cls", CLASSES, ids=lambda c: c.msgname)
+@settings(deadline=None, max_examples=25)
+@given(data=st.data(), link_id=st.integers(0, 255), ahead=st.integers(-6000 * 1000 - 5, 10**9),
+       sysid=st.integers(1, 255), compid=st.integers(0, 255))
+def test_signed_frames_decode_as_pymavlink_checks_them(cls, data, link_id, ahead, sysid, compid):
+    """A signed frame to a signing receiver: decoded, signed, and counted as pymavlink with
+    the guard decodes it (a new stream's timestamp up to a minute behind ours is taken, an
+    older one is not); its replay is refused, leaving the state as it was."""
+    frame = _signed_frame(cls(*data.draw(_fields(cls))), KEY, NOW_TS + ahead, link_id, sysid,
+                          compid)
+    fast, reference = _signing_parser(), _signing_parser()
+    msg = DECODER.decode(frame, fast)
+    (ref,) = reference.parse_buffer(frame)
+    if ahead < -6000 * 1000:
+        assert msg is None and ref.get_type() == "BAD_DATA"
+        assert _signing_state(fast)[:2] == _signing_state(reference)[:2]
+        return
+    assert msg is not None and msg.get_signed() and msg.get_link_id() == link_id
+    _same(msg, ref)
+    assert _signing_state(fast) == _signing_state(reference)
+    assert DECODER.decode(frame, fast) is None
+    assert _signing_state(fast) == _signing_state(reference)
+
+
+def test_a_signing_receiver_leaves_unsigned_wrong_key_and_damaged_frames_to_pymavlink():
+    hb = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)
+    mav = _signing_parser()
+    before = _signing_state(mav)
+    good = _signed_frame(hb, KEY, NOW_TS + 1)
+    for frame in (_signed_frame(hb, None, 0), _signed_frame(hb, OTHER_KEY, NOW_TS + 1),
+                  good[:-1] + bytes([good[-1] ^ 1]), good[:-14] + good[-13:], good + good):
+        assert DECODER.decode(frame, mav) is None
+    assert _signing_state(mav) == before
+    assert DECODER.decode(good) is None  # a receiver that does not sign: pymavlink's
+
+
+_STREAMS = st.tuples(st.sampled_from([0, 0, 1, 7]), st.sampled_from([255, 255, 254]))
+
+
+@st.composite
+def _datagrams(draw, cls) -> list[bytes]:
+    """Datagrams of one signed session: good frames of two streams whose timestamps may go
+    back (replays by timestamp), frames under another key, unsigned frames, replays of
+    earlier datagrams, single-bit damage, a new stream too far behind, garbage."""
+    out: list[bytes] = []
+    clock = {}
+    for _ in range(draw(st.integers(1, 10))):
+        what = draw(st.sampled_from(["good", "good", "good", "hb", "other key", "unsigned",
+                                     "replay", "flip", "old stream", "garbage"]))
+        link_id, sysid = draw(_STREAMS)
+        ts = clock.get((link_id, sysid), NOW_TS) + draw(st.integers(-2, 3))
+        clock[(link_id, sysid)] = ts
+        msg = cls(*draw(_setpoint(cls)))
+        if what == "hb":
+            msg = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS,
+                                                    mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        if what in ("good", "hb"):
+            out.append(_signed_frame(msg, KEY, ts, link_id, sysid))
+        elif what == "other key":
+            out.append(_signed_frame(msg, OTHER_KEY, ts, link_id, sysid))
+        elif what == "unsigned":
+            out.append(_signed_frame(msg, None, 0, sysid=sysid))
+        elif what == "old stream":
+            out.append(_signed_frame(msg, KEY, NOW_TS - 6000 * 1000 - 10, 99, sysid))
+        elif what == "garbage":
+            out.append(draw(st.binary(max_size=60)))
+        elif out:
+            frame = out[draw(st.integers(0, len(out) - 1))]
+            if what == "flip" and frame:
+                at = draw(st.integers(0, len(frame) - 1))
+                frame = frame[:at] + bytes([frame[at] ^ (1 << draw(st.integers(0, 7)))]) \
+                    + frame[at + 1:]
+            out.append(frame)
+    return out
+
+
+def _signing_airborne(flavour: str) -> Rig:
+    rig = _airborne(flavour)
+    rig.v.signing._wall = lambda: WALL
+    rig.v.signing.set_key(KEY, 0)
+    rig.tr.sent.clear()
+    return rig
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+@pytest.mark.parametrize("cls", [mavlink.MAVLink_set_position_target_local_ned_message,
+                                 mavlink.MAVLink_set_position_target_global_int_message],
+                         ids=lambda c: c.msgname)
+@settings(deadline=None, max_examples=20)
+@given(data=st.data())
+def test_signed_datagrams_act_as_through_pymavlink(flavour, cls, data):
+    """A signing vehicle given a session of good, forged, replayed, unsigned, damaged and
+    garbage datagrams with the fast path and the same vehicle without it (every datagram
+    to pymavlink) end alike: target, link clocks, every counter, the signing state and the
+    bytes sent."""
+    datagrams = data.draw(_datagrams(cls))
+    rigs = [_signing_airborne(flavour), _signing_airborne(flavour)]
+    before = rigs[0].v.stats.rx_datagrams
+    for k, rig in enumerate(rigs):
+        with pytest.MonkeyPatch.context() as mp:
+            if k == 1:
+                mp.setattr(endpoint, "_FAST", FrameDecoder(()))  # the pymavlink path
+            for frame in datagrams:
+                rig.v.on_datagram(frame, PEER)
+                rig.run(0.01)
+    a, b = (r.v for r in rigs)
+    assert vars(a.target) == vars(b.target)
+    assert a.sp_last == b.sp_last and a.failsafes.gcs_last_hb == b.failsafes.gcs_last_hb
+    assert a.stats == b.stats
+    assert _signing_state(a.endpoint.mav) == _signing_state(b.endpoint.mav)
+    assert rigs[0].tr.sent == rigs[1].tr.sent
+    assert a.stats.rx_datagrams == before + len(datagrams)

@@ -1,12 +1,13 @@
 """A vehicle's MAVLink endpoint: UDP peers, one parser per peer, the receive filter.
 
 Every datagram is parsed by the parser of the peer it came from (a datagram is a whole
-number of frames; a leftover is a truncated frame and is dropped), except that one
-unsigned frame of a type an agent sends at rate (heartbeat, setpoints) is decoded by
-:class:`~.fast_decode.FrameDecoder` while the vehicle does not sign: a setpoint to its
-field values alone, for a handler of ``field_handlers``. A message addressed to
-another system or component is dropped; the rest go to the message table
-(``handlers``: message id -> callable). Whatever arrives, the endpoint never raises:
+number of frames; a leftover is a truncated frame and is dropped), except that one frame
+of a type an agent sends at rate (heartbeat, setpoints) is decoded by
+:class:`~.fast_decode.FrameDecoder` when it is unsigned to a vehicle that does not sign,
+or signed with a good signature (checked against the shared signing state) to one that
+does: a setpoint to its field values alone, for a handler of ``field_handlers``. A
+message addressed to another system or component is dropped; the rest go to the message
+table (``handlers``: message id -> callable). Whatever arrives, the endpoint never raises:
 each drop moves a counter in :class:`VehicleStats`.
 """
 
@@ -160,17 +161,17 @@ class Endpoint:
                 self.peers[addr] = peer
         peer.last_seen = now
         parser = peer.parser
-        if self.signing is None or not self.signing.enabled:
-            frame = _FAST.frame(data)
-            if frame is not None:
-                parser.total_bytes_received += len(data)
-                parser.total_packets_received += 1
-                handler = self.field_handlers.get(frame[0])
-                if handler is None:
-                    self.dispatch(_FAST.message(data, frame))
-                else:
-                    self._dispatch_fields(frame[0], frame[3], data, handler)
-                return
+        signing = self.signing
+        frame = _FAST.frame(data, None if signing is None or not signing.enabled else parser)
+        if frame is not None:
+            parser.total_bytes_received += len(data)
+            parser.total_packets_received += 1
+            handler = self.field_handlers.get(frame[0])
+            if handler is None:
+                self.dispatch(_FAST.message(data, frame))
+            else:
+                self._dispatch_fields(frame[0], frame[3], data, handler)
+            return
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:
