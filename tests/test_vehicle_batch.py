@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_sim import FleetConfig, Vehicle
-from vehicle_sim.batch import SteadyFlight
+from vehicle_sim.batch import _MESSAGE_ROWS, KIND, SteadyFlight
 from vehicle_sim.physics import Wind
 from vehicle_sim.vehicle.telemetry import ARRAY_ENCODED
 
@@ -180,6 +180,7 @@ class _Pair:
             self.command(M.MAV_CMD_DO_SET_MODE, *OFFBOARD)
 
     def assert_same(self, when: str) -> None:
+        self.assert_inputs_held(when)
         own, batch = self.own.state(), self.batch.state()
         for k, ((d1, f1), (d2, f2)) in enumerate(zip(own, batch, strict=True)):
             assert d1 == d2, f"vehicle {k + 1} {when}: {d1} != {d2}"
@@ -187,6 +188,19 @@ class _Pair:
             worst = max(abs(a - b) for a, b in zip(f1, f2, strict=True))
             assert worst <= TOLERANCE, f"vehicle {k + 1} {when}: {worst} apart\n{f1}\n{f2}"
         self.assert_same_telemetry(when)
+
+    def assert_inputs_held(self, when: str) -> None:
+        """The inputs a heartbeat or setpoint cannot change (the rows after the message
+        rows, which alone are gathered again after one) are still those the vehicle's
+        objects give, for every vehicle in the arrays."""
+        flight = self.batch.flight
+        assert flight is not None
+        for v in self.batch.vehicles:
+            k = v.batch_row
+            if flight.active[k]:
+                fresh = flight._inputs(v, flight.u[KIND, k])[_MESSAGE_ROWS:]
+                assert flight.u[_MESSAGE_ROWS:, k].tolist() == list(fresh), \
+                    f"vehicle {k + 1} {when}"
 
     def assert_same_telemetry(self, when: str) -> None:
         """Both groups sent the same frames since the last call: types, sequence numbers

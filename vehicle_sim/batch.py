@@ -64,11 +64,17 @@ _OUT, _AP_ACCEL, _OPEN_ACCEL, _CONTROL = 0.0, 1.0, 2.0, 3.0
 _STATE_ROWS = 31
 # input rows (gathered with the state): the controller's position, velocity and
 # feed-forward, the acceleration target, kind and whether the control has a position,
-# time-outs, limits, wind, GPS offset, the target's yaw (NaN: none, the yaw target stays)
+# time-outs, the target's yaw (NaN: none, the yaw target stays) and yaw rate - the rows a
+# heartbeat or setpoint can change, first - then limits, wind, GPS offset, yaw slew
 (CPX, CPY, CPZ, CVX, CVY, CVZ, CAX, CAY, CAZ, TAX, TAY, TAZ, KIND, HASPOS, STAMP, GTO, SPL,
- OFL, HBL, HBT, VXY, VUP, VDN, HACC, CLIMB, SPEED, TAUK, DRAG, SHK, JERK, WN, WE, WZ, OFX, OFY,
- OFZ, YTGT, SLEW, YRC, RATEMODE, FLOOR, CAP) = range(42)
+ OFL, HBL, HBT, YTGT, YRC, RATEMODE, VXY, VUP, VDN, HACC, CLIMB, SPEED, TAUK, DRAG, SHK, JERK,
+ WN, WE, WZ, OFX, OFY, OFZ, SLEW, FLOOR, CAP) = range(42)
 _INPUT_ROWS = 42
+_MESSAGE_ROWS = RATEMODE + 1
+"""The input rows (``u[:_MESSAGE_ROWS]``) that follow from what a heartbeat or setpoint
+handler changes (the target, the link clocks); a vehicle's other inputs (parameters,
+limits, wind, GPS offset, yaw slew) change only through other messages and entry points,
+which take it out of the arrays."""
 
 _INF = math.inf
 _NAN = math.nan
@@ -169,6 +175,13 @@ class SteadyFlight:
         gains = v.control.gains
         if self.gains is not None and gains != self.gains:
             return _OUT
+        return self._target_kind(v)
+
+    @staticmethod
+    def _target_kind(v: Vehicle) -> float:
+        """:meth:`steady_kind` of ``v`` (in the air, no failsafe, the batch's gains) by its
+        mode and target: the part of it a heartbeat or setpoint can change."""
+        gains = v.control.gains
         mode = v.flight_mode
         t = v.target
         kind = t.kind
@@ -219,10 +232,24 @@ class SteadyFlight:
         """Vehicle ``v``'s input columns as a row of ``kind``."""
         pm = v.pm
         ctl = v.control
-        t = v.target
         lim = pm.limits
         dt = self.dt
         vxy, vup, vdn = ctl.speeds()
+        tau = pm.tau
+        b = v.battery
+        wn, we = v.wind.velocity
+        off = v.gps.offset
+        return (
+            *self._message_inputs(v, kind), vxy, vup, vdn, lim.horizontal_accel,
+            lim.climb_accel, lim.speed,
+            dt / (dt if dt > tau else tau), pm.drag, dt / max(ctl.input_tc, dt),
+            ctl.input_jerk * dt if ctl.input_jerk > 0.0 else 0.0,
+            wn, we, 0.0, off[0], off[1], off[2], ctl.yaw_slew,
+            -(2.0 * lim.speed * dt + GROUND_MARGIN), b.capacity if b.capacity > 1.0 else 1.0)
+
+    def _message_inputs(self, v: Vehicle, kind: float) -> tuple[float, ...]:
+        """Vehicle ``v``'s input columns of the :data:`_MESSAGE_ROWS` as a row of ``kind``."""
+        t = v.target
         mode = v.flight_mode
         guided = type(mode) is Guided
         if guided and t.kind == POSITION:
@@ -240,21 +267,10 @@ class SteadyFlight:
         rate_mode = t.yaw_rate is not None and t.yaw is None  # (both modes follow the target)
         yrc = (-YAW_RATE_CMD_MAX if t.yaw_rate < -YAW_RATE_CMD_MAX else YAW_RATE_CMD_MAX
                if t.yaw_rate > YAW_RATE_CMD_MAX else t.yaw_rate) if rate_mode else 0.0
-        tau = pm.tau
-        b = v.battery
-        wn, we = v.wind.velocity
-        off = v.gps.offset
-        inputs = (cp[0], cp[1], cp[2], cv[0], cv[1], cv[2], ca[0], ca[1], ca[2],
-                  t.acc[0], t.acc[1], t.acc[2], kind, 1.0 if has_pos else 0.0, t.stamp,
-                  guid_to, v.sp_last, of_loss, fs.gcs_last_hb, hb_timeout, vxy, vup, vdn,
-                  lim.horizontal_accel, lim.climb_accel, lim.speed,
-                  dt / (dt if dt > tau else tau), pm.drag, dt / max(ctl.input_tc, dt),
-                  ctl.input_jerk * dt if ctl.input_jerk > 0.0 else 0.0,
-                  wn, we, 0.0, off[0], off[1], off[2], _NAN if t.yaw is None else t.yaw,
-                  ctl.yaw_slew, yrc,
-                  1.0 if rate_mode else 0.0, -(2.0 * lim.speed * dt + GROUND_MARGIN),
-                  b.capacity if b.capacity > 1.0 else 1.0)
-        return inputs
+        return (cp[0], cp[1], cp[2], cv[0], cv[1], cv[2], ca[0], ca[1], ca[2],
+                t.acc[0], t.acc[1], t.acc[2], kind, 1.0 if has_pos else 0.0, t.stamp,
+                guid_to, v.sp_last, of_loss, fs.gcs_last_hb, hb_timeout,
+                _NAN if t.yaw is None else t.yaw, yrc, 1.0 if rate_mode else 0.0)
 
     def _expired(self, v: Vehicle, inputs: tuple[float, ...]) -> bool:
         """A time-out of the row's ``inputs`` has run out (offboard signal, GCS heartbeat,
@@ -301,26 +317,30 @@ class SteadyFlight:
         return out
 
     def _regather(self) -> None:
-        """The stale rows' inputs gathered again; a row whose kind changed is dropped
-        (and taken in again whole by the admission that follows)."""
+        """The stale rows' message inputs gathered again (a row goes stale only through a
+        heartbeat or setpoint: :meth:`before_datagram`); a row whose kind changed is
+        dropped (and taken in again whole by the admission that follows)."""
         vehicles = self.vehicles
         u = self.u
         rows: list[int] = []
         inputs: list[tuple[float, ...]] = []
         stale = sorted(self._stale)
         self._stale.clear()
+        kinds = u[KIND].tolist()
+        target_kind = self._target_kind
+        message_inputs = self._message_inputs
         for k in stale:
             v = vehicles[k]
-            kind = self.steady_kind(v)
-            if kind == _OUT or kind != u[KIND, k]:
+            kind = target_kind(v)
+            if kind != kinds[k]:
                 self._drop(v, k)  # its objects hold its state (written before the message)
                 continue
             rows.append(k)
-            inputs.append(self._inputs(v, kind))
+            inputs.append(message_inputs(v, kind))
         if len(rows) == 1:
-            u[:, rows[0]] = inputs[0]
+            u[:_MESSAGE_ROWS, rows[0]] = inputs[0]
         elif rows:
-            u[:, rows] = np.array(inputs).T
+            u[:_MESSAGE_ROWS, rows] = np.array(inputs).T
 
     # ---------------------------------------------------------------- write-back
     def _write_back(self, v: Vehicle, xs: list[float]) -> None:
