@@ -20,8 +20,9 @@ written from them only when something reads them: its high-rate telemetry is pac
 the arrays for all rows at once (:attr:`SteadyFlight.telemetry`,
 :mod:`vehicle_sim.batch_telemetry`); :meth:`refresh` before the vehicle's other encoders
 run, every :data:`REFRESH_STEPS` steps for readers in other threads, before a
-heartbeat or setpoint is handled (:meth:`before_datagram`: the vehicle stays, its inputs
-are gathered again before the next step), and :meth:`release` (written back, out of the
+heartbeat or setpoint is handled (:meth:`before_datagram`: the vehicle stays, the part of
+its state a handler reads is written, the rest when read, and its message inputs are
+gathered again before the next step), and :meth:`release` (written back, out of the
 arrays) before any other datagram, a reboot or a direct step;
 :class:`~vehicle_sim.fleet.Fleet` releases all of them around ``call``. Python has no
 ``sendmmsg``: the telemetry still goes out one ``sendto`` per frame and peer.
@@ -139,7 +140,8 @@ class SteadyFlight:
         self.drops = 0  # times a vehicle left the arrays
         self._outside: list[int] = list(range(n))
         self._kinds = [0, 0, 0, 0]  # rows in the arrays by kind
-        self._stale: set[int] = set()  # rows whose inputs a message may have changed
+        self._stale: set[int] = set()  # rows whose inputs a message may have changed (their
+        # motion written before it, the rest of their state when read: _settle)
         self._written = [-1] * n  # the step after which each row was last written back
         x, u = self.x, self.u
         self.telemetry = ArrayTelemetry(
@@ -324,19 +326,19 @@ class SteadyFlight:
         u = self.u
         rows: list[int] = []
         inputs: list[tuple[float, ...]] = []
-        stale = sorted(self._stale)
-        self._stale.clear()
         kinds = u[KIND].tolist()
         target_kind = self._target_kind
         message_inputs = self._message_inputs
-        for k in stale:
+        for k in sorted(self._stale):
             v = vehicles[k]
             kind = target_kind(v)
             if kind != kinds[k]:
-                self._drop(v, k)  # its objects hold its state (written before the message)
+                self._settle(v, k)  # its objects hold its state (no step since the message)
+                self._drop(v, k)
                 continue
             rows.append(k)
             inputs.append(message_inputs(v, kind))
+        self._stale.clear()
         if len(rows) == 1:
             u[:_MESSAGE_ROWS, rows[0]] = inputs[0]
         elif rows:
@@ -345,13 +347,31 @@ class SteadyFlight:
     # ---------------------------------------------------------------- write-back
     def _write_back(self, v: Vehicle, xs: list[float]) -> None:
         self._written[v.batch_row] = self.steps
+        self._write_motion(v, xs)
+        self._write_rest(v, xs)
+
+    @staticmethod
+    def _write_motion(v: Vehicle, xs: list[float]) -> None:
+        """The state a heartbeat or setpoint handler reads (position, velocity, yaw, the
+        simulated time; ArduPilot's integrated acceleration target, whose lists a new
+        acceleration target keeps): written before one runs (:meth:`before_datagram`)."""
         pm = v.pm
         pm.pos[0], pm.pos[1], pm.pos[2] = xs[PX], xs[PY], xs[PZ]
         pm.vel[0], pm.vel[1], pm.vel[2] = xs[VX], xs[VY], xs[VZ]
-        pm.acc[0], pm.acc[1], pm.acc[2] = xs[AX], xs[AY], xs[AZ]
         pm.yaw = xs[YAW]
-        pm.yaw_rate = xs[YAWR]
         v.sim_time = xs[ST]
+        t = v.target
+        if t.kind == ACCELERATION and type(v.flight_mode) is Guided:
+            t.pos[0], t.pos[1], t.pos[2] = xs[TPX], xs[TPY], xs[TPZ]  # type: ignore[index]
+            t.vel[0], t.vel[1], t.vel[2] = xs[TVX], xs[TVY], xs[TVZ]
+
+    @staticmethod
+    def _write_rest(v: Vehicle, xs: list[float]) -> None:
+        """The state no heartbeat or setpoint handler reads or changes: written when read
+        (the target, which one may replace, is not written here)."""
+        pm = v.pm
+        pm.acc[0], pm.acc[1], pm.acc[2] = xs[AX], xs[AY], xs[AZ]
+        pm.yaw_rate = xs[YAWR]
         v.cmd_acc = (xs[CX], xs[CY], xs[CZ])
         v.yaw_target = xs[YT]
         ctl = v.control
@@ -361,29 +381,38 @@ class SteadyFlight:
         i[0], i[1], i[2] = xs[IX], xs[IY], xs[IZ]
         b = v.battery
         b.soc, b.current, b.consumed_mah = xs[SOC], xs[CUR], xs[MAH]
-        t = v.target
-        if t.kind == ACCELERATION and type(v.flight_mode) is Guided:
-            t.pos[0], t.pos[1], t.pos[2] = xs[TPX], xs[TPY], xs[TPZ]  # type: ignore[index]
-            t.vel[0], t.vel[1], t.vel[2] = xs[TVX], xs[TVY], xs[TVZ]
+
+    def _settle(self, v: Vehicle, k: int, xs: list[float] | None = None) -> None:
+        """Write what ``v``'s objects lack of row ``k``'s state (``xs``: the row as a list):
+        nothing after a full write-back since the last step; for a stale row (its motion
+        written before its message, which may have changed the target) the rest; else
+        all of it."""
+        if self._written[k] == self.steps:
+            return
+        if xs is None:
+            xs = self.x[:, k].tolist()
+        if k in self._stale:
+            self._written[k] = self.steps
+            self._write_rest(v, xs)
+        else:
+            self._write_back(v, xs)
 
     def refresh(self, v: Vehicle) -> None:
         """Write ``v``'s state from the arrays into its objects (it stays in them)."""
-        k = v.batch_row
-        # (a stale row's objects are newer than its columns; no step since the last write)
-        if k not in self._stale and self._written[k] != self.steps:
-            self._write_back(v, self.x[:, k].tolist())
+        self._settle(v, v.batch_row)
 
     def before_datagram(self, v: Vehicle, input_frame: bool) -> None:
         """A datagram for ``v`` is about to be handled: one frame (signed or not) of a
         message whose handler changes only inputs (``input_frame``:
         :func:`~vehicle_sim.vehicle.fast_decode.is_input_frame`; the target, the link
-        clocks) leaves ``v`` in the arrays, its objects written and its inputs gathered
-        again before the next step; anything else releases it."""
+        clocks) leaves ``v`` in the arrays, what its handler reads written
+        (:meth:`_write_motion`) and its inputs gathered again before the next step;
+        anything else releases it."""
         k = v.batch_row
         if input_frame:
             if k not in self._stale:
                 if self._written[k] != self.steps:
-                    self._write_back(v, self.x[:, k].tolist())
+                    self._write_motion(v, self.x[:, k].tolist())
                 self._stale.add(k)
         else:
             self.release(v)
@@ -401,8 +430,7 @@ class SteadyFlight:
         """Write ``v``'s state back and take it out of the arrays: its own objects are its
         state again (until a step takes it back)."""
         k = v.batch_row
-        if k not in self._stale and self._written[k] != self.steps:
-            self._write_back(v, self.x[:, k].tolist())
+        self._settle(v, k)
         self._drop(v, k)
 
     def release_all(self) -> None:
@@ -412,17 +440,18 @@ class SteadyFlight:
         rows = self.x.T.tolist()
         for v in self.vehicles:
             if v.batch is self:
-                if v.batch_row not in self._stale:
-                    self._write_back(v, rows[v.batch_row])
-                self._drop(v, v.batch_row)
+                k = v.batch_row
+                self._settle(v, k, rows[k])
+                self._drop(v, k)
 
     def refresh_all(self) -> None:
         """:meth:`refresh` every vehicle in the arrays."""
         rows = self.x.T.tolist()
-        stale = self._stale
+        settle = self._settle
         for v in self.vehicles:
-            if v.batch is self and v.batch_row not in stale:
-                self._write_back(v, rows[v.batch_row])
+            if v.batch is self:
+                k = v.batch_row
+                settle(v, k, rows[k])
 
     # ---------------------------------------------------------------- the step
     def step(self) -> None:
