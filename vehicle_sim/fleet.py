@@ -137,16 +137,21 @@ class FleetConfig:
         return Home(float(lat), float(lon), float(alt))
 
 
+_TLOG_STAMP = struct.Struct(">Q").pack
+_wall = time.time
+
+
 class TlogWriter:
     """A MAVProxy-style tlog: per packet an 8-byte big-endian µs timestamp, then the bytes."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
         self._f = path.open("ab", buffering=64 * 1024)
-        self._pack = struct.Struct(">Q").pack
+        self._write = self._f.write
 
     def write(self, buf: bytes) -> None:
-        self._f.write(self._pack(int(time.time() * 1e6)) + buf)
+        """Append ``buf`` (one packet) stamped with the wall clock's µs."""
+        self._write(_TLOG_STAMP(int(_wall() * 1e6)) + buf)
 
     def flush(self) -> None:
         self._f.flush()
