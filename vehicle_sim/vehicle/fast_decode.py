@@ -31,7 +31,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mavsign.guard import check_signature
 
 _HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
-_CRC = struct.Struct("<H")
 HEADER_LEN = mavlink.HEADER_LEN_V2
 _X25_INIT = 0xFFFF
 _mcrf4xx = crc16.mcrf4xx
@@ -62,14 +61,17 @@ def is_input_frame(data: bytes) -> bool:
 class _Type:
     """One message type: its class, struct, CRC_EXTRA and field order."""
 
-    __slots__ = ("cls", "extra", "order", "size", "unpack")
+    __slots__ = ("cls", "extra", "id", "order", "size", "unpack", "unpack_from", "zeros")
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
         if any(n != 1 for n in cls.lengths) or "char" in cls.fieldtypes:
             raise ValueError(f"{cls.msgname}: only messages without arrays are decoded here")
         self.cls = cls
+        self.id = cls.id
         self.unpack = cls.unpacker.unpack
+        self.unpack_from = cls.unpacker.unpack_from
         self.size = cls.unpacker.size
+        self.zeros = bytes(self.size)
         self.extra = bytes([cls.crc_extra])
         orders = list(cls.orders)
         self.order: Callable[[tuple[Any, ...]], Any] = (
@@ -107,8 +109,9 @@ class FrameDecoder:
                 return None
         elif header[2] != _SIGNED or n != HEADER_LEN + mlen + 2 + _SIGNATURE_LEN:
             return None
-        crc = _CRC.unpack_from(data, HEADER_LEN + mlen)[0]
-        if _mcrf4xx(data[1:HEADER_LEN + mlen] + kind.extra, _X25_INIT) != crc:
+        end = HEADER_LEN + mlen
+        crc = data[end] | (data[end + 1] << 8)
+        if _mcrf4xx(data[1:end] + kind.extra, _X25_INIT) != crc:
             return None
         if mav is not None:
             if not check_signature(mav, data, header[5], header[6]):
@@ -116,10 +119,11 @@ class FrameDecoder:
             signing = mav.signing
             signing.sig_count += 1
             signing.goodsig_count += 1
-        payload = data[HEADER_LEN:HEADER_LEN + mlen]
-        if mlen < kind.size:
-            payload += bytes(kind.size - mlen)
-        return kind.cls.id, header, crc, kind.order(kind.unpack(payload[:kind.size]))
+        if mlen >= kind.size:
+            values = kind.unpack_from(data, HEADER_LEN)  # (a longer payload's extensions cut)
+        else:  # MAVLink 2 truncated the payload's trailing zeros
+            values = kind.unpack(data[HEADER_LEN:end] + kind.zeros[mlen:])
+        return kind.id, header, crc, kind.order(values)
 
     def message(self, data: bytes, frame: Frame) -> mavlink.MAVLink_message:
         """The pymavlink message of ``data``, whose :meth:`frame` is ``frame``."""
