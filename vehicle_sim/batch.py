@@ -94,8 +94,11 @@ def _sqrt_controller(error: np.ndarray, kp: float, accel: float) -> np.ndarray:
         return kp * error
     linear = accel / (kp * kp)
     e = np.abs(error)
+    near = e <= linear
+    if near.all():
+        return kp * error  # (the usual case near a target: the square root's branch unused)
     far = np.copysign(np.sqrt(np.maximum(2.0 * accel * (e - 0.5 * linear), 0.0)), error)
-    return np.where(e <= linear, kp * error, far)
+    return np.where(near, kp * error, far)
 
 
 def _limit_norm(x: np.ndarray, y: np.ndarray, limit: np.ndarray
@@ -103,6 +106,8 @@ def _limit_norm(x: np.ndarray, y: np.ndarray, limit: np.ndarray
     """:func:`vehicle_sim.physics.limit_norm2` elementwise."""
     n = np.hypot(x, y)
     over = (n > limit) & (limit > 0.0)
+    if not over.any():
+        return x, y  # (the usual case: no row at its limit)
     s = limit / np.where(over, n, 1.0)
     return np.where(over, x * s, x), np.where(over, y * s, y)
 
