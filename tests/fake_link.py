@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from swarm_bridge.frames import GlobalFix, SwarmFrame
 from swarm_bridge.link import CommandRejected, CommandTimeout, ParamError, modes
 from swarm_bridge.link.health import VehicleHealth
-from swarm_bridge.link.session import PendingCommand, PendingParam
+from swarm_bridge.link.session import PendingCommand, PendingParam, message_interval
 
 AUTOPILOTS = {modes.ARDUPILOT: modes.MAV_AUTOPILOT_ARDUPILOTMEGA,
               modes.PX4: modes.MAV_AUTOPILOT_PX4}
@@ -121,7 +121,7 @@ class FakeLink:
 
     def request_interval(self, message_id: int, rate: float | None) -> PendingCommand:
         return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id,
-                            0.0 if rate is None else 1e6 / rate if rate > 0 else -1.0)
+                            message_interval(rate))
 
     def param_read(self, name: str) -> PendingParam:
         pending = PendingParam(name=name, set_value=None, param_type=0, timeout=1.0,

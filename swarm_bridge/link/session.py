@@ -197,6 +197,13 @@ def _finite3(vector: Vector3, what: str) -> tuple[float, float, float]:
     return x, y, z
 
 
+def message_interval(rate: float | None) -> float:
+    """MAV_CMD_SET_MESSAGE_INTERVAL's param2 (us) for ``rate`` Hz: 0 or less: not at all
+    (-1); None: the autopilot's default for the link (0: ArduPilot's SRx_ stream rate of
+    the message's group, PX4's rate of the link's mode)."""
+    return 0.0 if rate is None else 1e6 / rate if rate > 0 else -1.0
+
+
 class MavlinkLink:
     """One MAVLink session with one autopilot; see the module docstring.
 
@@ -739,12 +746,10 @@ class MavlinkLink:
         return self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, 0, 0, 0)
 
     def request_interval(self, message_id: int, rate: float | None) -> PendingCommand:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: stream ``message_id`` at ``rate`` Hz (0 or less:
-        not at all, interval -1; None: at the autopilot's default for this link, interval
-        0: ArduPilot's SRx_ stream rate of the message's group, PX4's rate of the link's
-        mode)."""
-        interval = 0.0 if rate is None else 1e6 / rate if rate > 0 else -1.0
-        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(message_id), interval)
+        """MAV_CMD_SET_MESSAGE_INTERVAL: stream ``message_id`` at ``rate`` Hz
+        (:func:`message_interval`)."""
+        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(message_id),
+                            message_interval(rate))
 
     def param_read(self, name: str) -> PendingParam:
         """PARAM_REQUEST_READ by name; the PARAM_VALUE gives ``value``."""
